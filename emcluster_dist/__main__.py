@@ -1,0 +1,3 @@
+from emcluster_dist.cli import main
+
+raise SystemExit(main())

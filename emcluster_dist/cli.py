@@ -1,0 +1,257 @@
+"""`emcluster`: train, list task sets, evaluate a run, benchmark.
+
+    emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
+    emcluster tasks [CONFIG] [--set K=V ...]
+    emcluster eval RUN_DIR [--episodes N]
+    emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
+    emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N]
+
+Usage and config errors print one line and exit with status 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from emcluster_dist import config as config_mod
+from emcluster_dist.algorithms import IncompatibleTasks, make_algorithm
+from emcluster_dist.config import Config, ConfigError
+from emcluster_dist.driver import Driver, LoopState, build_strategy
+from emcluster_dist.tasks import TASK_SETS, make_task_set
+from emcluster_dist.types import RunError
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A mistake in how the program was called; exit status 2."""
+
+
+def fail(message: str, code: int = EXIT_USAGE) -> int:
+    print(f"emcluster: error: {message}", file=sys.stderr)
+    return code
+
+
+def load_config(path: str | None, overrides: list[str], address: str | None = None) -> tuple[Config, object]:
+    """Load and check a config and its task set, before anything starts."""
+    overrides = list(overrides or [])
+    if address is not None:
+        overrides.append(f"runtime.address={json.dumps(address)}")
+    cfg = config_mod.load(path, overrides)
+    task_set = make_task_set(cfg.tasks)
+    try:
+        make_algorithm(cfg.algorithm, task_set)
+    except IncompatibleTasks as e:
+        raise ConfigError(f"algorithm.kind: {e} (tasks.kind is {cfg.tasks.kind})") from None
+    return cfg, task_set
+
+
+# ------------------------------------------------------------------ train
+
+
+def start_workers(cfg: Config, n_policies: int):
+    """Connect to Ray and create the actors; the only place the CLI touches the runtime."""
+    from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    cluster.connect(cfg.runtime)
+    learner_cpus, evaluator_cpus = cluster.plan_cpus(cfg.runtime, n_policies)
+    return RayWorkers(cfg, n_policies, learner_cpus, evaluator_cpus)
+
+
+def stop_workers(workers) -> None:
+    from emcluster_dist.runtime import cluster
+
+    if workers is not None:
+        workers.close()
+    cluster.shutdown()
+
+
+def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout, workers=None) -> dict:
+    """One run, from config to summary.json. `workers` defaults to Ray actors."""
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+    from emcluster_dist.observe.observer import RunObserver
+    from emcluster_dist.observe.run_dir import prepare
+
+    prepare(run_dir, cfg, resume)
+    n_policies = build_strategy(cfg, len(task_set.names)).n_policies
+    checkpoint = None
+    if resume:
+        checkpoint = CheckpointStore(run_dir / "checkpoints").latest(
+            warn=lambda m: print(m, file=sys.stderr))
+        if checkpoint is None:
+            print(f"no checkpoint in {run_dir}; starting from iteration 0", file=stream)
+        else:
+            print(f"resuming {run_dir} from {checkpoint.path.name} "
+                  f"(iteration {checkpoint.loop.iteration}, {checkpoint.loop.env_steps:,} env steps)", file=stream)
+    own_workers = workers is None
+    observer = None
+    try:
+        if own_workers:
+            print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators", file=stream)
+            workers = start_workers(cfg, n_policies)
+        if checkpoint is not None:
+            workers.set_states(checkpoint.states)
+        observer = RunObserver(cfg, run_dir, task_set.names, n_policies,
+                               checkpoint.loop if checkpoint else None, stream=stream)
+        driver = Driver(cfg, task_set.names, workers, observer)
+        return driver.run(checkpoint.loop if checkpoint else LoopState())
+    finally:
+        if observer is not None:
+            observer.close()
+        if own_workers:
+            stop_workers(workers)
+
+
+def print_clusters(summary: dict, stream=sys.stdout) -> None:
+    names = summary["tasks"]
+    for p, tasks in enumerate(summary["clusters"]):
+        returns = [summary["returns"][names.index(t)] for t in tasks]
+        shown = ", ".join(f"{t} ({r:.2f})" for t, r in zip(tasks, returns)) or "(no task)"
+        print(f"  policy {p}: {shown}", file=stream)
+
+
+def cmd_train(args) -> int:
+    cfg, task_set = load_config(args.config, args.set, args.address)
+    from emcluster_dist.observe.run_dir import default_run_dir
+
+    run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(cfg)
+    if args.resume and not args.run_dir:
+        raise UsageError("--resume needs --run-dir DIR, the run to continue")
+    print(f"run directory: {run_dir}")
+    try:
+        summary = train(cfg, task_set, run_dir, args.resume)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; continue with: emcluster train {shlex.quote(args.config)} "
+              f"--run-dir {shlex.quote(str(run_dir))} --resume", file=sys.stderr)
+        return 130
+    print(f"done: {summary['iterations']} iterations, {summary['env_steps']:,} env steps "
+          f"(+{summary['eval_steps']:,} evaluation steps), {summary['wall_time_s']:.1f} s")
+    print(f"mean return over tasks: {summary['mean_return']:.3f}")
+    print("clusters found (assigned policy's greedy return):")
+    print_clusters(summary)
+    print(f"run directory: {run_dir}")
+    print(f"TensorBoard:   tensorboard --logdir {shlex.quote(str(run_dir / 'tb'))}   "
+          "(then open http://localhost:6006)")
+    return 0
+
+
+# ------------------------------------------------------------------ tasks, eval
+
+
+def cmd_tasks(args) -> int:
+    if args.config or args.set:
+        cfg, task_set = load_config(args.config, args.set)
+        sets = [task_set]
+    else:
+        sets = [cls(config_mod.TASK_CONFIGS[kind]()) for kind, cls in TASK_SETS.items()]
+    for ts in sets:
+        print(f"{ts.kind}: {len(ts.names)} tasks")
+        for i, name in enumerate(ts.names):
+            print(f"  {i:3d}  {name:<18} {ts.describe(i)}; optimal return {ts.optimal_return(i):.3f}")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+    from emcluster_dist.runtime.inline import InlineWorkers
+
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise UsageError(f"{run_dir}: not a run directory (no config.yaml)")
+    overrides = [f"em.eval_episodes={args.episodes}"] if args.episodes else []
+    cfg, task_set = load_config(str(run_dir / "config.yaml"), overrides)
+    checkpoint = CheckpointStore(run_dir / "checkpoints").latest(warn=lambda m: print(m, file=sys.stderr))
+    if checkpoint is None:
+        raise UsageError(f"{run_dir}: no valid checkpoint to evaluate")
+    strategy = build_strategy(cfg, len(task_set.names))
+    workers = InlineWorkers(cfg, strategy.n_policies)
+    workers.set_states(checkpoint.states)
+    from emcluster_dist.driver import returns_matrix
+
+    returns = returns_matrix(workers.evaluate(checkpoint.loop.iteration, strategy.pairs()),
+                             strategy.n_policies, len(task_set.names))
+    assignment = strategy.assign(returns)
+    print(f"{checkpoint.path.name}: {checkpoint.loop.iteration} iterations, {checkpoint.loop.env_steps:,} env steps; "
+          f"greedy return over {cfg.em.eval_episodes} episodes")
+    header = f"{'task':<18} {'policy':>6} {'return':>9} {'optimal':>9}  " + " ".join(
+        f"{'p' + str(p):>8}" for p in range(strategy.n_policies))
+    print(header)
+    for t, name in enumerate(task_set.names):
+        row = " ".join("       -" if np.isnan(v) else f"{v:8.3f}" for v in returns[:, t])
+        print(f"{name:<18} {assignment[t]:>6} {returns[assignment[t], t]:9.3f} "
+              f"{task_set.optimal_return(t):9.3f}  {row}")
+    assigned = returns[assignment, np.arange(len(task_set.names))]
+    print(f"{'mean':<18} {'':>6} {assigned.mean():9.3f}")
+    return 0
+
+
+# ------------------------------------------------------------------ bench
+
+
+def cmd_bench(args) -> int:
+    from emcluster_dist import bench
+
+    if args.what == "estep":
+        return bench.estep(args)
+    return bench.seeds(args)
+
+
+# ------------------------------------------------------------------ main
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="emcluster", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def add_set(sp):
+        sp.add_argument("--set", action="append", default=[], metavar="K=V",
+                        help="override a config field, e.g. --set em.n_policies=4 (value parsed as YAML)")
+
+    t = sub.add_parser("train", help="run the E/M loop on Ray")
+    t.add_argument("config", help="YAML config file, e.g. configs/corner_grid.yaml")
+    add_set(t)
+    t.add_argument("--run-dir", help="run directory (default runs/<name>-<timestamp>)")
+    t.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
+    t.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    t.set_defaults(func=cmd_train)
+
+    ts = sub.add_parser("tasks", help="list the task sets and their tasks")
+    ts.add_argument("config", nargs="?", help="show the task set of this config instead")
+    add_set(ts)
+    ts.set_defaults(func=cmd_tasks)
+
+    e = sub.add_parser("eval", help="per-task greedy returns of a run's latest checkpoint")
+    e.add_argument("run_dir")
+    e.add_argument("--episodes", type=int, help="episodes per pair (default: the run's em.eval_episodes)")
+    e.set_defaults(func=cmd_eval)
+
+    b = sub.add_parser("bench", help="benchmarks that print measured figures")
+    b.add_argument("what", choices=["estep", "seeds"],
+                   help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds")
+    b.add_argument("config", nargs="?", default="configs/corner_grid.yaml")
+    add_set(b)
+    b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting")
+    b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
+    b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, UsageError) as e:
+        return fail(str(e))
+    except RunError as e:  # the runtime's and observer's own errors: one line, no traceback
+        return fail(str(e), e.exit_code)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

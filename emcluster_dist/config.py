@@ -1,0 +1,418 @@
+"""Typed configuration: one dataclass per component, loaded from YAML.
+
+A config file has the top-level keys `name` and `seed` and one section per
+component: `tasks`, `algorithm`, `em`, `runtime`, `observe`. The `tasks` and
+`algorithm` sections pick their dataclass by their `kind` key. Every field has
+a default; a file names only what it changes.
+
+Loading is strict: an unknown key, a value of the wrong type, a value out of
+range or an impossible combination raises `ConfigError` with one line naming
+the field. `--set section.key=value` overrides are applied to the raw mapping
+before validation, so they are checked exactly like the file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A config that cannot be run; the message names the field."""
+
+
+def _bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
+             le: float | None = None, lt: float | None = None) -> Any:
+    """A dataclass field with range constraints checked at load time."""
+    bounds = {k: v for k, v in dict(ge=ge, gt=gt, le=le, lt=lt).items() if v is not None}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=bounds)
+    return field(default=default, metadata=bounds)
+
+
+def _list(default: list) -> Any:
+    return field(default_factory=lambda: [list(x) if isinstance(x, list) else x for x in default])
+
+
+# ---------------------------------------------------------------- task sets
+
+# The paper's corner grid: three goals per corner, in the reference code's task order.
+CORNER_GOALS_7 = [[0, 0], [1, 0], [0, 1], [0, 6], [1, 6], [0, 5],
+                  [6, 6], [5, 6], [6, 5], [6, 0], [5, 0], [6, 1]]
+
+
+@dataclass
+class ChainTasks:
+    """The 1-D chain: start in the middle, the goal at one end (paper A.1; reference 1.1)."""
+
+    kind: Literal["chain"] = "chain"
+    length: int = _bounded(51, ge=3)
+    """Number of states; the two ends are the goals."""
+    start: int | None = None
+    """Start state; null means the middle, length // 2."""
+    reward_periods: list[int] = _bounded([16, 0, 2, 4, 8], ge=0)
+    """One reward schedule per entry: k > 0 pays +-1/|goal - pos| at positions that are multiples of k; 0 pays only at the goal. Each schedule gives a right-goal and a left-goal task."""
+    step_cost: float = _bounded(0.1, ge=0.0)
+    """Paid on every step (reference code; the paper's text omits it)."""
+    goal_reward: float = 20.0
+    """Added on reaching the goal."""
+    train_max_steps: int = _bounded(50, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = _bounded(50, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes."""
+
+
+@dataclass
+class CornerGridTasks:
+    """The corner grid world: start at the centre, one goal cell per task (paper A.1; reference 1.2)."""
+
+    kind: Literal["corner_grid"] = "corner_grid"
+    size: int = _bounded(7, ge=2)
+    """Edge length of the square grid."""
+    start: list[int] | None = None
+    """Start cell [x, y]; null means the centre."""
+    goals: list[list[int]] = _list(CORNER_GOALS_7)
+    """Goal cells [x, y], one task each, in task order."""
+    goal_reward: float = 10.0
+    """Reward on reaching the goal (which terminates the episode); other steps pay 1/euclidean distance."""
+    train_max_steps: int = _bounded(50, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = _bounded(7, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes (reference code: 7)."""
+
+
+TASK_CONFIGS: dict[str, type] = {"chain": ChainTasks, "corner_grid": CornerGridTasks}
+TaskConfig = Union[ChainTasks, CornerGridTasks]
+
+# --------------------------------------------------------------- algorithms
+
+
+@dataclass
+class TabularQConfig:
+    """Tabular Q-learning with epsilon-greedy exploration (paper A.1; reference section 4)."""
+
+    kind: Literal["tabular_q"] = "tabular_q"
+    alpha: float = _bounded(0.2, gt=0.0, le=1.0)
+    """Learning rate."""
+    gamma: float = _bounded(0.9, ge=0.0, le=1.0)
+    """Discount factor."""
+    epsilon0: float = _bounded(0.2, ge=0.0, le=1.0)
+    """Initial exploration rate."""
+    epsilon_decay: float = _bounded(1e-6, ge=0.0, lt=1.0)
+    """epsilon_t = epsilon0 * (1 - epsilon_decay) ** t, t = the policy's cumulative training steps."""
+    bootstrap_truncated: bool = True
+    """Bootstrap from the next state when an episode is cut by its time limit (the correct target). false treats the time limit as terminal, as the reference code did."""
+
+
+ALGORITHM_CONFIGS: dict[str, type] = {"tabular_q": TabularQConfig}
+AlgorithmConfig = Union[TabularQConfig]
+
+# ---------------------------------------------------------------- EM, runtime, observe
+
+Strategy = Literal["em", "single", "per_task", "random_fixed"]
+
+
+@dataclass
+class EMConfig:
+    """The E/M loop."""
+
+    strategy: Strategy = "em"
+    """em: reassign every E-step; single (SP): one policy, all tasks; per_task (PPT): one policy per task; random_fixed: one random partition drawn at start."""
+    n_policies: int = _bounded(4, ge=1)
+    """Number of policies for em and random_fixed (single uses 1, per_task one per task)."""
+    steps_per_m_step: int = _bounded(500, ge=1)
+    """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
+    eval_episodes: int = _bounded(3, ge=1)
+    """Greedy episodes per (policy, task) pair in the E-step."""
+    iterations: int = _bounded(200, ge=1)
+    """Number of E/M iterations; a final E-step follows the last M-step."""
+    task_sampling: Literal["uniform", "least_transitions"] = "uniform"
+    """M-step task choice per episode: uniform over the assigned tasks, or the assigned task with the fewest steps so far in this M-step."""
+
+
+@dataclass
+class RuntimeConfig:
+    """Where and how the workers run."""
+
+    address: str | None = None
+    """Ray cluster to join ("auto", "host:6379", "ray://..."); null starts a local instance."""
+    num_cpus: int | None = _bounded(None, ge=1)
+    """CPUs of the local instance; null means all of this machine's. Not allowed with address."""
+    evaluators: int = _bounded(2, ge=1)
+    """Number of evaluator actors."""
+    learner_cpus: float | None = _bounded(None, gt=0.0)
+    """Logical CPUs per learner actor; null shares the cluster's CPUs among all actors."""
+    evaluator_cpus: float | None = _bounded(None, gt=0.0)
+    """Logical CPUs per evaluator actor; null shares the cluster's CPUs among all actors."""
+    include_dashboard: bool = False
+    """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
+
+
+@dataclass
+class ObserveConfig:
+    """What the run writes to its directory."""
+
+    tensorboard: bool = True
+    """Write TensorBoard events under tb/."""
+    checkpoint_every: int = _bounded(1, ge=1)
+    """Save a checkpoint every this many iterations (and always after the last)."""
+    keep_checkpoints: int = _bounded(0, ge=0)
+    """Keep the newest this many checkpoints; 0 keeps all."""
+    progress_interval_s: float = _bounded(5.0, ge=0.0)
+    """Seconds between progress lines when the console is not a terminal."""
+
+
+@dataclass
+class Config:
+    """A whole run."""
+
+    name: str = "run"
+    """Run name; the default run directory is runs/<name>-<timestamp>."""
+    seed: int = _bounded(0, ge=0)
+    """Root seed: every worker's stream is derived from it."""
+    tasks: TaskConfig = field(default_factory=CornerGridTasks)
+    algorithm: AlgorithmConfig = field(default_factory=TabularQConfig)
+    em: EMConfig = field(default_factory=EMConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    observe: ObserveConfig = field(default_factory=ObserveConfig)
+
+
+SECTIONS: dict[str, type] = {"em": EMConfig, "runtime": RuntimeConfig, "observe": ObserveConfig}
+KINDED: dict[str, dict[str, type]] = {"tasks": TASK_CONFIGS, "algorithm": ALGORITHM_CONFIGS}
+DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
+
+# ---------------------------------------------------------------- building and checking
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in typing.get_args(tp))
+    if origin in (Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if origin is list:
+        return f"list of {_type_name(typing.get_args(tp)[0])}"
+    if tp is type(None):
+        return "null"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(value: Any, tp: Any, path: str) -> Any:
+    """Check `value` against the type hint `tp`; return it (ints widened to float where a float is asked)."""
+    origin = typing.get_origin(tp)
+    bad = ConfigError(f"{path}: expected {_type_name(tp)}, got {value!r}")
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise ConfigError(f"{path}: must be one of {_type_name(tp)}, got {value!r}")
+        return value
+    if origin in (Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _coerce(value, arg, path)
+            except ConfigError:
+                continue
+        raise bad
+    if origin is list:
+        if not isinstance(value, list):
+            raise bad
+        (item,) = typing.get_args(tp)
+        return [_coerce(v, item, f"{path}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+        return value
+    if tp is float:
+        # YAML 1.1 reads "1e-6" as a string; accept any string that is a plain number.
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise bad from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise bad
+        return value
+    raise ConfigError(f"{path}: unsupported field type {tp!r}")  # a programming error in this module
+
+
+def _check_bounds(value: Any, meta: Any, path: str) -> None:
+    if value is None or not meta:
+        return
+    values = value if isinstance(value, list) else [value]
+    for v in values:
+        if "ge" in meta and v < meta["ge"]:
+            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {value!r}")
+        if "gt" in meta and v <= meta["gt"]:
+            raise ConfigError(f"{path}: must be > {meta['gt']}, got {value!r}")
+        if "le" in meta and v > meta["le"]:
+            raise ConfigError(f"{path}: must be <= {meta['le']}, got {value!r}")
+        if "lt" in meta and v >= meta["lt"]:
+            raise ConfigError(f"{path}: must be < {meta['lt']}, got {value!r}")
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{path}.{unknown[0]}: unknown key (known: {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        value = _coerce(data[name], hints[name], f"{path}.{name}")
+        _check_bounds(value, f.metadata, f"{path}.{name}")
+        kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _build_kinded(section: str, data: Any) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{section}: expected a mapping, got {data!r}")
+    registry = KINDED[section]
+    kind = data.get("kind", DEFAULT_KINDS[section])
+    if kind not in registry:
+        raise ConfigError(f"{section}.kind: unknown {section} kind {kind!r} (known: {', '.join(registry)})")
+    return _build(registry[kind], {**data, "kind": kind}, section)
+
+
+def _check_combinations(cfg: Config) -> None:
+    t = cfg.tasks
+    if isinstance(t, ChainTasks):
+        start = t.length // 2 if t.start is None else t.start
+        if not 0 < start < t.length - 1:
+            raise ConfigError(f"tasks.start: must lie strictly between the goals 0 and {t.length - 1}, got {start}")
+        if not t.reward_periods:
+            raise ConfigError("tasks.reward_periods: needs at least one schedule")
+    elif isinstance(t, CornerGridTasks):
+        cells = ([] if t.start is None else [("tasks.start", t.start)]) + [
+            (f"tasks.goals[{i}]", g) for i, g in enumerate(t.goals)]
+        for path, cell in cells:
+            if len(cell) != 2:
+                raise ConfigError(f"{path}: a cell is [x, y], got {cell!r}")
+            if not all(0 <= c < t.size for c in cell):
+                raise ConfigError(f"{path}: {cell!r} lies outside the {t.size}x{t.size} grid")
+        if not t.goals:
+            raise ConfigError("tasks.goals: needs at least one goal")
+        start = [t.size // 2, t.size // 2] if t.start is None else t.start
+        seen: dict[tuple[int, int], int] = {}
+        for i, g in enumerate(t.goals):
+            if g == start:
+                raise ConfigError(f"tasks.goals[{i}]: {g!r} is the start cell")
+            if tuple(g) in seen:
+                raise ConfigError(f"tasks.goals[{i}]: {g!r} repeats tasks.goals[{seen[tuple(g)]}]")
+            seen[tuple(g)] = i
+    r = cfg.runtime
+    if r.address is not None and r.num_cpus is not None:
+        raise ConfigError("runtime.num_cpus: sets the CPUs of a local instance; a cluster given by runtime.address has its own")
+
+
+def from_dict(data: Any) -> Config:
+    """Build and check a Config from a plain mapping (as read from YAML)."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config: expected a mapping at the top level, got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(Config)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown key (known: {', '.join(sorted(known))})")
+    hints = typing.get_type_hints(Config)
+    kwargs: dict[str, Any] = {}
+    for name in ("name", "seed"):
+        if name in data:
+            kwargs[name] = _coerce(data[name], hints[name], name)
+            _check_bounds(kwargs[name], Config.__dataclass_fields__[name].metadata, name)
+    for name in KINDED:
+        kwargs[name] = _build_kinded(name, data.get(name))
+    for name, cls in SECTIONS.items():
+        kwargs[name] = _build(cls, data.get(name), name)
+    cfg = Config(**kwargs)
+    _check_combinations(cfg)
+    return cfg
+
+
+def to_dict(cfg: Any) -> Any:
+    """The resolved config as plain data (what is saved as config.yaml)."""
+    return dataclasses.asdict(cfg)
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """`section.key=value` -> (["section", "key"], value), the value parsed as YAML."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. em.n_policies=4")
+    key, _, raw = item.partition("=")
+    parts = [p for p in key.strip().split(".")]
+    if not all(parts) or len(parts) > 2:
+        raise ConfigError(f"--set {item!r}: KEY is 'name', 'seed' or 'section.key'")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"--set {key}: value is not valid YAML ({str(e).splitlines()[0]})") from None
+    return parts, value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """Apply `--set` items to a raw mapping (a copy is returned)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for item in overrides:
+        parts, value = parse_override(item)
+        if len(parts) == 1:
+            out[parts[0]] = value
+            continue
+        section, key = parts
+        current = out.get(section)
+        if current is None:
+            current = {}
+        if not isinstance(current, dict):
+            raise ConfigError(f"--set {section}.{key}: {section} is not a section")
+        current = dict(current)
+        if section in KINDED and key == "kind" and current.get("kind", DEFAULT_KINDS[section]) != value:
+            # A new kind starts from that kind's defaults: the old kind's keys may not exist there.
+            current = {}
+        current[key] = value
+        out[section] = current
+    return out
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Read a config file's raw mapping."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: no such config file")
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    return {} if data is None else data
+
+
+def load(path: str | Path | None, overrides: list[str] = ()) -> Config:
+    """Load a config file (or the defaults, for None), apply `--set` overrides and check the result."""
+    data = read_yaml(path) if path is not None else {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return from_dict(apply_overrides(data, list(overrides)))

@@ -1,0 +1,149 @@
+"""The E/M loop, written against the workers' and the observer's interfaces.
+
+Nothing here knows about Ray or files: `Workers` is implemented by the Ray
+runtime (actors) and by an in-process runtime (tests); `Observer` by the
+observation layer (TensorBoard, Parquet, checkpoints, console).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from emcluster_dist import seeding
+from emcluster_dist.config import Config
+from emcluster_dist.em import make_strategy
+from emcluster_dist.em.strategies import Strategy
+from emcluster_dist.types import EvalResult, PolicyState, TrainResult
+
+
+class Workers(Protocol):
+    """The driver's view of the evaluators and learners, wherever they run.
+
+        results = w.evaluate(it, pairs)          # E-step on the current policies
+        trained = w.train(it, assignment)        # M-step: every policy, concurrently
+        states  = w.get_states()                 # for checkpoints
+    """
+
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]: ...
+
+    def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]: ...
+
+    def get_states(self) -> list[PolicyState]: ...
+
+    def set_states(self, states: list[PolicyState]) -> None: ...
+
+
+@dataclass
+class LoopState:
+    """The driver's progress, saved with every checkpoint.
+
+    `iteration` is the next iteration to run; `returns` and `assignments` hold
+    one entry per E-step done so far, in order.
+    """
+
+    iteration: int = 0
+    env_steps: int = 0
+    eval_steps: int = 0
+    wall_time_s: float = 0.0
+    returns: list[np.ndarray] = field(default_factory=list)
+    assignments: list[np.ndarray] = field(default_factory=list)
+
+
+class Observer(Protocol):
+    """Where the loop reports; the observation layer writes it to disk and the console."""
+
+    def e_step(self, iteration: int, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
+               wall_s: float) -> None: ...
+
+    def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None: ...
+
+    def checkpoint(self, loop: LoopState, states: list[PolicyState]) -> None: ...
+
+    def finish(self, summary: dict) -> None: ...
+
+
+def returns_matrix(results: list[EvalResult], n_policies: int, n_tasks: int) -> np.ndarray:
+    """(n_policies, n_tasks) mean returns; pairs not evaluated are NaN."""
+    m = np.full((n_policies, n_tasks), np.nan)
+    for r in results:
+        m[r.policy, r.task] = r.mean_return
+    return m
+
+
+def build_strategy(cfg: Config, n_tasks: int) -> Strategy:
+    return make_strategy(cfg.em.strategy, cfg.em.n_policies, n_tasks, seeding.rng(cfg.seed, "strategy"))
+
+
+class Driver:
+    """Runs iterations `loop.iteration .. em.iterations - 1`, then a final E-step.
+
+    Each iteration: E-step (score the strategy's pairs, assign), M-step (every
+    policy trains T_M steps on its tasks), checkpoint when due. The first
+    E-step scores the untrained policies, as in the paper's Algorithm 1.
+    """
+
+    def __init__(self, cfg: Config, task_names: tuple[str, ...], workers: Workers, observer: Observer):
+        self.cfg, self.task_names = cfg, task_names
+        self.workers, self.observer = workers, observer
+        self.strategy = build_strategy(cfg, len(task_names))
+
+    @property
+    def n_policies(self) -> int:
+        return self.strategy.n_policies
+
+    def _e_step(self, iteration: int, loop: LoopState) -> tuple[np.ndarray, np.ndarray]:
+        start = time.perf_counter()
+        results = self.workers.evaluate(iteration, self.strategy.pairs())
+        returns = returns_matrix(results, self.n_policies, len(self.task_names))
+        assignment = self.strategy.assign(returns)
+        loop.eval_steps += sum(r.steps for r in results)
+        loop.returns.append(returns)
+        loop.assignments.append(assignment)
+        self.observer.e_step(iteration, loop, returns, assignment, time.perf_counter() - start)
+        return returns, assignment
+
+    def run(self, loop: LoopState | None = None) -> dict:
+        """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
+        loop = loop or LoopState()
+        session_start = time.perf_counter()
+        wall_before = loop.wall_time_s
+        iterations = self.cfg.em.iterations
+        every = self.cfg.observe.checkpoint_every
+        while loop.iteration < iterations:
+            it = loop.iteration
+            _, assignment = self._e_step(it, loop)
+            start = time.perf_counter()
+            trained = self.workers.train(it, assignment)
+            loop.env_steps += sum(r.env_steps for r in trained)
+            loop.iteration = it + 1
+            loop.wall_time_s = wall_before + time.perf_counter() - session_start
+            self.observer.m_step(it, loop, trained, time.perf_counter() - start)
+            if loop.iteration % every == 0 or loop.iteration == iterations:
+                self.observer.checkpoint(loop, self.workers.get_states())
+        returns, assignment = self._e_step(iterations, loop)
+        loop.wall_time_s = wall_before + time.perf_counter() - session_start
+        summary = self.summary(loop, returns, assignment)
+        self.observer.finish(summary)
+        return summary
+
+    def summary(self, loop: LoopState, returns: np.ndarray, assignment: np.ndarray) -> dict:
+        """The run's result: the final assignment and the assigned policy's return per task."""
+        n_tasks = len(self.task_names)
+        assigned = returns[assignment, np.arange(n_tasks)]
+        clusters = [[self.task_names[t] for t in np.flatnonzero(assignment == p)] for p in range(self.n_policies)]
+        return {
+            "tasks": list(self.task_names),
+            "assignment": [int(a) for a in assignment],
+            "returns": [float(r) for r in assigned],
+            "mean_return": float(np.mean(assigned)),
+            "clusters": clusters,
+            "strategy": self.cfg.em.strategy,
+            "n_policies": self.n_policies,
+            "iterations": self.cfg.em.iterations,
+            "env_steps": int(loop.env_steps),
+            "eval_steps": int(loop.eval_steps),
+            "wall_time_s": float(loop.wall_time_s),
+        }

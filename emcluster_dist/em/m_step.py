@@ -1,0 +1,68 @@
+"""M-step task sampling: which task each training episode runs on (numpy only).
+
+A sampler is told each finished episode's length and picks the next task. The
+learner runs whole episodes until the step budget T_M is reached; the last
+episode is always finished.
+"""
+from __future__ import annotations
+
+from typing import Literal, Protocol, Sequence
+
+import numpy as np
+
+
+class TaskSampler(Protocol):
+    """Used as:  task = s.next_task(); steps = run_episode(task); s.record(task, steps)."""
+
+    def next_task(self) -> int: ...
+
+    def record(self, task: int, steps: int) -> None: ...
+
+
+class UniformSampler:
+    """Each episode's task drawn i.i.d. uniformly from the assigned tasks (paper section 4)."""
+
+    def __init__(self, tasks: Sequence[int], rng: np.random.Generator):
+        self.tasks = np.asarray(tasks, dtype=np.int64)
+        if self.tasks.size == 0:
+            raise ValueError("a sampler needs at least one task")
+        self.rng = rng
+
+    def next_task(self) -> int:
+        return int(self.tasks[self.rng.integers(self.tasks.size)])
+
+    def record(self, task: int, steps: int) -> None:
+        pass
+
+
+class LeastTransitionsSampler:
+    """The first task at random, then the assigned task with the fewest steps so far in this M-step.
+
+    Balances transitions across tasks whose episodes differ in length (the
+    reference code's Atari runner). Ties go to the task listed first.
+    """
+
+    def __init__(self, tasks: Sequence[int], rng: np.random.Generator):
+        self.tasks = np.asarray(tasks, dtype=np.int64)
+        if self.tasks.size == 0:
+            raise ValueError("a sampler needs at least one task")
+        self.steps = np.zeros(self.tasks.size, dtype=np.int64)
+        self.rng = rng
+        self._first = True
+
+    def next_task(self) -> int:
+        if self._first:
+            self._first = False
+            return int(self.tasks[self.rng.integers(self.tasks.size)])
+        return int(self.tasks[np.argmin(self.steps)])
+
+    def record(self, task: int, steps: int) -> None:
+        self.steps[np.flatnonzero(self.tasks == task)[0]] += steps
+
+
+SAMPLERS = {"uniform": UniformSampler, "least_transitions": LeastTransitionsSampler}
+
+
+def make_sampler(kind: Literal["uniform", "least_transitions"], tasks: Sequence[int],
+                 rng: np.random.Generator) -> TaskSampler:
+    return SAMPLERS[kind](tasks, rng)

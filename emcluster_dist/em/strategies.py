@@ -1,0 +1,124 @@
+"""EM and its baselines as assignment rules, all run by the same loop (numpy only).
+
+A strategy says how many policies there are, which (policy, task) pairs the
+E-step scores, and how the scores become an assignment (policy index per task).
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from emcluster_dist.em.e_step import assign
+
+
+class Strategy(Protocol):
+    """Used by the driver each iteration:
+        pairs = s.pairs();  returns = evaluate(pairs);  assignment = s.assign(returns)
+    """
+
+    name: str
+    n_policies: int
+    n_tasks: int
+
+    def pairs(self) -> list[tuple[int, int]]: ...
+
+    def assign(self, returns: np.ndarray) -> np.ndarray: ...
+
+
+def _all_pairs(n_policies: int, n_tasks: int) -> list[tuple[int, int]]:
+    return [(p, t) for p in range(n_policies) for t in range(n_tasks)]
+
+
+class EMStrategy:
+    """The paper's method: every task goes to its best policy at every E-step."""
+
+    name = "em"
+
+    def __init__(self, n_policies: int, n_tasks: int, rng: np.random.Generator):
+        self.n_policies, self.n_tasks = n_policies, n_tasks
+
+    def pairs(self) -> list[tuple[int, int]]:
+        return _all_pairs(self.n_policies, self.n_tasks)
+
+    def assign(self, returns: np.ndarray) -> np.ndarray:
+        return assign(returns)
+
+
+class SinglePolicy:
+    """SP: one policy trained on all tasks."""
+
+    name = "single"
+
+    def __init__(self, n_policies: int, n_tasks: int, rng: np.random.Generator):
+        self.n_policies, self.n_tasks = 1, n_tasks
+
+    def pairs(self) -> list[tuple[int, int]]:
+        return _all_pairs(1, self.n_tasks)
+
+    def assign(self, returns: np.ndarray) -> np.ndarray:
+        return np.zeros(self.n_tasks, dtype=np.int64)
+
+
+class PolicyPerTask:
+    """PPT: policy i trains on task i only.
+
+    Scores only the diagonal pairs: the baseline evaluates each policy on the
+    task it was trained on (paper section 5). The reference code's tabular
+    runs scored all n_tasks^2 pairs and used only these; its Atari PPT scored
+    only the diagonal, as here.
+    """
+
+    name = "per_task"
+
+    def __init__(self, n_policies: int, n_tasks: int, rng: np.random.Generator):
+        self.n_policies, self.n_tasks = n_tasks, n_tasks
+
+    def pairs(self) -> list[tuple[int, int]]:
+        return [(t, t) for t in range(self.n_tasks)]
+
+    def assign(self, returns: np.ndarray) -> np.ndarray:
+        return np.arange(self.n_tasks, dtype=np.int64)
+
+
+def random_partition(n_policies: int, n_tasks: int, rng: np.random.Generator) -> np.ndarray:
+    """The ablation's fixed partition, drawn as the reference code does.
+
+    Task indices are padded with blanks up to a multiple of n_policies, shuffled
+    into an n_policies x ceil(n_tasks / n_policies) table and the blanks
+    dropped; row i holds policy i's tasks, so clusters are nearly equal in size.
+    A policy left with only blanks trains on all tasks.
+    """
+    width = -(-n_tasks // n_policies)
+    slots = rng.permutation(n_policies * width).reshape(n_policies, width)
+    assignment = np.empty(n_tasks, dtype=np.int64)
+    for policy, row in enumerate(slots):
+        for slot in row:
+            if slot < n_tasks:
+                assignment[slot] = policy
+    return assignment
+
+
+class RandomFixed:
+    """The ablation: one random partition drawn at the start and kept."""
+
+    name = "random_fixed"
+
+    def __init__(self, n_policies: int, n_tasks: int, rng: np.random.Generator):
+        self.n_policies, self.n_tasks = n_policies, n_tasks
+        self.partition = random_partition(n_policies, n_tasks, rng)
+
+    def pairs(self) -> list[tuple[int, int]]:
+        return _all_pairs(self.n_policies, self.n_tasks)
+
+    def assign(self, returns: np.ndarray) -> np.ndarray:
+        return self.partition.copy()
+
+
+STRATEGIES = {"em": EMStrategy, "single": SinglePolicy, "per_task": PolicyPerTask,
+              "random_fixed": RandomFixed}
+
+
+def make_strategy(name: str, n_policies: int, n_tasks: int, rng: np.random.Generator) -> Strategy:
+    """The strategy called `name`; `rng` is used only by random_fixed, to draw its partition."""
+    return STRATEGIES[name](n_policies, n_tasks, rng)

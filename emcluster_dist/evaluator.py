@@ -1,0 +1,44 @@
+"""The E-step worker: scores one policy on a list of tasks (greedy, mean return over k episodes).
+
+A plain class: the runtime wraps it in a Ray actor; tests and `emcluster eval`
+use it in-process.
+"""
+from __future__ import annotations
+
+from emcluster_dist import seeding
+from emcluster_dist.algorithms import make_algorithm
+from emcluster_dist.config import Config
+from emcluster_dist.rollout import run_episode
+from emcluster_dist.tasks import make_task_set
+from emcluster_dist.types import EvalResult, PolicyState
+
+
+class Evaluator:
+    """Holds one environment per task and one policy shell that each call loads a state into.
+
+    Each (iteration, policy, task) pair draws from its own derived stream, so a
+    score does not depend on which evaluator computes it or how often it is
+    retried.
+    """
+
+    def __init__(self, cfg: Config):
+        self.seed = cfg.seed
+        self.episodes = cfg.em.eval_episodes
+        self.task_set = make_task_set(cfg.tasks)
+        self.algo = make_algorithm(cfg.algorithm, self.task_set)
+        self.envs: dict = {}
+
+    def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int]) -> list[EvalResult]:
+        """Mean greedy return of `state` on each of `tasks`, over `eval_episodes` episodes each."""
+        self.algo.set_state(state)
+        results = []
+        for task in tasks:
+            env = self.envs.get(task)
+            if env is None:
+                env = self.envs[task] = self.task_set.make_env(task, "eval")
+            rng = seeding.rng(self.seed, "eval", iteration, policy, task)
+            episodes = [run_episode(self.algo, env, task, rng, explore=False, learn=False)
+                        for _ in range(self.episodes)]
+            results.append(EvalResult(policy, task, sum(e.ret for e in episodes) / len(episodes),
+                                      len(episodes), sum(e.steps for e in episodes)))
+        return results

@@ -1,0 +1,65 @@
+"""RunObserver: the driver's Observer, writing the run directory and the console."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from emcluster_dist.config import Config
+from emcluster_dist.driver import LoopState
+from emcluster_dist.observe.checkpoints import CheckpointStore
+from emcluster_dist.observe.progress import Progress
+from emcluster_dist.observe.run_dir import write_summary
+from emcluster_dist.observe.tables import MetricsTables
+from emcluster_dist.types import PolicyState, TrainResult
+
+
+class RunObserver:
+    def __init__(self, cfg: Config, run_dir: Path, task_names: tuple[str, ...], n_policies: int,
+                 resume_from: LoopState | None, stream=None):
+        self.run_dir = Path(run_dir)
+        self.task_names = task_names
+        resume_iteration = resume_from.iteration if resume_from else None
+        self.tables = MetricsTables(self.run_dir / "metrics", task_names,
+                                    resume_iteration if resume_iteration is not None else 0)
+        self.checkpoints = CheckpointStore(self.run_dir / "checkpoints", cfg.observe.keep_checkpoints)
+        self.tb = None
+        if cfg.observe.tensorboard:
+            from emcluster_dist.observe.tensorboard import TensorBoardSink
+
+            self.tb = TensorBoardSink(self.run_dir / "tb", task_names,
+                                      purge_step=resume_from.env_steps if resume_from else None)
+        self.progress = Progress(cfg.em.iterations, n_policies, cfg.observe.progress_interval_s,
+                                 stream or sys.stdout)
+        self._step = resume_from.env_steps if resume_from else 0
+        self._previous = resume_from.assignments[-1] if resume_from and resume_from.assignments else None
+
+    def e_step(self, iteration: int, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
+               wall_s: float) -> None:
+        self._step = loop.env_steps
+        changed = 0 if self._previous is None else int(np.sum(self._previous != assignment))
+        self._previous = assignment
+        self.tables.add_e_step(iteration, loop.env_steps, returns, assignment)
+        if self.tb:
+            self.tb.e_step(loop.env_steps, loop.eval_steps, returns, assignment, changed, wall_s)
+        mean = float(np.mean(returns[assignment, np.arange(len(assignment))]))
+        self.progress.update(iteration, loop.env_steps, mean, assignment,
+                             force=iteration in (0, self.progress.total))
+
+    def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None:
+        if self.tb:
+            self.tb.m_step(self._step, results, wall_s)
+
+    def checkpoint(self, loop: LoopState, states: list[PolicyState]) -> None:
+        self.checkpoints.save(loop, states)
+
+    def finish(self, summary: dict) -> None:
+        write_summary(self.run_dir, summary)
+        self.close()
+
+    def close(self) -> None:
+        self.progress.close()
+        if self.tb:
+            self.tb.close()
+            self.tb = None

@@ -1,0 +1,56 @@
+"""The run directory: config.yaml, tb/, metrics/, checkpoints/, summary.json."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import yaml
+
+from emcluster_dist.config import Config, ConfigError, from_dict, to_dict
+from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
+
+# Sections that may differ between a run and its resume: where it runs, not what it computes.
+RESUMABLE_CHANGES = ("runtime", "observe")
+
+
+def default_run_dir(cfg: Config, root: Path = Path("runs")) -> Path:
+    return root / f"{cfg.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        out.update(_flatten(v, key + ".") if isinstance(v, dict) else {key: v})
+    return out
+
+
+def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
+    """Create `run_dir` for a new run, or check that `cfg` matches the run being resumed.
+
+    A new run refuses a directory that already holds a run, so nothing written
+    is overwritten; a resume refuses a config whose computation differs from
+    the saved one, naming the first differing field.
+    """
+    saved = run_dir / "config.yaml"
+    if resume and saved.exists():
+        try:
+            old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
+        except ConfigError as e:
+            raise ConfigError(f"{saved}: the saved config is invalid ({e})") from None
+        new = to_dict(cfg)
+        a, b = _flatten({k: v for k, v in old.items() if k not in RESUMABLE_CHANGES}), \
+            _flatten({k: v for k, v in new.items() if k not in RESUMABLE_CHANGES})
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                raise ConfigError(f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}; "
+                                  "resume with the same config")
+    elif not resume and run_dir.exists() and any(run_dir.iterdir()):
+        raise ConfigError(f"--run-dir {run_dir}: already holds a run; pass --resume to continue it "
+                          "or choose another directory")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(saved, yaml.safe_dump(to_dict(cfg), sort_keys=False).encode())
+
+
+def write_summary(run_dir: Path, summary: dict) -> None:
+    write_json_atomic(run_dir / "summary.json", summary)

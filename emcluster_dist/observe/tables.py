@@ -1,0 +1,64 @@
+"""Columnar metrics: metrics/returns.parquet and metrics/assignments.parquet.
+
+Rows are held in memory and each table is rewritten atomically after every
+E-step (a Parquet file has its metadata in a footer, so appending in place
+would leave a truncated, unreadable file after a crash). On resume the rows
+of iterations the checkpoint does not cover are dropped, so that the tables
+continue with no duplicate and no missing iteration.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from emcluster_dist.observe.files import write_bytes_atomic
+
+RETURNS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
+                            ("policy", pa.int32()), ("return", pa.float64())])
+ASSIGNMENTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
+                                ("policy", pa.int32())])
+
+
+class Table:
+    """One Parquet table, rewritten whole and atomically on `flush`."""
+
+    def __init__(self, path: Path, schema: pa.Schema, keep_before_iteration: int | None = None):
+        self.path, self.schema = Path(path), schema
+        self.columns: dict[str, list] = {name: [] for name in schema.names}
+        if keep_before_iteration is not None and self.path.exists():
+            old = pq.read_table(self.path).to_pydict()
+            keep = [i for i, it in enumerate(old["iteration"]) if it < keep_before_iteration]
+            for name in schema.names:
+                self.columns[name] = [old[name][i] for i in keep]
+
+    def add(self, **columns: list) -> None:
+        for name in self.schema.names:
+            self.columns[name].extend(columns[name])
+
+    def flush(self) -> None:
+        sink = pa.BufferOutputStream()
+        pq.write_table(pa.table(self.columns, schema=self.schema), sink)
+        write_bytes_atomic(self.path, sink.getvalue().to_pybytes())
+
+
+class MetricsTables:
+    def __init__(self, root: Path, task_names: tuple[str, ...], resume_iteration: int | None):
+        root.mkdir(parents=True, exist_ok=True)
+        self.task_names = task_names
+        self.returns = Table(root / "returns.parquet", RETURNS_SCHEMA, resume_iteration)
+        self.assignments = Table(root / "assignments.parquet", ASSIGNMENTS_SCHEMA, resume_iteration)
+
+    def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray) -> None:
+        policies, tasks = np.nonzero(~np.isnan(returns))
+        n = len(tasks)
+        self.returns.add(iteration=[iteration] * n, env_steps=[env_steps] * n,
+                         task=[self.task_names[t] for t in tasks], policy=policies.tolist(),
+                         **{"return": returns[policies, tasks].tolist()})
+        m = len(assignment)
+        self.assignments.add(iteration=[iteration] * m, env_steps=[env_steps] * m,
+                             task=list(self.task_names), policy=[int(p) for p in assignment])
+        self.returns.flush()
+        self.assignments.flush()

@@ -1,0 +1,75 @@
+"""TensorBoard events under tb/, with namespaced tags (glossary: docs/metrics.md).
+
+The x axis is env_steps: training steps summed over all policies. Every event
+of iteration k is written at the env_steps count when that iteration began,
+so on resume `purge_step` hides exactly the events of the iterations the
+checkpoint does not cover.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from emcluster_dist.types import TrainResult
+
+
+def assignment_image(returns: np.ndarray, assignment: np.ndarray, cell: int = 12) -> np.ndarray:
+    """An RGB picture (HWC, uint8): a row per task, a column per policy.
+
+    Grey level is the policy's return on the task, scaled within the row; the
+    assigned policy's cell is green. Unevaluated pairs are dark red.
+    """
+    n_policies, n_tasks = returns.shape
+    img = np.zeros((n_tasks, n_policies, 3))
+    for t in range(n_tasks):
+        col = returns[:, t]
+        ok = ~np.isnan(col)
+        lo, hi = (col[ok].min(), col[ok].max()) if ok.any() else (0.0, 0.0)
+        level = np.where(ok, (col - lo) / (hi - lo) if hi > lo else 1.0, 0.0)
+        img[t, :, :] = (0.15 + 0.6 * level)[:, None]
+        img[t, ~ok] = (0.3, 0.0, 0.0)
+        img[t, assignment[t]] = (0.1, 0.4 + 0.6 * level[assignment[t]], 0.1)
+    img = np.kron(img, np.ones((cell, cell, 1)))
+    return (img * 255).astype(np.uint8)
+
+
+class TensorBoardSink:
+    def __init__(self, logdir: Path, task_names: tuple[str, ...], purge_step: int | None):
+        from torch.utils.tensorboard import SummaryWriter  # heavy import: only when TensorBoard is on
+
+        self.task_names = task_names
+        self.writer = SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
+
+    def e_step(self, step: int, eval_steps: int, returns: np.ndarray, assignment: np.ndarray,
+               changed: int, wall_s: float) -> None:
+        w = self.writer
+        assigned = returns[assignment, np.arange(len(assignment))]
+        w.add_scalar("eval/mean_return", float(np.mean(assigned)), step)
+        for t, name in enumerate(self.task_names):
+            w.add_scalar(f"eval/task/{name}", float(assigned[t]), step)
+        for p in range(returns.shape[0]):
+            for t, name in enumerate(self.task_names):
+                if not np.isnan(returns[p, t]):
+                    w.add_scalar(f"eval/policy_{p}/{name}", float(returns[p, t]), step)
+        w.add_image("em/assignment", assignment_image(returns, assignment), step, dataformats="HWC")
+        w.add_scalar("em/clusters", len(set(assignment.tolist())), step)
+        w.add_scalar("em/reassigned_tasks", changed, step)
+        w.add_scalar("train/eval_steps", eval_steps, step)
+        w.add_scalar("perf/e_step_s", wall_s, step)
+
+    def m_step(self, step: int, results: list[TrainResult], wall_s: float) -> None:
+        w = self.writer
+        steps = sum(r.env_steps for r in results)
+        w.add_scalar("train/env_steps", step + steps, step)
+        w.add_scalar("perf/m_step_s", wall_s, step)
+        w.add_scalar("perf/env_steps_per_s", steps / wall_s if wall_s > 0 else 0.0, step)
+        for r in results:
+            w.add_scalar(f"train/policy_{r.policy}/episode_return", r.mean_episode_return, step)
+            w.add_scalar(f"train/policy_{r.policy}/episodes", r.episodes, step)
+            for k, v in r.metrics.items():
+                w.add_scalar(f"train/policy_{r.policy}/{k}", v, step)
+
+    def close(self) -> None:
+        self.writer.flush()
+        self.writer.close()

@@ -1,0 +1,41 @@
+"""Run episodes of one policy on one task."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from emcluster_dist.algorithms import Algorithm
+from emcluster_dist.types import Transition
+
+
+@dataclass(frozen=True)
+class Episode:
+    """The outcome of one episode: undiscounted return and length."""
+
+    ret: float
+    steps: int
+    terminated: bool
+
+
+def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generator,
+                *, explore: bool, learn: bool) -> Episode:
+    """One episode from reset to termination or truncation.
+
+    The reset seed comes from `rng`, so the episode is fixed by the caller's
+    stream. With `learn`, every transition is handed to `algo.update` as it
+    happens (online algorithms).
+    """
+    obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    total, steps = 0.0, 0
+    while True:
+        action = algo.act(obs, task, explore, rng)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        total += reward
+        steps += 1
+        if learn:
+            algo.update(Transition(obs, action, reward, next_obs, terminated, truncated, task))
+        if terminated or truncated:
+            return Episode(total, steps, bool(terminated))
+        obs = next_obs

@@ -1,0 +1,63 @@
+"""Starting or joining Ray, and sizing the actors to the cluster."""
+from __future__ import annotations
+
+import logging
+import os
+
+import ray
+
+from emcluster_dist.config import RuntimeConfig
+from emcluster_dist.types import RunError
+
+
+class ClusterError(RunError):
+    """Ray could not be reached, or the run does not fit the cluster (a configuration problem)."""
+
+    exit_code = 2
+
+
+def connect(rc: RuntimeConfig) -> None:
+    """Start a local single-node Ray instance, or join the cluster at `rc.address`.
+
+    A local instance is a real Ray (Ray 2.61 has no local_mode): separate
+    worker processes, object store, scheduler. Token authentication stays at
+    Ray's default; joining a cluster needs its token in RAY_AUTH_TOKEN or
+    RAY_AUTH_TOKEN_PATH (docs/deploying.md).
+    """
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    common = dict(logging_level=logging.WARNING, log_to_driver=True)
+    try:
+        if rc.address:
+            ray.init(address=rc.address, **common)
+        else:
+            ray.init(address="local", num_cpus=rc.num_cpus or os.cpu_count() or 1,
+                     include_dashboard=rc.include_dashboard, dashboard_host="127.0.0.1", **common)
+    except (ConnectionError, ValueError, RuntimeError) as e:
+        where = f"the cluster at {rc.address}" if rc.address else "a local Ray instance"
+        raise ClusterError(f"runtime.address: could not start or join {where}: {str(e).splitlines()[0]}") from None
+
+
+def shutdown() -> None:
+    if ray.is_initialized():
+        ray.shutdown()
+
+
+def plan_cpus(rc: RuntimeConfig, n_learners: int) -> tuple[float, float]:
+    """Logical CPUs per learner and per evaluator actor.
+
+    Unset shares split the cluster's CPUs evenly over all actors (at most 1
+    each), so that the default run fits a 2-core machine; the actors still use
+    whatever cores are free, since these are scheduling figures. Explicit
+    shares that do not fit are refused with the figures.
+    """
+    total = float(ray.cluster_resources().get("CPU", 0.0))
+    n_actors = n_learners + rc.evaluators
+    even = min(1.0, total / n_actors) if total > 0 else 0.0
+    learner = rc.learner_cpus if rc.learner_cpus is not None else even
+    evaluator = rc.evaluator_cpus if rc.evaluator_cpus is not None else even
+    need = n_learners * learner + rc.evaluators * evaluator
+    if total <= 0 or need > total + 1e-9:
+        raise ClusterError(
+            f"runtime: {n_learners} learners x {learner:g} CPU + {rc.evaluators} evaluators x {evaluator:g} CPU "
+            f"need {need:g} CPUs; the cluster has {total:g}")
+    return learner, evaluator

@@ -1,0 +1,38 @@
+"""Workers in the calling process, one after another: the same Evaluator and Learner
+classes the Ray actors wrap. For tests, `emcluster eval` and debugging; runs use Ray."""
+from __future__ import annotations
+
+from itertools import groupby
+
+import numpy as np
+
+from emcluster_dist.config import Config
+from emcluster_dist.evaluator import Evaluator
+from emcluster_dist.learner import Learner
+from emcluster_dist.types import EvalResult, PolicyState, TrainResult
+
+
+class InlineWorkers:
+    def __init__(self, cfg: Config, n_policies: int):
+        self.learners = [Learner(cfg, i) for i in range(n_policies)]
+        self.evaluator = Evaluator(cfg)
+
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]:
+        out: list[EvalResult] = []
+        for policy, group in groupby(pairs, key=lambda pair: pair[0]):
+            state = self.learners[policy].get_state()
+            out += self.evaluator.evaluate(iteration, policy, state, [t for _, t in group])
+        return out
+
+    def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]:
+        return [learner.train(iteration, assignment) for learner in self.learners]
+
+    def get_states(self) -> list[PolicyState]:
+        return [learner.get_state() for learner in self.learners]
+
+    def set_states(self, states: list[PolicyState]) -> None:
+        for learner, state in zip(self.learners, states, strict=True):
+            learner.set_state(state)
+
+    def close(self) -> None:
+        pass

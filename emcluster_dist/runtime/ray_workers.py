@@ -1,0 +1,73 @@
+"""The workers as Ray actors: one learner per policy, a pool of evaluators."""
+from __future__ import annotations
+
+import math
+from itertools import groupby
+
+import numpy as np
+import ray
+
+from emcluster_dist.config import Config
+from emcluster_dist.evaluator import Evaluator
+from emcluster_dist.learner import Learner
+from emcluster_dist.runtime.pool import ActorPool
+from emcluster_dist.types import EvalResult, PolicyState, TrainResult
+
+LearnerActor = ray.remote(Learner)
+EvaluatorActor = ray.remote(Evaluator)
+
+
+class RayWorkers:
+    """Implements the driver's `Workers` interface on Ray actors.
+
+    Each policy's state goes into the object store once per E-step (the
+    learner's `get_state` result) and every evaluator call takes it by
+    reference. The assignment is put once per M-step and every learner gets
+    the same ref.
+    """
+
+    def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float):
+        self.learners = [LearnerActor.options(num_cpus=learner_cpus).remote(cfg, i) for i in range(n_policies)]
+        self.evaluators = [EvaluatorActor.options(num_cpus=evaluator_cpus).remote(cfg)
+                           for _ in range(cfg.runtime.evaluators)]
+        ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators])
+        self.pool = ActorPool(self.evaluators)
+        self._state_refs: list[ray.ObjectRef] | None = None
+
+    def _states(self) -> list[ray.ObjectRef]:
+        if self._state_refs is None:
+            self._state_refs = [learner.get_state.remote() for learner in self.learners]
+        return self._state_refs
+
+    def work_items(self, pairs: list[tuple[int, int]]) -> list[tuple[int, list[int]]]:
+        """(policy, tasks) chunks: about two per evaluator, never mixing policies."""
+        by_policy = [(p, [t for _, t in g]) for p, g in groupby(pairs, key=lambda pair: pair[0])]
+        per_policy = max(1, math.ceil(2 * len(self.evaluators) / max(1, len(by_policy))))
+        items = []
+        for policy, tasks in by_policy:
+            for chunk in np.array_split(np.asarray(tasks), min(per_policy, len(tasks))):
+                items.append((policy, [int(t) for t in chunk]))
+        return items
+
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]:
+        states = self._states()
+        chunks = self.pool.map(
+            lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1]),
+            self.work_items(pairs))
+        return [r for chunk in chunks for r in chunk]
+
+    def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]:
+        assignment_ref = ray.put(np.asarray(assignment))
+        self._state_refs = None
+        return ray.get([learner.train.remote(iteration, assignment_ref) for learner in self.learners])
+
+    def get_states(self) -> list[PolicyState]:
+        return ray.get(self._states())
+
+    def set_states(self, states: list[PolicyState]) -> None:
+        ray.get([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)])
+        self._state_refs = None
+
+    def close(self) -> None:
+        for actor in self.learners + self.evaluators:
+            ray.kill(actor)

@@ -1,0 +1,17 @@
+"""Task sets: a registry from `tasks.kind` to the class that builds the tasks."""
+from __future__ import annotations
+
+from emcluster_dist.config import TaskConfig
+from emcluster_dist.tasks.base import Mode, TaskSet
+from emcluster_dist.tasks.chain import ChainTaskSet
+from emcluster_dist.tasks.corner_grid import CornerGridTaskSet
+
+TASK_SETS = {"chain": ChainTaskSet, "corner_grid": CornerGridTaskSet}
+
+
+def make_task_set(cfg: TaskConfig) -> TaskSet:
+    """The task set named by `cfg.kind`, built from its config section."""
+    return TASK_SETS[cfg.kind](cfg)
+
+
+__all__ = ["TASK_SETS", "Mode", "TaskSet", "make_task_set"]

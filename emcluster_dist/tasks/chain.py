@@ -1,0 +1,96 @@
+"""The 1-D chain (paper A.1; reference code section 1.1).
+
+States 0..length-1, start in the middle, goal at the right end (50) or the
+left end (0). Actions: 0 = left, 1 = right; walls clamp. Each step costs
+`step_cost`; reaching the goal adds `goal_reward` and terminates. For a reward
+period k > 0, standing on a position that is a multiple of k (other than the
+goal) pays 1/|goal - pos|, negated on the wrong side of the start.
+
+Deviation from the paper's text, following the reference code: the paper
+says the reward comes "every k steps" and is otherwise 0, with no step cost
+and no sign; the code ties it to lattice positions, charges 0.1 per step and
+negates it on the wrong side, which makes left and right tasks asymmetric
+(reference 1.1). The time limit truncates (the reference treated it as terminal).
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+from gymnasium import spaces
+
+from emcluster_dist.config import ChainTasks
+from emcluster_dist.tasks.base import Mode, optimal_return
+
+
+class ChainEnv(gym.Env):
+    """One chain task: a goal end and a reward period."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, length: int, start: int, right_goal: bool, period: int,
+                 step_cost: float, goal_reward: float, max_steps: int):
+        self.length, self.start, self.period = length, start, period
+        self.goal = length - 1 if right_goal else 0
+        self.step_cost, self.goal_reward, self.max_steps = step_cost, goal_reward, max_steps
+        self.observation_space = spaces.Discrete(length)
+        self.action_space = spaces.Discrete(2)
+        self._pos = start
+        self._t = 0
+
+    def model(self, pos: int, action: int) -> tuple[int, float, bool]:
+        """The deterministic dynamics: (next position, reward, terminated)."""
+        pos = min(max(pos + (1 if action == 1 else -1), 0), self.length - 1)
+        reward = -self.step_cost
+        if pos == self.goal:
+            return pos, reward + self.goal_reward, True
+        if self.period > 0 and pos % self.period == 0:
+            wrong_side = pos < self.start if self.goal > self.start else pos > self.start
+            reward += (-1.0 if wrong_side else 1.0) / abs(self.goal - pos)
+        return pos, reward, False
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._pos, self._t = self.start, 0
+        return self._pos, {}
+
+    def step(self, action):
+        self._pos, reward, terminated = self.model(self._pos, int(action))
+        self._t += 1
+        return self._pos, reward, terminated, (not terminated) and self._t >= self.max_steps, {}
+
+
+class ChainTaskSet:
+    """Tasks in reference order: for each reward period, the right goal then the left goal."""
+
+    kind = "chain"
+
+    def __init__(self, cfg: ChainTasks):
+        self.cfg = cfg
+        self.start = cfg.length // 2 if cfg.start is None else cfg.start
+        self.tasks = [(right, k) for k in cfg.reward_periods for right in (True, False)]
+        self.names = tuple(f"{'right' if right else 'left'}_{f'k{k}' if k else 'goal_only'}"
+                           for right, k in self.tasks)
+        if len(set(self.names)) != len(self.names):
+            # Two equal periods would give two tasks of one name; number them instead.
+            self.names = tuple(f"{n}_{i}" for i, n in enumerate(self.names))
+        self.observation_space = spaces.Discrete(cfg.length)
+        self.action_space = spaces.Discrete(2)
+
+    def make_env(self, task: int, mode: Mode) -> ChainEnv:
+        right, k = self.tasks[task]
+        c = self.cfg
+        return ChainEnv(c.length, self.start, right, k, c.step_cost, c.goal_reward,
+                        c.train_max_steps if mode == "train" else c.eval_max_steps)
+
+    def describe(self, task: int) -> str:
+        right, k = self.tasks[task]
+        end = f"right end ({self.cfg.length - 1})" if right else "left end (0)"
+        pay = f"+-1/dist at multiples of {k}" if k else "reward only at the goal"
+        return f"goal at the {end}, {pay}"
+
+    def true_clusters(self) -> list[int]:
+        """The natural grouping: 0 for right-goal tasks, 1 for left-goal tasks."""
+        return [0 if right else 1 for right, _ in self.tasks]
+
+    def optimal_return(self, task: int) -> float:
+        env = self.make_env(task, "eval")
+        return optimal_return(env.model, self.start, 2, env.max_steps)

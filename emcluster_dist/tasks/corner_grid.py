@@ -1,0 +1,93 @@
+"""The corner grid world (paper A.1 and Figure 1; reference code section 1.2).
+
+A size x size grid, start at the centre, one goal cell per task (by default
+three per corner). Observation x + size*y; actions 0 = x+1, 1 = y+1, 2 = x-1,
+3 = y-1; moves into a wall leave the agent in place. Reaching the goal pays
+`goal_reward` and terminates; every other step pays 1/euclidean distance to
+the goal. The time limit truncates (the reference code treated it as
+terminal); evaluation episodes are cut at 7 steps by default, as in the
+reference code.
+"""
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+from gymnasium import spaces
+
+from emcluster_dist.config import CornerGridTasks
+from emcluster_dist.tasks.base import Mode, optimal_return
+
+MOVES = ((1, 0), (0, 1), (-1, 0), (0, -1))
+
+
+class CornerGridEnv(gym.Env):
+    """One grid task: reach `goal` from `start`."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, size: int, start: tuple[int, int], goal: tuple[int, int],
+                 goal_reward: float, max_steps: int):
+        self.size, self.start, self.goal = size, tuple(start), tuple(goal)
+        self.goal_reward, self.max_steps = goal_reward, max_steps
+        self.observation_space = spaces.Discrete(size * size)
+        self.action_space = spaces.Discrete(4)
+        self._pos = self.start
+        self._t = 0
+
+    def model(self, pos: tuple[int, int], action: int) -> tuple[tuple[int, int], float, bool]:
+        """The deterministic dynamics: (next cell, reward, terminated)."""
+        dx, dy = MOVES[action]
+        last = self.size - 1
+        pos = (min(max(pos[0] + dx, 0), last), min(max(pos[1] + dy, 0), last))
+        if pos == self.goal:
+            return pos, self.goal_reward, True
+        return pos, 1.0 / math.hypot(pos[0] - self.goal[0], pos[1] - self.goal[1]), False
+
+    def _obs(self) -> int:
+        return self._pos[0] + self.size * self._pos[1]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self._pos, self._t = self.start, 0
+        return self._obs(), {}
+
+    def step(self, action):
+        self._pos, reward, terminated = self.model(self._pos, int(action))
+        self._t += 1
+        return self._obs(), reward, terminated, (not terminated) and self._t >= self.max_steps, {}
+
+
+class CornerGridTaskSet:
+    """One task per goal cell, in the configured order."""
+
+    kind = "corner_grid"
+
+    def __init__(self, cfg: CornerGridTasks):
+        self.cfg = cfg
+        self.start = (cfg.size // 2, cfg.size // 2) if cfg.start is None else tuple(cfg.start)
+        self.goals = [tuple(g) for g in cfg.goals]
+        self.names = tuple(f"goal_{x}_{y}" for x, y in self.goals)
+        self.observation_space = spaces.Discrete(cfg.size * cfg.size)
+        self.action_space = spaces.Discrete(4)
+
+    def make_env(self, task: int, mode: Mode) -> CornerGridEnv:
+        c = self.cfg
+        return CornerGridEnv(c.size, self.start, self.goals[task], c.goal_reward,
+                             c.train_max_steps if mode == "train" else c.eval_max_steps)
+
+    def describe(self, task: int) -> str:
+        x, y = self.goals[task]
+        sx, sy = self.start
+        return f"reach cell ({x}, {y}) from ({sx}, {sy}); {abs(x - sx) + abs(y - sy)} steps at least"
+
+    def true_clusters(self) -> list[int]:
+        """The natural grouping: each goal's nearest corner (ties to the first corner listed)."""
+        last = self.cfg.size - 1
+        corners = [(0, 0), (0, last), (last, last), (last, 0)]
+        return [min(range(4), key=lambda c: abs(g[0] - corners[c][0]) + abs(g[1] - corners[c][1]))
+                for g in self.goals]
+
+    def optimal_return(self, task: int) -> float:
+        env = self.make_env(task, "eval")
+        return optimal_return(env.model, self.start, 4, env.max_steps)

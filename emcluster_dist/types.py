@@ -1,0 +1,66 @@
+"""Records shared by every layer: what is checkpointed or shipped between processes.
+
+All records are plain dataclasses of numpy arrays, ints, floats and strings, so
+that they cross process boundaries cheaply and are saved without pickle
+(arrays to .npz, the rest to JSON).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PolicyState:
+    """Everything needed to rebuild one policy: parameters and counters.
+
+    `arrays` holds parameters and optimizer state (a Q-table; network tensors
+    as numpy); `counters` holds integers such as the policy's cumulative
+    training steps, which drive exploration schedules.
+    """
+
+    arrays: dict[str, np.ndarray]
+    counters: dict[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One environment step of one policy on one task."""
+
+    obs: object
+    action: object
+    reward: float
+    next_obs: object
+    terminated: bool
+    truncated: bool
+    task: int
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """The E-step score of one (policy, task) pair: mean greedy return over `episodes`."""
+
+    policy: int
+    task: int
+    mean_return: float
+    episodes: int
+    steps: int
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What one learner reports after its M-step."""
+
+    policy: int
+    env_steps: int
+    episodes: int
+    mean_episode_return: float
+    wall_s: float
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+class RunError(RuntimeError):
+    """A run cannot go on; the message says what failed. The CLI prints it as one line."""
+
+    exit_code = 1
