@@ -19,6 +19,11 @@ algorithm:
   gamma: 0.9
   epsilon0: 0.2
   epsilon_decay: 1.0e-6
+  # The time limit is part of these tasks (evaluation stops after a few steps), so training
+  # treats it as terminal, as the reference code does. Bootstrapping through it makes hovering
+  # next to a goal worth 1/(1 - gamma) = 10, the goal reward itself, and the greedy policy
+  # then dawdles instead of finishing (docs/results.md).
+  bootstrap_truncated: false
 em:
   strategy: em
   n_policies: 2

@@ -37,13 +37,14 @@ class Learner:
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
         sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
         budget = self.cfg.em.steps_per_m_step
-        steps, returns = 0, []
+        steps, returns, seeded = 0, [], set()
         while steps < budget:
             task = sampler.next_task()
             env = self.envs.get(task)
             if env is None:
                 env = self.envs[task] = self.task_set.make_env(task, "train")
-            episode = run_episode(self.algo, env, task, rng, explore=True, learn=True)
+            episode = run_episode(self.algo, env, task, rng, explore=True, learn=True, reseed=task not in seeded)
+            seeded.add(task)
             sampler.record(task, episode.steps)
             steps += episode.steps
             returns.append(episode.ret)

@@ -20,14 +20,16 @@ class Episode:
 
 
 def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generator,
-                *, explore: bool, learn: bool) -> Episode:
+                *, explore: bool, learn: bool, reseed: bool) -> Episode:
     """One episode from reset to termination or truncation.
 
-    The reset seed comes from `rng`, so the episode is fixed by the caller's
-    stream. With `learn`, every transition is handed to `algo.update` as it
-    happens (online algorithms).
+    With `reseed`, the environment's own generator is reseeded from `rng`
+    (callers do this on an environment's first episode in a unit of work, so
+    that the unit is fixed by the caller's stream; later resets continue the
+    environment's generator). With `learn`, every transition is handed to
+    `algo.update` as it happens (online algorithms).
     """
-    obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    obs, _ = env.reset(seed=int(rng.integers(2**31)) if reseed else None)
     total, steps = 0.0, 0
     while True:
         action = algo.act(obs, task, explore, rng)

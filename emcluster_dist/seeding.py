@@ -27,7 +27,3 @@ def rng(root: int, role: str, *indices: int) -> np.random.Generator:
     """A fresh numpy Generator for stream `role` at `indices`."""
     return np.random.Generator(np.random.PCG64(seed_sequence(root, role, *indices)))
 
-
-def int_seed(root: int, role: str, *indices: int) -> int:
-    """A 31-bit integer seed (for gymnasium resets, torch) for stream `role` at `indices`."""
-    return int(seed_sequence(root, role, *indices).generate_state(1, dtype=np.uint32)[0] >> 1)

@@ -17,14 +17,20 @@ from emcluster_dist.config import TabularQConfig
 from emcluster_dist.types import PolicyState, Transition
 
 
-def greedy_action(row: np.ndarray, rng: np.random.Generator) -> int:
+def greedy_action(row: list[float], rng: np.random.Generator) -> int:
     """argmax of `row`, ties broken uniformly at random."""
-    best = np.flatnonzero(row == row.max())
-    return int(best[0]) if best.size == 1 else int(best[rng.integers(best.size)])
+    top = max(row)
+    best = [a for a, v in enumerate(row) if v == top]
+    return best[0] if len(best) == 1 else best[int(rng.integers(len(best)))]
 
 
 class TabularQ:
-    """One Q-table over (state, action); the task id is not part of the state."""
+    """One Q-table over (state, action); the task id is not part of the state.
+
+    The table is a list of Python lists: for a few actions, plain floats are
+    about twice as fast per step as numpy rows (docs/results.md). It is a
+    numpy array in the state record.
+    """
 
     def __init__(self, cfg: TabularQConfig, observation_space: spaces.Space,
                  action_space: spaces.Space, n_tasks: int):
@@ -32,7 +38,8 @@ class TabularQ:
             raise IncompatibleTasks("tabular_q needs discrete observations and actions, "
                                     f"got {type(observation_space).__name__} / {type(action_space).__name__}")
         self.cfg = cfg
-        self.q = np.zeros((int(observation_space.n), int(action_space.n)))
+        self.n_actions = int(action_space.n)
+        self.q = [[0.0] * self.n_actions for _ in range(int(observation_space.n))]
         self.steps = 0
 
     def epsilon(self) -> float:
@@ -40,22 +47,25 @@ class TabularQ:
 
     def act(self, obs: int, task: int, explore: bool, rng: np.random.Generator) -> int:
         if explore and rng.random() < self.epsilon():
-            return int(rng.integers(self.q.shape[1]))
+            return int(rng.integers(self.n_actions))
         return greedy_action(self.q[obs], rng)
 
     def update(self, t: Transition) -> dict[str, float]:
-        target = t.reward if (t.terminated or (t.truncated and not self.cfg.bootstrap_truncated)) else t.reward + self.cfg.gamma * self.q[t.next_obs].max()
-        td = target - self.q[t.obs, t.action]
-        self.q[t.obs, t.action] += self.cfg.alpha * td
+        final = t.terminated or (t.truncated and not self.cfg.bootstrap_truncated)
+        target = t.reward if final else t.reward + self.cfg.gamma * max(self.q[t.next_obs])
+        row = self.q[t.obs]
+        td = target - row[t.action]
+        row[t.action] += self.cfg.alpha * td
         self.steps += 1
         return {"td_error": float(td)}
 
     def get_state(self) -> PolicyState:
-        return PolicyState(arrays={"q": self.q.copy()}, counters={"steps": self.steps})
+        return PolicyState(arrays={"q": np.array(self.q)}, counters={"steps": self.steps})
 
     def set_state(self, state: PolicyState) -> None:
         q = state.arrays["q"]
-        if q.shape != self.q.shape:
-            raise ValueError(f"Q-table of shape {q.shape} does not fit this task set's {self.q.shape}")
-        self.q = np.array(q, dtype=float)
+        shape = (len(self.q), self.n_actions)
+        if q.shape != shape:
+            raise ValueError(f"Q-table of shape {q.shape} does not fit this task set's {shape}")
+        self.q = np.asarray(q, dtype=float).tolist()
         self.steps = int(state.counters["steps"])

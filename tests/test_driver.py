@@ -1,0 +1,97 @@
+"""The E/M loop end to end, in-process (the same Learner and Evaluator classes the Ray actors wrap)."""
+import numpy as np
+import pytest
+
+from emcluster_dist import config as C
+from emcluster_dist.driver import Driver, LoopState, build_strategy
+from emcluster_dist.em.clusters import is_exact, is_pure
+from emcluster_dist.runtime.inline import InlineWorkers
+from emcluster_dist.tasks import make_task_set
+
+from conftest import CONFIGS, RecordingObserver, optimal, run_inline
+
+GRID = CONFIGS / "corner_grid.yaml"
+CHAIN = CONFIGS / "chain.yaml"
+
+
+def test_same_seed_same_assignments_other_seed_other_run():
+    a = run_inline(GRID, "em.iterations=15")[1]
+    b = run_inline(GRID, "em.iterations=15")[1]
+    c = run_inline(GRID, "em.iterations=15", "seed=1")[1]
+    for (_, _, ra, aa), (_, _, rb, ab) in zip(a.e_steps, b.e_steps):
+        np.testing.assert_array_equal(aa, ab)
+        np.testing.assert_array_equal(ra, rb)
+    assert any((x[2] != y[2]).any() for x, y in zip(a.e_steps, c.e_steps))
+
+
+def test_loop_counts_steps_reports_every_e_step_and_checkpoints_when_due():
+    summary, obs, ts, _ = run_inline(GRID, "em.iterations=5", "observe.checkpoint_every=2")
+    assert [e[0] for e in obs.e_steps] == [0, 1, 2, 3, 4, 5]          # a final E-step after the last M-step
+    assert obs.checkpoints == [2, 4, 5]
+    trained = sum(r.env_steps for _, results in obs.m_steps for r in results)
+    assert summary["env_steps"] == trained and trained >= 5 * 4 * 500
+    assert all(r.env_steps >= 500 for _, results in obs.m_steps for r in results)
+    env_steps = [e[1] for e in obs.e_steps]
+    assert env_steps[0] == 0 and all(b > a for a, b in zip(env_steps, env_steps[1:]))
+    assert summary["eval_steps"] > 0
+    assert set(summary) >= {"tasks", "assignment", "returns", "env_steps", "eval_steps", "wall_time_s"}
+    assert summary["tasks"] == list(ts.names) and len(summary["returns"]) == 12
+
+
+def test_resume_from_a_checkpointed_state_continues_exactly():
+    cfg = C.load(GRID, ["em.iterations=8"])
+    ts = make_task_set(cfg.tasks)
+    full = RecordingObserver()
+    Driver(cfg, ts.names, InlineWorkers(cfg, 4), full).run()
+    loop, states = full.saved[3]
+    resumed = InlineWorkers(cfg, 4)
+    resumed.set_states(states)
+    part = RecordingObserver()
+    summary = Driver(cfg, ts.names, resumed, part).run(loop)
+    assert [e[0] for e in part.e_steps] == list(range(3, 9))
+    for (_, sa, ra, aa), (_, sb, rb, ab) in zip(full.e_steps[3:], part.e_steps):
+        assert sa == sb
+        np.testing.assert_array_equal(aa, ab)
+        np.testing.assert_array_equal(ra, rb)
+    assert summary["env_steps"] == full.summary["env_steps"]
+    assert summary["eval_steps"] == full.summary["eval_steps"]
+
+
+@pytest.mark.slow
+def test_corner_grid_em_groups_by_corner_over_ten_seeds_and_beats_single_policy():
+    exact, near_optimal = 0, 0
+    for seed in range(10):
+        summary, _, ts, _ = run_inline(GRID, f"seed={seed}")
+        exact += is_exact(summary["assignment"], ts.true_clusters())
+        near_optimal += (np.array(summary["returns"]) >= 0.95 * optimal(ts)).mean()
+    assert exact >= 8
+    assert near_optimal / 10 >= 0.8      # share of (seed, task) pairs at >= 95% of optimal (docs/results.md)
+    sp = run_inline(GRID, "em.strategy=single")[0]
+    em = run_inline(GRID)[0]
+    assert sp["mean_return"] < 0.6 * em["mean_return"]
+
+
+@pytest.mark.slow
+def test_chain_em_separates_left_from_right_goals():
+    for seed in range(3):
+        summary, _, ts, _ = run_inline(CHAIN, f"seed={seed}")
+        assert is_exact(summary["assignment"], ts.true_clusters())
+        assert (np.array(summary["returns"]) >= 0.95 * optimal(ts)).all()
+
+
+def test_baselines_run_through_the_same_loop():
+    ppt, obs, ts, _ = run_inline(CHAIN, "em.strategy=per_task", "em.iterations=30")
+    assert ppt["n_policies"] == 10 and ppt["assignment"] == list(range(10))
+    assert np.isnan(obs.e_steps[0][2]).sum() == 10 * 10 - 10            # only the diagonal is scored
+    fixed, obs, _, _ = run_inline(GRID, "em.strategy=random_fixed", "em.iterations=3")
+    assert all((e[3] == obs.e_steps[0][3]).all() for e in obs.e_steps)
+    assert np.bincount(fixed["assignment"], minlength=4).tolist() == [3, 3, 3, 3]
+
+
+def test_idle_policies_train_on_every_task():
+    cfg = C.load(GRID, ["em.n_policies=13", "em.iterations=1"])
+    ts = make_task_set(cfg.tasks)
+    assert build_strategy(cfg, 12).n_policies == 13
+    obs = RecordingObserver()
+    Driver(cfg, ts.names, InlineWorkers(cfg, 13), obs).run()
+    assert len(obs.m_steps[0][1]) == 13 and all(r.episodes > 0 for r in obs.m_steps[0][1])

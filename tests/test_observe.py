@@ -1,0 +1,116 @@
+import json
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from emcluster_dist.driver import LoopState
+from emcluster_dist.observe.checkpoints import CheckpointError, CheckpointStore
+from emcluster_dist.observe.tables import MetricsTables
+from emcluster_dist.observe.tensorboard import assignment_image
+from emcluster_dist.types import PolicyState
+
+
+def loop_at(iteration, n_policies=2, n_tasks=3):
+    rng = np.random.default_rng(iteration)
+    return LoopState(iteration=iteration, env_steps=100 * iteration, eval_steps=7 * iteration, wall_time_s=1.5,
+                     returns=[rng.random((n_policies, n_tasks)) for _ in range(iteration)],
+                     assignments=[rng.integers(0, n_policies, n_tasks) for _ in range(iteration)])
+
+
+def states(value, n=2):
+    return [PolicyState({"q": np.full((4, 2), value + i)}, {"steps": 10 * i}) for i in range(n)]
+
+
+def test_checkpoint_round_trip(tmp_path):
+    store = CheckpointStore(tmp_path)
+    loop = loop_at(3)
+    path = store.save(loop, states(1.0))
+    assert path.name == "iter_000003" and (path / "MANIFEST.json").exists()
+    ck = store.latest()
+    assert ck.loop.iteration == 3 and ck.loop.env_steps == 300 and ck.loop.eval_steps == 21
+    np.testing.assert_array_equal(np.stack(ck.loop.returns), np.stack(loop.returns))
+    np.testing.assert_array_equal(np.stack(ck.loop.assignments), np.stack(loop.assignments))
+    assert ck.states[1].counters == {"steps": 10} and (ck.states[1].arrays["q"] == 2.0).all()
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "no_manifest", "missing_file"])
+def test_a_damaged_checkpoint_is_skipped_for_the_previous_one(tmp_path, damage):
+    store = CheckpointStore(tmp_path)
+    store.save(loop_at(1), states(1.0))
+    newest = store.save(loop_at(2), states(2.0))
+    target = newest / "policy_001.npz"
+    if damage == "truncate":
+        target.write_bytes(target.read_bytes()[:20])
+    elif damage == "flip":
+        data = bytearray(target.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        target.write_bytes(bytes(data))
+    elif damage == "no_manifest":
+        (newest / "MANIFEST.json").unlink()
+    else:
+        target.unlink()
+    warnings = []
+    ck = store.latest(warn=warnings.append)
+    assert ck.loop.iteration == 1 and (ck.states[0].arrays["q"] == 1.0).all()
+    assert len(warnings) == 1 and "iter_000002" in warnings[0]
+    with pytest.raises(CheckpointError):
+        store.load(newest)
+
+
+def test_stale_temporary_directory_is_ignored_and_pruning_keeps_the_newest(tmp_path):
+    (tmp_path / ".tmp-iter_000009").mkdir()
+    store = CheckpointStore(tmp_path, keep=2)
+    for i in range(1, 5):
+        store.save(loop_at(i), states(float(i)))
+    assert [p.name for p in store.list()] == ["iter_000003", "iter_000004"]
+    assert store.latest().loop.iteration == 4
+
+
+def test_checkpoint_write_failure_leaves_the_previous_intact(tmp_path, monkeypatch):
+    store = CheckpointStore(tmp_path)
+    store.save(loop_at(1), states(1.0))
+    import emcluster_dist.observe.checkpoints as ck_mod
+
+    def full(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(ck_mod.os, "fsync", full)
+    with pytest.raises(CheckpointError, match="No space left on device.*previous checkpoints are untouched"):
+        store.save(loop_at(2), states(2.0))
+    monkeypatch.undo()
+    assert [p.name for p in store.list()] == ["iter_000001"] and store.latest().loop.iteration == 1
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_checkpoints_hold_no_pickles(tmp_path):
+    path = CheckpointStore(tmp_path).save(loop_at(2), states(1.0))
+    for f in path.glob("*.npz"):
+        with np.load(f, allow_pickle=False) as z:
+            assert all(z[k].dtype != object for k in z.files)
+    json.loads((path / "loop.json").read_text())
+
+
+def test_tables_rows_and_resume_truncation(tmp_path):
+    names = ("a", "b", "c")
+    t = MetricsTables(tmp_path, names, resume_iteration=0)
+    for it in range(3):
+        r = np.array([[1.0 + it, 2.0, np.nan], [0.5, 3.0, 4.0]])
+        t.add_e_step(it, 100 * it, r, np.array([0, 1, 1]))
+    returns = pq.read_table(tmp_path / "returns.parquet").to_pydict()
+    assert returns.keys() == {"iteration", "env_steps", "task", "policy", "return"}
+    assert len(returns["iteration"]) == 3 * 5    # the NaN pair is not a row
+    assign = pq.read_table(tmp_path / "assignments.parquet").to_pydict()
+    assert assign["task"][:3] == ["a", "b", "c"] and assign["policy"][:3] == [0, 1, 1]
+    resumed = MetricsTables(tmp_path, names, resume_iteration=2)
+    resumed.add_e_step(2, 200, np.zeros((2, 3)), np.array([0, 0, 0]))
+    again = pq.read_table(tmp_path / "assignments.parquet").to_pydict()
+    assert again["iteration"] == [0] * 3 + [1] * 3 + [2] * 3 and again["policy"][-3:] == [0, 0, 0]
+
+
+def test_assignment_image_marks_the_assigned_cells():
+    img = assignment_image(np.array([[1.0, 0.0], [0.0, 2.0]]), np.array([0, 1]), cell=2)
+    assert img.shape == (4, 4, 3) and img.dtype == np.uint8
+    assert img[0, 0, 1] > img[0, 0, 0] and img[2, 2, 1] > img[2, 2, 0]    # green where assigned
+    assert img[0, 2, 0] == img[0, 2, 1]                                   # grey elsewhere
