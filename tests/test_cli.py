@@ -1,0 +1,174 @@
+"""The command line, run in a subprocess as a user runs it."""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from conftest import CONFIGS, ROOT, emcluster
+
+GRID = CONFIGS / "corner_grid.yaml"
+
+
+def one_error_line(result):
+    assert result.returncode == 2, result.stderr
+    lines = [l for l in result.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("emcluster: error: "), result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    return lines[0]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", GRID, "--set", "em.n_policy=3"], "em.n_policy: unknown key"),
+    (["train", GRID, "--set", "em.iterations=-1"], "em.iterations: must be >= 1"),
+    (["train", GRID, "--set", "tasks.goals=[[0,0],[9,9]]"], "tasks.goals[1]: [9, 9] lies outside"),
+    (["train", GRID, "--set", "seed"], "expected KEY=VALUE"),
+    (["train", "configs/missing.yaml"], "no such config file"),
+    (["train", GRID, "--resume"], "--resume needs --run-dir"),
+    (["train", GRID, "--address", "auto", "--set", "runtime.num_cpus=2"], "runtime.num_cpus"),
+    (["eval", "/nonexistent/run"], "not a run directory"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, message):
+    assert message in one_error_line(emcluster(*args))
+
+
+def test_usage_errors_exit_2():
+    assert emcluster("train").returncode == 2
+    assert emcluster("frobnicate").returncode == 2
+
+
+def test_tasks_lists_every_task_set():
+    out = emcluster("tasks")
+    assert out.returncode == 0
+    assert "chain: 10 tasks" in out.stdout and "corner_grid: 12 tasks" in out.stdout
+    assert "goal_6_1" in out.stdout and "right_k16" in out.stdout
+    sized = emcluster("tasks", GRID, "--set", "tasks.goals=[[0,0],[2,2]]", "--set", "tasks.size=3",
+                      "--set", "tasks.start=null")
+    assert sized.returncode == 0 and "corner_grid: 2 tasks" in sized.stdout
+
+
+def test_console_script_is_the_same_program():
+    script = shutil.which("emcluster", path=os.path.dirname(sys.executable))
+    assert script, "the emcluster console script is not installed next to this Python"
+    out = subprocess.run([script, "tasks"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout == emcluster("tasks").stdout
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("runs") / "grid"
+    out = emcluster("train", GRID, "--set", "em.iterations=6", "--set", "runtime.num_cpus=2",
+                    "--run-dir", run_dir)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return run_dir, out
+
+
+@pytest.mark.ray
+def test_train_on_local_ray_writes_the_run_directory(short_run):
+    run_dir, out = short_run
+    assert f"run directory: {run_dir}" in out.stdout
+    assert f"tensorboard --logdir {run_dir / 'tb'}" in out.stdout
+    assert "policy 0:" in out.stdout and "iter 6/6" in out.stdout
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert len(summary["tasks"]) == 12 and len(summary["assignment"]) == 12 and len(summary["returns"]) == 12
+    assert summary["env_steps"] >= 6 * 4 * 500 and summary["eval_steps"] > 0 and summary["wall_time_s"] > 0
+    returns = pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict()
+    assert len(returns["iteration"]) == 7 * 4 * 12
+    assert set(returns["iteration"]) == set(range(7)) and set(returns["policy"]) == {0, 1, 2, 3}
+    assign = pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict()
+    assert len(assign["iteration"]) == 7 * 12
+    final = [p for it, p in zip(assign["iteration"], assign["policy"]) if it == 6]
+    assert final == summary["assignment"]
+    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == [f"iter_{i:06d}" for i in range(1, 7)]
+    assert list((run_dir / "tb").glob("events.out.tfevents.*"))
+    assert "em:" in (run_dir / "config.yaml").read_text()
+
+
+@pytest.mark.ray
+def test_tensorboard_has_the_documented_tags(short_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run_dir, _ = short_run
+    acc = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0, "images": 0})
+    acc.Reload()
+    scalars = set(acc.Tags()["scalars"])
+    assert {"eval/mean_return", "eval/task/goal_0_0", "eval/policy_3/goal_6_1", "train/env_steps",
+            "perf/env_steps_per_s", "em/clusters"} <= scalars
+    assert "em/assignment" in acc.Tags()["images"]
+    assert len(acc.Scalars("eval/mean_return")) == 7
+
+
+@pytest.mark.ray
+def test_eval_prints_the_latest_checkpoints_returns(short_run):
+    run_dir, _ = short_run
+    out = emcluster("eval", run_dir)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("iter_000006: 6 iterations")
+    assert all(f"goal_{x}" in out.stdout for x in ("0_0", "6_1")) and "mean" in out.stdout
+
+
+@pytest.mark.ray
+def test_a_run_directory_is_never_overwritten(short_run):
+    run_dir, _ = short_run
+    before = (run_dir / "summary.json").read_text()
+    assert "already holds a run" in one_error_line(emcluster("train", GRID, "--run-dir", run_dir))
+    assert (run_dir / "summary.json").read_text() == before
+
+
+@pytest.mark.ray
+def test_a_run_that_cannot_fit_the_cluster_is_refused(tmp_path):
+    out = emcluster("train", GRID, "--set", "runtime.learner_cpus=4", "--set", "runtime.num_cpus=2",
+                    "--run-dir", tmp_path / "r")
+    assert "the cluster has 2" in one_error_line(out)
+
+
+def scalar_steps(run_dir, tag):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0})
+    acc.Reload()
+    return [(e.step, e.value) for e in acc.Scalars(tag)]
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_path):
+    args = ["--set", "em.iterations=60", "--set", "runtime.num_cpus=2"]
+    straight = tmp_path / "straight"
+    assert emcluster("train", GRID, *args, "--run-dir", straight).returncode == 0
+
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(GRID), *args,
+                             "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        done = list((run_dir / "checkpoints").glob("iter_*")) if (run_dir / "checkpoints").exists() else []
+        if len(done) >= 10:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (run_dir / "summary.json").exists()
+    out = emcluster("train", GRID, *args, "--run-dir", run_dir, "--resume")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "resuming" in out.stdout
+
+    a = pq.read_table(straight / "metrics" / "assignments.parquet").to_pydict()
+    b = pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict()
+    assert a == b                                   # same seed: same assignments, every iteration once
+    ra = pq.read_table(straight / "metrics" / "returns.parquet").to_pydict()
+    rb = pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict()
+    assert ra == rb
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (straight, run_dir))
+    assert (sa["assignment"], sa["returns"], sa["env_steps"], sa["eval_steps"]) == \
+           (sb["assignment"], sb["returns"], sb["env_steps"], sb["eval_steps"])
+    steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
+    assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
+    np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])

@@ -1,0 +1,87 @@
+"""The Ray runtime for real: a local 2-CPU instance, actors, the object store."""
+import numpy as np
+import pytest
+
+from emcluster_dist import config as C
+from emcluster_dist.config import RuntimeConfig
+from emcluster_dist.driver import Driver
+from emcluster_dist.runtime.inline import InlineWorkers
+from emcluster_dist.tasks import make_task_set
+
+from conftest import CONFIGS, RecordingObserver
+
+pytestmark = pytest.mark.ray
+GRID = CONFIGS / "corner_grid.yaml"
+
+
+def ray_workers(cfg, n_policies):
+    from emcluster_dist.runtime.cluster import plan_cpus
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    return RayWorkers(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies))
+
+
+def test_ray_run_equals_in_process_run_for_any_evaluator_count(ray_local):
+    cfg = C.load(GRID, ["em.iterations=6"])
+    names = make_task_set(cfg.tasks).names
+    inline = RecordingObserver()
+    Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
+    for evaluators in (1, 2, 3):
+        cfg_n = C.load(GRID, ["em.iterations=6", f"runtime.evaluators={evaluators}"])
+        workers = ray_workers(cfg_n, 4)
+        try:
+            on_ray = RecordingObserver()
+            Driver(cfg_n, names, workers, on_ray).run()
+        finally:
+            workers.close()
+        for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(inline.e_steps, on_ray.e_steps, strict=True):
+            assert (ia, sa) == (ib, sb)
+            np.testing.assert_array_equal(ra, rb)
+            np.testing.assert_array_equal(aa, ab)
+
+
+def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
+    cfg = C.load(GRID, ["runtime.evaluators=2"])
+    workers = ray_workers(cfg, 4)
+    try:
+        pairs = [(p, t) for p in range(4) for t in range(12)]
+        items = workers.work_items(pairs)
+        assert sorted((p, t) for p, tasks in items for t in tasks) == pairs
+        assert len(items) >= 4
+        diag = workers.work_items([(t, t) for t in range(4)])
+        assert diag == [(0, [0]), (1, [1]), (2, [2]), (3, [3])]
+    finally:
+        workers.close()
+
+
+def test_pool_reschedules_the_work_of_a_dead_evaluator(ray_local):
+    import ray
+
+    cfg = C.load(GRID, ["runtime.evaluators=3"])
+    workers = ray_workers(cfg, 4)
+    try:
+        pairs = [(p, t) for p in range(4) for t in range(12)]
+        expected = workers.evaluate(0, pairs)
+        ray.kill(workers.evaluators[0], no_restart=True)
+        again = workers.evaluate(0, pairs)
+        assert workers.pool.failures >= 1 and workers.pool.alive[0] is False
+        assert [(r.policy, r.task, r.mean_return, r.steps) for r in again] == \
+               [(r.policy, r.task, r.mean_return, r.steps) for r in expected]
+        for actor in workers.evaluators[1:]:
+            ray.kill(actor, no_restart=True)
+        from emcluster_dist.runtime.pool import NoLiveActors
+
+        with pytest.raises(NoLiveActors, match="all 3 actors"):
+            workers.evaluate(1, pairs)
+    finally:
+        workers.close()
+
+
+def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
+    from emcluster_dist.runtime.cluster import ClusterError, plan_cpus
+
+    assert plan_cpus(RuntimeConfig(evaluators=2), 4) == (pytest.approx(2 / 6), pytest.approx(2 / 6))
+    assert plan_cpus(RuntimeConfig(evaluators=1), 1) == (1.0, 1.0)
+    assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0)
+    with pytest.raises(ClusterError, match="need 9 CPUs; the cluster has 2"):
+        plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=2.0, evaluator_cpus=1.0), 4)
