@@ -238,6 +238,7 @@ def parser() -> argparse.ArgumentParser:
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting")
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
+    b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
     b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")
     b.set_defaults(func=cmd_bench)
     return p

@@ -42,7 +42,7 @@ class RayWorkers:
     def work_items(self, pairs: list[tuple[int, int]]) -> list[tuple[int, list[int]]]:
         """(policy, tasks) chunks: about two per evaluator, never mixing policies."""
         by_policy = [(p, [t for _, t in g]) for p, g in groupby(pairs, key=lambda pair: pair[0])]
-        per_policy = max(1, math.ceil(2 * len(self.evaluators) / max(1, len(by_policy))))
+        per_policy = max(1, math.ceil(2 * len(self.pool.actors) / max(1, len(by_policy))))
         items = []
         for policy, tasks in by_policy:
             for chunk in np.array_split(np.asarray(tasks), min(per_policy, len(tasks))):

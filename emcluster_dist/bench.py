@@ -1,0 +1,138 @@
+"""`emcluster bench ...`: measurements that print their figures (docs/results.md).
+
+estep: E-step wall time on Ray with 1 and 2 evaluators, measured side by side
+       (alternating) on the same learners, next to the same E-step in-process.
+seeds: whole runs on Ray over several seeds and strategies: clustering found,
+       per-task return against the optimum, env steps, wall time.
+"""
+from __future__ import annotations
+
+import io
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from emcluster_dist import config as config_mod
+from emcluster_dist.cli import UsageError, load_config
+from emcluster_dist.driver import build_strategy
+from emcluster_dist.em import STRATEGIES
+from emcluster_dist.em.clusters import is_exact, is_pure
+
+
+def _timed(fn) -> float:
+    start = time.perf_counter()
+    fn()
+    return time.perf_counter() - start
+
+
+def estep(args) -> int:
+    from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.runtime.pool import ActorPool
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    if args.repeats < 1:
+        raise UsageError("--repeats: must be >= 1")
+    base, task_set = load_config(args.config, args.set)
+    workloads = [("config", base.em.eval_episodes), ("heavy (x100 episodes)", base.em.eval_episodes * 100)]
+    cluster.connect(base.runtime)
+    try:
+        print(f"E-step benchmark: {task_set.kind}, {len(task_set.names)} tasks, strategy {base.em.strategy}, "
+              f"median of {args.repeats} E-steps per setting, 1- and 2-evaluator E-steps alternating")
+        print(f"{'workload':<24} {'pairs':>5} {'eval steps':>10} {'in-process':>11} {'1 evaluator':>12} "
+              f"{'2 evaluators':>13} {'1/2 ratio':>9}")
+        for label, episodes in workloads:
+            cfg = config_mod.load(args.config, [*args.set, f"em.eval_episodes={episodes}", "runtime.evaluators=3"])
+            strategy = build_strategy(cfg, len(task_set.names))
+            n = strategy.n_policies
+            learner_cpus, evaluator_cpus = cluster.plan_cpus(cfg.runtime, n)
+            workers = RayWorkers(cfg, n, learner_cpus, evaluator_cpus)
+            inline = InlineWorkers(cfg, n)
+            try:
+                # One M-step first, so that the policies are not all the same untrained table.
+                uniform = np.arange(len(task_set.names)) % n
+                workers.train(0, uniform)
+                inline.set_states(workers.get_states())
+                pairs = strategy.pairs()
+                one, two = ActorPool(workers.evaluators[:1]), ActorPool(workers.evaluators[1:])
+                results = inline.evaluate(1, pairs)
+                steps = sum(r.steps for r in results)
+                times = {"inline": [], 1: [], 2: []}
+                for pool in (one, two):      # warm-up: envs built, code paths hot
+                    workers.pool = pool
+                    workers.evaluate(1, pairs)
+                for _ in range(args.repeats):
+                    times["inline"].append(_timed(lambda: inline.evaluate(1, pairs)))
+                    for key, pool in ((1, one), (2, two)):
+                        workers.pool = pool
+                        times[key].append(_timed(lambda: workers.evaluate(1, pairs)))
+            finally:
+                workers.close()
+            med = {k: statistics.median(v) for k, v in times.items()}
+            print(f"{label:<24} {len(pairs):>5} {steps:>10,} {med['inline'] * 1e3:>9.1f}ms {med[1] * 1e3:>10.1f}ms "
+                  f"{med[2] * 1e3:>11.1f}ms {med[1] / med[2]:>9.2f}")
+    finally:
+        cluster.shutdown()
+    return 0
+
+
+def seeds(args) -> int:
+    from emcluster_dist.cli import train
+    from emcluster_dist.observe.files import write_json_atomic
+    from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    if args.seeds < 1:
+        raise UsageError("--seeds: must be >= 1")
+    strategies = args.strategies.split(",") if args.strategies else [None]
+    for s in strategies:
+        if s is not None and s not in STRATEGIES:
+            raise UsageError(f"--strategies: unknown strategy {s!r} (known: {', '.join(STRATEGIES)})")
+    base, task_set = load_config(args.config, args.set)
+    out = Path(args.out) if args.out else Path("runs") / f"bench-seeds-{time.strftime('%Y%m%d-%H%M%S')}"
+    optimal = np.array([task_set.optimal_return(t) for t in range(len(task_set.names))])
+    truth = task_set.true_clusters()
+    cluster.connect(base.runtime)
+    rows = []
+    try:
+        print(f"seeds benchmark: {task_set.kind}, {args.seeds} seeds, runs in {out}")
+        print(f"{'strategy':<13} {'seed':>4} {'exact':>5} {'pure':>5} {'>=95% tasks':>11} {'min frac':>8} "
+              f"{'mean ret':>8} {'env steps':>10} {'wall s':>7}  assignment")
+        for strategy in strategies:
+            extra = [f"em.strategy={strategy}"] if strategy else []
+            for seed in range(args.seeds):
+                cfg, _ = load_config(args.config, [*args.set, *extra, f"seed={seed}", "observe.tensorboard=false"])
+                n = build_strategy(cfg, len(task_set.names)).n_policies
+                workers = RayWorkers(cfg, n, *cluster.plan_cpus(cfg.runtime, n))
+                try:
+                    summary = train(cfg, task_set, out / f"{cfg.em.strategy}-seed{seed}", resume=False,
+                                    stream=io.StringIO(), workers=workers)
+                finally:
+                    workers.close()
+                frac = np.array(summary["returns"]) / optimal
+                row = dict(strategy=cfg.em.strategy, seed=seed, exact=is_exact(summary["assignment"], truth),
+                           pure=is_pure(summary["assignment"], truth), near=float((frac >= 0.95).mean()),
+                           min_frac=float(frac.min()), mean_return=summary["mean_return"],
+                           env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
+                           assignment=summary["assignment"], frac=frac.tolist())
+                rows.append(row)
+                print(f"{row['strategy']:<13} {seed:>4} {str(row['exact']):>5} {str(row['pure']):>5} "
+                      f"{row['near']:>11.2f} {row['min_frac']:>8.3f} {row['mean_return']:>8.3f} "
+                      f"{row['env_steps']:>10,} {row['wall_s']:>7.1f}  {row['assignment']}", flush=True)
+        print()
+        print(f"{'strategy':<13} {'exact':>6} {'pure':>6} {'all>=95%':>8} {'(seed,task)>=95%':>16} "
+              f"{'mean frac':>9} {'mean ret':>8} {'env steps':>10} {'wall s':>7}")
+        for strategy in dict.fromkeys(r["strategy"] for r in rows):
+            rs = [r for r in rows if r["strategy"] == strategy]
+            per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
+            print(f"{strategy:<13} {sum(r['exact'] for r in rs):>3}/{len(rs):<2} {sum(r['pure'] for r in rs):>3}/{len(rs):<2} "
+                  f"{sum(r['near'] == 1.0 for r in rs):>5}/{len(rs):<2} {np.mean([r['near'] for r in rs]):>16.2f} "
+                  f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
+                  f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")
+        write_json_atomic(out / "bench.json", rows)
+        print(f"rows: {out / 'bench.json'}")
+    finally:
+        cluster.shutdown()
+    return 0
