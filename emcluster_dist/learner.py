@@ -37,7 +37,7 @@ class Learner:
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
         sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
         budget = self.cfg.em.steps_per_m_step
-        steps, returns, seeded = 0, [], set()
+        steps, returns, seeded, sums = 0, [], set(), {}
         while steps < budget:
             task = sampler.next_task()
             env = self.envs.get(task)
@@ -46,10 +46,13 @@ class Learner:
             episode = run_episode(self.algo, env, task, rng, explore=True, learn=True, reseed=task not in seeded)
             seeded.add(task)
             sampler.record(task, episode.steps)
+            for key, value in episode.metric_sums.items():
+                sums[key] = sums.get(key, 0.0) + value
             steps += episode.steps
             returns.append(episode.ret)
+        # Online algorithms update once per step: the metrics are per-update means.
         return TrainResult(self.policy, steps, len(returns), float(np.mean(returns)),
-                           time.perf_counter() - start)
+                           time.perf_counter() - start, {k: v / steps for k, v in sums.items()})
 
     def get_state(self) -> PolicyState:
         return self.algo.get_state()

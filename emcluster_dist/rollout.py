@@ -1,7 +1,7 @@
 """Run episodes of one policy on one task."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
@@ -12,11 +12,12 @@ from emcluster_dist.types import Transition
 
 @dataclass(frozen=True)
 class Episode:
-    """The outcome of one episode: undiscounted return and length."""
+    """The outcome of one episode: undiscounted return, length, and the sums of the update metrics."""
 
     ret: float
     steps: int
     terminated: bool
+    metric_sums: dict[str, float] = field(default_factory=dict)
 
 
 def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generator,
@@ -31,13 +32,16 @@ def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generat
     """
     obs, _ = env.reset(seed=int(rng.integers(2**31)) if reseed else None)
     total, steps = 0.0, 0
+    sums: dict[str, float] = {}
     while True:
         action = algo.act(obs, task, explore, rng)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         total += reward
         steps += 1
         if learn:
-            algo.update(Transition(obs, action, reward, next_obs, terminated, truncated, task))
+            for key, value in algo.update(Transition(obs, action, reward, next_obs, terminated, truncated,
+                                                     task)).items():
+                sums[key] = sums.get(key, 0.0) + value
         if terminated or truncated:
-            return Episode(total, steps, bool(terminated))
+            return Episode(total, steps, bool(terminated), sums)
         obs = next_obs

@@ -31,6 +31,7 @@ def test_loop_counts_steps_reports_every_e_step_and_checkpoints_when_due():
     trained = sum(r.env_steps for _, results in obs.m_steps for r in results)
     assert summary["env_steps"] == trained and trained >= 5 * 4 * 500
     assert all(r.env_steps >= 500 for _, results in obs.m_steps for r in results)
+    assert all(r.metrics["abs_td_error"] > 0 for _, results in obs.m_steps for r in results)
     env_steps = [e[1] for e in obs.e_steps]
     assert env_steps[0] == 0 and all(b > a for a, b in zip(env_steps, env_steps[1:]))
     assert summary["eval_steps"] > 0

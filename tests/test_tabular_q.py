@@ -17,7 +17,7 @@ def test_update_by_hand():
     algo.q[1] = [2.0, 4.0]
     m = algo.update(Transition(0, 1, 1.0, 1, False, False, 0))
     # 0.8 * 0 + 0.2 * (1 + 0.9 * 4)
-    assert algo.q[0][1] == pytest.approx(0.92) and m["td_error"] == pytest.approx(4.6)
+    assert algo.q[0][1] == pytest.approx(0.92) and m["abs_td_error"] == pytest.approx(4.6)
     algo.update(Transition(0, 0, 10.0, 1, True, False, 0))          # terminal: no bootstrap
     assert algo.q[0][0] == pytest.approx(2.0)
     algo.update(Transition(2, 0, 1.0, 1, False, True, 0))           # truncated: bootstraps

@@ -57,7 +57,7 @@ class TabularQ:
         td = target - row[t.action]
         row[t.action] += self.cfg.alpha * td
         self.steps += 1
-        return {"td_error": float(td)}
+        return {"abs_td_error": abs(td)}
 
     def get_state(self) -> PolicyState:
         return PolicyState(arrays={"q": np.array(self.q)}, counters={"steps": self.steps})
