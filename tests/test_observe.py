@@ -114,3 +114,28 @@ def test_assignment_image_marks_the_assigned_cells():
     assert img.shape == (4, 4, 3) and img.dtype == np.uint8
     assert img[0, 0, 1] > img[0, 0, 0] and img[2, 2, 1] > img[2, 2, 0]    # green where assigned
     assert img[0, 2, 0] == img[0, 2, 1]                                   # grey elsewhere
+
+
+def test_run_dir_is_refused_when_it_holds_anything_but_an_unstarted_run(tmp_path):
+    from emcluster_dist import config as C
+    from emcluster_dist.config import ConfigError
+    from emcluster_dist.observe.run_dir import prepare
+
+    cfg = C.load(None)
+    run = tmp_path / "run"
+    prepare(run, cfg, resume=False)
+    prepare(run, cfg, resume=False)                   # only our own config.yaml: never started, reusable
+    with pytest.raises(ConfigError, match="already holds a run"):
+        prepare(run, C.load(None, ["seed=1"]), resume=False)
+    (run / "metrics").mkdir()
+    with pytest.raises(ConfigError, match="already holds a run"):
+        prepare(run, cfg, resume=False)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep me")
+    with pytest.raises(ConfigError, match="already holds a run"):
+        prepare(mine, cfg, resume=False)
+    assert (mine / "notes.txt").read_text() == "keep me"
+    with pytest.raises(ConfigError, match="seed: is 1 but the run .* used 0"):
+        prepare(run, C.load(None, ["seed=1"]), resume=True)
+    prepare(run, C.load(None, ["runtime.evaluators=1"]), resume=True)   # where it runs may change

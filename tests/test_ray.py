@@ -77,6 +77,22 @@ def test_pool_reschedules_the_work_of_a_dead_evaluator(ray_local):
         workers.close()
 
 
+def test_a_dead_learner_stops_the_run_with_one_line_naming_it(ray_local):
+    import ray
+
+    from emcluster_dist.runtime.ray_workers import LearnerDied
+
+    cfg = C.load(GRID, ["runtime.evaluators=1"])
+    workers = ray_workers(cfg, 4)
+    try:
+        ray.kill(workers.learners[2], no_restart=True)
+        with pytest.raises(LearnerDied, match="learner of policy 2 died during the M-step of iteration 0") as e:
+            workers.train(0, np.zeros(12, dtype=np.int64))
+        assert "\n" not in str(e.value) and "--resume" in str(e.value)
+    finally:
+        workers.close()
+
+
 def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
     from emcluster_dist.runtime.cluster import ClusterError, plan_cpus
 

@@ -33,6 +33,7 @@ def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
     the saved one, naming the first differing field.
     """
     saved = run_dir / "config.yaml"
+    resolved = yaml.safe_dump(to_dict(cfg), sort_keys=False).encode()
     if resume and saved.exists():
         try:
             old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
@@ -45,11 +46,18 @@ def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
             if a.get(key) != b.get(key):
                 raise ConfigError(f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}; "
                                   "resume with the same config")
-    elif not resume and run_dir.exists() and any(run_dir.iterdir()):
+    elif not resume and run_dir.exists() and not _unstarted(run_dir, resolved):
         raise ConfigError(f"--run-dir {run_dir}: already holds a run; pass --resume to continue it "
                           "or choose another directory")
     run_dir.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(saved, yaml.safe_dump(to_dict(cfg), sort_keys=False).encode())
+    write_bytes_atomic(saved, resolved)
+
+
+def _unstarted(run_dir: Path, resolved: bytes) -> bool:
+    """Empty, or holding only this very config: a run that never started (e.g. Ray was unreachable)."""
+    entries = list(run_dir.iterdir())
+    return not entries or (len(entries) == 1 and entries[0].name == "config.yaml"
+                           and entries[0].read_bytes() == resolved)
 
 
 def write_summary(run_dir: Path, summary: dict) -> None:

@@ -6,12 +6,17 @@ from itertools import groupby
 
 import numpy as np
 import ray
+from ray.exceptions import RayActorError
 
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.learner import Learner
 from emcluster_dist.runtime.pool import ActorPool
-from emcluster_dist.types import EvalResult, PolicyState, TrainResult
+from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
+
+
+class LearnerDied(RunError):
+    """A learner actor died; the run stops with the last checkpoint intact."""
 
 LearnerActor = ray.remote(Learner)
 EvaluatorActor = ray.remote(Evaluator)
@@ -56,13 +61,28 @@ class RayWorkers:
             self.work_items(pairs))
         return [r for chunk in chunks for r in chunk]
 
+    def _get_from_learners(self, refs: list[ray.ObjectRef], what: str) -> list:
+        try:
+            return ray.get(refs)
+        except RayActorError:
+            for policy, ref in enumerate(refs):
+                try:
+                    ray.get(ref)
+                except RayActorError as e:
+                    cause = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                    raise LearnerDied(f"the learner of policy {policy} died during {what} ({cause}); "
+                                      "the last checkpoint is intact, continue with --resume") from None
+            raise
+
     def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]:
         assignment_ref = ray.put(np.asarray(assignment))
         self._state_refs = None
-        return ray.get([learner.train.remote(iteration, assignment_ref) for learner in self.learners])
+        return self._get_from_learners(
+            [learner.train.remote(iteration, assignment_ref) for learner in self.learners],
+            f"the M-step of iteration {iteration}")
 
     def get_states(self) -> list[PolicyState]:
-        return ray.get(self._states())
+        return self._get_from_learners(self._states(), "a state fetch")
 
     def set_states(self, states: list[PolicyState]) -> None:
         ray.get([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)])
