@@ -138,4 +138,6 @@ def test_run_dir_is_refused_when_it_holds_anything_but_an_unstarted_run(tmp_path
     assert (mine / "notes.txt").read_text() == "keep me"
     with pytest.raises(ConfigError, match="seed: is 1 but the run .* used 0"):
         prepare(run, C.load(None, ["seed=1"]), resume=True)
-    prepare(run, C.load(None, ["runtime.evaluators=1"]), resume=True)   # where it runs may change
+    prepare(run, C.load(None, ["runtime.evaluators=1", "em.iterations=500"]), resume=True)  # may change
+    with pytest.raises(ConfigError, match="em.steps_per_m_step"):
+        prepare(run, C.load(None, ["em.steps_per_m_step=10"]), resume=True)

@@ -9,8 +9,9 @@ import yaml
 from emcluster_dist.config import Config, ConfigError, from_dict, to_dict
 from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
 
-# Sections that may differ between a run and its resume: where it runs, not what it computes.
-RESUMABLE_CHANGES = ("runtime", "observe")
+# What may differ between a run and its resume: where it runs and what it writes, and how many
+# iterations it runs in all (a resume can extend a finished run). Not what an iteration computes.
+RESUMABLE_CHANGES = ("runtime.", "observe.", "em.iterations")
 
 
 def default_run_dir(cfg: Config, root: Path = Path("runs")) -> Path:
@@ -39,10 +40,10 @@ def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
             old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
         except ConfigError as e:
             raise ConfigError(f"{saved}: the saved config is invalid ({e})") from None
-        new = to_dict(cfg)
-        a, b = _flatten({k: v for k, v in old.items() if k not in RESUMABLE_CHANGES}), \
-            _flatten({k: v for k, v in new.items() if k not in RESUMABLE_CHANGES})
+        a, b = _flatten(old), _flatten(to_dict(cfg))
         for key in sorted(set(a) | set(b)):
+            if key.startswith(RESUMABLE_CHANGES):
+                continue
             if a.get(key) != b.get(key):
                 raise ConfigError(f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}; "
                                   "resume with the same config")
