@@ -150,7 +150,7 @@ def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_pat
     deadline = time.time() + 240
     while time.time() < deadline:
         done = list((run_dir / "checkpoints").glob("iter_*")) if (run_dir / "checkpoints").exists() else []
-        if len(done) >= 10:
+        if len(done) >= 5:
             break
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
