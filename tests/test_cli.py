@@ -172,3 +172,10 @@ def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_pat
     steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
     assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
     np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])
+
+
+def test_an_unreachable_cluster_is_refused_in_seconds(tmp_path):
+    start = time.time()
+    out = emcluster("train", GRID, "--address", "127.0.0.1:1", "--run-dir", tmp_path / "r", timeout=60)
+    assert "runtime.address: cannot reach a Ray cluster at 127.0.0.1:1" in one_error_line(out)
+    assert time.time() - start < 30

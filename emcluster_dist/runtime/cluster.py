@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 
 import ray
 
@@ -16,6 +17,23 @@ class ClusterError(RunError):
     exit_code = 2
 
 
+def _reachable(address: str, timeout_s: float = 5.0) -> str | None:
+    """None if a TCP connection to `address` ("host:port" or "ray://host:port") opens, else why not.
+
+    Ray itself retries an unreachable GCS for minutes; this check fails in seconds.
+    "auto" and other forms without a port are left to Ray.
+    """
+    hostport = address.split("://", 1)[-1]
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit():
+        return None
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        return e.strerror or str(e) or type(e).__name__
+    return None
+
+
 def connect(rc: RuntimeConfig) -> None:
     """Start a local single-node Ray instance, or join the cluster at `rc.address`.
 
@@ -26,6 +44,10 @@ def connect(rc: RuntimeConfig) -> None:
     """
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     common = dict(logging_level=logging.WARNING, log_to_driver=True)
+    if rc.address:
+        why = _reachable(rc.address)
+        if why:
+            raise ClusterError(f"runtime.address: cannot reach a Ray cluster at {rc.address} ({why})")
     try:
         if rc.address:
             ray.init(address=rc.address, **common)
