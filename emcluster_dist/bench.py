@@ -92,7 +92,8 @@ def seeds(args) -> int:
             raise UsageError(f"--strategies: unknown strategy {s!r} (known: {', '.join(STRATEGIES)})")
     base, task_set = load_config(args.config, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"bench-seeds-{time.strftime('%Y%m%d-%H%M%S')}"
-    optimal = np.array([task_set.optimal_return(t) for t in range(len(task_set.names))])
+    known = [task_set.optimal_return(t) for t in range(len(task_set.names))]
+    optimal = None if any(v is None for v in known) else np.array(known)
     truth = task_set.true_clusters()
     cluster.connect(base.runtime)
     rows = []
@@ -111,9 +112,13 @@ def seeds(args) -> int:
                                     stream=io.StringIO(), workers=workers)
                 finally:
                     workers.close()
-                frac = np.array(summary["returns"]) / optimal
-                row = dict(strategy=cfg.em.strategy, seed=seed, exact=is_exact(summary["assignment"], truth),
-                           pure=is_pure(summary["assignment"], truth), near=float((frac >= 0.95).mean()),
+                # Task sets without a known optimum or grouping (pendulum) report NaN / None there.
+                frac = np.array(summary["returns"]) / optimal if optimal is not None \
+                    else np.full(len(task_set.names), np.nan)
+                row = dict(strategy=cfg.em.strategy, seed=seed,
+                           exact=None if truth is None else is_exact(summary["assignment"], truth),
+                           pure=None if truth is None else is_pure(summary["assignment"], truth),
+                           near=float((frac >= 0.95).mean()),
                            min_frac=float(frac.min()), mean_return=summary["mean_return"],
                            env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
                            assignment=summary["assignment"], frac=frac.tolist())
@@ -127,7 +132,8 @@ def seeds(args) -> int:
         for strategy in dict.fromkeys(r["strategy"] for r in rows):
             rs = [r for r in rows if r["strategy"] == strategy]
             per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
-            print(f"{strategy:<13} {sum(r['exact'] for r in rs):>3}/{len(rs):<2} {sum(r['pure'] for r in rs):>3}/{len(rs):<2} "
+            print(f"{strategy:<13} {sum(bool(r['exact']) for r in rs):>3}/{len(rs):<2} "
+                  f"{sum(bool(r['pure']) for r in rs):>3}/{len(rs):<2} "
                   f"{sum(r['near'] == 1.0 for r in rs):>5}/{len(rs):<2} {np.mean([r['near'] for r in rs]):>16.2f} "
                   f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
                   f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")

@@ -4,7 +4,7 @@
     emcluster tasks [CONFIG] [--set K=V ...]
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
-    emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N]
+    emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -153,7 +153,8 @@ def cmd_tasks(args) -> int:
     for ts in sets:
         print(f"{ts.kind}: {len(ts.names)} tasks")
         for i, name in enumerate(ts.names):
-            print(f"  {i:3d}  {name:<18} {ts.describe(i)}; optimal return {ts.optimal_return(i):.3f}")
+            best = ts.optimal_return(i)
+            print(f"  {i:3d}  {name:<18} {ts.describe(i)}" + ("" if best is None else f"; optimal return {best:.3f}"))
     return 0
 
 
@@ -184,8 +185,9 @@ def cmd_eval(args) -> int:
     print(header)
     for t, name in enumerate(task_set.names):
         row = " ".join("       -" if np.isnan(v) else f"{v:8.3f}" for v in returns[:, t])
+        best = task_set.optimal_return(t)
         print(f"{name:<18} {assignment[t]:>6} {returns[assignment[t], t]:9.3f} "
-              f"{task_set.optimal_return(t):9.3f}  {row}")
+              f"{'-' if best is None else format(best, '.3f'):>9}  {row}")
     assigned = returns[assignment, np.arange(len(task_set.names))]
     print(f"{'mean':<18} {'':>6} {assigned.mean():9.3f}")
     return 0

@@ -86,8 +86,23 @@ class CornerGridTasks:
     """Time limit (truncation) of E-step evaluation episodes (reference code: 7)."""
 
 
-TASK_CONFIGS: dict[str, type] = {"chain": ChainTasks, "corner_grid": CornerGridTasks}
-TaskConfig = Union[ChainTasks, CornerGridTasks]
+@dataclass
+class PendulumTasks:
+    """The gymnasium pendulum with one pole length per task (paper A.2; reference 1.3)."""
+
+    kind: Literal["pendulum"] = "pendulum"
+    lengths: list[float] = _bounded([0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3], gt=0.0)
+    """Pole length of each task, in task order; the length enters only the dynamics."""
+    gravity: float = _bounded(10.0, gt=0.0)
+    """Gravitational acceleration g."""
+    train_max_steps: int = _bounded(500, ge=1)
+    """Time limit (truncation) of training episodes (reference code: 500)."""
+    eval_max_steps: int = _bounded(200, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes (reference code: 200)."""
+
+
+TASK_CONFIGS: dict[str, type] = {"chain": ChainTasks, "corner_grid": CornerGridTasks, "pendulum": PendulumTasks}
+TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks]
 
 # --------------------------------------------------------------- algorithms
 
@@ -325,6 +340,9 @@ def _check_combinations(cfg: Config) -> None:
             if tuple(g) in seen:
                 raise ConfigError(f"tasks.goals[{i}]: {g!r} repeats tasks.goals[{seen[tuple(g)]}]")
             seen[tuple(g)] = i
+    elif isinstance(t, PendulumTasks):
+        if not t.lengths:
+            raise ConfigError("tasks.lengths: needs at least one length")
     r = cfg.runtime
     if r.address is not None and r.num_cpus is not None:
         raise ConfigError("runtime.num_cpus: sets the CPUs of a local instance; a cluster given by runtime.address has its own")

@@ -110,3 +110,27 @@ def test_envs_are_deterministic_across_resets():
     a = [s[:4] for s in rollout(env, [0, 1, 2, 3, 3])]
     b = [s[:4] for s in rollout(env, [0, 1, 2, 3, 3])]
     assert a == b and np.isfinite([s[1] for s in a]).all()
+
+
+def test_pendulum_length_changes_only_the_dynamics():
+    ts = make_task_set(C.PendulumTasks())
+    assert ts.names[0] == "length_0.7" and len(ts.names) == 7
+    outcomes = []
+    for task in (0, 6):
+        env = ts.make_env(task, "train")
+        env.reset(seed=3)
+        env.state = np.array([0.5, -1.0])
+        obs, r, term, trunc, _ = env.step(np.array([1.5], dtype=np.float32))
+        outcomes.append((obs, r))
+        length = ts.cfg.lengths[task]
+        thdot = -1.0 + (3 * 10.0 / (2 * length) * np.sin(0.5) + 3.0 / length**2 * 1.5) * 0.05
+        assert obs[2] == pytest.approx(thdot, rel=1e-5) and not term and not trunc
+    assert outcomes[0][1] == outcomes[1][1] == pytest.approx(-(0.5**2 + 0.1 + 0.001 * 1.5**2))
+    assert outcomes[0][0][2] != outcomes[1][0][2]
+
+
+def test_pendulum_time_limits_truncate():
+    ts = make_task_set(C.PendulumTasks(train_max_steps=5, eval_max_steps=3))
+    for mode, limit in (("train", 5), ("eval", 3)):
+        steps = rollout(ts.make_env(2, mode), [np.zeros(1, np.float32)] * limit)
+        assert [s[3] for s in steps] == [False] * (limit - 1) + [True] and not any(s[2] for s in steps)

@@ -30,12 +30,12 @@ class TaskSet(Protocol):
         """One line saying what `task` asks for."""
         ...
 
-    def true_clusters(self) -> list[int]:
-        """The grouping the task set was built with (a label per task), for judging a clustering."""
+    def true_clusters(self) -> list[int] | None:
+        """The grouping the task set was built with (a label per task), for judging a clustering; None if none."""
         ...
 
-    def optimal_return(self, task: int) -> float:
-        """The best achievable E-step return on `task` (see `optimal_return` below)."""
+    def optimal_return(self, task: int) -> float | None:
+        """The best achievable E-step return on `task` (see `optimal_return` below); None if unknown."""
         ...
 
 
