@@ -54,11 +54,17 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
 # ------------------------------------------------------------------ train
 
 
-def start_workers(cfg: Config, n_policies: int):
-    """Connect to Ray and create the actors; the only place the CLI touches the runtime."""
+def start_workers(cfg: Config, task_set, n_policies: int):
+    """Check the memory, connect to Ray and create the actors; the only place the CLI touches the runtime."""
+    from emcluster_dist.algorithms import algorithm_class
+    from emcluster_dist.replay import bytes_per_transition
     from emcluster_dist.runtime import cluster
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
+    if algorithm_class(cfg.algorithm.kind).uses_replay:
+        per_policy = cfg.algorithm.buffer_capacity * bytes_per_transition(task_set.observation_space.shape,
+                                                                          task_set.action_space.shape)
+        cluster.check_replay_memory(per_policy, n_policies, local=cfg.runtime.address is None)
     cluster.connect(cfg.runtime)
     learner_cpus, evaluator_cpus = cluster.plan_cpus(cfg.runtime, n_policies)
     return RayWorkers(cfg, n_policies, learner_cpus, evaluator_cpus)
@@ -94,7 +100,7 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
     try:
         if own_workers:
             print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators", file=stream)
-            workers = start_workers(cfg, n_policies)
+            workers = start_workers(cfg, task_set, n_policies)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
         observer = RunObserver(cfg, run_dir, task_set.names, n_policies,

@@ -124,8 +124,43 @@ class TabularQConfig:
     """Bootstrap from the next state when an episode is cut by its time limit (the correct target). false treats the time limit as terminal, as the reference code did."""
 
 
-ALGORITHM_CONFIGS: dict[str, type] = {"tabular_q": TabularQConfig}
-AlgorithmConfig = Union[TabularQConfig]
+@dataclass
+class TD3Config:
+    """TD3 (Fujimoto et al. 2018); defaults are the pendulum settings of paper Table 1."""
+
+    kind: Literal["td3"] = "td3"
+    hidden: list[int] = _bounded([64, 64], ge=1)
+    """Hidden layer widths of the actor and of each critic (ReLU)."""
+    lr: float = _bounded(3e-3, gt=0.0)
+    """Adam learning rate of actor and critics."""
+    batch_size: int = _bounded(128, ge=1)
+    """Transitions per gradient update."""
+    update_rate: float = _bounded(1.0, gt=0.0)
+    """Gradient updates per environment step (paper Table 1: 1; the reference code used 1/5)."""
+    policy_delay: int = _bounded(3, ge=1)
+    """Critic updates per actor and target update."""
+    exploration_noise: float = _bounded(0.05, ge=0.0)
+    """Std of the Gaussian noise added to the actor's action while training, in units of half the action range."""
+    target_noise: float = _bounded(0.1, ge=0.0)
+    """Std of the target policy smoothing noise, in the same units."""
+    noise_clip: float = _bounded(0.5, ge=0.0)
+    """Both noises are clipped to +-noise_clip."""
+    gamma: float = _bounded(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    tau: float = _bounded(0.005, gt=0.0, le=1.0)
+    """Polyak rate of the target networks."""
+    warmup_steps: int = _bounded(10_000, ge=0)
+    """Environment steps (per policy) before the first update."""
+    random_warmup: bool = True
+    """Act uniformly at random during the warm-up (the reference code used the untrained actor)."""
+    buffer_capacity: int = _bounded(2_000_000, ge=1)
+    """Replay capacity in transitions, per policy."""
+    torch_threads: int = _bounded(1, ge=1)
+    """torch threads per learner or evaluator process (small nets are fastest on one)."""
+
+
+ALGORITHM_CONFIGS: dict[str, type] = {"tabular_q": TabularQConfig, "td3": TD3Config}
+AlgorithmConfig = Union[TabularQConfig, TD3Config]
 
 # ---------------------------------------------------------------- EM, runtime, observe
 

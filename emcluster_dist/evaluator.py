@@ -37,7 +37,7 @@ class Evaluator:
             if env is None:
                 env = self.envs[task] = self.task_set.make_env(task, "eval")
             rng = seeding.rng(self.seed, "eval", iteration, policy, task)
-            episodes = [run_episode(self.algo, env, task, rng, explore=False, learn=False, reseed=i == 0)
+            episodes = [run_episode(self.algo, env, task, rng, explore=False, reseed=i == 0)
                         for i in range(self.episodes)]
             results.append(EvalResult(policy, task, sum(e.ret for e in episodes) / len(episodes),
                                       len(episodes), sum(e.steps for e in episodes)))

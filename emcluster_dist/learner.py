@@ -1,7 +1,9 @@
 """The M-step worker: trains one policy for T_M environment steps on its assigned tasks.
 
 A plain class: the runtime wraps it in a Ray actor (one per policy); tests
-use it in-process.
+use it in-process. A replay-based algorithm keeps its replay buffer here, in
+the learner's process, for the life of the run: one buffer per policy, shared
+by all of its tasks, each transition stored with its task id.
 """
 from __future__ import annotations
 
@@ -13,19 +15,38 @@ from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
-from emcluster_dist.rollout import run_episode
+from emcluster_dist.replay import RingStorage, uniform_indices
+from emcluster_dist.rollout import MetricMeans, run_episode
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.types import PolicyState, TrainResult
+from emcluster_dist.types import PolicyState, TrainResult, Transition, TransitionBatch
+
+
+def _one_row(t: Transition) -> TransitionBatch:
+    return TransitionBatch(np.asarray(t.obs)[None], np.asarray(t.action)[None], np.array([t.reward]),
+                           np.asarray(t.next_obs)[None], np.array([t.terminated]), np.array([t.task]))
 
 
 class Learner:
-    """One policy, its training environments and its M-step loop."""
+    """One policy, its training environments, its replay (if any) and its M-step loop."""
 
     def __init__(self, cfg: Config, policy: int):
         self.cfg, self.policy = cfg, policy
         self.task_set = make_task_set(cfg.tasks)
-        self.algo = make_algorithm(cfg.algorithm, self.task_set)
+        self.algo = make_algorithm(cfg.algorithm, self.task_set, seeding.rng(cfg.seed, "init", policy).integers(2**31))
         self.envs: dict = {}
+        self.replay = None
+        if self.algo.uses_replay:
+            self.replay = RingStorage(self.algo.buffer_capacity, self.task_set.observation_space.shape,
+                                      self.task_set.action_space.shape)
+
+    def _online_step(self, t: Transition) -> list[dict[str, float]]:
+        return [self.algo.update(t)]
+
+    def _replay_step(self, t: Transition, rng: np.random.Generator) -> list[dict[str, float]]:
+        self.replay.add(_one_row(t))
+        return [self.algo.learn(self.replay.gather(uniform_indices(len(self.replay), self.algo.batch_size, rng)),
+                                rng)
+                for _ in range(self.algo.on_env_step())]
 
     def train(self, iteration: int, assignment: np.ndarray) -> TrainResult:
         """Whole episodes on tasks drawn from this policy's assigned set until T_M steps are reached.
@@ -36,23 +57,23 @@ class Learner:
         start = time.perf_counter()
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
         sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
+        on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
         budget = self.cfg.em.steps_per_m_step
-        steps, returns, seeded, sums = 0, [], set(), {}
+        steps, returns, seeded, metrics = 0, [], set(), MetricMeans()
         while steps < budget:
             task = sampler.next_task()
             env = self.envs.get(task)
             if env is None:
                 env = self.envs[task] = self.task_set.make_env(task, "train")
-            episode = run_episode(self.algo, env, task, rng, explore=True, learn=True, reseed=task not in seeded)
+            episode = run_episode(self.algo, env, task, rng, explore=True, reseed=task not in seeded,
+                                  on_step=on_step)
             seeded.add(task)
             sampler.record(task, episode.steps)
-            for key, value in episode.metric_sums.items():
-                sums[key] = sums.get(key, 0.0) + value
             steps += episode.steps
             returns.append(episode.ret)
-        # Online algorithms update once per step: the metrics are per-update means.
+            metrics.merge(episode.metrics)
         return TrainResult(self.policy, steps, len(returns), float(np.mean(returns)),
-                           time.perf_counter() - start, {k: v / steps for k, v in sums.items()})
+                           time.perf_counter() - start, {**metrics.means(), "updates": float(metrics.updates)})
 
     def get_state(self) -> PolicyState:
         return self.algo.get_state()

@@ -1,7 +1,8 @@
 """Run episodes of one policy on one task."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -9,39 +10,66 @@ import numpy as np
 from emcluster_dist.algorithms import Algorithm
 from emcluster_dist.types import Transition
 
+# Called with every transition of a training episode; returns the metrics of each update it made.
+StepHook = Callable[[Transition], list[dict[str, float]]]
 
-@dataclass(frozen=True)
+
+class MetricMeans:
+    """Running means of update metrics, each over the updates that reported it."""
+
+    def __init__(self):
+        self.sums: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+        self.updates = 0
+
+    def add(self, metrics: dict[str, float]) -> None:
+        self.updates += 1
+        for key, value in metrics.items():
+            self.sums[key] = self.sums.get(key, 0.0) + value
+            self.counts[key] = self.counts.get(key, 0) + 1
+
+    def merge(self, other: "MetricMeans") -> None:
+        self.updates += other.updates
+        for key, value in other.sums.items():
+            self.sums[key] = self.sums.get(key, 0.0) + value
+            self.counts[key] = self.counts.get(key, 0) + other.counts[key]
+
+    def means(self) -> dict[str, float]:
+        return {key: self.sums[key] / self.counts[key] for key in self.sums}
+
+
+@dataclass
 class Episode:
-    """The outcome of one episode: undiscounted return, length, and the sums of the update metrics."""
+    """The outcome of one episode: undiscounted return, length, and the learning done in it."""
 
     ret: float
     steps: int
     terminated: bool
-    metric_sums: dict[str, float] = field(default_factory=dict)
+    metrics: MetricMeans
 
 
 def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generator,
-                *, explore: bool, learn: bool, reseed: bool) -> Episode:
+                *, explore: bool, reseed: bool, on_step: StepHook | None = None) -> Episode:
     """One episode from reset to termination or truncation.
 
     With `reseed`, the environment's own generator is reseeded from `rng`
     (callers do this on an environment's first episode in a unit of work, so
     that the unit is fixed by the caller's stream; later resets continue the
-    environment's generator). With `learn`, every transition is handed to
-    `algo.update` as it happens (online algorithms).
+    environment's generator). `on_step` sees every transition as it happens:
+    the learner's hook updates an online algorithm, or fills replay and runs
+    the updates that are due.
     """
     obs, _ = env.reset(seed=int(rng.integers(2**31)) if reseed else None)
     total, steps = 0.0, 0
-    sums: dict[str, float] = {}
+    metrics = MetricMeans()
     while True:
         action = algo.act(obs, task, explore, rng)
         next_obs, reward, terminated, truncated, _ = env.step(action)
         total += reward
         steps += 1
-        if learn:
-            for key, value in algo.update(Transition(obs, action, reward, next_obs, terminated, truncated,
-                                                     task)).items():
-                sums[key] = sums.get(key, 0.0) + value
+        if on_step is not None:
+            for m in on_step(Transition(obs, action, reward, next_obs, terminated, truncated, task)):
+                metrics.add(m)
         if terminated or truncated:
-            return Episode(total, steps, bool(terminated), sums)
+            return Episode(total, steps, bool(terminated), metrics)
         obs = next_obs

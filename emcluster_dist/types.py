@@ -64,3 +64,21 @@ class RunError(RuntimeError):
     """A run cannot go on; the message says what failed. The CLI prints it as one line."""
 
     exit_code = 1
+
+
+@dataclass
+class TransitionBatch:
+    """Transitions as arrays (one row each): what replay stores and samples.
+
+    `terminated` marks true ends (no bootstrap); a time-limit cut is not a termination.
+    """
+
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    next_obs: np.ndarray
+    terminated: np.ndarray
+    task: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.reward)

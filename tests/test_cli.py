@@ -179,3 +179,12 @@ def test_an_unreachable_cluster_is_refused_in_seconds(tmp_path):
     out = emcluster("train", GRID, "--address", "127.0.0.1:1", "--run-dir", tmp_path / "r", timeout=60)
     assert "runtime.address: cannot reach a Ray cluster at 127.0.0.1:1" in one_error_line(out)
     assert time.time() - start < 30
+
+
+def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp_path):
+    start = time.time()
+    out = emcluster("train", CONFIGS / "pendulum.yaml", "--set", "algorithm.buffer_capacity=100000000000",
+                    "--run-dir", tmp_path / "r", timeout=60)
+    line = one_error_line(out)
+    assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this node has" in line
+    assert time.time() - start < 20

@@ -1,16 +1,33 @@
-"""Algorithms: a registry from `algorithm.kind` to the class implementing it."""
+"""Algorithms: a registry from `algorithm.kind` to the class implementing it.
+
+torch is imported only when a torch algorithm is built, so tabular runs never load it.
+"""
 from __future__ import annotations
 
-from emcluster_dist.algorithms.base import Algorithm, IncompatibleTasks
+import importlib
+
+from emcluster_dist.algorithms.base import Algorithm, IncompatibleTasks, OnlineAlgorithm, ReplayAlgorithm
 from emcluster_dist.algorithms.tabular_q import TabularQ
 from emcluster_dist.config import AlgorithmConfig
 
-ALGORITHMS = {"tabular_q": TabularQ}
+# kind -> "module:Class", imported on first use.
+ALGORITHMS = {"tabular_q": "emcluster_dist.algorithms.tabular_q:TabularQ",
+              "td3": "emcluster_dist.algorithms.td3:TD3"}
 
 
-def make_algorithm(cfg: AlgorithmConfig, task_set) -> Algorithm:
-    """A fresh policy of kind `cfg.kind` for `task_set`'s spaces; raises IncompatibleTasks if it cannot act there."""
-    return ALGORITHMS[cfg.kind](cfg, task_set.observation_space, task_set.action_space, len(task_set.names))
+def algorithm_class(kind: str) -> type:
+    module, _, name = ALGORITHMS[kind].partition(":")
+    return getattr(importlib.import_module(module), name)
 
 
-__all__ = ["ALGORITHMS", "Algorithm", "IncompatibleTasks", "make_algorithm"]
+def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0) -> Algorithm:
+    """A fresh policy of kind `cfg.kind` for `task_set`'s spaces, its initial weights drawn from `seed`.
+
+    Raises IncompatibleTasks if it cannot act in those spaces.
+    """
+    return algorithm_class(cfg.kind)(cfg, task_set.observation_space, task_set.action_space,
+                                     len(task_set.names), seed)
+
+
+__all__ = ["ALGORITHMS", "Algorithm", "IncompatibleTasks", "OnlineAlgorithm", "ReplayAlgorithm", "TabularQ",
+           "algorithm_class", "make_algorithm"]

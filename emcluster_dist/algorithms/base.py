@@ -8,31 +8,21 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from emcluster_dist.types import PolicyState, Transition
+from emcluster_dist.types import PolicyState, Transition, TransitionBatch
 
 
 class Algorithm(Protocol):
-    """One policy and how it learns.
+    """One policy: acting, and a state record. How it learns is one of the two protocols below.
 
-    The loop it serves (the learner's M-step; the evaluator calls only `act`
-    with explore=False):
-
-        algo.set_state(state)                        # from a checkpoint or the object store
-        a = algo.act(obs, task, explore=True, rng=rng)
-        obs2, r, terminated, truncated, _ = env.step(a)
-        metrics = algo.update(Transition(obs, a, r, obs2, terminated, truncated, task))
-        state = algo.get_state()                     # shipped to evaluators, checkpointed
-
-    Online algorithms (tabular Q) learn from each transition as it comes;
-    replay-based ones learn from sampled batches of them.
+    The evaluator's loop:
+        algo.set_state(state)                        # from the object store or a checkpoint
+        a = algo.act(obs, task, explore=False, rng=rng)
     """
+
+    uses_replay: bool
 
     def act(self, obs: Any, task: int, explore: bool, rng: np.random.Generator) -> Any:
         """An action for `obs` on `task`; greedy when `explore` is False."""
-        ...
-
-    def update(self, transition: Transition) -> dict[str, float]:
-        """Learn from one transition; returns scalar metrics (may be empty)."""
         ...
 
     def get_state(self) -> PolicyState:
@@ -41,6 +31,41 @@ class Algorithm(Protocol):
 
     def set_state(self, state: PolicyState) -> None:
         """Replace parameters and counters with `state`."""
+        ...
+
+
+class OnlineAlgorithm(Algorithm, Protocol):
+    """Learns from each transition as it comes (tabular Q). The learner's loop:
+
+        a = algo.act(obs, task, explore=True, rng=rng)
+        obs2, r, terminated, truncated, _ = env.step(a)
+        metrics = algo.update(Transition(obs, a, r, obs2, terminated, truncated, task))
+    """
+
+    def update(self, transition: Transition) -> dict[str, float]:
+        """Learn from one transition; returns scalar metrics (may be empty)."""
+        ...
+
+
+class ReplayAlgorithm(Algorithm, Protocol):
+    """Learns from replay batches (TD3). The learner's loop:
+
+        a = algo.act(obs, task, explore=True, rng=rng)
+        obs2, r, terminated, truncated, _ = env.step(a)
+        replay.add(...)
+        for _ in range(algo.on_env_step()):          # warm-up and update_rate decide how many
+            metrics = algo.learn(replay.sample(algo.batch_size), rng)
+    """
+
+    batch_size: int
+    buffer_capacity: int
+
+    def on_env_step(self) -> int:
+        """Count one environment step; return how many updates are due now."""
+        ...
+
+    def learn(self, batch: TransitionBatch, rng: np.random.Generator) -> dict[str, float]:
+        """One gradient update from `batch`; returns scalar metrics."""
         ...
 
 

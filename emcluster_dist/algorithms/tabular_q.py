@@ -32,8 +32,10 @@ class TabularQ:
     numpy array in the state record.
     """
 
+    uses_replay = False
+
     def __init__(self, cfg: TabularQConfig, observation_space: spaces.Space,
-                 action_space: spaces.Space, n_tasks: int):
+                 action_space: spaces.Space, n_tasks: int, seed: int = 0):
         if not isinstance(observation_space, spaces.Discrete) or not isinstance(action_space, spaces.Discrete):
             raise IncompatibleTasks("tabular_q needs discrete observations and actions, "
                                     f"got {type(observation_space).__name__} / {type(action_space).__name__}")

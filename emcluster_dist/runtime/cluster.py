@@ -64,6 +64,27 @@ def shutdown() -> None:
         ray.shutdown()
 
 
+def node_memory_bytes() -> int:
+    """Physical memory of this machine."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, local: bool,
+                        available: int | None = None) -> None:
+    """Refuse replay capacities this node cannot hold, with the figures.
+
+    A local instance holds every policy's buffer; on a cluster each buffer must
+    at least fit one node like this one. Buffers are preallocated lazily by the
+    OS, so a run that does not fit would otherwise die only once they fill.
+    """
+    available = node_memory_bytes() if available is None else available
+    need = replay_bytes_per_policy * (n_policies if local else 1)
+    if need > 0.9 * available:
+        what = f"{n_policies} replay buffers" if local else "one replay buffer"
+        raise ClusterError(f"algorithm.buffer_capacity: {what} need {need / 2**30:.1f} GiB; "
+                           f"this node has {available / 2**30:.1f} GiB")
+
+
 def plan_cpus(rc: RuntimeConfig, n_learners: int) -> tuple[float, float]:
     """Logical CPUs per learner and per evaluator actor.
 

@@ -1,0 +1,197 @@
+"""TD3 (Fujimoto et al. 2018) in torch: twin critics, delayed actor and target updates,
+target policy smoothing, Gaussian exploration noise.
+
+Pure math: the learner feeds it transitions and replay batches; nothing here
+logs, saves or talks to Ray. Actions are handled in a normalised space
+[-1, 1]: the actor's tanh output is scaled to the environment's bounds when
+acting (paper A.2, "scaled to the torque limits"; the reference code forgot
+this, so its pendulum torque was limited to +-1 of +-2), and replay stores
+environment actions, normalised again for the critics. Noise comes from the
+caller's numpy generator, so a policy's training is fixed by its derived
+stream. Truncation bootstraps; only termination cuts the target.
+
+Differences from the reference code, on purpose: no per-tensor gradient
+clipping and no 1e-3 action penalty in the actor loss (neither is in the
+paper), and the exploration noise is added once.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+
+from emcluster_dist.algorithms.base import IncompatibleTasks
+from emcluster_dist.config import TD3Config
+from emcluster_dist.types import PolicyState, TransitionBatch
+
+
+def mlp(inputs: int, hidden: list[int], outputs: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(inputs, width), nn.ReLU()]
+        inputs = width
+    layers.append(nn.Linear(inputs, outputs))
+    return nn.Sequential(*layers)
+
+
+def _module_arrays(prefix: str, module: nn.Module) -> dict[str, np.ndarray]:
+    return {f"{prefix}/{k}": v.detach().cpu().numpy().copy() for k, v in module.state_dict().items()}
+
+
+def _optimizer_arrays(prefix: str, opt: torch.optim.Optimizer) -> dict[str, np.ndarray]:
+    out = {}
+    for idx, state in opt.state_dict()["state"].items():
+        for key, value in state.items():
+            out[f"{prefix}/{idx}/{key}"] = torch.as_tensor(value).detach().cpu().numpy().copy()
+    return out
+
+
+def _load_optimizer(prefix: str, opt: torch.optim.Optimizer, arrays: dict[str, np.ndarray]) -> None:
+    state_dict = opt.state_dict()
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for name, value in arrays.items():
+        if name.startswith(prefix + "/"):
+            idx, key = name[len(prefix) + 1:].split("/")
+            state.setdefault(int(idx), {})[key] = torch.from_numpy(np.array(value))
+    state_dict["state"] = state
+    opt.load_state_dict(state_dict)
+
+
+class TD3:
+    """One deterministic actor, twin critics, and their targets."""
+
+    uses_replay = True
+
+    @property
+    def batch_size(self) -> int:
+        return self.cfg.batch_size
+
+    @property
+    def buffer_capacity(self) -> int:
+        return self.cfg.buffer_capacity
+
+    def __init__(self, cfg: TD3Config, observation_space: spaces.Space, action_space: spaces.Space,
+                 n_tasks: int, seed: int = 0):
+        if not isinstance(observation_space, spaces.Box) or not isinstance(action_space, spaces.Box):
+            raise IncompatibleTasks("td3 needs continuous (Box) observations and actions, "
+                                    f"got {type(observation_space).__name__} / {type(action_space).__name__}")
+        torch.set_num_threads(cfg.torch_threads)
+        self.cfg = cfg
+        self.obs_shape = observation_space.shape
+        self.act_shape = action_space.shape
+        self.low = action_space.low.astype(np.float32)
+        self.high = action_space.high.astype(np.float32)
+        obs_dim, act_dim = int(np.prod(self.obs_shape)), int(np.prod(self.act_shape))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.actor = mlp(obs_dim, cfg.hidden, act_dim)
+            self.critic1 = mlp(obs_dim + act_dim, cfg.hidden, 1)
+            self.critic2 = mlp(obs_dim + act_dim, cfg.hidden, 1)
+        self.actor_target = mlp(obs_dim, cfg.hidden, act_dim)
+        self.critic1_target = mlp(obs_dim + act_dim, cfg.hidden, 1)
+        self.critic2_target = mlp(obs_dim + act_dim, cfg.hidden, 1)
+        for target, online in self._pairs():
+            target.load_state_dict(online.state_dict())
+            target.requires_grad_(False)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
+        self.critic_opt = torch.optim.Adam([*self.critic1.parameters(), *self.critic2.parameters()],
+                                           lr=cfg.lr, fused=True)
+        self.env_steps = 0       # environment steps this policy has trained on
+        self.updates = 0         # critic updates
+        self._credit = 0.0       # fractional updates owed (update_rate < 1)
+
+    def _pairs(self):
+        return ((self.actor_target, self.actor), (self.critic1_target, self.critic1),
+                (self.critic2_target, self.critic2))
+
+    # ---------------------------------------------------------------- acting
+
+    def _to_env(self, a: np.ndarray) -> np.ndarray:
+        return self.low + (a + 1.0) * 0.5 * (self.high - self.low)
+
+    def _to_unit(self, a: np.ndarray | torch.Tensor):
+        return (a - self.low) / (self.high - self.low) * 2.0 - 1.0
+
+    def act(self, obs: np.ndarray, task: int, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        c = self.cfg
+        if explore and c.random_warmup and self.env_steps < c.warmup_steps:
+            return self._to_env(rng.uniform(-1.0, 1.0, self.act_shape).astype(np.float32))
+        with torch.no_grad():
+            a = torch.tanh(self.actor(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)))
+        a = a.numpy().reshape(self.act_shape)
+        if explore:
+            noise = np.clip(rng.normal(0.0, c.exploration_noise, self.act_shape), -c.noise_clip, c.noise_clip)
+            a = np.clip(a + noise, -1.0, 1.0)
+        return self._to_env(a.astype(np.float32))
+
+    # ---------------------------------------------------------------- learning
+
+    def on_env_step(self) -> int:
+        """Count one environment step; return how many gradient updates are due now."""
+        self.env_steps += 1
+        if self.env_steps <= self.cfg.warmup_steps:
+            return 0
+        self._credit += self.cfg.update_rate
+        due = int(self._credit)
+        self._credit -= due
+        return due
+
+    def learn(self, batch: TransitionBatch, rng: np.random.Generator) -> dict[str, float]:
+        """One critic update, and every `policy_delay`-th one an actor and target update."""
+        c = self.cfg
+        obs = torch.as_tensor(batch.obs, dtype=torch.float32).reshape(len(batch), -1)
+        next_obs = torch.as_tensor(batch.next_obs, dtype=torch.float32).reshape(len(batch), -1)
+        act = torch.as_tensor(self._to_unit(batch.action), dtype=torch.float32).reshape(len(batch), -1)
+        reward = torch.as_tensor(batch.reward, dtype=torch.float32).reshape(-1, 1)
+        keep = 1.0 - torch.as_tensor(batch.terminated, dtype=torch.float32).reshape(-1, 1)
+        noise = torch.from_numpy(np.clip(rng.normal(0.0, c.target_noise, act.shape), -c.noise_clip,
+                                         c.noise_clip).astype(np.float32))
+        with torch.no_grad():
+            next_act = (torch.tanh(self.actor_target(next_obs)) + noise).clamp(-1.0, 1.0)
+            sa2 = torch.cat([next_obs, next_act], 1)
+            target = reward + c.gamma * keep * torch.min(self.critic1_target(sa2), self.critic2_target(sa2))
+        sa = torch.cat([obs, act], 1)
+        q1, q2 = self.critic1(sa), self.critic2(sa)
+        critic_loss = ((q1 - target) ** 2).mean() + ((q2 - target) ** 2).mean()
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+        metrics = {"critic_loss": critic_loss.item(), "q": q1.detach().mean().item()}
+        if self.updates % c.policy_delay == 0:
+            actor_loss = -self.critic1(torch.cat([obs, torch.tanh(self.actor(obs))], 1)).mean()
+            self.actor_opt.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_opt.step()
+            with torch.no_grad():
+                for target, online in self._pairs():
+                    torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), c.tau)
+            metrics["actor_loss"] = actor_loss.item()
+        return metrics
+
+    # ---------------------------------------------------------------- state
+
+    def get_state(self) -> PolicyState:
+        arrays: dict[str, np.ndarray] = {}
+        for name, module in (("actor", self.actor), ("critic1", self.critic1), ("critic2", self.critic2),
+                             ("actor_target", self.actor_target), ("critic1_target", self.critic1_target),
+                             ("critic2_target", self.critic2_target)):
+            arrays.update(_module_arrays(name, module))
+        arrays.update(_optimizer_arrays("actor_opt", self.actor_opt))
+        arrays.update(_optimizer_arrays("critic_opt", self.critic_opt))
+        arrays["credit"] = np.array(self._credit)
+        return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
+
+    def set_state(self, state: PolicyState) -> None:
+        a = state.arrays
+        for name, module in (("actor", self.actor), ("critic1", self.critic1), ("critic2", self.critic2),
+                             ("actor_target", self.actor_target), ("critic1_target", self.critic1_target),
+                             ("critic2_target", self.critic2_target)):
+            module.load_state_dict({k.split("/", 1)[1]: torch.from_numpy(np.array(v))
+                                    for k, v in a.items() if k.split("/", 1)[0] == name})
+        _load_optimizer("actor_opt", self.actor_opt, a)
+        _load_optimizer("critic_opt", self.critic_opt, a)
+        self._credit = float(a.get("credit", 0.0))
+        self.env_steps = int(state.counters["env_steps"])
+        self.updates = int(state.counters["updates"])
