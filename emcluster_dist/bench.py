@@ -47,8 +47,7 @@ def estep(args) -> int:
             cfg = config_mod.load(args.config, [*args.set, f"em.eval_episodes={episodes}", "runtime.evaluators=3"])
             strategy = build_strategy(cfg, len(task_set.names))
             n = strategy.n_policies
-            learner_cpus, evaluator_cpus = cluster.plan_cpus(cfg.runtime, n)
-            workers = RayWorkers(cfg, n, learner_cpus, evaluator_cpus)
+            workers = RayWorkers.start(cfg, n)
             inline = InlineWorkers(cfg, n)
             try:
                 # One M-step first, so that the policies are not all the same untrained table.
@@ -106,7 +105,7 @@ def seeds(args) -> int:
             for seed in range(args.seeds):
                 cfg, _ = load_config(args.config, [*args.set, *extra, f"seed={seed}", "observe.tensorboard=false"])
                 n = build_strategy(cfg, len(task_set.names)).n_policies
-                workers = RayWorkers(cfg, n, *cluster.plan_cpus(cfg.runtime, n))
+                workers = RayWorkers.start(cfg, n)
                 try:
                     summary = train(cfg, task_set, out / f"{cfg.em.strategy}-seed{seed}", resume=False,
                                     stream=io.StringIO(), workers=workers)

@@ -66,8 +66,7 @@ def start_workers(cfg: Config, task_set, n_policies: int):
                                                                           task_set.action_space.shape)
         cluster.check_replay_memory(per_policy, n_policies, local=cfg.runtime.address is None)
     cluster.connect(cfg.runtime)
-    learner_cpus, evaluator_cpus = cluster.plan_cpus(cfg.runtime, n_policies)
-    return RayWorkers(cfg, n_policies, learner_cpus, evaluator_cpus)
+    return RayWorkers.start(cfg, n_policies)
 
 
 def stop_workers(workers) -> None:

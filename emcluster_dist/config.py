@@ -186,6 +186,18 @@ class EMConfig:
 
 
 @dataclass
+class ReplayConfig:
+    """Where a replay-based algorithm's buffers live (ignored by online algorithms such as tabular_q)."""
+
+    actor: bool = True
+    """One replay-buffer actor per policy; false keeps each buffer inside its learner's process."""
+    chunk: int = _bounded(64, ge=1)
+    """Transitions the learner sends to its replay actor per call."""
+    prefetch: int = _bounded(16, ge=1)
+    """Batches fetched per sample call; the next call is in flight while these train."""
+
+
+@dataclass
 class RuntimeConfig:
     """Where and how the workers run."""
 
@@ -228,11 +240,13 @@ class Config:
     tasks: TaskConfig = field(default_factory=CornerGridTasks)
     algorithm: AlgorithmConfig = field(default_factory=TabularQConfig)
     em: EMConfig = field(default_factory=EMConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     observe: ObserveConfig = field(default_factory=ObserveConfig)
 
 
-SECTIONS: dict[str, type] = {"em": EMConfig, "runtime": RuntimeConfig, "observe": ObserveConfig}
+SECTIONS: dict[str, type] = {"em": EMConfig, "replay": ReplayConfig, "runtime": RuntimeConfig,
+                             "observe": ObserveConfig}
 KINDED: dict[str, dict[str, type]] = {"tasks": TASK_CONFIGS, "algorithm": ALGORITHM_CONFIGS}
 DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
 

@@ -1,9 +1,11 @@
 """The M-step worker: trains one policy for T_M environment steps on its assigned tasks.
 
 A plain class: the runtime wraps it in a Ray actor (one per policy); tests
-use it in-process. A replay-based algorithm keeps its replay buffer here, in
-the learner's process, for the life of the run: one buffer per policy, shared
-by all of its tasks, each transition stored with its task id.
+use it in-process. A replay-based algorithm gets one replay per policy for the
+life of the run, shared by all of its tasks, each transition stored with its
+task id: in this process (`LocalReplay`), or a replay actor behind a client
+the runtime hands in (`runtime.replay_client.RemoteReplay`), which adds in
+chunks and prefetches batches.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
-from emcluster_dist.replay import RingStorage, uniform_indices
+from emcluster_dist.replay import LocalReplay
 from emcluster_dist.rollout import MetricMeans, run_episode
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import PolicyState, TrainResult, Transition, TransitionBatch
@@ -29,14 +31,14 @@ def _one_row(t: Transition) -> TransitionBatch:
 class Learner:
     """One policy, its training environments, its replay (if any) and its M-step loop."""
 
-    def __init__(self, cfg: Config, policy: int):
+    def __init__(self, cfg: Config, policy: int, replay=None):
         self.cfg, self.policy = cfg, policy
         self.task_set = make_task_set(cfg.tasks)
         self.algo = make_algorithm(cfg.algorithm, self.task_set, seeding.rng(cfg.seed, "init", policy).integers(2**31))
         self.envs: dict = {}
-        self.replay = None
-        if self.algo.uses_replay:
-            self.replay = RingStorage(self.algo.buffer_capacity, self.task_set.observation_space.shape,
+        self.replay = replay
+        if self.algo.uses_replay and replay is None:
+            self.replay = LocalReplay(self.algo.buffer_capacity, self.task_set.observation_space.shape,
                                       self.task_set.action_space.shape)
 
     def _online_step(self, t: Transition) -> list[dict[str, float]]:
@@ -44,8 +46,7 @@ class Learner:
 
     def _replay_step(self, t: Transition, rng: np.random.Generator) -> list[dict[str, float]]:
         self.replay.add(_one_row(t))
-        return [self.algo.learn(self.replay.gather(uniform_indices(len(self.replay), self.algo.batch_size, rng)),
-                                rng)
+        return [self.algo.learn(self.replay.sample(self.algo.batch_size, rng), rng)
                 for _ in range(self.algo.on_env_step())]
 
     def train(self, iteration: int, assignment: np.ndarray) -> TrainResult:
@@ -72,6 +73,8 @@ class Learner:
             steps += episode.steps
             returns.append(episode.ret)
             metrics.merge(episode.metrics)
+        if self.replay is not None:
+            self.replay.flush()
         return TrainResult(self.policy, steps, len(returns), float(np.mean(returns)),
                            time.perf_counter() - start, {**metrics.means(), "updates": float(metrics.updates)})
 

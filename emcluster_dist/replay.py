@@ -57,3 +57,54 @@ def uniform_indices(size: int, batch_size: int, rng: np.random.Generator) -> np.
     if size == 0:
         raise ValueError("cannot sample from an empty replay buffer")
     return rng.integers(0, size, batch_size)
+
+
+def concat(batches: list[TransitionBatch]) -> TransitionBatch:
+    return TransitionBatch(*(np.concatenate([getattr(b, f) for b in batches])
+                             for f in ("obs", "action", "reward", "next_obs", "terminated", "task")))
+
+
+def split(batch: TransitionBatch, n: int) -> list[TransitionBatch]:
+    """`batch` cut into `n` equal consecutive batches."""
+    parts = [np.split(getattr(batch, f), n) for f in ("obs", "action", "reward", "next_obs", "terminated", "task")]
+    return [TransitionBatch(*(p[i] for p in parts)) for i in range(n)]
+
+
+class ReplayServer:
+    """One policy's replay, served to its learner: chunked adds, several batches per sample call.
+
+    The runtime runs it as a Ray actor, whose calls execute one at a time in
+    the order the learner sent them, so sampling while the learner writes is
+    safe and a run's batches are fixed by the learner's seeds.
+    """
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...]):
+        self.storage = RingStorage(capacity, obs_shape, act_shape)
+
+    def add(self, batch: TransitionBatch) -> int:
+        self.storage.add(batch)
+        return len(self.storage)
+
+    def sample(self, n_batches: int, batch_size: int, seed: int) -> TransitionBatch:
+        """`n_batches` x `batch_size` rows drawn uniformly, as one batch (cut it with `split`)."""
+        rows = uniform_indices(len(self.storage), n_batches * batch_size, np.random.default_rng(seed))
+        return self.storage.gather(rows)
+
+    def size(self) -> int:
+        return len(self.storage)
+
+
+class LocalReplay:
+    """The learner's replay in its own process: adds go straight in, each sample is one batch."""
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...]):
+        self.storage = RingStorage(capacity, obs_shape, act_shape)
+
+    def add(self, batch: TransitionBatch) -> None:
+        self.storage.add(batch)
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
+        return self.storage.gather(uniform_indices(len(self.storage), batch_size, rng))
+
+    def flush(self) -> None:
+        pass

@@ -15,10 +15,9 @@ GRID = CONFIGS / "corner_grid.yaml"
 
 
 def ray_workers(cfg, n_policies):
-    from emcluster_dist.runtime.cluster import plan_cpus
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
-    return RayWorkers(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies))
+    return RayWorkers.start(cfg, n_policies)
 
 
 def test_ray_run_equals_in_process_run_for_any_evaluator_count(ray_local):

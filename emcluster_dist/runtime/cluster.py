@@ -85,22 +85,23 @@ def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, local: bo
                            f"this node has {available / 2**30:.1f} GiB")
 
 
-def plan_cpus(rc: RuntimeConfig, n_learners: int) -> tuple[float, float]:
+def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0) -> tuple[float, float]:
     """Logical CPUs per learner and per evaluator actor.
 
     Unset shares split the cluster's CPUs evenly over all actors (at most 1
-    each), so that the default run fits a 2-core machine; the actors still use
+    each; a replay actor gets a learner's share), so that the default run fits a 2-core machine; the actors still use
     whatever cores are free, since these are scheduling figures. Explicit
     shares that do not fit are refused with the figures.
     """
     total = float(ray.cluster_resources().get("CPU", 0.0))
-    n_actors = n_learners + rc.evaluators
+    n_actors = n_learners + rc.evaluators + n_replay
     even = min(1.0, total / n_actors) if total > 0 else 0.0
     learner = rc.learner_cpus if rc.learner_cpus is not None else even
     evaluator = rc.evaluator_cpus if rc.evaluator_cpus is not None else even
-    need = n_learners * learner + rc.evaluators * evaluator
+    need = (n_learners + n_replay) * learner + rc.evaluators * evaluator
     if total <= 0 or need > total + 1e-9:
+        replay = f" + {n_replay} replay actors x {learner:g} CPU" if n_replay else ""
         raise ClusterError(
-            f"runtime: {n_learners} learners x {learner:g} CPU + {rc.evaluators} evaluators x {evaluator:g} CPU "
-            f"need {need:g} CPUs; the cluster has {total:g}")
+            f"runtime: {n_learners} learners x {learner:g} CPU{replay} + {rc.evaluators} evaluators x "
+            f"{evaluator:g} CPU need {need:g} CPUs; the cluster has {total:g}")
     return learner, evaluator

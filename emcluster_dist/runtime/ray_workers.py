@@ -8,10 +8,14 @@ import numpy as np
 import ray
 from ray.exceptions import RayActorError
 
+from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.learner import Learner
+from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime.pool import ActorPool
+from emcluster_dist.runtime.replay_client import RemoteReplay
+from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
 
 
@@ -20,10 +24,20 @@ class LearnerDied(RunError):
 
 LearnerActor = ray.remote(Learner)
 EvaluatorActor = ray.remote(Evaluator)
+ReplayActor = ray.remote(ReplayServer)
+
+
+def n_replay_actors(cfg: Config, n_policies: int) -> int:
+    """One replay actor per policy for replay-based algorithms with `replay.actor`, else none."""
+    return n_policies if algorithm_class(cfg.algorithm.kind).uses_replay and cfg.replay.actor else 0
 
 
 class RayWorkers:
     """Implements the driver's `Workers` interface on Ray actors.
+
+    A replay-based algorithm gets a replay-buffer actor per policy (unless
+    `replay.actor` is false); the learner reaches it through a RemoteReplay
+    client.
 
     Each policy's state goes into the object store once per E-step (the
     learner's `get_state` result) and every evaluator call takes it by
@@ -32,12 +46,29 @@ class RayWorkers:
     """
 
     def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float):
-        self.learners = [LearnerActor.options(num_cpus=learner_cpus).remote(cfg, i) for i in range(n_policies)]
+        self.replays = []
+        clients = [None] * n_policies
+        if n_replay_actors(cfg, n_policies):
+            algo_cfg = cfg.algorithm
+            task_set = make_task_set(cfg.tasks)
+            self.replays = [ReplayActor.options(num_cpus=learner_cpus).remote(
+                algo_cfg.buffer_capacity, task_set.observation_space.shape, task_set.action_space.shape)
+                for _ in range(n_policies)]
+            clients = [RemoteReplay(r, cfg.replay.chunk, cfg.replay.prefetch) for r in self.replays]
+        self.learners = [LearnerActor.options(num_cpus=learner_cpus).remote(cfg, i, clients[i])
+                         for i in range(n_policies)]
         self.evaluators = [EvaluatorActor.options(num_cpus=evaluator_cpus).remote(cfg)
                            for _ in range(cfg.runtime.evaluators)]
-        ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators])
+        ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays])
         self.pool = ActorPool(self.evaluators)
         self._state_refs: list[ray.ObjectRef] | None = None
+
+    @classmethod
+    def start(cls, cfg: Config, n_policies: int) -> "RayWorkers":
+        """Size the actors to the connected cluster (refusing what does not fit) and start them."""
+        from emcluster_dist.runtime.cluster import plan_cpus
+
+        return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies)))
 
     def _states(self) -> list[ray.ObjectRef]:
         if self._state_refs is None:
@@ -89,5 +120,5 @@ class RayWorkers:
         self._state_refs = None
 
     def close(self) -> None:
-        for actor in self.learners + self.evaluators:
+        for actor in self.learners + self.evaluators + self.replays:
             ray.kill(actor)

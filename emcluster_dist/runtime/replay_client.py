@@ -1,0 +1,60 @@
+"""The learner's side of a replay actor: chunked adds and prefetched batches.
+
+Per-batch Ray calls cost as much as a small TD3 update (docs/results.md), so
+the client never makes one per step: transitions are sent in chunks of
+`chunk` (fire and forget), and batches are fetched `prefetch` at a time, with
+the next request already in flight while the learner trains on the current
+ones. Calls from one client run on the actor in the order sent, so every
+sample request sees all transitions added before it; a prefetched batch is
+at most `prefetch` updates older than the newest transitions. Each request
+carries a seed from the learner's stream, so the batches are reproducible.
+"""
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import ray
+
+from emcluster_dist.replay import concat, split
+from emcluster_dist.types import TransitionBatch
+
+
+class RemoteReplay:
+    def __init__(self, actor, chunk: int, prefetch: int):
+        self.actor, self.chunk, self.prefetch = actor, chunk, prefetch
+        self._pending: list[TransitionBatch] = []
+        self._ready: deque[TransitionBatch] = deque()
+        self._in_flight: ray.ObjectRef | None = None
+        self._in_flight_size = 0
+
+    def add(self, batch: TransitionBatch) -> None:
+        self._pending.append(batch)
+        if len(self._pending) >= self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the pending transitions now."""
+        if self._pending:
+            self.actor.add.remote(concat(self._pending))
+            self._pending = []
+
+    def _request(self, batch_size: int, rng: np.random.Generator) -> None:
+        self.flush()
+        self._in_flight = self.actor.sample.remote(self.prefetch, batch_size, int(rng.integers(2**63)))
+        self._in_flight_size = batch_size
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
+        if not self._ready:
+            if self._in_flight is None or self._in_flight_size != batch_size:
+                self._request(batch_size, rng)
+            self._ready.extend(split(ray.get(self._in_flight), self.prefetch))
+            self._request(batch_size, rng)       # the next batches are fetched while these train
+        return self._ready.popleft()
+
+    def __getstate__(self):
+        # Shipped to the learner actor before any use: only the handle and the settings travel.
+        return {"actor": self.actor, "chunk": self.chunk, "prefetch": self.prefetch}
+
+    def __setstate__(self, state):
+        self.__init__(state["actor"], state["chunk"], state["prefetch"])
