@@ -100,3 +100,52 @@ def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
     assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0)
     with pytest.raises(ClusterError, match="need 9 CPUs; the cluster has 2"):
         plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=2.0, evaluator_cpus=1.0), 4)
+
+
+def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
+    import ray
+
+    from emcluster_dist.replay import ReplayServer
+    from emcluster_dist.runtime.replay_client import RemoteReplay
+    from emcluster_dist.types import TransitionBatch
+
+    def row(i):
+        return TransitionBatch(np.full((1, 3), i, np.float32), np.full((1, 1), i, np.float32),
+                               np.array([float(i)], np.float32), np.full((1, 3), i + 1, np.float32),
+                               np.array([False]), np.array([i % 7], np.int16))
+
+    draws = []
+    for _ in range(2):
+        server = ray.remote(ReplayServer).remote(100, (3,), (1,))
+        client = RemoteReplay(server, chunk=8, prefetch=4)
+        for i in range(20):
+            client.add(row(i))
+        assert ray.get(server.size.remote()) == 16          # two chunks of 8 sent, 4 pending
+        rng = np.random.default_rng(0)
+        batches = [client.sample(5, rng) for _ in range(6)]
+        assert ray.get(server.size.remote()) == 20          # a sample request sends what is pending first
+        assert all(len(b) == 5 and b.reward.max() < 20 for b in batches)
+        assert all((b.task == b.reward.astype(int) % 7).all() for b in batches)
+        draws.append(np.concatenate([b.reward for b in batches]))
+        ray.kill(server)
+    np.testing.assert_array_equal(draws[0], draws[1])
+
+
+def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
+    cfg = C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[0.8,1.2]", "em.n_policies=2", "em.iterations=2",
+                                             "em.steps_per_m_step=300", "algorithm.warmup_steps=200",
+                                             "em.eval_episodes=1", "runtime.evaluators=1"])
+    names = make_task_set(cfg.tasks).names
+    runs = []
+    for _ in range(2):
+        workers = ray_workers(cfg, 2)
+        assert len(workers.replays) == 2
+        try:
+            obs = RecordingObserver()
+            Driver(cfg, names, workers, obs).run()
+            runs.append(obs)
+        finally:
+            workers.close()
+    for a, b in zip(runs[0].e_steps, runs[1].e_steps, strict=True):
+        np.testing.assert_array_equal(a[2], b[2])
+    assert all(r.metrics["updates"] > 0 for _, results in runs[0].m_steps[1:] for r in results)
