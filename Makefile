@@ -20,7 +20,9 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
+	$(BIN)/python -m pip install -q -c constraints-dev.txt -e '.[bench]'
 	$(BIN)/emcluster bench estep
+	$(BIN)/emcluster bench learner
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -5,6 +5,7 @@
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
     emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
+    emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -204,9 +205,7 @@ def cmd_eval(args) -> int:
 def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
-    if args.what == "estep":
-        return bench.estep(args)
-    return bench.seeds(args)
+    return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -239,11 +238,14 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
-    b.add_argument("what", choices=["estep", "seeds"],
-                   help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds")
-    b.add_argument("config", nargs="?", default="configs/corner_grid.yaml")
+    b.add_argument("what", choices=["estep", "seeds", "learner"],
+                   help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
+                        "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3")
+    b.add_argument("config", nargs="?", help="config (default: configs/corner_grid.yaml; "
+                                            "learner: configs/pendulum.yaml)")
     add_set(b)
-    b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting")
+    b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
+    b.add_argument("--steps", type=int, default=3000, help="learner: timed env steps per measurement")
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
     b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
     b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")

@@ -191,9 +191,9 @@ class ReplayConfig:
 
     actor: bool = True
     """One replay-buffer actor per policy; false keeps each buffer inside its learner's process."""
-    chunk: int = _bounded(64, ge=1)
+    chunk: int = _bounded(128, ge=1)
     """Transitions the learner sends to its replay actor per call."""
-    prefetch: int = _bounded(16, ge=1)
+    prefetch: int = _bounded(32, ge=1)
     """Batches fetched per sample call; the next call is in flight while these train."""
 
 

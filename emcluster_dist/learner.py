@@ -49,9 +49,10 @@ class Learner:
         return [self.algo.learn(self.replay.sample(self.algo.batch_size, rng), rng)
                 for _ in range(self.algo.on_env_step())]
 
-    def train(self, iteration: int, assignment: np.ndarray) -> TrainResult:
+    def train(self, iteration: int, assignment: np.ndarray, budget: int | None = None) -> TrainResult:
         """Whole episodes on tasks drawn from this policy's assigned set until T_M steps are reached.
 
+        `budget` replaces T_M (em.steps_per_m_step) for this call (benchmarks).
         The stream is derived from (seed, policy, iteration), so an M-step redone
         after a restart or a resume takes the same episodes.
         """
@@ -59,7 +60,7 @@ class Learner:
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
         sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
-        budget = self.cfg.em.steps_per_m_step
+        budget = self.cfg.em.steps_per_m_step if budget is None else budget
         steps, returns, seeded, metrics = 0, [], set(), MetricMeans()
         while steps < budget:
             task = sampler.next_task()

@@ -30,10 +30,10 @@ def test_actions_are_scaled_to_the_bounds():
     with torch.no_grad():
         for p in algo.actor.parameters():
             p.zero_()
-        algo.actor[-1].bias.fill_(10.0)            # tanh -> ~+1 -> the upper torque bound
+        algo.actor.layers[-1].bias.fill_(10.0)            # tanh -> ~+1 -> the upper torque bound
     a = algo.act(np.zeros(3, np.float32), 0, False, np.random.default_rng(0))
     assert a.shape == (1,) and a[0] == pytest.approx(2.0, abs=1e-6)
-    algo.actor[-1].bias.data.fill_(0.0)             # tanh(0) = 0 -> the middle of [-2, 2]
+    algo.actor.layers[-1].bias.data.fill_(0.0)             # tanh(0) = 0 -> the middle of [-2, 2]
     assert algo.act(np.zeros(3, np.float32), 0, False, np.random.default_rng(0))[0] == pytest.approx(0.0)
     explored = [algo.act(np.zeros(3, np.float32), 0, True, np.random.default_rng(i))[0] for i in range(200)]
     assert 0.02 < np.std(explored) < 0.2 and max(map(abs, explored)) <= 2 * 0.5   # sigma 0.05 x half-range 2

@@ -20,19 +20,38 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from torch import nn
+from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
 from emcluster_dist.config import TD3Config
 from emcluster_dist.types import PolicyState, TransitionBatch
 
 
-def mlp(inputs: int, hidden: list[int], outputs: int) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for width in hidden:
-        layers += [nn.Linear(inputs, width), nn.ReLU()]
-        inputs = width
-    layers.append(nn.Linear(inputs, outputs))
-    return nn.Sequential(*layers)
+class MLP(nn.Module):
+    """Linear layers with ReLU between them (nn.Linear's initialisation).
+
+    The forward pass calls F.linear on the layers' own parameters instead of
+    going through every submodule's __call__: for 64-unit nets the module
+    machinery costs about a tenth of a TD3 update.
+    """
+
+    def __init__(self, inputs: int, hidden: list[int], outputs: int):
+        super().__init__()
+        sizes = [inputs, *hidden, outputs]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes, sizes[1:]))
+        self._params = [(layer.weight, layer.bias) for layer in self.layers]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        last = len(self._params) - 1
+        for i, (w, b) in enumerate(self._params):
+            x = F.linear(x, w, b)
+            if i < last:
+                x = torch.relu(x)
+        return x
+
+
+def mlp(inputs: int, hidden: list[int], outputs: int) -> MLP:
+    return MLP(inputs, hidden, outputs)
 
 
 def _module_arrays(prefix: str, module: nn.Module) -> dict[str, np.ndarray]:
@@ -140,11 +159,13 @@ class TD3:
     def learn(self, batch: TransitionBatch, rng: np.random.Generator) -> dict[str, float]:
         """One critic update, and every `policy_delay`-th one an actor and target update."""
         c = self.cfg
-        obs = torch.as_tensor(batch.obs, dtype=torch.float32).reshape(len(batch), -1)
-        next_obs = torch.as_tensor(batch.next_obs, dtype=torch.float32).reshape(len(batch), -1)
-        act = torch.as_tensor(self._to_unit(batch.action), dtype=torch.float32).reshape(len(batch), -1)
-        reward = torch.as_tensor(batch.reward, dtype=torch.float32).reshape(-1, 1)
-        keep = 1.0 - torch.as_tensor(batch.terminated, dtype=torch.float32).reshape(-1, 1)
+        n = len(batch)
+        # Copies: batches from a replay actor arrive as read-only views of Ray's object store.
+        obs = torch.tensor(batch.obs, dtype=torch.float32).reshape(n, -1)
+        next_obs = torch.tensor(batch.next_obs, dtype=torch.float32).reshape(n, -1)
+        act = torch.tensor(self._to_unit(batch.action), dtype=torch.float32).reshape(n, -1)
+        reward = torch.tensor(batch.reward, dtype=torch.float32).reshape(-1, 1)
+        keep = 1.0 - torch.tensor(batch.terminated, dtype=torch.float32).reshape(-1, 1)
         noise = torch.from_numpy(np.clip(rng.normal(0.0, c.target_noise, act.shape), -c.noise_clip,
                                          c.noise_clip).astype(np.float32))
         with torch.no_grad():
