@@ -131,6 +131,23 @@ def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
     np.testing.assert_array_equal(draws[0], draws[1])
 
 
+def test_a_dead_replay_actor_stops_the_run_with_one_line_naming_the_policy(ray_local):
+    import ray
+
+    from emcluster_dist.runtime.ray_workers import LearnerDied
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[1.0]", "em.n_policies=2", "em.steps_per_m_step=200",
+                                             "algorithm.warmup_steps=100", "runtime.evaluators=1"])
+    workers = ray_workers(cfg, 2)
+    try:
+        ray.kill(workers.replays[1], no_restart=True)
+        with pytest.raises(LearnerDied, match="learner of policy 1 failed during the M-step of iteration 0") as e:
+            workers.train(0, np.zeros(1, dtype=np.int64))
+        assert "\n" not in str(e.value)
+    finally:
+        workers.close()
+
+
 def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
     cfg = C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[0.8,1.2]", "em.n_policies=2", "em.iterations=2",
                                              "em.steps_per_m_step=300", "algorithm.warmup_steps=200",

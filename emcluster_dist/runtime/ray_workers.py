@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import math
+import re
 from itertools import groupby
 
 import numpy as np
 import ray
-from ray.exceptions import RayActorError
+from ray.exceptions import RayError, RayTaskError
 
 from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.config import Config
@@ -19,8 +20,18 @@ from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
 
 
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def _failure(e: RayError) -> tuple[str, str]:
+    """('died', cause) for a dead actor, ('failed', cause) for an exception raised inside it (a
+    dead replay actor among them); the cause is the last line of Ray's report."""
+    lines = [l.strip() for l in _ANSI.sub("", str(e)).splitlines() if l.strip()]
+    return ("failed" if isinstance(e, RayTaskError) else "died"), (lines[-1] if lines else type(e).__name__)
+
+
 class LearnerDied(RunError):
-    """A learner actor died; the run stops with the last checkpoint intact."""
+    """A learner actor died or failed (its replay actor included); the run stops with the last checkpoint intact."""
 
 LearnerActor = ray.remote(Learner)
 EvaluatorActor = ray.remote(Evaluator)
@@ -95,13 +106,13 @@ class RayWorkers:
     def _get_from_learners(self, refs: list[ray.ObjectRef], what: str) -> list:
         try:
             return ray.get(refs)
-        except RayActorError:
+        except RayError:
             for policy, ref in enumerate(refs):
                 try:
                     ray.get(ref)
-                except RayActorError as e:
-                    cause = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-                    raise LearnerDied(f"the learner of policy {policy} died during {what} ({cause}); "
+                except RayError as e:
+                    verb, cause = _failure(e)
+                    raise LearnerDied(f"the learner of policy {policy} {verb} during {what} ({cause}); "
                                       "the last checkpoint is intact, continue with --resume") from None
             raise
 
