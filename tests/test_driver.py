@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from emcluster_dist import config as C
-from emcluster_dist.driver import Driver, LoopState, build_strategy
-from emcluster_dist.em.clusters import is_exact, is_pure
+from emcluster_dist.driver import Driver, build_strategy
+from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
