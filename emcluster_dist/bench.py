@@ -137,8 +137,10 @@ def seeds(args) -> int:
         for strategy in dict.fromkeys(r["strategy"] for r in rows):
             rs = [r for r in rows if r["strategy"] == strategy]
             per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
-            print(f"{strategy:<13} {sum(bool(r['exact']) for r in rs):>3}/{len(rs):<2} "
-                  f"{sum(bool(r['pure']) for r in rs):>3}/{len(rs):<2} "
+            known = truth is not None
+            exact = f"{sum(bool(r['exact']) for r in rs):>3}/{len(rs):<2}" if known else f"{'-':>6}"
+            pure = f"{sum(bool(r['pure']) for r in rs):>3}/{len(rs):<2}" if known else f"{'-':>6}"
+            print(f"{strategy:<13} {exact} {pure} "
                   f"{sum(r['near'] == 1.0 for r in rs):>5}/{len(rs):<2} {np.mean([r['near'] for r in rs]):>16.2f} "
                   f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
                   f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")
