@@ -21,22 +21,24 @@ def assign(returns: np.ndarray) -> np.ndarray:
 
 
 def task_weights(assignment: np.ndarray, n_policies: int) -> np.ndarray:
-    """(n_policies, n_tasks) sampling distributions: uniform over each policy's tasks.
+    """(n_policies, n_tasks) sampling distributions: uniform over each policy's `tasks_of`.
+
+    The same rule the learners sample by, as a matrix (for reports and tests).
+    """
+    n_tasks = np.asarray(assignment).size
+    weights = np.zeros((n_policies, n_tasks))
+    for policy in range(n_policies):
+        tasks = tasks_of(assignment, policy)
+        weights[policy, tasks] = 1.0 / tasks.size
+    return weights
+
+
+def tasks_of(assignment: np.ndarray, policy: int) -> np.ndarray:
+    """The tasks `policy` trains on: its assigned tasks, or all tasks if it won none.
 
     A policy that wins no task trains uniformly on all tasks (paper section 4),
     so it is never idle and keeps exploring possible clusters.
     """
-    assignment = np.asarray(assignment)
-    n_tasks = assignment.size
-    weights = np.zeros((n_policies, n_tasks))
-    weights[assignment, np.arange(n_tasks)] = 1.0
-    empty = weights.sum(axis=1) == 0
-    weights[empty] = 1.0
-    return weights / weights.sum(axis=1, keepdims=True)
-
-
-def tasks_of(assignment: np.ndarray, policy: int) -> np.ndarray:
-    """The tasks `policy` trains on: its assigned tasks, or all tasks if it won none."""
     assignment = np.asarray(assignment)
     mine = np.flatnonzero(assignment == policy)
     return mine if mine.size else np.arange(assignment.size)
