@@ -58,14 +58,12 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
 def start_workers(cfg: Config, task_set, n_policies: int):
     """Check the memory, connect to Ray and create the actors; the only place the CLI touches the runtime."""
     from emcluster_dist.algorithms import algorithm_class
-    from emcluster_dist.replay import bytes_per_transition
+    from emcluster_dist.learner import replay_bytes
     from emcluster_dist.runtime import cluster
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
     if algorithm_class(cfg.algorithm.kind).uses_replay:
-        per_policy = cfg.algorithm.buffer_capacity * bytes_per_transition(task_set.observation_space.shape,
-                                                                          task_set.action_space.shape)
-        cluster.check_replay_memory(per_policy, n_policies, local=cfg.runtime.address is None)
+        cluster.check_replay_memory(replay_bytes(cfg, task_set), n_policies, local=cfg.runtime.address is None)
     cluster.connect(cfg.runtime)
     return RayWorkers.start(cfg, n_policies)
 
@@ -130,6 +128,9 @@ def cmd_train(args) -> int:
     if args.resume and not args.run_dir:
         raise UsageError("--resume needs --run-dir DIR, the run to continue")
     print(f"run directory: {run_dir}")
+    size = getattr(make_algorithm(cfg.algorithm, task_set), "size", None)
+    if size:
+        print(f"algorithm: {cfg.algorithm.kind}, {size} per policy")
     try:
         summary = train(cfg, task_set, run_dir, args.resume)
     except KeyboardInterrupt:

@@ -159,8 +159,37 @@ class TD3Config:
     """torch threads per learner or evaluator process (small nets are fastest on one)."""
 
 
-ALGORITHM_CONFIGS: dict[str, type] = {"tabular_q": TabularQConfig, "td3": TD3Config}
-AlgorithmConfig = Union[TabularQConfig, TD3Config]
+@dataclass
+class MultiTaskTD3Config(TD3Config):
+    """The multi-task TD3 baselines' extra settings: how the one network is sized against EM's n policies."""
+
+    match_policies: int = _bounded(4, ge=0)
+    """Widen the first hidden layer until the network has at least as many parameters as this many single-task TD3 agents of match_hidden (paper A.2); 0 keeps hidden as given."""
+    match_hidden: list[int] = _bounded([64, 64], ge=1)
+    """Hidden widths of the single-task TD3 agents to match."""
+
+
+@dataclass
+class MultiHeadTD3Config(MultiTaskTD3Config):
+    """Multi-head TD3 (paper A.2): per-task input and output layers around shared hidden layers, a replay ring of buffer_capacity per task."""
+
+    kind: Literal["multihead_td3"] = "multihead_td3"
+    hidden: list[int] = _bounded([96, 64], ge=1)
+    """Hidden widths; the first layer is per task, the rest shared (at least two layers)."""
+
+
+@dataclass
+class PCGradTD3Config(MultiTaskTD3Config):
+    """PCGrad TD3 (Yu et al. 2020): shared hidden layers, per-task output layers, conflicting task gradients projected."""
+
+    kind: Literal["pcgrad_td3"] = "pcgrad_td3"
+    hidden: list[int] = _bounded([128, 128], ge=1)
+    """Hidden widths, all shared (paper A.2: 128, 128 for pendulum)."""
+
+
+ALGORITHM_CONFIGS: dict[str, type] = {"tabular_q": TabularQConfig, "td3": TD3Config,
+                                      "multihead_td3": MultiHeadTD3Config, "pcgrad_td3": PCGradTD3Config}
+AlgorithmConfig = Union[TabularQConfig, TD3Config, MultiHeadTD3Config, PCGradTD3Config]
 
 # ---------------------------------------------------------------- EM, runtime, observe
 
@@ -211,6 +240,8 @@ class RuntimeConfig:
     """Logical CPUs per learner actor; null shares the cluster's CPUs among all actors."""
     evaluator_cpus: float | None = _bounded(None, gt=0.0)
     """Logical CPUs per evaluator actor; null shares the cluster's CPUs among all actors."""
+    learner_gpus: float = _bounded(0.0, ge=0.0)
+    """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA. Evaluators stay on CPUs."""
     include_dashboard: bool = False
     """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
 
@@ -392,7 +423,16 @@ def _check_combinations(cfg: Config) -> None:
     elif isinstance(t, PendulumTasks):
         if not t.lengths:
             raise ConfigError("tasks.lengths: needs at least one length")
+    a = cfg.algorithm
+    if isinstance(a, MultiHeadTD3Config) and len(a.hidden) < 2:
+        raise ConfigError(f"algorithm.hidden: multihead_td3 needs at least two hidden layers (a per-task one and a shared one), got {a.hidden}")
+    if isinstance(a, PCGradTD3Config) and not a.hidden:
+        raise ConfigError("algorithm.hidden: pcgrad_td3 needs at least one shared hidden layer")
     r = cfg.runtime
+    if r.learner_gpus > 0 and isinstance(a, TabularQConfig):
+        raise ConfigError("runtime.learner_gpus: tabular_q runs on the CPU; set it to 0")
+    if r.learner_gpus > 1 and r.learner_gpus != int(r.learner_gpus):
+        raise ConfigError(f"runtime.learner_gpus: above 1 it must be a whole number (Ray's rule), got {r.learner_gpus}")
     if r.address is not None and r.num_cpus is not None:
         raise ConfigError("runtime.num_cpus: sets the CPUs of a local instance; a cluster given by runtime.address has its own")
 

@@ -2,8 +2,9 @@
 
 A plain class: the runtime wraps it in a Ray actor (one per policy); tests
 use it in-process. A replay-based algorithm gets one replay per policy for the
-life of the run, shared by all of its tasks, each transition stored with its
-task id: in this process (`LocalReplay`), or a replay actor behind a client
+life of the run, shared by all of its tasks (one ring per task for the
+multi-task algorithms), each transition stored with its task id: in this
+process (`LocalReplay`), or a replay actor behind a client
 the runtime hands in (`runtime.replay_client.RemoteReplay`), which adds in
 chunks and prefetches batches.
 """
@@ -14,10 +15,10 @@ import time
 import numpy as np
 
 from emcluster_dist import seeding
-from emcluster_dist.algorithms import make_algorithm
+from emcluster_dist.algorithms import algorithm_class, make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
-from emcluster_dist.replay import LocalReplay
+from emcluster_dist.replay import LocalReplay, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, run_episode
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import PolicyState, TrainResult, Transition, TransitionBatch
@@ -28,18 +29,34 @@ def _one_row(t: Transition) -> TransitionBatch:
                            np.asarray(t.next_obs)[None], np.array([t.terminated]), np.array([t.task]))
 
 
+def replay_args(cfg: Config, task_set) -> tuple[int, tuple, tuple, int | None]:
+    """(capacity, obs shape, action shape, n_tasks or None) of one policy's replay: one ring per
+    task for algorithms that learn from every task in each update (`replay_per_task`)."""
+    per_task = getattr(algorithm_class(cfg.algorithm.kind), "replay_per_task", False)
+    return (cfg.algorithm.buffer_capacity, task_set.observation_space.shape, task_set.action_space.shape,
+            len(task_set.names) if per_task else None)
+
+
+def replay_bytes(cfg: Config, task_set) -> int:
+    """Memory one policy's replay takes once full."""
+    capacity, obs_shape, act_shape, n_tasks = replay_args(cfg, task_set)
+    return capacity * (n_tasks or 1) * bytes_per_transition(obs_shape, act_shape)
+
+
 class Learner:
     """One policy, its training environments, its replay (if any) and its M-step loop."""
 
     def __init__(self, cfg: Config, policy: int, replay=None):
         self.cfg, self.policy = cfg, policy
         self.task_set = make_task_set(cfg.tasks)
-        self.algo = make_algorithm(cfg.algorithm, self.task_set, seeding.rng(cfg.seed, "init", policy).integers(2**31))
+        # A learner given GPUs by Ray (runtime.learner_gpus) trains on CUDA; Ray sets CUDA_VISIBLE_DEVICES.
+        device = "cuda" if cfg.runtime.learner_gpus > 0 else "cpu"
+        self.algo = make_algorithm(cfg.algorithm, self.task_set,
+                                   seeding.rng(cfg.seed, "init", policy).integers(2**31), device)
         self.envs: dict = {}
         self.replay = replay
         if self.algo.uses_replay and replay is None:
-            self.replay = LocalReplay(self.algo.buffer_capacity, self.task_set.observation_space.shape,
-                                      self.task_set.action_space.shape)
+            self.replay = LocalReplay(*replay_args(cfg, self.task_set))
 
     def _online_step(self, t: Transition) -> list[dict[str, float]]:
         return [self.algo.update(t)]

@@ -1,8 +1,8 @@
 """Replay: a numpy ring buffer that stores each transition's task id (no Ray, no files).
 
 Storage and sampling are separate parts: `RingStorage` holds the arrays and
-overwrites the oldest rows once full; `uniform_indices` picks rows. A
-multi-head learner can keep one storage per task.
+overwrites the oldest rows once full; `uniform_indices` picks rows;
+`ReplayStore` puts them together, with one ring per policy or one per task.
 """
 from __future__ import annotations
 
@@ -59,15 +59,69 @@ def uniform_indices(size: int, batch_size: int, rng: np.random.Generator) -> np.
     return rng.integers(0, size, batch_size)
 
 
+FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "task")
+
+
 def concat(batches: list[TransitionBatch]) -> TransitionBatch:
-    return TransitionBatch(*(np.concatenate([getattr(b, f) for b in batches])
-                             for f in ("obs", "action", "reward", "next_obs", "terminated", "task")))
+    return TransitionBatch(*(np.concatenate([getattr(b, f) for b in batches]) for f in FIELDS))
 
 
 def split(batch: TransitionBatch, n: int) -> list[TransitionBatch]:
     """`batch` cut into `n` equal consecutive batches."""
-    parts = [np.split(getattr(batch, f), n) for f in ("obs", "action", "reward", "next_obs", "terminated", "task")]
+    parts = [np.split(getattr(batch, f), n) for f in FIELDS]
     return [TransitionBatch(*(p[i] for p in parts)) for i in range(n)]
+
+
+def take(batch: TransitionBatch, rows: np.ndarray) -> TransitionBatch:
+    return TransitionBatch(*(getattr(batch, f)[rows] for f in FIELDS))
+
+
+def _interleave(parts: list[TransitionBatch], n_batches: int, batch_size: int) -> TransitionBatch:
+    """Per-task draws of n_batches x batch_size rows each, laid out batch by batch, and task by task in each."""
+    def lay(f: str) -> np.ndarray:
+        stacked = np.stack([getattr(p, f).reshape(n_batches, batch_size, *getattr(p, f).shape[1:])
+                            for p in parts], axis=1)
+        return stacked.reshape(-1, *stacked.shape[3:])
+    return TransitionBatch(*(lay(f) for f in FIELDS))
+
+
+class ReplayStore:
+    """One policy's replay: one ring shared by all its tasks, or one ring of `capacity` per task.
+
+    Per-task rings are for algorithms that learn from every task in each update
+    (multi-head TD3, PCGrad; paper A.2: a buffer per task). Sampling draws
+    uniformly: from the shared ring, `batch_size` rows per batch; from per-task
+    rings, `batch_size` rows of every task that has data, grouped by task in
+    task order (the algorithm recovers the groups from the task ids).
+    """
+
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
+                 n_tasks: int | None = None):
+        self.per_task = n_tasks is not None
+        self.rings = [RingStorage(capacity, obs_shape, act_shape) for _ in range(n_tasks or 1)]
+
+    def __len__(self) -> int:
+        return sum(len(r) for r in self.rings)
+
+    def add(self, batch: TransitionBatch) -> None:
+        if not self.per_task:
+            self.rings[0].add(batch)
+        elif len(batch) and (batch.task == batch.task[0]).all():
+            self.rings[int(batch.task[0])].add(batch)
+        else:
+            for t in np.unique(batch.task):
+                self.rings[int(t)].add(take(batch, batch.task == t))
+
+    def sample(self, n_batches: int, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
+        """`n_batches` batches one after another, as one batch (cut it with `split`)."""
+        if not self.per_task:
+            ring = self.rings[0]
+            return ring.gather(uniform_indices(len(ring), n_batches * batch_size, rng))
+        filled = [r for r in self.rings if len(r)]
+        if not filled:
+            raise ValueError("cannot sample from an empty replay buffer")
+        parts = [r.gather(uniform_indices(len(r), n_batches * batch_size, rng)) for r in filled]
+        return _interleave(parts, n_batches, batch_size)
 
 
 class ReplayServer:
@@ -78,33 +132,38 @@ class ReplayServer:
     safe and a run's batches are fixed by the learner's seeds.
     """
 
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...]):
-        self.storage = RingStorage(capacity, obs_shape, act_shape)
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
+                 n_tasks: int | None = None):
+        self.store = ReplayStore(capacity, obs_shape, act_shape, n_tasks)
 
     def add(self, batch: TransitionBatch) -> int:
-        self.storage.add(batch)
-        return len(self.storage)
+        self.store.add(batch)
+        return len(self.store)
 
     def sample(self, n_batches: int, batch_size: int, seed: int) -> TransitionBatch:
-        """`n_batches` x `batch_size` rows drawn uniformly, as one batch (cut it with `split`)."""
-        rows = uniform_indices(len(self.storage), n_batches * batch_size, np.random.default_rng(seed))
-        return self.storage.gather(rows)
+        """`n_batches` batches drawn uniformly, as one batch (cut it with `split`)."""
+        return self.store.sample(n_batches, batch_size, np.random.default_rng(seed))
 
     def size(self) -> int:
-        return len(self.storage)
+        return len(self.store)
+
+    def sizes(self) -> list[int]:
+        """Rows held per ring (one ring, or one per task)."""
+        return [len(r) for r in self.store.rings]
 
 
 class LocalReplay:
     """The learner's replay in its own process: adds go straight in, each sample is one batch."""
 
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...]):
-        self.storage = RingStorage(capacity, obs_shape, act_shape)
+    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
+                 n_tasks: int | None = None):
+        self.store = ReplayStore(capacity, obs_shape, act_shape, n_tasks)
 
     def add(self, batch: TransitionBatch) -> None:
-        self.storage.add(batch)
+        self.store.add(batch)
 
     def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
-        return self.storage.gather(uniform_indices(len(self.storage), batch_size, rng))
+        return self.store.sample(1, batch_size, rng)
 
     def flush(self) -> None:
         pass

@@ -18,6 +18,19 @@ def test_shipped_configs_load_with_paper_settings():
     assert chain.tasks.reward_periods == [16, 0, 2, 4, 8]
 
 
+def test_every_shipped_config_loads_and_the_pendulum_baselines_share_table_1():
+    configs = {p.stem: C.load(p) for p in sorted(CONFIGS.glob("*.yaml"))}
+    assert {"chain", "corner_grid", "pendulum", "pendulum_multihead", "pendulum_pcgrad"} <= set(configs)
+    em = configs["pendulum"].algorithm
+    for name, kind, hidden in (("pendulum_multihead", "multihead_td3", [96, 64]),
+                               ("pendulum_pcgrad", "pcgrad_td3", [128, 128])):
+        cfg = configs[name]
+        assert (cfg.algorithm.kind, cfg.algorithm.hidden, cfg.em.strategy) == (kind, hidden, "single")
+        for key in ("lr", "batch_size", "update_rate", "policy_delay", "exploration_noise", "target_noise", "gamma",
+                    "tau", "warmup_steps", "buffer_capacity"):
+            assert getattr(cfg.algorithm, key) == getattr(em, key), key
+
+
 def test_set_overrides_parse_yaml_values():
     cfg = C.load(CONFIGS / "corner_grid.yaml",
                  ["tasks.goals=[[0,0],[8,8]]", "tasks.size=9", "em.n_policies=2", "seed=7", "name=x"])

@@ -166,3 +166,64 @@ def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
     for a, b in zip(runs[0].e_steps, runs[1].e_steps, strict=True):
         np.testing.assert_array_equal(a[2], b[2])
     assert all(r.metrics["updates"] > 0 for _, results in runs[0].m_steps[1:] for r in results)
+
+
+def test_multihead_on_ray_fills_one_ring_per_task_in_its_replay_actor(ray_local):
+    import ray
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", ["algorithm.kind=multihead_td3", "em.strategy=single",
+                                             "tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=50",
+                                             "em.iterations=1", "em.steps_per_m_step=300",
+                                             "algorithm.warmup_steps=200", "algorithm.batch_size=16",
+                                             "em.eval_episodes=1", "runtime.evaluators=1"])
+    names = make_task_set(cfg.tasks).names
+    workers = ray_workers(cfg, 1)
+    try:
+        obs = RecordingObserver()
+        summary = Driver(cfg, names, workers, obs).run()
+        sizes = ray.get(workers.replays[0].sizes.remote())
+    finally:
+        workers.close()
+    assert len(sizes) == 2 and min(sizes) > 0 and sum(sizes) == summary["env_steps"]
+    assert obs.m_steps[0][1][0].metrics["updates"] > 0
+
+
+GPU_SCRIPT = """
+import sys
+import ray
+from emcluster_dist import config as C
+from emcluster_dist.runtime.ray_workers import RayWorkers, WorkerStartFailed
+ray.init(address="local", num_cpus=2, num_gpus=1, logging_level="ERROR")
+cfg = C.load(sys.argv[1], ["tasks.lengths=[1.0]", "runtime.learner_gpus=0.5", "runtime.evaluators=1"])
+try:
+    workers = RayWorkers.start(cfg, 1)
+except WorkerStartFailed as e:
+    print("REFUSED", e)
+else:
+    print("STARTED", ray.get(workers.learners[0].get_state.remote()).counters)
+"""
+
+
+def test_a_gpu_learner_gets_a_gpu_from_ray_and_says_when_torch_cannot_use_it(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "gpu.py").write_text(GPU_SCRIPT)
+    out = subprocess.run([sys.executable, str(tmp_path / "gpu.py"), str(CONFIGS / "pendulum.yaml")],
+                         capture_output=True, text=True, timeout=120)
+    lines = [l for l in out.stdout.splitlines() if l.startswith(("REFUSED", "STARTED"))]
+    assert len(lines) == 1, out.stdout + out.stderr
+    import torch
+
+    if torch.cuda.is_available():
+        assert lines[0].startswith("STARTED")
+    else:   # Ray assigned the (declared) GPU: CUDA_VISIBLE_DEVICES=0, but this torch has no CUDA
+        assert "sees no CUDA device (CUDA_VISIBLE_DEVICES=0" in lines[0] and "\n" not in lines[0]
+
+
+def test_more_gpus_than_the_cluster_has_are_refused(ray_local):
+    from emcluster_dist.runtime.cluster import ClusterError, check_gpus
+
+    with pytest.raises(ClusterError, match=r"runtime.learner_gpus: 4 learners x 0.5 GPU need 2 GPUs; the cluster has 0"):
+        check_gpus(RuntimeConfig(learner_gpus=0.5), 4)
+    check_gpus(RuntimeConfig(), 4)

@@ -12,7 +12,9 @@ from emcluster_dist.config import AlgorithmConfig
 
 # kind -> "module:Class", imported on first use.
 ALGORITHMS = {"tabular_q": "emcluster_dist.algorithms.tabular_q:TabularQ",
-              "td3": "emcluster_dist.algorithms.td3:TD3"}
+              "td3": "emcluster_dist.algorithms.td3:TD3",
+              "multihead_td3": "emcluster_dist.algorithms.multitask_td3:MultiHeadTD3",
+              "pcgrad_td3": "emcluster_dist.algorithms.multitask_td3:PCGradTD3"}
 
 
 def algorithm_class(kind: str) -> type:
@@ -20,13 +22,14 @@ def algorithm_class(kind: str) -> type:
     return getattr(importlib.import_module(module), name)
 
 
-def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0) -> Algorithm:
-    """A fresh policy of kind `cfg.kind` for `task_set`'s spaces, its initial weights drawn from `seed`.
+def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0, device: str = "cpu") -> Algorithm:
+    """A fresh policy of kind `cfg.kind` for `task_set`'s spaces, its initial weights drawn from `seed`,
+    computing on `device` (torch algorithms; "cuda" on a GPU learner).
 
     Raises IncompatibleTasks if it cannot act in those spaces.
     """
     return algorithm_class(cfg.kind)(cfg, task_set.observation_space, task_set.action_space,
-                                     len(task_set.names), seed)
+                                     len(task_set.names), seed, device)
 
 
 __all__ = ["ALGORITHMS", "Algorithm", "IncompatibleTasks", "OnlineAlgorithm", "ReplayAlgorithm", "TabularQ",

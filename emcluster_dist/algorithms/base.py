@@ -58,7 +58,7 @@ class ReplayAlgorithm(Algorithm, Protocol):
     """
 
     batch_size: int
-    buffer_capacity: int
+    replay_per_task: bool     # one replay ring per task, `batch_size` rows of each in every batch
 
     def on_env_step(self) -> int:
         """Count one environment step; return how many updates are due now."""

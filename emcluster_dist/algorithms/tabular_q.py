@@ -35,7 +35,8 @@ class TabularQ:
     uses_replay = False
 
     def __init__(self, cfg: TabularQConfig, observation_space: spaces.Space,
-                 action_space: spaces.Space, n_tasks: int, seed: int = 0):
+                 action_space: spaces.Space, n_tasks: int, seed: int = 0, device: str = "cpu"):
+        # `device` is part of the constructor interface; a table lives in host memory.
         if not isinstance(observation_space, spaces.Discrete) or not isinstance(action_space, spaces.Discrete):
             raise IncompatibleTasks("tabular_q needs discrete observations and actions, "
                                     f"got {type(observation_space).__name__} / {type(action_space).__name__}")

@@ -16,6 +16,8 @@ paper), and the exploration noise is added once.
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -32,7 +34,8 @@ class MLP(nn.Module):
 
     The forward pass calls F.linear on the layers' own parameters instead of
     going through every submodule's __call__: for 64-unit nets the module
-    machinery costs about a tenth of a TD3 update.
+    machinery costs about a tenth of a TD3 update. `groups` is the task-net
+    interface (algorithms/multitask_td3.py); one net for all tasks ignores it.
     """
 
     def __init__(self, inputs: int, hidden: list[int], outputs: int):
@@ -41,7 +44,7 @@ class MLP(nn.Module):
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes, sizes[1:]))
         self._params = [(layer.weight, layer.bias) for layer in self.layers]
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, groups: torch.Tensor | None = None) -> torch.Tensor:
         last = len(self._params) - 1
         for i, (w, b) in enumerate(self._params):
             x = F.linear(x, w, b)
@@ -50,8 +53,9 @@ class MLP(nn.Module):
         return x
 
 
-def mlp(inputs: int, hidden: list[int], outputs: int) -> MLP:
-    return MLP(inputs, hidden, outputs)
+def parameter_count(*modules: nn.Module) -> int:
+    """Trainable parameters of `modules` (TD3's size: actor and both critics, no targets)."""
+    return sum(p.numel() for m in modules for p in m.parameters())
 
 
 def _module_arrays(prefix: str, module: nn.Module) -> dict[str, np.ndarray]:
@@ -78,41 +82,54 @@ def _load_optimizer(prefix: str, opt: torch.optim.Optimizer, arrays: dict[str, n
 
 
 class TD3:
-    """One deterministic actor, twin critics, and their targets."""
+    """One deterministic actor, twin critics, and their targets.
+
+    The update is written for task groups so that the multi-task variants
+    (algorithms/multitask_td3.py) only change the networks, the batch layout
+    and how per-task losses become a gradient: here a batch is one group, the
+    nets ignore the task, and the loss is plain.
+    """
 
     uses_replay = True
+    replay_per_task = False
 
     @property
     def batch_size(self) -> int:
         return self.cfg.batch_size
 
-    @property
-    def buffer_capacity(self) -> int:
-        return self.cfg.buffer_capacity
-
     def __init__(self, cfg: TD3Config, observation_space: spaces.Space, action_space: spaces.Space,
-                 n_tasks: int, seed: int = 0):
+                 n_tasks: int, seed: int = 0, device: str = "cpu"):
         if not isinstance(observation_space, spaces.Box) or not isinstance(action_space, spaces.Box):
             raise IncompatibleTasks("td3 needs continuous (Box) observations and actions, "
                                     f"got {type(observation_space).__name__} / {type(action_space).__name__}")
         torch.set_num_threads(cfg.torch_threads)
         self.cfg = cfg
+        self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise RuntimeError("runtime.learner_gpus is set, but torch in this process sees no CUDA device "
+                               f"(CUDA_VISIBLE_DEVICES={os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')}, "
+                               f"torch {torch.__version__})")
         self.obs_shape = observation_space.shape
         self.act_shape = action_space.shape
         self.low = action_space.low.astype(np.float32)
         self.high = action_space.high.astype(np.float32)
+        self.n_tasks = n_tasks
+        if not hasattr(self, "hidden"):       # the multi-task variants size theirs first
+            self.hidden = list(cfg.hidden)
         obs_dim, act_dim = int(np.prod(self.obs_shape)), int(np.prod(self.act_shape))
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.actor = mlp(obs_dim, cfg.hidden, act_dim)
-            self.critic1 = mlp(obs_dim + act_dim, cfg.hidden, 1)
-            self.critic2 = mlp(obs_dim + act_dim, cfg.hidden, 1)
-        self.actor_target = mlp(obs_dim, cfg.hidden, act_dim)
-        self.critic1_target = mlp(obs_dim + act_dim, cfg.hidden, 1)
-        self.critic2_target = mlp(obs_dim + act_dim, cfg.hidden, 1)
+            self.actor = self._make_net(obs_dim, act_dim)
+            self.critic1 = self._make_net(obs_dim + act_dim, 1)
+            self.critic2 = self._make_net(obs_dim + act_dim, 1)
+        self.actor_target = self._make_net(obs_dim, act_dim)
+        self.critic1_target = self._make_net(obs_dim + act_dim, 1)
+        self.critic2_target = self._make_net(obs_dim + act_dim, 1)
         for target, online in self._pairs():
             target.load_state_dict(online.state_dict())
             target.requires_grad_(False)
+        for net in self._named_nets().values():
+            net.to(self.device)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
         self.critic_opt = torch.optim.Adam([*self.critic1.parameters(), *self.critic2.parameters()],
                                            lr=cfg.lr, fused=True)
@@ -120,9 +137,45 @@ class TD3:
         self.updates = 0         # critic updates
         self._credit = 0.0       # fractional updates owed (update_rate < 1)
 
+    @property
+    def size(self) -> str:
+        """Network widths and trainable parameters, for the run's start-up line."""
+        return f"hidden {self.hidden}, {parameter_count(self.actor, self.critic1, self.critic2):,} parameters"
+
+    def _named_nets(self) -> dict[str, nn.Module]:
+        return {"actor": self.actor, "critic1": self.critic1, "critic2": self.critic2,
+                "actor_target": self.actor_target, "critic1_target": self.critic1_target,
+                "critic2_target": self.critic2_target}
+
     def _pairs(self):
         return ((self.actor_target, self.actor), (self.critic1_target, self.critic1),
                 (self.critic2_target, self.critic2))
+
+    # ---------------------------------------------------------------- what the multi-task variants change
+
+    def _make_net(self, inputs: int, outputs: int) -> nn.Module:
+        return MLP(inputs, self.hidden, outputs)
+
+    def _policy_input(self, obs: np.ndarray, task: int) -> tuple[torch.Tensor, torch.Tensor | None]:
+        return torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(1, -1), None
+
+    def _layout(self, x: np.ndarray, groups: torch.Tensor | None) -> torch.Tensor:
+        """A batch field as a float tensor on the device, one row per transition (a copy: batches
+        from a replay actor arrive as read-only views of Ray's object store)."""
+        return torch.tensor(x, dtype=torch.float32, device=self.device).reshape(len(x), -1)
+
+    def _groups(self, batch: TransitionBatch) -> torch.Tensor | None:
+        return None
+
+    def _group_means(self, x: torch.Tensor) -> torch.Tensor:
+        """Per-group means of a per-row quantity: here one group."""
+        return x.mean().reshape(1)
+
+    def _step(self, opt: torch.optim.Optimizer, losses: torch.Tensor, rng: np.random.Generator) -> None:
+        """One optimizer step on the per-group losses (summed)."""
+        opt.zero_grad(set_to_none=True)
+        losses.sum().backward()
+        opt.step()
 
     # ---------------------------------------------------------------- acting
 
@@ -137,8 +190,8 @@ class TD3:
         if explore and c.random_warmup and self.env_steps < c.warmup_steps:
             return self._to_env(rng.uniform(-1.0, 1.0, self.act_shape).astype(np.float32))
         with torch.no_grad():
-            a = torch.tanh(self.actor(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1)))
-        a = a.numpy().reshape(self.act_shape)
+            a = torch.tanh(self.actor(*self._policy_input(obs, task)))
+        a = a.cpu().numpy().reshape(self.act_shape)
         if explore:
             noise = np.clip(rng.normal(0.0, c.exploration_noise, self.act_shape), -c.noise_clip, c.noise_clip)
             a = np.clip(a + noise, -1.0, 1.0)
@@ -159,45 +212,38 @@ class TD3:
     def learn(self, batch: TransitionBatch, rng: np.random.Generator) -> dict[str, float]:
         """One critic update, and every `policy_delay`-th one an actor and target update."""
         c = self.cfg
-        n = len(batch)
-        # Copies: batches from a replay actor arrive as read-only views of Ray's object store.
-        obs = torch.tensor(batch.obs, dtype=torch.float32).reshape(n, -1)
-        next_obs = torch.tensor(batch.next_obs, dtype=torch.float32).reshape(n, -1)
-        act = torch.tensor(self._to_unit(batch.action), dtype=torch.float32).reshape(n, -1)
-        reward = torch.tensor(batch.reward, dtype=torch.float32).reshape(-1, 1)
-        keep = 1.0 - torch.tensor(batch.terminated, dtype=torch.float32).reshape(-1, 1)
-        noise = torch.from_numpy(np.clip(rng.normal(0.0, c.target_noise, act.shape), -c.noise_clip,
-                                         c.noise_clip).astype(np.float32))
+        groups = self._groups(batch)
+        obs, next_obs = self._layout(batch.obs, groups), self._layout(batch.next_obs, groups)
+        act = self._layout(self._to_unit(batch.action), groups)
+        reward, keep = self._layout(batch.reward, groups), 1.0 - self._layout(batch.terminated, groups)
+        noise = torch.from_numpy(np.clip(rng.normal(0.0, c.target_noise, tuple(act.shape)), -c.noise_clip,
+                                         c.noise_clip).astype(np.float32)).to(self.device)
         with torch.no_grad():
-            next_act = (torch.tanh(self.actor_target(next_obs)) + noise).clamp(-1.0, 1.0)
-            sa2 = torch.cat([next_obs, next_act], 1)
-            target = reward + c.gamma * keep * torch.min(self.critic1_target(sa2), self.critic2_target(sa2))
-        sa = torch.cat([obs, act], 1)
-        q1, q2 = self.critic1(sa), self.critic2(sa)
-        critic_loss = ((q1 - target) ** 2).mean() + ((q2 - target) ** 2).mean()
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
+            next_act = (torch.tanh(self.actor_target(next_obs, groups)) + noise).clamp(-1.0, 1.0)
+            sa2 = torch.cat([next_obs, next_act], -1)
+            target = reward + c.gamma * keep * torch.min(self.critic1_target(sa2, groups),
+                                                         self.critic2_target(sa2, groups))
+        sa = torch.cat([obs, act], -1)
+        q1, q2 = self.critic1(sa, groups), self.critic2(sa, groups)
+        critic_losses = self._group_means((q1 - target) ** 2) + self._group_means((q2 - target) ** 2)
+        self._step(self.critic_opt, critic_losses, rng)
         self.updates += 1
-        metrics = {"critic_loss": critic_loss.item(), "q": q1.detach().mean().item()}
+        metrics = {"critic_loss": critic_losses.mean().item(), "q": q1.detach().mean().item()}
         if self.updates % c.policy_delay == 0:
-            actor_loss = -self.critic1(torch.cat([obs, torch.tanh(self.actor(obs))], 1)).mean()
-            self.actor_opt.zero_grad(set_to_none=True)
-            actor_loss.backward()
-            self.actor_opt.step()
+            actor_losses = -self._group_means(self.critic1(torch.cat([obs, torch.tanh(self.actor(obs, groups))], -1),
+                                                           groups))
+            self._step(self.actor_opt, actor_losses, rng)
             with torch.no_grad():
                 for target, online in self._pairs():
                     torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), c.tau)
-            metrics["actor_loss"] = actor_loss.item()
+            metrics["actor_loss"] = actor_losses.mean().item()
         return metrics
 
     # ---------------------------------------------------------------- state
 
     def get_state(self) -> PolicyState:
         arrays: dict[str, np.ndarray] = {}
-        for name, module in (("actor", self.actor), ("critic1", self.critic1), ("critic2", self.critic2),
-                             ("actor_target", self.actor_target), ("critic1_target", self.critic1_target),
-                             ("critic2_target", self.critic2_target)):
+        for name, module in self._named_nets().items():
             arrays.update(_module_arrays(name, module))
         arrays.update(_optimizer_arrays("actor_opt", self.actor_opt))
         arrays.update(_optimizer_arrays("critic_opt", self.critic_opt))
@@ -206,9 +252,7 @@ class TD3:
 
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays
-        for name, module in (("actor", self.actor), ("critic1", self.critic1), ("critic2", self.critic2),
-                             ("actor_target", self.actor_target), ("critic1_target", self.critic1_target),
-                             ("critic2_target", self.critic2_target)):
+        for name, module in self._named_nets().items():
             module.load_state_dict({k.split("/", 1)[1]: torch.from_numpy(np.array(v))
                                     for k, v in a.items() if k.split("/", 1)[0] == name})
         _load_optimizer("actor_opt", self.actor_opt, a)

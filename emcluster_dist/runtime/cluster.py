@@ -105,3 +105,22 @@ def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0) -> tuple[fl
             f"runtime: {n_learners} learners x {learner:g} CPU{replay} + {rc.evaluators} evaluators x "
             f"{evaluator:g} CPU need {need:g} CPUs; the cluster has {total:g}")
     return learner, evaluator
+
+
+def check_gpus(rc: RuntimeConfig, n_learners: int) -> None:
+    """Refuse learner GPU requests the cluster cannot meet, naming what is missing.
+
+    Ray would otherwise leave the learners pending forever. A learner asking
+    for whole GPUs needs them on one node.
+    """
+    if rc.learner_gpus <= 0:
+        return
+    total = float(ray.cluster_resources().get("GPU", 0.0))
+    need = n_learners * rc.learner_gpus
+    if need > total + 1e-9:
+        raise ClusterError(f"runtime.learner_gpus: {n_learners} learners x {rc.learner_gpus:g} GPU need {need:g} GPUs; "
+                           f"the cluster has {total:g}")
+    per_node = max((n["Resources"].get("GPU", 0.0) for n in ray.nodes() if n.get("Alive")), default=0.0)
+    if rc.learner_gpus > per_node + 1e-9:
+        raise ClusterError(f"runtime.learner_gpus: a learner asks for {rc.learner_gpus:g} GPUs; "
+                           f"the largest node has {per_node:g}")

@@ -12,7 +12,7 @@ from ray.exceptions import RayError, RayTaskError
 from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
-from emcluster_dist.learner import Learner
+from emcluster_dist.learner import Learner, replay_args
 from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteReplay
@@ -32,6 +32,11 @@ def _failure(e: RayError) -> tuple[str, str]:
 
 class LearnerDied(RunError):
     """A learner actor died or failed (its replay actor included); the run stops with the last checkpoint intact."""
+
+
+class WorkerStartFailed(RunError):
+    """An actor raised while starting (for example a GPU learner whose torch sees no CUDA device)."""
+
 
 LearnerActor = ray.remote(Learner)
 EvaluatorActor = ray.remote(Evaluator)
@@ -60,25 +65,27 @@ class RayWorkers:
         self.replays = []
         clients = [None] * n_policies
         if n_replay_actors(cfg, n_policies):
-            algo_cfg = cfg.algorithm
-            task_set = make_task_set(cfg.tasks)
-            self.replays = [ReplayActor.options(num_cpus=learner_cpus).remote(
-                algo_cfg.buffer_capacity, task_set.observation_space.shape, task_set.action_space.shape)
-                for _ in range(n_policies)]
+            args = replay_args(cfg, make_task_set(cfg.tasks))
+            self.replays = [ReplayActor.options(num_cpus=learner_cpus).remote(*args) for _ in range(n_policies)]
             clients = [RemoteReplay(r, cfg.replay.chunk, cfg.replay.prefetch) for r in self.replays]
-        self.learners = [LearnerActor.options(num_cpus=learner_cpus).remote(cfg, i, clients[i])
-                         for i in range(n_policies)]
+        self.learners = [LearnerActor.options(num_cpus=learner_cpus, num_gpus=cfg.runtime.learner_gpus).remote(
+            cfg, i, clients[i]) for i in range(n_policies)]
         self.evaluators = [EvaluatorActor.options(num_cpus=evaluator_cpus).remote(cfg)
                            for _ in range(cfg.runtime.evaluators)]
-        ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays])
+        try:
+            ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays])
+        except RayError as e:
+            self.close()
+            raise WorkerStartFailed(f"an actor failed to start: {_failure(e)[1]}") from None
         self.pool = ActorPool(self.evaluators)
         self._state_refs: list[ray.ObjectRef] | None = None
 
     @classmethod
     def start(cls, cfg: Config, n_policies: int) -> "RayWorkers":
         """Size the actors to the connected cluster (refusing what does not fit) and start them."""
-        from emcluster_dist.runtime.cluster import plan_cpus
+        from emcluster_dist.runtime.cluster import check_gpus, plan_cpus
 
+        check_gpus(cfg.runtime, n_policies)
         return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies)))
 
     def _states(self) -> list[ray.ObjectRef]:
