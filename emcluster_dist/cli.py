@@ -55,7 +55,7 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
 # ------------------------------------------------------------------ train
 
 
-def start_workers(cfg: Config, task_set, n_policies: int):
+def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None = None):
     """Check the memory, connect to Ray and create the actors; the only place the CLI touches the runtime."""
     from emcluster_dist.algorithms import algorithm_class
     from emcluster_dist.learner import replay_bytes
@@ -65,7 +65,7 @@ def start_workers(cfg: Config, task_set, n_policies: int):
     if algorithm_class(cfg.algorithm.kind).uses_replay:
         cluster.check_replay_memory(replay_bytes(cfg, task_set), n_policies, local=cfg.runtime.address is None)
     cluster.connect(cfg.runtime)
-    return RayWorkers.start(cfg, n_policies)
+    return RayWorkers.start(cfg, n_policies, run_dir=run_dir)
 
 
 def stop_workers(workers) -> None:
@@ -98,7 +98,7 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
     try:
         if own_workers:
             print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators", file=stream)
-            workers = start_workers(cfg, task_set, n_policies)
+            workers = start_workers(cfg, task_set, n_policies, run_dir)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
         observer = RunObserver(cfg, run_dir, task_set.names, n_policies,

@@ -13,6 +13,7 @@ before validation, so they are checked exactly like the file.
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -224,6 +225,10 @@ class ReplayConfig:
     """Transitions the learner sends to its replay actor per call."""
     prefetch: int = _bounded(32, ge=1)
     """Batches fetched per sample call; the next call is in flight while these train."""
+    persist: bool = False
+    """Write every transition to the run directory (replay/policy_NNN/, Arrow IPC segments, in the background) so that a resume or a restarted replay actor gets the buffer back exactly; needs replay.actor."""
+    segment_rows: int = _bounded(50_000, ge=1)
+    """Transitions per segment file when persisting."""
 
 
 @dataclass
@@ -244,6 +249,18 @@ class RuntimeConfig:
     """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA. Evaluators stay on CPUs."""
     include_dashboard: bool = False
     """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
+
+
+@dataclass
+class FaultsConfig:
+    """What the run survives and what stops it (docs/fault-tolerance.md)."""
+
+    max_failures: int = _bounded(3, ge=0)
+    """Actor failures survived per run (a dead or hung evaluator, a dead learner or replay actor); one more stops the run, last checkpoint intact."""
+    eval_timeout_s: float | None = _bounded(1800.0, gt=0.0)
+    """Seconds an evaluator may spend on one work item (a policy on a few tasks) before it counts as hung, is replaced and its work rescheduled; null waits forever."""
+    on_nonfinite: Literal["stop", "skip"] = "stop"
+    """A NaN or inf reward, observation or loss: stop the run naming policy, task and step, or skip it (the episode ends there, the update is dropped) and count it."""
 
 
 @dataclass
@@ -273,11 +290,12 @@ class Config:
     em: EMConfig = field(default_factory=EMConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
     observe: ObserveConfig = field(default_factory=ObserveConfig)
 
 
 SECTIONS: dict[str, type] = {"em": EMConfig, "replay": ReplayConfig, "runtime": RuntimeConfig,
-                             "observe": ObserveConfig}
+                             "faults": FaultsConfig, "observe": ObserveConfig}
 KINDED: dict[str, dict[str, type]] = {"tasks": TASK_CONFIGS, "algorithm": ALGORITHM_CONFIGS}
 DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
 
@@ -339,6 +357,8 @@ def _coerce(value: Any, tp: Any, path: str) -> Any:
                 raise bad from None
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
+        if not math.isfinite(value):
+            raise ConfigError(f"{path}: must be a finite number, got {value!r}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -428,6 +448,8 @@ def _check_combinations(cfg: Config) -> None:
         raise ConfigError(f"algorithm.hidden: multihead_td3 needs at least two hidden layers (a per-task one and a shared one), got {a.hidden}")
     if isinstance(a, PCGradTD3Config) and not a.hidden:
         raise ConfigError("algorithm.hidden: pcgrad_td3 needs at least one shared hidden layer")
+    if cfg.replay.persist and not cfg.replay.actor:
+        raise ConfigError("replay.persist: needs replay.actor (the replay actor writes the segments)")
     r = cfg.runtime
     if r.learner_gpus > 0 and isinstance(a, TabularQConfig):
         raise ConfigError("runtime.learner_gpus: tabular_q runs on the CPU; set it to 0")

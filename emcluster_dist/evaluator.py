@@ -5,12 +5,14 @@ use it in-process.
 """
 from __future__ import annotations
 
+import math
+
 from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.rollout import run_episode
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.types import EvalResult, PolicyState
+from emcluster_dist.types import EvalResult, NonFinite, PolicyState
 
 
 class Evaluator:
@@ -24,6 +26,7 @@ class Evaluator:
     def __init__(self, cfg: Config):
         self.seed = cfg.seed
         self.episodes = cfg.em.eval_episodes
+        self.stop_on_nonfinite = cfg.faults.on_nonfinite == "stop"
         self.task_set = make_task_set(cfg.tasks)
         self.algo = make_algorithm(cfg.algorithm, self.task_set)
         self.envs: dict = {}
@@ -37,8 +40,15 @@ class Evaluator:
             if env is None:
                 env = self.envs[task] = self.task_set.make_env(task, "eval")
             rng = seeding.rng(self.seed, "eval", iteration, policy, task)
-            episodes = [run_episode(self.algo, env, task, rng, explore=False, reseed=i == 0)
-                        for i in range(self.episodes)]
-            results.append(EvalResult(policy, task, sum(e.ret for e in episodes) / len(episodes),
-                                      len(episodes), sum(e.steps for e in episodes)))
+            try:
+                episodes = [run_episode(self.algo, env, task, rng, explore=False, reseed=i == 0,
+                                        stop_on_nonfinite=self.stop_on_nonfinite) for i in range(self.episodes)]
+            except NonFinite as e:
+                raise NonFinite(f"E-step of iteration {iteration}, policy {policy}, {e}") from None
+            # Skip mode: a cut episode does not count; a pair with none left scores -inf (never assigned
+            # unless every policy is as bad).
+            kept = [e.ret for e in episodes if e.nonfinite is None]
+            mean = sum(kept) / len(kept) if kept else -math.inf
+            results.append(EvalResult(policy, task, mean, len(episodes), sum(e.steps for e in episodes),
+                                      len(episodes) - len(kept)))
         return results

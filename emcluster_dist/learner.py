@@ -21,7 +21,7 @@ from emcluster_dist.em import make_sampler, tasks_of
 from emcluster_dist.replay import LocalReplay, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, run_episode
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.types import PolicyState, TrainResult, Transition, TransitionBatch
+from emcluster_dist.types import NonFinite, PolicyState, TrainResult, Transition, TransitionBatch
 
 
 def _one_row(t: Transition) -> TransitionBatch:
@@ -63,8 +63,14 @@ class Learner:
 
     def _replay_step(self, t: Transition, rng: np.random.Generator) -> list[dict[str, float]]:
         self.replay.add(_one_row(t))
-        return [self.algo.learn(self.replay.sample(self.algo.batch_size, rng), rng)
-                for _ in range(self.algo.on_env_step())]
+        out = []
+        for _ in range(self.algo.on_env_step()):
+            metrics = self.algo.learn(self.replay.sample(self.algo.batch_size, rng), rng)
+            if metrics.get("nonfinite_loss") and self.cfg.faults.on_nonfinite == "stop":
+                raise NonFinite(f"task {t.task}: non-finite loss in update {self.algo.updates + 1} "
+                                "(faults.on_nonfinite=stop)")
+            out.append(metrics)
+        return out
 
     def train(self, iteration: int, assignment: np.ndarray, budget: int | None = None) -> TrainResult:
         """Whole episodes on tasks drawn from this policy's assigned set until T_M steps are reached.
@@ -78,23 +84,35 @@ class Learner:
         sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
         budget = self.cfg.em.steps_per_m_step if budget is None else budget
-        steps, returns, seeded, metrics = 0, [], set(), MetricMeans()
+        stop = self.cfg.faults.on_nonfinite == "stop"
+        steps, returns, seeded, metrics, skipped = 0, [], set(), MetricMeans(), 0
         while steps < budget:
             task = sampler.next_task()
             env = self.envs.get(task)
             if env is None:
                 env = self.envs[task] = self.task_set.make_env(task, "train")
-            episode = run_episode(self.algo, env, task, rng, explore=True, reseed=task not in seeded,
-                                  on_step=on_step)
+            try:
+                episode = run_episode(self.algo, env, task, rng, explore=True, reseed=task not in seeded,
+                                      on_step=on_step, stop_on_nonfinite=stop)
+            except NonFinite as e:
+                raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, {e}") from None
             seeded.add(task)
             sampler.record(task, episode.steps)
             steps += episode.steps
-            returns.append(episode.ret)
             metrics.merge(episode.metrics)
+            if episode.nonfinite is not None:     # skip mode: the bad step counts against T_M, not as data
+                skipped += 1
+                steps += 1
+                continue
+            returns.append(episode.ret)
         if self.replay is not None:
-            self.replay.flush()
-        return TrainResult(self.policy, steps, len(returns), float(np.mean(returns)),
-                           time.perf_counter() - start, {**metrics.means(), "updates": float(metrics.updates)})
+            self.replay.drain()
+        extra = {"updates": float(metrics.updates)}
+        if skipped or "nonfinite_loss" in metrics.sums:
+            extra["nonfinite_skipped"] = float(skipped + metrics.sums.get("nonfinite_loss", 0.0))
+        mean_return = float(np.mean(returns)) if returns else float("nan")
+        return TrainResult(self.policy, steps, len(returns), mean_return, time.perf_counter() - start,
+                           {**metrics.means(), **extra})
 
     def get_state(self) -> PolicyState:
         return self.algo.get_state()

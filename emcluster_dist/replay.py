@@ -130,14 +130,53 @@ class ReplayServer:
     The runtime runs it as a Ray actor, whose calls execute one at a time in
     the order the learner sent them, so sampling while the learner writes is
     safe and a run's batches are fixed by the learner's seeds.
+
+    With `segments` (observe.replay_segments.SegmentFiles, `replay.persist`)
+    every added row also goes to disk, `segment_rows` at a time in the
+    background; `persist` writes what is pending and returns the row count, and
+    `restore(rows)` rebuilds the buffer as it was at that count.
     """
 
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
-                 n_tasks: int | None = None):
-        self.store = ReplayStore(capacity, obs_shape, act_shape, n_tasks)
+                 n_tasks: int | None = None, segments=None, segment_rows: int = 50_000):
+        self.args = (capacity, obs_shape, act_shape, n_tasks)
+        self.store = ReplayStore(*self.args)
+        self.segments, self.segment_rows = segments, segment_rows
+        self.rows = 0                  # rows ever added
+        self._unwritten: list[TransitionBatch] = []
+        self._unwritten_rows = 0
 
     def add(self, batch: TransitionBatch) -> int:
         self.store.add(batch)
+        self.rows += len(batch)
+        if self.segments is not None:
+            self._unwritten.append(batch)
+            self._unwritten_rows += len(batch)
+            if self._unwritten_rows >= self.segment_rows:
+                self._write_segment()
+        return len(self.store)
+
+    def _write_segment(self) -> None:
+        if self._unwritten:
+            self.segments.write(self.rows - self._unwritten_rows, concat(self._unwritten))
+            self._unwritten, self._unwritten_rows = [], 0
+
+    def persist(self) -> int:
+        """Put every row added so far on disk; returns how many there are."""
+        if self.segments is not None:
+            self._write_segment()
+            self.segments.flush()
+        return self.rows
+
+    def restore(self, rows: int) -> int:
+        """Rebuild the buffer from disk as it was after `rows` rows; later rows on disk are dropped."""
+        self.store = ReplayStore(*self.args)
+        self._unwritten, self._unwritten_rows = [], 0
+        _, obs_shape, act_shape, _ = self.args
+        for batch in self.segments.read(rows, obs_shape, act_shape):
+            self.store.add(batch)
+        self.segments.drop_from(rows)
+        self.rows = rows
         return len(self.store)
 
     def sample(self, n_batches: int, batch_size: int, seed: int) -> TransitionBatch:
@@ -165,5 +204,5 @@ class LocalReplay:
     def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
         return self.store.sample(1, batch_size, rng)
 
-    def flush(self) -> None:
+    def drain(self) -> None:
         pass

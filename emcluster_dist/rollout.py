@@ -1,6 +1,7 @@
 """Run episodes of one policy on one task."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
@@ -8,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from emcluster_dist.algorithms import Algorithm
-from emcluster_dist.types import Transition
+from emcluster_dist.types import NonFinite, Transition
 
 # Called with every transition of a training episode; returns the metrics of each update it made.
 StepHook = Callable[[Transition], list[dict[str, float]]]
@@ -40,16 +41,29 @@ class MetricMeans:
 
 @dataclass
 class Episode:
-    """The outcome of one episode: undiscounted return, length, and the learning done in it."""
+    """The outcome of one episode: undiscounted return, length, and the learning done in it.
+
+    `nonfinite` names what was not finite if the episode was cut there (skip mode)."""
 
     ret: float
     steps: int
     terminated: bool
     metrics: MetricMeans
+    nonfinite: str | None = None
+
+
+def nonfinite(reward: float, obs) -> str | None:
+    """What is NaN or inf in a step's reward or (float) observation, or None."""
+    if not math.isfinite(reward):
+        return f"reward {reward}"
+    if isinstance(obs, np.ndarray) and obs.dtype.kind == "f" and not np.isfinite(obs).all():
+        return "observation " + np.array2string(obs, threshold=8)
+    return None
 
 
 def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generator,
-                *, explore: bool, reseed: bool, on_step: StepHook | None = None) -> Episode:
+                *, explore: bool, reseed: bool, on_step: StepHook | None = None,
+                stop_on_nonfinite: bool = True) -> Episode:
     """One episode from reset to termination or truncation.
 
     With `reseed`, the environment's own generator is reseeded from `rng`
@@ -58,6 +72,10 @@ def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generat
     environment's generator). `on_step` sees every transition as it happens:
     the learner's hook updates an online algorithm, or fills replay and runs
     the updates that are due.
+
+    A NaN or inf reward or observation raises NonFinite (naming the task and
+    step) or, without `stop_on_nonfinite`, ends the episode before that step,
+    which is then neither counted nor learned from.
     """
     obs, _ = env.reset(seed=int(rng.integers(2**31)) if reseed else None)
     total, steps = 0.0, 0
@@ -65,6 +83,12 @@ def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generat
     while True:
         action = algo.act(obs, task, explore, rng)
         next_obs, reward, terminated, truncated, _ = env.step(action)
+        bad = nonfinite(reward, next_obs)
+        if bad:
+            if stop_on_nonfinite:
+                raise NonFinite(f"task {task}, step {steps + 1} of the episode: non-finite {bad} "
+                                "(faults.on_nonfinite=stop)")
+            return Episode(total, steps, False, metrics, bad)
         total += reward
         steps += 1
         if on_step is not None:

@@ -46,6 +46,7 @@ class EvalResult:
     mean_return: float
     episodes: int
     steps: int
+    skipped: int = 0          # episodes cut by a non-finite reward or observation (faults.on_nonfinite=skip)
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,10 @@ class RunError(RuntimeError):
     """A run cannot go on; the message says what failed. The CLI prints it as one line."""
 
     exit_code = 1
+
+
+class NonFinite(RunError):
+    """A NaN or inf reward, observation or loss with faults.on_nonfinite=stop."""
 
 
 @dataclass

@@ -77,7 +77,7 @@ def test_checkpoint_write_failure_leaves_the_previous_intact(tmp_path, monkeypat
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(ck_mod.os, "fsync", full)
-    with pytest.raises(CheckpointError, match="No space left on device.*previous checkpoints are untouched"):
+    with pytest.raises(CheckpointError, match="No space left on device.*the previous checkpoint iter_000001 is intact"):
         store.save(loop_at(2), states(2.0))
     monkeypatch.undo()
     assert [p.name for p in store.list()] == ["iter_000001"] and store.latest().loop.iteration == 1

@@ -53,45 +53,6 @@ def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
         workers.close()
 
 
-def test_pool_reschedules_the_work_of_a_dead_evaluator(ray_local):
-    import ray
-
-    cfg = C.load(GRID, ["runtime.evaluators=3"])
-    workers = ray_workers(cfg, 4)
-    try:
-        pairs = [(p, t) for p in range(4) for t in range(12)]
-        expected = workers.evaluate(0, pairs)
-        ray.kill(workers.evaluators[0], no_restart=True)
-        again = workers.evaluate(0, pairs)
-        assert workers.pool.failures >= 1 and workers.pool.alive[0] is False
-        assert [(r.policy, r.task, r.mean_return, r.steps) for r in again] == \
-               [(r.policy, r.task, r.mean_return, r.steps) for r in expected]
-        for actor in workers.evaluators[1:]:
-            ray.kill(actor, no_restart=True)
-        from emcluster_dist.runtime.pool import NoLiveActors
-
-        with pytest.raises(NoLiveActors, match="all 3 actors"):
-            workers.evaluate(1, pairs)
-    finally:
-        workers.close()
-
-
-def test_a_dead_learner_stops_the_run_with_one_line_naming_it(ray_local):
-    import ray
-
-    from emcluster_dist.runtime.ray_workers import LearnerDied
-
-    cfg = C.load(GRID, ["runtime.evaluators=1"])
-    workers = ray_workers(cfg, 4)
-    try:
-        ray.kill(workers.learners[2], no_restart=True)
-        with pytest.raises(LearnerDied, match="learner of policy 2 died during the M-step of iteration 0") as e:
-            workers.train(0, np.zeros(12, dtype=np.int64))
-        assert "\n" not in str(e.value) and "--resume" in str(e.value)
-    finally:
-        workers.close()
-
-
 def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
     from emcluster_dist.runtime.cluster import ClusterError, plan_cpus
 
@@ -129,23 +90,6 @@ def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
         draws.append(np.concatenate([b.reward for b in batches]))
         ray.kill(server)
     np.testing.assert_array_equal(draws[0], draws[1])
-
-
-def test_a_dead_replay_actor_stops_the_run_with_one_line_naming_the_policy(ray_local):
-    import ray
-
-    from emcluster_dist.runtime.ray_workers import LearnerDied
-
-    cfg = C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[1.0]", "em.n_policies=2", "em.steps_per_m_step=200",
-                                             "algorithm.warmup_steps=100", "runtime.evaluators=1"])
-    workers = ray_workers(cfg, 2)
-    try:
-        ray.kill(workers.replays[1], no_restart=True)
-        with pytest.raises(LearnerDied, match="learner of policy 1 failed during the M-step of iteration 0") as e:
-            workers.train(0, np.zeros(1, dtype=np.int64))
-        assert "\n" not in str(e.value)
-    finally:
-        workers.close()
 
 
 def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):

@@ -226,12 +226,17 @@ class TD3:
         sa = torch.cat([obs, act], -1)
         q1, q2 = self.critic1(sa, groups), self.critic2(sa, groups)
         critic_losses = self._group_means((q1 - target) ** 2) + self._group_means((q2 - target) ** 2)
+        if not bool(torch.isfinite(critic_losses).all()):
+            # Dropped, not applied: one NaN step would poison every weight. The learner stops or counts it.
+            return {"nonfinite_loss": 1.0}
         self._step(self.critic_opt, critic_losses, rng)
         self.updates += 1
         metrics = {"critic_loss": critic_losses.mean().item(), "q": q1.detach().mean().item()}
         if self.updates % c.policy_delay == 0:
             actor_losses = -self._group_means(self.critic1(torch.cat([obs, torch.tanh(self.actor(obs, groups))], -1),
                                                            groups))
+            if not bool(torch.isfinite(actor_losses).all()):
+                return {**metrics, "nonfinite_loss": 1.0}
             self._step(self.actor_opt, actor_losses, rng)
             with torch.no_grad():
                 for target, online in self._pairs():

@@ -91,8 +91,10 @@ class CheckpointStore:
             fsync_dir(self.root)
         except OSError as e:
             shutil.rmtree(tmp, ignore_errors=True)
-            raise CheckpointError(f"could not write checkpoint {final.name} ({e.strerror or e}); "
-                                  f"the previous checkpoints are untouched") from None
+            previous = [p.name for p in self.list() if p != final]
+            intact = f"the previous checkpoint {previous[-1]} is intact" if previous else "no earlier checkpoint exists"
+            raise CheckpointError(f"could not write checkpoint {final.name} ({e.strerror or e}); {intact}; "
+                                  "free space, then continue with --resume") from None
         self._prune()
         return final
 

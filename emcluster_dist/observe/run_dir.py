@@ -9,9 +9,9 @@ import yaml
 from emcluster_dist.config import Config, ConfigError, from_dict, to_dict
 from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
 
-# What may differ between a run and its resume: where it runs and what it writes, and how many
+# What may differ between a run and its resume: where it runs, what it writes, what it survives, how many
 # iterations it runs in all (a resume can extend a finished run). Not what an iteration computes.
-RESUMABLE_CHANGES = ("runtime.", "observe.", "em.iterations")
+RESUMABLE_CHANGES = ("runtime.", "observe.", "faults.", "em.iterations")
 
 
 def default_run_dir(cfg: Config, root: Path = Path("runs")) -> Path:

@@ -1,37 +1,76 @@
 """A pool of actors on `ray.wait`: our own, because ray.util.ActorPool handles no failures.
 
 Each item is submitted to the least-loaded live actor (at most `max_in_flight`
-per actor, so a slow actor does not hoard work). An item whose actor dies is
-put back and runs on another actor; results come back in item order.
+per actor, so a slow actor does not hoard work). An actor that dies, or that
+holds an item longer than `timeout_s` (hung), is killed and replaced by a new
+one from `make_actor` (which Ray places on whatever nodes are left); all its
+unfinished items go back in the queue and run again, so the results equal a
+run without the failure. Each such failure is charged to the run's failure
+budget. Results come back in item order.
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from typing import Any, Callable, Sequence
 
 import ray
-from ray.exceptions import RayActorError
+from ray.exceptions import RayActorError, RayError
 
+from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.types import RunError
 
 
 class NoLiveActors(RunError):
-    """Every actor of the pool has died."""
+    """Every actor of the pool has died and none can be replaced."""
 
 
 class ActorPool:
-    def __init__(self, actors: Sequence[Any], max_in_flight: int = 2):
+    def __init__(self, actors: Sequence[Any], max_in_flight: int = 2, make_actor: Callable[[], Any] | None = None,
+                 budget: FailureBudget | None = None, timeout_s: float | None = None, name: str = "actor"):
         self.actors = list(actors)
         self.alive = [True] * len(self.actors)
         self.max_in_flight = max_in_flight
+        self.make_actor = make_actor
+        self.budget = budget or FailureBudget(limit=1 << 30)
+        self.timeout_s = timeout_s
+        self.name = name
         self.failures = 0
+
+    def _fail(self, actor: int, what: str) -> None:
+        self.failures += 1
+        self.budget.spend(f"{self.name} {actor} {what}")
+        try:
+            ray.kill(self.actors[actor], no_restart=True)
+        except Exception:  # already gone  # noqa: BLE001
+            pass
+        if self.make_actor is None:
+            self.alive[actor] = False
+            return
+        # Wait for the replacement to start, so that its start-up (imports, environments) is not
+        # taken for a hang; one that cannot start is one more failure.
+        self.actors[actor] = self.make_actor()
+        try:
+            ray.get(self.actors[actor].__ray_ready__.remote(), timeout=300)
+        except (RayError, ray.exceptions.GetTimeoutError) as e:
+            self.alive[actor] = False
+            self.failures += 1
+            self.budget.spend(f"the replacement of {self.name} {actor} did not start ({type(e).__name__})")
 
     def map(self, submit: Callable[[Any, Any], ray.ObjectRef], items: Sequence[Any]) -> list[Any]:
         """`[ray.get(submit(actor, item)) for item in items]`, spread over the actors."""
         results: list[Any] = [None] * len(items)
         pending = deque(range(len(items)))
-        in_flight: dict[ray.ObjectRef, tuple[int, int]] = {}
+        in_flight: dict[ray.ObjectRef, tuple[int, int, float]] = {}
         load = [0] * len(self.actors)
+
+        def requeue(actor: int) -> None:
+            for ref, (a, item, _) in list(in_flight.items()):
+                if a == actor:
+                    del in_flight[ref]
+                    pending.appendleft(item)
+            load[actor] = 0
+
         while pending or in_flight:
             while pending:
                 free = [a for a in range(len(self.actors)) if self.alive[a] and load[a] < self.max_in_flight]
@@ -39,18 +78,32 @@ class ActorPool:
                     break
                 actor = min(free, key=lambda a: load[a])
                 item = pending.popleft()
-                in_flight[submit(self.actors[actor], items[item])] = (actor, item)
+                in_flight[submit(self.actors[actor], items[item])] = (actor, item, time.monotonic())
                 load[actor] += 1
             if not in_flight:
-                raise NoLiveActors(f"all {len(self.actors)} actors of the pool have died")
-            ready, _ = ray.wait(list(in_flight), num_returns=1)
+                raise NoLiveActors(f"all {len(self.actors)} {self.name}s of the pool have died")
+            wait_s = None
+            if self.timeout_s is not None:
+                oldest = min(start for _, _, start in in_flight.values())
+                wait_s = max(0.0, oldest + self.timeout_s - time.monotonic())
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=wait_s)
+            if not ready:                       # the oldest item ran past the timeout: its actor is hung
+                now = time.monotonic()
+                hung = {a for a, _, start in in_flight.values() if now - start >= self.timeout_s}
+                for actor in sorted(hung):
+                    requeue(actor)
+                    self._fail(actor, f"hung (no result in {self.timeout_s:g} s, faults.eval_timeout_s)")
+                continue
             for ref in ready:
-                actor, item = in_flight.pop(ref)
+                if ref not in in_flight:        # requeued with its dead actor's other items
+                    continue
+                actor, item, _ = in_flight.pop(ref)
                 load[actor] -= 1
                 try:
                     results[item] = ray.get(ref)
-                except RayActorError:
-                    self.alive[actor] = False
-                    self.failures += 1
+                except RayActorError as e:
                     pending.appendleft(item)
+                    requeue(actor)
+                    cause = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+                    self._fail(actor, f"died ({cause[:200]})")
         return results

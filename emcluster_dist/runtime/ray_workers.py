@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import math
 import re
+import sys
 from itertools import groupby
+from pathlib import Path
 
 import numpy as np
 import ray
@@ -14,6 +16,7 @@ from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.learner import Learner, replay_args
 from emcluster_dist.replay import ReplayServer
+from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteReplay
 from emcluster_dist.tasks import make_task_set
@@ -30,8 +33,8 @@ def _failure(e: RayError) -> tuple[str, str]:
     return ("failed" if isinstance(e, RayTaskError) else "died"), (lines[-1] if lines else type(e).__name__)
 
 
-class LearnerDied(RunError):
-    """A learner actor died or failed (its replay actor included); the run stops with the last checkpoint intact."""
+class ReplayLost(RunError):
+    """A replay actor died where its newest rows were not on disk yet."""
 
 
 class WorkerStartFailed(RunError):
@@ -48,49 +51,113 @@ def n_replay_actors(cfg: Config, n_policies: int) -> int:
     return n_policies if algorithm_class(cfg.algorithm.kind).uses_replay and cfg.replay.actor else 0
 
 
+def _run_error_inside(e: RayError) -> RunError | None:
+    """The RunError an actor raised (non-finite data, a GPU it cannot use): retrying cannot help."""
+    cause = getattr(e, "cause", None)
+    if isinstance(e, RayTaskError) and isinstance(cause, RunError):
+        return type(cause)(str(cause))
+    return None
+
+
 class RayWorkers:
-    """Implements the driver's `Workers` interface on Ray actors.
+    """Implements the driver's `Workers` interface on Ray actors, and survives actor failures.
 
     A replay-based algorithm gets a replay-buffer actor per policy (unless
     `replay.actor` is false); the learner reaches it through a RemoteReplay
     client.
 
-    Each policy's state goes into the object store once per E-step (the
-    learner's `get_state` result) and every evaluator call takes it by
-    reference. The assignment is put once per M-step and every learner gets
-    the same ref.
+    The driver keeps every policy's state as of its last M-step (one fetch per
+    M-step); the E-step's evaluators take it from the object store by
+    reference (one put per policy per M-step, owned by the driver, so it
+    outlives the learner's node), and the assignment is put once per M-step.
+
+    Failures (docs/fault-tolerance.md), each charged to `faults.max_failures`:
+    an evaluator that dies or hangs is replaced and its work rescheduled (the
+    pool); a learner or replay actor that dies during an M-step is replaced,
+    the learner restored to the state it had at the start of that M-step and
+    the replay to its rows at that point (from disk with `replay.persist`;
+    otherwise a live replay actor is kept as it is and a dead one starts
+    empty), and the policy's M-step is redone. Ray places replacements on the
+    nodes that are left.
     """
 
-    def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float):
-        self.replays = []
-        clients = [None] * n_policies
-        if n_replay_actors(cfg, n_policies):
-            args = replay_args(cfg, make_task_set(cfg.tasks))
-            self.replays = [ReplayActor.options(num_cpus=learner_cpus).remote(*args) for _ in range(n_policies)]
-            clients = [RemoteReplay(r, cfg.replay.chunk, cfg.replay.prefetch) for r in self.replays]
-        self.learners = [LearnerActor.options(num_cpus=learner_cpus, num_gpus=cfg.runtime.learner_gpus).remote(
-            cfg, i, clients[i]) for i in range(n_policies)]
-        self.evaluators = [EvaluatorActor.options(num_cpus=evaluator_cpus).remote(cfg)
-                           for _ in range(cfg.runtime.evaluators)]
+    def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float,
+                 run_dir: Path | None = None, stream=None):
+        self.cfg, self.n_policies = cfg, n_policies
+        self.learner_cpus, self.evaluator_cpus = learner_cpus, evaluator_cpus
+        self.budget = FailureBudget(cfg.faults.max_failures, stream)
+        self.run_dir = run_dir
+        if cfg.replay.persist and run_dir is None:
+            raise ValueError("replay.persist needs a run directory")
+        self.uses_replay_actors = bool(n_replay_actors(cfg, n_policies))
+        self._replay_args = replay_args(cfg, make_task_set(cfg.tasks)) if self.uses_replay_actors else None
+        self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
+        self.learners = [self._make_learner(p) for p in range(n_policies)]
+        self.evaluators = [self._make_evaluator() for _ in range(cfg.runtime.evaluators)]
         try:
             ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays])
         except RayError as e:
             self.close()
             raise WorkerStartFailed(f"an actor failed to start: {_failure(e)[1]}") from None
-        self.pool = ActorPool(self.evaluators)
+        self.pool = ActorPool(self.evaluators, make_actor=self._make_evaluator, budget=self.budget,
+                              timeout_s=cfg.faults.eval_timeout_s, name="evaluator")
+        self.states: list[PolicyState] = ray.get([learner.get_state.remote() for learner in self.learners])
         self._state_refs: list[ray.ObjectRef] | None = None
 
     @classmethod
-    def start(cls, cfg: Config, n_policies: int) -> "RayWorkers":
+    def start(cls, cfg: Config, n_policies: int, run_dir: Path | None = None, stream=None) -> "RayWorkers":
         """Size the actors to the connected cluster (refusing what does not fit) and start them."""
         from emcluster_dist.runtime.cluster import check_gpus, plan_cpus
 
         check_gpus(cfg.runtime, n_policies)
-        return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies)))
+        return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies)),
+                   run_dir=run_dir, stream=stream)
+
+    # ---------------------------------------------------------------- actors
+
+    def _make_replay(self, policy: int):
+        segments = None
+        if self.cfg.replay.persist:
+            from emcluster_dist.observe.replay_segments import SegmentFiles
+
+            segments = SegmentFiles(self.run_dir / "replay" / f"policy_{policy:03d}")
+        return ReplayActor.options(num_cpus=self.learner_cpus).remote(
+            *self._replay_args, segments=segments, segment_rows=self.cfg.replay.segment_rows)
+
+    def _make_learner(self, policy: int):
+        client = (RemoteReplay(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch)
+                  if self.uses_replay_actors else None)
+        return LearnerActor.options(num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus).remote(
+            self.cfg, policy, client)
+
+    def _make_evaluator(self):
+        return EvaluatorActor.options(num_cpus=self.evaluator_cpus).remote(self.cfg)
+
+    def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
+        """A new learner (and replay actor, where needed) for `policy`, restored to `state` and `replay_rows`."""
+        _kill(self.learners[policy])
+        if self.uses_replay_actors:
+            old = self.replays[policy]
+            if self.cfg.replay.persist:
+                _kill(old)
+                self.replays[policy] = self._make_replay(policy)
+                ray.get(self.replays[policy].restore.remote(replay_rows))
+            else:
+                try:
+                    ray.get(old.size.remote(), timeout=60)
+                except (RayError, ray.exceptions.GetTimeoutError):
+                    _kill(old)
+                    self.replays[policy] = self._make_replay(policy)
+                    print(f"warning: the replay of policy {policy} was lost and starts empty "
+                          "(replay.persist keeps it on disk)", file=self.budget.stream or sys.stderr)
+        self.learners[policy] = self._make_learner(policy)
+        ray.get(self.learners[policy].set_state.remote(state))
+
+    # ---------------------------------------------------------------- E-step
 
     def _states(self) -> list[ray.ObjectRef]:
         if self._state_refs is None:
-            self._state_refs = [learner.get_state.remote() for learner in self.learners]
+            self._state_refs = [ray.put(s) for s in self.states]
         return self._state_refs
 
     def work_items(self, pairs: list[tuple[int, int]]) -> list[tuple[int, list[int]]]:
@@ -105,38 +172,91 @@ class RayWorkers:
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]:
         states = self._states()
-        chunks = self.pool.map(
-            lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1]),
-            self.work_items(pairs))
+        try:
+            chunks = self.pool.map(
+                lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1]),
+                self.work_items(pairs))
+        except RayError as e:
+            inner = _run_error_inside(e)
+            if inner is not None:
+                raise inner from None
+            raise
         return [r for chunk in chunks for r in chunk]
 
-    def _get_from_learners(self, refs: list[ray.ObjectRef], what: str) -> list:
-        try:
-            return ray.get(refs)
-        except RayError:
-            for policy, ref in enumerate(refs):
-                try:
-                    ray.get(ref)
-                except RayError as e:
-                    verb, cause = _failure(e)
-                    raise LearnerDied(f"the learner of policy {policy} {verb} during {what} ({cause}); "
-                                      "the last checkpoint is intact, continue with --resume") from None
-            raise
+    # ---------------------------------------------------------------- M-step
 
     def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]:
+        """Every learner's M-step, concurrently; a learner or replay that dies is restarted and its M-step redone."""
         assignment_ref = ray.put(np.asarray(assignment))
+        replay_rows = self._persist() if self.cfg.replay.persist else [None] * self.n_policies
+        start_states = self.states
+
+        def submit(policy: int) -> tuple[ray.ObjectRef, ray.ObjectRef]:
+            learner = self.learners[policy]
+            return learner.train.remote(iteration, assignment_ref), learner.get_state.remote()
+
+        running = {policy: submit(policy) for policy in range(self.n_policies)}
+        results: list[TrainResult | None] = [None] * self.n_policies
+        states: list[PolicyState | None] = [None] * self.n_policies
+        while running:
+            done, _ = ray.wait([refs[1] for refs in running.values()], num_returns=1)
+            policy = next(p for p, refs in running.items() if refs[1] == done[0])
+            train_ref, state_ref = running.pop(policy)
+            try:
+                results[policy], states[policy] = ray.get([train_ref, state_ref])
+            except RayError as e:
+                inner = _run_error_inside(e)
+                if inner is not None:
+                    raise inner from None
+                verb, cause = _failure(e)
+                self.budget.spend(f"the learner of policy {policy} {verb} during the M-step of iteration "
+                                  f"{iteration} ({cause})")
+                self._restart_policy(policy, start_states[policy], replay_rows[policy])
+                running[policy] = submit(policy)
+        self.states = states
         self._state_refs = None
-        return self._get_from_learners(
-            [learner.train.remote(iteration, assignment_ref) for learner in self.learners],
-            f"the M-step of iteration {iteration}")
+        return results
+
+    # ---------------------------------------------------------------- states
 
     def get_states(self) -> list[PolicyState]:
-        return self._get_from_learners(self._states(), "a state fetch")
+        """The policies' states after the last M-step; with `replay.persist` each carries its replay's
+        row count (counter `replay_rows`), everything up to which is on disk."""
+        if not self.cfg.replay.persist:
+            return list(self.states)
+        rows = self._persist()
+        return [PolicyState(s.arrays, {**s.counters, "replay_rows": int(n)}) for s, n in zip(self.states, rows)]
+
+    def _persist(self) -> list[int]:
+        """Every replay's rows on disk; their counts. A replay actor that died between M-steps has lost
+        rows not yet on disk: the run stops, and a resume restores from the last checkpoint."""
+        refs = [r.persist.remote() for r in self.replays]
+        rows = []
+        for policy, ref in enumerate(refs):
+            try:
+                rows.append(int(ray.get(ref)))
+            except RayError as e:
+                raise ReplayLost(f"the replay actor of policy {policy} {_failure(e)[0]} between M-steps "
+                                 f"({_failure(e)[1]}); the last checkpoint is intact, continue with --resume") from None
+        return rows
 
     def set_states(self, states: list[PolicyState]) -> None:
+        """Load checkpointed states into the learners (and replays, with `replay.persist`)."""
+        if self.cfg.replay.persist:
+            ray.get([r.restore.remote(int(s.counters.get("replay_rows", 0))) for r, s in zip(self.replays, states)])
+        states = [PolicyState(s.arrays, {k: v for k, v in s.counters.items() if k != "replay_rows"}) for s in states]
         ray.get([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)])
+        self.states = states
         self._state_refs = None
 
     def close(self) -> None:
-        for actor in self.learners + self.evaluators + self.replays:
-            ray.kill(actor)
+        evaluators = self.pool.actors if hasattr(self, "pool") else self.evaluators   # replacements included
+        for actor in self.learners + evaluators + self.replays:
+            _kill(actor)
+
+
+def _kill(actor) -> None:
+    try:
+        ray.kill(actor, no_restart=True)
+    except Exception:  # already gone  # noqa: BLE001
+        pass

@@ -7,7 +7,8 @@ the next request already in flight while the learner trains on the current
 ones. Calls from one client run on the actor in the order sent, so every
 sample request sees all transitions added before it; a prefetched batch is
 at most `prefetch` updates older than the newest transitions. Each request
-carries a seed from the learner's stream, so the batches are reproducible.
+carries a seed from the learner's stream, and `drain` at the end of every
+M-step drops what was prefetched, so the batches are reproducible.
 """
 from __future__ import annotations
 
@@ -38,6 +39,13 @@ class RemoteReplay:
         if self._pending:
             self.actor.add.remote(concat(self._pending))
             self._pending = []
+
+    def drain(self) -> None:
+        """End of an M-step: send the pending transitions and drop prefetched batches, so that the
+        next M-step's batches depend only on its own stream (a resumed or redone M-step draws the same)."""
+        self.flush()
+        self._ready.clear()
+        self._in_flight, self._in_flight_size = None, 0
 
     def _request(self, batch_size: int, rng: np.random.Generator) -> None:
         self.flush()

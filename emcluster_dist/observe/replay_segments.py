@@ -1,0 +1,163 @@
+"""A replay buffer's transitions on disk: Arrow IPC segment files, written in the background.
+
+Layout of `replay/policy_000/`:
+    seg_000000000000_000000050000.arrow   rows [0, 50000) of everything the buffer was given
+    seg_000000050000_000000053120.arrow   ...
+
+A segment is one Arrow IPC file (one record batch: obs, action, next_obs as
+fixed-size float32 lists, reward, terminated, task), written under a
+temporary name, fsynced and renamed, on a background thread so that the
+replay actor keeps serving its learner while a large segment is written.
+Reading back replays the rows in order into a fresh buffer, which rebuilds
+its rings exactly (same rows, same cursors). Loading never unpickles.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import re
+import threading
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.ipc as ipc
+
+from emcluster_dist.observe.files import fsync_dir
+from emcluster_dist.types import TransitionBatch
+
+NAME = re.compile(r"^seg_(\d{12})_(\d{12})\.arrow$")
+
+
+def _table(batch: TransitionBatch) -> pa.RecordBatch:
+    def vectors(x: np.ndarray) -> pa.Array:
+        flat = np.ascontiguousarray(x, np.float32).reshape(len(x), -1)
+        return pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1)), flat.shape[1])
+    return pa.record_batch({"obs": vectors(batch.obs), "action": vectors(batch.action),
+                            "reward": pa.array(np.asarray(batch.reward, np.float32)),
+                            "next_obs": vectors(batch.next_obs),
+                            "terminated": pa.array(np.asarray(batch.terminated, np.bool_)),
+                            "task": pa.array(np.asarray(batch.task, np.int16))})
+
+
+def _batch(rb: pa.RecordBatch, obs_shape: tuple, act_shape: tuple) -> TransitionBatch:
+    def arr(name: str, shape: tuple) -> np.ndarray:
+        col = rb.column(name)
+        return col.flatten().to_numpy(zero_copy_only=False).reshape(len(rb), *shape)
+    return TransitionBatch(arr("obs", obs_shape), arr("action", act_shape),
+                           rb.column("reward").to_numpy(zero_copy_only=False),
+                           arr("next_obs", obs_shape),
+                           rb.column("terminated").to_numpy(zero_copy_only=False),
+                           rb.column("task").to_numpy(zero_copy_only=False))
+
+
+class SegmentFiles:
+    """Segments of one replay buffer in `root`; `write` returns at once, `flush` waits for the disk."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)        # created by the first write, on the replay actor's node
+        self._queue: queue.Queue = queue.Queue()
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._writer, name="replay-segments", daemon=True)
+        self._thread.start()
+
+    def __getstate__(self):
+        # Shipped to the replay actor before any use: only the directory travels; the thread starts there.
+        return {"root": str(self.root)}
+
+    def __setstate__(self, state):
+        self.__init__(Path(state["root"]))
+
+    def _writer(self) -> None:
+        while True:
+            start, batch = self._queue.get()
+            try:
+                if self._error is None:
+                    self._write_now(start, batch)
+            except BaseException as e:  # reported by the next flush, on the caller's thread
+                self._error = e
+            finally:
+                self._queue.task_done()
+
+    def _write_now(self, start: int, batch: TransitionBatch) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        final = self.root / f"seg_{start:012d}_{start + len(batch):012d}.arrow"
+        tmp = self.root / f".{final.name}.tmp"
+        rb = _table(batch)
+        with open(tmp, "wb") as f:
+            with ipc.new_file(f, rb.schema) as writer:
+                writer.write_batch(rb)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, final)
+        fsync_dir(self.root)
+
+    def write(self, start: int, batch: TransitionBatch) -> None:
+        """Queue rows [start, start + len(batch)) for writing."""
+        self._queue.put((start, batch))
+
+    def flush(self) -> None:
+        """Wait until every queued segment is on disk; raise the first write error, if any."""
+        self._queue.join()
+        if self._error is not None:
+            e, self._error = self._error, None
+            raise OSError(f"writing replay segments in {self.root} failed: {e}") from e
+
+    def segments(self) -> list[tuple[int, int, Path]]:
+        if not self.root.is_dir():
+            return []
+        found = []
+        for p in self.root.iterdir():
+            m = NAME.match(p.name)
+            if m:
+                found.append((int(m.group(1)), int(m.group(2)), p))
+        return sorted(found)
+
+    def read(self, rows: int, obs_shape: tuple, act_shape: tuple) -> Iterator[TransitionBatch]:
+        """Rows [0, rows) in order, from the segments that hold them (a gap is an error)."""
+        expected = 0
+        for start, end, path in self.segments():
+            if start >= rows:
+                break
+            if start > expected:
+                raise OSError(f"{self.root}: replay rows {expected}..{start} are missing")
+            with pa.memory_map(str(path)) as source:
+                reader = ipc.open_file(source)
+                for i in range(reader.num_record_batches):
+                    batch = _batch(reader.get_batch(i), obs_shape, act_shape)
+                    lo, hi = max(expected - start, 0), min(end, rows) - start
+                    if hi > lo:
+                        yield TransitionBatch(*(getattr(batch, f)[lo:hi] for f in
+                                                ("obs", "action", "reward", "next_obs", "terminated", "task")))
+            expected = max(expected, min(end, rows))
+        if expected < rows:
+            raise OSError(f"{self.root}: replay holds {expected} rows on disk, {rows} were expected")
+
+    def drop_from(self, rows: int) -> None:
+        """Delete what lies at or after row `rows` (rows of an attempt that is being redone);
+        a segment straddling it is cut."""
+        for start, end, path in self.segments():
+            if end <= rows:
+                continue
+            if start < rows:
+                with pa.memory_map(str(path)) as source:
+                    rb = ipc.open_file(source).get_batch(0)
+                keep = rb.slice(0, rows - start)
+                final = self.root / f"seg_{start:012d}_{rows:012d}.arrow"
+                tmp = self.root / f".{final.name}.tmp"
+                with open(tmp, "wb") as f:
+                    with ipc.new_file(f, keep.schema) as writer:
+                        writer.write_batch(keep)
+                    f.flush()
+                    os.fsync(f.fileno())
+                os.replace(tmp, final)
+            path.unlink()
+        if self.root.is_dir():
+            fsync_dir(self.root)
+
+    def drop_before(self, rows: int) -> None:
+        """Delete segments that end at or before row `rows` (overwritten in every buffer that may be restored)."""
+        for _, end, path in self.segments():
+            if end <= rows:
+                path.unlink()

@@ -1,0 +1,377 @@
+"""Failures during a run, on real Ray: evaluators that die or hang, learners and replay actors
+that die, a node that leaves, non-finite data, a full disk, the failure budget."""
+import re
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from emcluster_dist import config as C
+from emcluster_dist.driver import Driver
+from emcluster_dist.tasks import make_task_set
+from emcluster_dist.types import NonFinite
+
+from conftest import CONFIGS, ROOT, RecordingObserver
+
+pytestmark = pytest.mark.ray
+GRID = CONFIGS / "corner_grid.yaml"
+PENDULUM = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.n_policies=2", "em.steps_per_m_step=300",
+            "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",
+            "tasks.eval_max_steps=50", "runtime.evaluators=1"]
+
+
+def ray_workers(cfg, n_policies, **kw):
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    return RayWorkers.start(cfg, n_policies, **kw)
+
+
+def rows(results):
+    return [(r.policy, r.task, r.mean_return, r.steps) for r in results]
+
+
+# ---------------------------------------------------------------- evaluators
+
+
+def test_a_dead_evaluator_is_replaced_and_its_pairs_rescheduled(ray_local):
+    import ray
+
+    workers = ray_workers(C.load(GRID, ["runtime.evaluators=2"]), 4)
+    try:
+        pairs = [(p, t) for p in range(4) for t in range(12)]
+        expected = workers.evaluate(0, pairs)
+        dead = workers.pool.actors[0]
+        ray.kill(dead, no_restart=True)
+        again = workers.evaluate(0, pairs)
+        assert rows(again) == rows(expected)
+        assert workers.pool.failures == 1 and workers.pool.actors[0] is not dead
+        assert len(workers.budget.events) == 1 and "evaluator 0 died" in workers.budget.events[0]
+    finally:
+        workers.close()
+
+
+def test_a_hung_evaluator_times_out_is_replaced_and_the_result_is_unchanged(ray_local):
+    import ray
+
+    @ray.remote(num_cpus=0)
+    class Hanging:
+        def evaluate(self, *args):
+            time.sleep(3600)
+
+    workers = ray_workers(C.load(GRID, ["runtime.evaluators=2", "faults.eval_timeout_s=2"]), 4)
+    try:
+        pairs = [(p, t) for p in range(4) for t in range(12)]
+        expected = workers.evaluate(0, pairs)
+        ray.kill(workers.pool.actors[1], no_restart=True)          # its CPU share goes to the hanging one
+        workers.pool.actors[1] = Hanging.remote()
+        start = time.time()
+        again = workers.evaluate(0, pairs)
+        assert rows(again) == rows(expected) and time.time() - start < 30
+        assert workers.pool.failures == 1 and "evaluator 1 hung (no result in 2 s" in workers.budget.events[0]
+    finally:
+        workers.close()
+
+
+def test_past_the_failure_budget_the_run_stops_with_one_line(ray_local):
+    import ray
+
+    from emcluster_dist.runtime.faults import TooManyFailures
+
+    workers = ray_workers(C.load(GRID, ["runtime.evaluators=2", "faults.max_failures=1"]), 4)
+    try:
+        pairs = [(p, t) for p in range(4) for t in range(12)]
+        for actor in list(workers.pool.actors):
+            ray.kill(actor, no_restart=True)
+        with pytest.raises(TooManyFailures, match="failure 2, more than faults.max_failures=1") as e:
+            workers.evaluate(0, pairs)
+        assert "\n" not in str(e.value) and "last checkpoint intact" in str(e.value)
+    finally:
+        workers.close()
+
+
+# ---------------------------------------------------------------- learners and replay actors
+
+
+def test_a_dead_learner_is_restarted_and_its_m_step_redone_exactly(ray_local):
+    import ray
+
+    cfg = C.load(GRID, ["runtime.evaluators=1"])
+    assignment = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3])
+    reference = ray_workers(cfg, 4)
+    try:
+        want = [(r.env_steps, r.mean_episode_return) for r in reference.train(0, assignment)]
+        want_states = reference.get_states()
+    finally:
+        reference.close()
+    workers = ray_workers(cfg, 4)
+    try:
+        ray.kill(workers.learners[2], no_restart=True)
+        got = [(r.env_steps, r.mean_episode_return) for r in workers.train(0, assignment)]
+        assert got == want
+        for a, b in zip(workers.get_states(), want_states):
+            np.testing.assert_array_equal(a.arrays["q"], b.arrays["q"])
+        assert "the learner of policy 2 died during the M-step of iteration 0" in workers.budget.events[0]
+    finally:
+        workers.close()
+
+
+def train_pendulum(cfg, tmp_path, kill=None):
+    """Two M-steps of TD3 with a persisted replay; `kill(workers)` runs 1.5 s into the second."""
+    import ray
+
+    workers = ray_workers(cfg, 2, run_dir=tmp_path)
+    try:
+        assignment = np.array([0, 1])
+        workers.train(0, assignment)
+        timer = None
+        if kill is not None:
+            timer = threading.Timer(1.5, kill, [workers, ray])
+            timer.start()
+        results = workers.train(1, assignment)
+        if timer is not None:
+            timer.join()
+        states = workers.get_states()
+        sizes = ray.get([r.sizes.remote() for r in workers.replays])
+        return results, states, sizes, list(workers.budget.events)
+    finally:
+        workers.close()
+
+
+def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_step_redone(ray_local, tmp_path):
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64",
+                                             "em.steps_per_m_step=1500"])
+    want, want_states, want_sizes, _ = train_pendulum(cfg, tmp_path / "a")
+    got, states, sizes, events = train_pendulum(
+        cfg, tmp_path / "b", kill=lambda w, ray: ray.kill(w.replays[1], no_restart=True))
+    assert len(events) == 1 and "the learner of policy 1 failed during the M-step of iteration 1" in events[0]
+    assert [(r.env_steps, r.mean_episode_return) for r in got] == [(r.env_steps, r.mean_episode_return) for r in want]
+    assert sizes == want_sizes
+    for a, b in zip(states, want_states):
+        for key in ("actor/layers.0.weight", "critic1/layers.2.bias"):
+            np.testing.assert_array_equal(a.arrays[key], b.arrays[key])
+
+
+def test_a_node_that_leaves_takes_its_actors_and_the_run_goes_on(tmp_path):
+    script = tmp_path / "node_loss.py"
+    script.write_text(NODE_LOSS)
+    out = subprocess.run([sys.executable, str(script), str(GRID)], capture_output=True, text=True, timeout=240,
+                         cwd=ROOT)
+    lines = [l for l in out.stdout.splitlines() if l.startswith("RESULT")]
+    assert lines, out.stdout[-3000:] + out.stderr[-3000:]
+    assert lines[0] == "RESULT same True lost>0 True", out.stdout[-2000:] + out.stderr[-2000:]
+
+
+NODE_LOSS = """
+import sys
+import numpy as np
+import ray
+from ray.cluster_utils import Cluster
+from emcluster_dist import config as C
+from emcluster_dist.driver import Driver
+from emcluster_dist.runtime.inline import InlineWorkers
+from emcluster_dist.runtime.ray_workers import RayWorkers
+from emcluster_dist.tasks import make_task_set
+sys.path.insert(0, "tests")
+from conftest import RecordingObserver
+
+cfg = C.load(sys.argv[1], ["em.iterations=4", "runtime.evaluators=2", "faults.max_failures=10",
+                           "runtime.learner_cpus=0.25", "runtime.evaluator_cpus=0.25"])
+names = make_task_set(cfg.tasks).names
+reference = RecordingObserver()
+Driver(cfg, names, InlineWorkers(cfg, 4), reference).run()
+
+cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+node_a = cluster.add_node(num_cpus=2)
+ray.init(address=cluster.address, logging_level="ERROR")
+workers = RayWorkers.start(cfg, 4)
+
+class LoseANode(RecordingObserver):
+    def m_step(self, iteration, loop, results, wall_s):
+        super().m_step(iteration, loop, results, wall_s)
+        if iteration == 1:
+            cluster.add_node(num_cpus=2)
+            cluster.remove_node(node_a)
+
+observed = LoseANode()
+Driver(cfg, names, workers, observed).run()
+same = all(np.array_equal(a[2], b[2]) and np.array_equal(a[3], b[3])
+           for a, b in zip(reference.e_steps, observed.e_steps, strict=True))
+print("RESULT same", same, "lost>0", len(workers.budget.events) > 0)
+print("EVENTS", workers.budget.events)
+"""
+
+
+# ---------------------------------------------------------------- non-finite data
+
+
+def test_a_non_finite_loss_stops_the_run_naming_policy_and_task(ray_local):
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1"])
+    names = make_task_set(cfg.tasks).names
+    workers = ray_workers(cfg, 1)
+    try:
+        with pytest.raises(NonFinite, match=r"policy 0, M-step of iteration 0, task \d: non-finite loss") as e:
+            Driver(cfg, names, workers, RecordingObserver()).run()
+        assert "\n" not in str(e.value)
+    finally:
+        workers.close()
+
+
+def test_skip_mode_drops_non_finite_losses_and_counts_them(ray_local):
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1",
+                                             "faults.on_nonfinite=skip", "em.iterations=1"])
+    names = make_task_set(cfg.tasks).names
+    workers = ray_workers(cfg, 1)
+    try:
+        obs = RecordingObserver()
+        Driver(cfg, names, workers, obs).run()
+    finally:
+        workers.close()
+    metrics = obs.m_steps[0][1][0].metrics
+    assert metrics["nonfinite_skipped"] > 0 and metrics["nonfinite_loss"] == 1.0
+
+
+# ---------------------------------------------------------------- a full disk
+
+
+def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_previous_one(ray_local, tmp_path, monkeypatch):
+    import emcluster_dist.observe.checkpoints as ck
+
+    from emcluster_dist.observe.checkpoints import CheckpointError, CheckpointStore
+    from emcluster_dist.observe.observer import RunObserver
+    from emcluster_dist.observe.run_dir import prepare
+
+    cfg = C.load(GRID, ["em.iterations=4", "runtime.evaluators=1"])
+    names = make_task_set(cfg.tasks).names
+    prepare(tmp_path, cfg, resume=False)
+    real_fsync, calls = ck.os.fsync, []
+
+    def fsync(fd):
+        calls.append(fd)
+        if (tmp_path / "checkpoints" / ".tmp-iter_000003").exists():
+            raise OSError(28, "No space left on device")
+        real_fsync(fd)
+
+    monkeypatch.setattr(ck.os, "fsync", fsync)
+    workers = ray_workers(cfg, 4)
+    observer = RunObserver(cfg, tmp_path, names, 4, None)
+    try:
+        with pytest.raises(CheckpointError, match="could not write checkpoint iter_000003 .No space left on device.; "
+                                                  "the previous checkpoint iter_000002 is intact") as e:
+            Driver(cfg, names, workers, observer).run()
+        assert "\n" not in str(e.value)
+    finally:
+        observer.close()
+        workers.close()
+    monkeypatch.undo()
+    latest = CheckpointStore(tmp_path / "checkpoints").latest()
+    assert latest.loop.iteration == 2 and not list((tmp_path / "checkpoints").glob(".tmp-*"))
+
+
+# ---------------------------------------------------------------- resume with the replay on disk
+
+
+def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
+    import io
+
+    from emcluster_dist.cli import train
+
+    overrides = [*PENDULUM, "replay.persist=true", "replay.segment_rows=100", "em.iterations=3"]
+    cfg = C.load(CONFIGS / "pendulum.yaml", overrides)
+    short = C.load(CONFIGS / "pendulum.yaml", [*overrides[:-1], "em.iterations=2"])
+    ts = make_task_set(cfg.tasks)
+    quiet = io.StringIO()
+
+    def run(c, name, resume=False):
+        workers = ray_workers(c, 2, run_dir=tmp_path / name)
+        try:
+            return train(c, ts, tmp_path / name, resume, quiet, workers=workers)
+        finally:
+            workers.close()
+
+    whole = run(cfg, "whole")
+    run(short, "cut")
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+
+    workers = ray_workers(short, 2, run_dir=tmp_path / "cut")        # the crash: an M-step past the checkpoint
+    try:
+        workers.set_states(CheckpointStore(tmp_path / "cut" / "checkpoints").latest().states)
+        workers.train(2, np.array([0, 1]))
+        workers.get_states()                                          # its rows reach the disk
+    finally:
+        workers.close()
+    resumed = run(cfg, "cut", resume=True)
+    assert resumed["returns"] == whole["returns"] and resumed["assignment"] == whole["assignment"]
+    assert resumed["env_steps"] == whole["env_steps"]
+    a = CheckpointStore(tmp_path / "whole" / "checkpoints").latest()
+    b = CheckpointStore(tmp_path / "cut" / "checkpoints").latest()
+    for x, y in zip(a.loop.returns, b.loop.returns, strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert [s.counters["replay_rows"] for s in a.states] == [s.counters["replay_rows"] for s in b.states]
+
+
+class NaNAfter:
+    """Wraps an environment: the reward (or the observation) turns NaN at step `at` of each episode."""
+
+    def __init__(self, env, at, what="reward"):
+        self.env, self.at, self.what, self.t = env, at, what, 0
+
+    def reset(self, **kw):
+        self.t = 0
+        return self.env.reset(**kw)
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.t += 1
+        if self.t == self.at:
+            if self.what == "reward":
+                r = float("nan")
+            else:
+                obs = np.full_like(obs, np.inf)
+        return obs, r, term, trunc, info
+
+
+def nan_learner(what, mode):
+    from emcluster_dist.learner import Learner
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, f"faults.on_nonfinite={mode}"])
+    learner = Learner(cfg, 0)
+    make = learner.task_set.make_env
+    learner.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5, what)
+    return learner
+
+
+@pytest.mark.parametrize("what,shown", [("reward", "reward nan"), ("observation", "observation [inf")])
+def test_a_non_finite_reward_or_observation_stops_naming_policy_task_and_step(what, shown):
+    with pytest.raises(NonFinite, match=rf"policy 0, M-step of iteration 3, task \d, step 5 of the episode: "
+                                        rf"non-finite {re.escape(shown)}"):
+        nan_learner(what, "stop").train(3, np.array([0, 0]))
+
+
+def test_skip_mode_cuts_the_episode_learns_nothing_from_it_and_counts_it():
+    learner = nan_learner("reward", "skip")
+    result = learner.train(0, np.array([0, 0]))
+    cut = int(result.metrics["nonfinite_skipped"])
+    assert cut > 0 and result.episodes == 0                   # every episode was cut at its 5th step
+    assert result.env_steps == 5 * cut                         # the bad step counts against T_M ...
+    assert len(learner.replay.store) == 4 * cut                # ... but is not learned from
+    assert np.isfinite(learner.replay.store.rings[0].reward[:4 * cut]).all()
+
+
+def test_an_evaluation_episode_cut_by_nan_scores_minus_inf_in_skip_mode_and_stops_otherwise():
+    from emcluster_dist.evaluator import Evaluator
+
+    for mode in ("stop", "skip"):
+        cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, f"faults.on_nonfinite={mode}"])
+        ev = Evaluator(cfg)
+        make = ev.task_set.make_env
+        ev.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5)
+        state = ev.algo.get_state()
+        if mode == "stop":
+            with pytest.raises(NonFinite, match=r"E-step of iteration 2, policy 1, task 0, step 5"):
+                ev.evaluate(2, 1, state, [0])
+        else:
+            (r,) = ev.evaluate(2, 1, state, [0])
+            assert r.mean_return == -np.inf and r.skipped == r.episodes == 1
