@@ -136,27 +136,38 @@ def scalar_steps(run_dir, tag):
     return [(e.step, e.value) for e in acc.Scalars(tag)]
 
 
+TD3_PERSISTED = [f"--set={kv}" for kv in (
+    "tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "tasks.eval_max_steps=50", "em.n_policies=2",
+    "em.steps_per_m_step=300", "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",
+    "runtime.evaluators=1", "replay.persist=true", "replay.segment_rows=150", "em.iterations=5",
+    "runtime.num_cpus=2")]
+
+
 @pytest.mark.ray
 @pytest.mark.slow
-def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_path):
-    args = ["--set", "em.iterations=60", "--set", "runtime.num_cpus=2"]
+@pytest.mark.parametrize("config,args,kill_after", [
+    (GRID, ["--set", "em.iterations=60", "--set", "runtime.num_cpus=2"], 5),
+    (CONFIGS / "pendulum.yaml", TD3_PERSISTED, 2),        # TD3 with its replay on disk resumes exactly too
+], ids=["tabular", "td3-persisted-replay"])
+def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_path, config, args, kill_after):
     straight = tmp_path / "straight"
-    assert emcluster("train", GRID, *args, "--run-dir", straight).returncode == 0
+    out = emcluster("train", config, *args, "--run-dir", straight)
+    assert out.returncode == 0, out.stderr[-3000:]
 
     run_dir = tmp_path / "killed"
-    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(GRID), *args,
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
                              "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 240
     while time.time() < deadline:
         done = list((run_dir / "checkpoints").glob("iter_*")) if (run_dir / "checkpoints").exists() else []
-        if len(done) >= 5:
+        if len(done) >= kill_after:
             break
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (run_dir / "summary.json").exists()
-    out = emcluster("train", GRID, *args, "--run-dir", run_dir, "--resume")
+    out = emcluster("train", config, *args, "--run-dir", run_dir, "--resume")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "resuming" in out.stdout
 
