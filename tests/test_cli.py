@@ -128,6 +128,13 @@ def test_a_run_that_cannot_fit_the_cluster_is_refused(tmp_path):
     assert "the cluster has 2" in one_error_line(out)
 
 
+def test_more_gpus_than_the_cluster_has_are_refused_with_one_line(tmp_path):
+    out = emcluster("train", CONFIGS / "pendulum.yaml", "--set", "runtime.learner_gpus=64",
+                    "--set", "runtime.num_cpus=2", "--run-dir", tmp_path / "r")
+    assert out.returncode == 2
+    assert "runtime.learner_gpus: 4 learners x 64 GPU need 256 GPUs; the cluster has" in one_error_line(out)
+
+
 def scalar_steps(run_dir, tag):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
