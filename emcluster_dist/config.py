@@ -102,8 +102,32 @@ class PendulumTasks:
     """Time limit (truncation) of E-step evaluation episodes (reference code: 200)."""
 
 
-TASK_CONFIGS: dict[str, type] = {"chain": ChainTasks, "corner_grid": CornerGridTasks, "pendulum": PendulumTasks}
-TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks]
+ATARI_12 = ["Alien", "Assault", "BankHeist", "ChopperCommand", "DemonAttack", "Jamesbond", "MsPacman", "Phoenix",
+            "Riverraid", "SpaceInvaders", "WizardOfWor", "Zaxxon"]
+
+
+@dataclass
+class AtariTasks:
+    """Atari games through ale-py with the Machado et al. / Dopamine protocol (paper A.4)."""
+
+    kind: Literal["atari"] = "atari"
+    games: list[str] = _list(ATARI_12)
+    """ALE game ids (ALE/<id>-v5), one task each, in task order; default the paper's 12."""
+    sticky_actions: float = _bounded(0.25, ge=0.0, le=1.0)
+    """Probability that a frame repeats the previous action (Machado et al. 2018)."""
+    frame_skip: int = _bounded(4, ge=1)
+    """Frames per agent step; the last two are max-pooled."""
+    screen_size: int = _bounded(84, ge=8)
+    """Observations are grayscale frames area-resized to this size squared."""
+    frame_stack: int = _bounded(4, ge=1)
+    """Frames per observation, newest last, zeros before the episode's first."""
+    max_episode_steps: int = _bounded(27_000, ge=1)
+    """Agent steps per episode before it is cut (27,000 = 108,000 frames)."""
+
+
+TASK_CONFIGS: dict[str, type] = {"chain": ChainTasks, "corner_grid": CornerGridTasks, "pendulum": PendulumTasks,
+                                 "atari": AtariTasks}
+TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks, AtariTasks]
 
 # --------------------------------------------------------------- algorithms
 
@@ -443,6 +467,11 @@ def _check_combinations(cfg: Config) -> None:
     elif isinstance(t, PendulumTasks):
         if not t.lengths:
             raise ConfigError("tasks.lengths: needs at least one length")
+    elif isinstance(t, AtariTasks):
+        if not t.games:
+            raise ConfigError("tasks.games: needs at least one game")
+        if len(set(t.games)) != len(t.games):
+            raise ConfigError(f"tasks.games: a game is listed twice in {t.games}")
     a = cfg.algorithm
     if isinstance(a, MultiHeadTD3Config) and len(a.hidden) < 2:
         raise ConfigError(f"algorithm.hidden: multihead_td3 needs at least two hidden layers (a per-task one and a shared one), got {a.hidden}")

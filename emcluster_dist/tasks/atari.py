@@ -1,0 +1,156 @@
+"""Atari games through ale-py, with the protocol of Machado et al. (2018) as Dopamine runs it.
+
+Per agent step: the action is repeated for `frame_skip` frames (ALE applies
+sticky actions: with probability `sticky_actions` a frame repeats the previous
+action instead); the rewards are summed; the last two grayscale frames are
+max-pooled (flicker) and area-resized to `screen_size` squared; the newest
+`frame_stack` such frames are the observation, zeros before the episode's
+first frame. A lost life is not a terminal. Episodes are cut (truncated) after
+`max_episode_steps` agent steps (27,000 = 108,000 frames, Dopamine's cap).
+Rewards are the game's own, unclipped: clipping is the learner's business
+(IQN's `reward_clip`), so every reported return is the raw score. Each game
+keeps its minimal action set; `action_counts[task]` is its size.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from emcluster_dist.config import AtariTasks, ConfigError
+from emcluster_dist.tasks.base import Mode
+
+
+# (random, human) scores for the human-normalised score (score - random) / (human - random): the DQN Zoo
+# table (dqn_zoo/atari_data.py; no-op starts, no sticky actions, 108k-frame cap). Runs here use sticky
+# actions, so normalised scores compare with Dopamine-protocol results, not exactly with no-op tables.
+REFERENCE_SCORES = {
+    "Alien": (227.8, 7127.7), "Assault": (222.4, 742.0), "BankHeist": (14.2, 753.1),
+    "ChopperCommand": (811.0, 7387.8), "DemonAttack": (152.1, 1971.0), "Jamesbond": (29.0, 302.8),
+    "MsPacman": (307.3, 6951.6), "Phoenix": (761.4, 7242.6), "Riverraid": (1338.5, 17118.0),
+    "SpaceInvaders": (148.0, 1668.7), "WizardOfWor": (563.5, 4756.5), "Zaxxon": (32.5, 9173.3),
+}
+
+
+def human_normalised(game: str, score: float) -> float | None:
+    """(score - random) / (human - random) for a game in REFERENCE_SCORES, else None."""
+    if game not in REFERENCE_SCORES:
+        return None
+    random, human = REFERENCE_SCORES[game]
+    return (score - random) / (human - random)
+
+
+def area_weights(n_in: int, n_out: int) -> np.ndarray:
+    """[n_out, n_in] averaging weights of an area resize: output cell i averages the input interval
+    [i, i+1) * n_in / n_out, partial input cells weighted by their overlap (OpenCV's INTER_AREA)."""
+    scale = n_in / n_out
+    w = np.zeros((n_out, n_in), np.float32)
+    for i in range(n_out):
+        lo, hi = i * scale, (i + 1) * scale
+        for j in range(int(np.floor(lo)), int(np.ceil(hi))):
+            w[i, j] = min(hi, j + 1) - max(lo, j)
+    return w / scale
+
+
+def _ale():
+    import ale_py
+
+    ale_py.ALEInterface.setLoggerMode(ale_py.LoggerMode.Error)    # no start-up banner on every env
+    gym.register_envs(ale_py)
+
+
+class AtariEnv(gym.Env):
+    """One game with the preprocessing above; observations are uint8 [frame_stack, size, size]."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, game: str, cfg: AtariTasks, render_mode: str | None = None):
+        _ale()
+        self.ale_env = gym.make(f"ALE/{game}-v5", frameskip=1, repeat_action_probability=cfg.sticky_actions,
+                                obs_type="grayscale", full_action_space=False,
+                                max_num_frames_per_episode=cfg.max_episode_steps * cfg.frame_skip + 1,
+                                render_mode=render_mode)
+        self.game, self.cfg = game, cfg
+        self.render_mode = render_mode
+        self.action_space = self.ale_env.action_space
+        size = cfg.screen_size
+        self.observation_space = spaces.Box(0, 255, (cfg.frame_stack, size, size), np.uint8)
+        h, w = self.ale_env.observation_space.shape
+        self._rows, self._cols = area_weights(h, size), area_weights(w, size).T.copy()
+        self._stack = np.zeros((cfg.frame_stack, size, size), np.uint8)
+        self._steps = 0
+
+    def _frame(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        pooled = np.maximum(a, b).astype(np.float32)
+        return np.clip(np.rint(self._rows @ pooled @ self._cols), 0, 255).astype(np.uint8)
+
+    def _push(self, frame: np.ndarray) -> np.ndarray:
+        self._stack[:-1] = self._stack[1:]
+        self._stack[-1] = frame
+        return self._stack.copy()
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, info = self.ale_env.reset(seed=seed)
+        self._stack[:] = 0
+        self._steps = 0
+        return self._push(self._frame(obs, obs)), info
+
+    def step(self, action):
+        total, terminated, truncated = 0.0, False, False
+        last = prev = None
+        info: dict = {}
+        for _ in range(self.cfg.frame_skip):
+            obs, reward, terminated, trunc, info = self.ale_env.step(int(action))
+            total += float(reward)
+            prev, last = last, obs
+            if terminated or trunc:
+                truncated = bool(trunc)
+                break
+        self._steps += 1
+        if self._steps >= self.cfg.max_episode_steps and not terminated:
+            truncated = True
+        frame = self._frame(last, last if prev is None else prev)
+        return self._push(frame), total, bool(terminated), truncated, info
+
+    def render(self):
+        return self.ale_env.render()
+
+    def close(self):
+        self.ale_env.close()
+
+
+class AtariTaskSet:
+    """One task per game, in config order."""
+
+    kind = "atari"
+
+    def __init__(self, cfg: AtariTasks):
+        self.cfg = cfg
+        self.names = tuple(cfg.games)
+        _ale()
+        counts = []
+        for i, game in enumerate(cfg.games):
+            try:
+                env = gym.make(f"ALE/{game}-v5", full_action_space=False)
+            except gym.error.Error as e:
+                raise ConfigError(f"tasks.games[{i}]: {str(e).splitlines()[0]}") from None
+            counts.append(int(env.action_space.n))
+            env.close()
+        self.action_counts = tuple(counts)
+        size = cfg.screen_size
+        self.observation_space = spaces.Box(0, 255, (cfg.frame_stack, size, size), np.uint8)
+        self.action_space = spaces.Discrete(max(counts))   # the largest set; game t uses actions < action_counts[t]
+
+    def make_env(self, task: int, mode: Mode, render_mode: str | None = None) -> AtariEnv:
+        return AtariEnv(self.cfg.games[task], self.cfg, render_mode)
+
+    def describe(self, task: int) -> str:
+        return (f"{self.cfg.games[task]}: {self.action_counts[task]} actions, sticky {self.cfg.sticky_actions:g}, "
+                f"frame skip {self.cfg.frame_skip}, cap {self.cfg.max_episode_steps:,} steps")
+
+    def true_clusters(self) -> list[int] | None:
+        return None
+
+    def optimal_return(self, task: int) -> float | None:
+        return None

@@ -1,0 +1,93 @@
+"""The Atari task set: the Machado et al. / Dopamine preprocessing on real ALE games."""
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from emcluster_dist import config as C
+from emcluster_dist.tasks import make_task_set
+from emcluster_dist.tasks.atari import AtariEnv, area_weights, human_normalised
+
+pytest.importorskip("ale_py")
+
+
+def atari(**kw):
+    return C.from_dict({"tasks": {"kind": "atari", **kw}}).tasks
+
+
+def test_area_weights_average_exactly_and_keep_a_constant_image_constant():
+    w = area_weights(210, 84)
+    assert w.shape == (84, 210) and np.allclose(w.sum(1), 1.0)
+    assert np.allclose(w[0, :3], [0.4, 0.4, 0.2])          # 2.5 input rows per output row
+    img = np.full((210, 160), 77.0, np.float32)
+    assert np.allclose(w @ img @ area_weights(160, 84).T, 77.0)
+    np.testing.assert_allclose(area_weights(4, 2), [[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5]])
+
+
+def test_the_paper_games_with_their_minimal_action_sets():
+    ts = make_task_set(atari())
+    assert ts.names[:3] == ("Alien", "Assault", "BankHeist") and len(ts.names) == 12
+    assert dict(zip(ts.names, ts.action_counts))["DemonAttack"] == 6
+    assert dict(zip(ts.names, ts.action_counts))["Alien"] == 18 and ts.action_space.n == 18
+    assert ts.observation_space.shape == (4, 84, 84) and ts.observation_space.dtype == np.uint8
+
+
+def test_observations_are_a_stack_of_max_pooled_resized_frames_zero_before_the_start():
+    cfg = atari(games=["Pong"])
+    env = AtariEnv("Pong", cfg)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (4, 84, 84) and obs.dtype == np.uint8
+    assert (obs[:3] == 0).all() and obs[3].any()            # zeros before the first frame
+    obs1, *_ = env.step(0)
+    assert (obs1[2] == obs[3]).all() and (obs1[:2] == 0).all()    # the stack shifts by one
+    twin = AtariEnv("Pong", cfg)                            # the same game, stepped frame by frame
+    twin.reset(seed=3)
+    raw = [twin.ale_env.step(0)[0] for _ in range(4)]
+    expected = np.clip(np.rint(area_weights(210, 84) @ np.maximum(raw[3], raw[2]).astype(np.float32)
+                               @ area_weights(160, 84).T), 0, 255).astype(np.uint8)
+    np.testing.assert_array_equal(obs1[3], expected)        # max of the last two frames of the skip, resized
+
+
+def test_sticky_actions_frame_skip_and_the_episode_cap_are_configured():
+    cfg = atari(games=["Pong"], sticky_actions=0.5, frame_skip=3, max_episode_steps=10)
+    env = AtariEnv("Pong", cfg)
+    assert env.ale_env.unwrapped.ale.getFloat("repeat_action_probability") == pytest.approx(0.5)
+    env.reset(seed=0)
+    frame0 = env.ale_env.unwrapped.ale.getEpisodeFrameNumber()
+    for i in range(10):
+        _, _, term, trunc, _ = env.step(0)
+        assert not term and trunc == (i == 9)
+    assert env.ale_env.unwrapped.ale.getEpisodeFrameNumber() - frame0 == 30
+
+
+def test_a_lost_life_is_not_a_terminal_and_rewards_are_raw():
+    env = AtariEnv("Breakout", atari(games=["Breakout"], sticky_actions=0.0))
+    env.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for t in range(2000):
+        _, r, term, trunc, info = env.step(1 if t % 10 == 0 else int(rng.integers(4)))   # FIRE serves the ball
+        assert r == int(r) and r >= 0                       # the raw score (1, 4 or 7 per brick), not clipped
+        if info["lives"] < 5:
+            assert not term
+            return
+    pytest.fail("no life was lost in 2000 steps")
+
+
+def test_every_game_passes_the_gymnasium_env_checker_and_renders():
+    cfg = atari(games=["Pong"])
+    env = AtariEnv("Pong", cfg, render_mode="rgb_array")
+    check_env(env, skip_render_check=True)
+    env.reset(seed=0)
+    assert env.render().shape == (210, 160, 3)
+
+
+def test_human_normalised_score():
+    assert human_normalised("Alien", 227.8) == 0.0
+    assert human_normalised("Alien", 7127.7) == pytest.approx(1.0)
+    assert human_normalised("Pong", 3.0) is None
+
+
+def test_config_checks():
+    with pytest.raises(C.ConfigError, match="tasks.games: a game is listed twice"):
+        atari(games=["Pong", "Pong"])
+    with pytest.raises(C.ConfigError, match=r"tasks.games\[1\]: Environment `Pongg` doesn't exist.*Did you mean: `Pong`"):
+        make_task_set(atari(games=["Pong", "Pongg"]))
