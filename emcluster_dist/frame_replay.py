@@ -1,0 +1,133 @@
+"""Replay for stacked-frame observations (Atari): each frame stored once, stacks rebuilt when sampled.
+
+One `FrameRing` per (policy, game). An observation is `stack` frames, newest
+last; the ring stores only each observation's newest frame, with the
+action, reward and flags of the step taken from it, so a transition costs
+one frame instead of two stacks (2 x 4 x 84 x 84 bytes). When an episode
+ends, its final observation's frame is stored too, as a row that starts no
+transition, so the last step's next state can be rebuilt.
+
+Sampling draws rows uniformly among those that start a usable n-step
+transition: the n-step reward sum stops at the episode's end; the next state
+is the stack n steps on (or at the end of the episode); a stack never
+reaches back before its episode's first frame (those frames are zeros, as in
+the environment) and never into rows the ring has overwritten or not yet
+written. Numpy only: no Ray, no files.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class StackedBatch:
+    """n-step transitions with rebuilt frame stacks: obs and next_obs uint8 [B, stack, H, W]."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray          # discounted sum of up to n rewards (float32)
+    next_obs: np.ndarray
+    discount: np.ndarray        # gamma^m, 0 where the episode terminated within the n steps
+    task: np.ndarray
+
+
+def frame_ring_bytes(capacity: int, frame_shape: tuple[int, ...]) -> int:
+    """Memory of a full ring: one frame, an action, a reward and three small fields per row."""
+    return capacity * (int(np.prod(frame_shape)) + 2 + 4 + 1 + 1 + 4)
+
+
+class FrameRing:
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, task: int = 0):
+        if capacity < 2:
+            raise ValueError(f"a frame replay needs capacity >= 2, got {capacity}")
+        self.capacity, self.stack, self.task = capacity, stack, task
+        self.frames = np.zeros((capacity, *frame_shape), np.uint8)
+        self.action = np.zeros(capacity, np.int16)
+        self.reward = np.zeros(capacity, np.float32)
+        self.terminated = np.zeros(capacity, np.bool_)
+        self.starts = np.zeros(capacity, np.bool_)     # a transition leaves this row (false: an episode's last frame)
+        self.pos = np.zeros(capacity, np.int32)        # index of the row's frame within its episode
+        self.size = 0
+        self.cursor = 0                                # the next row to write
+        self._episode_pos = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def _write(self, frame, action, reward, terminated, starts) -> None:
+        i = self.cursor
+        self.frames[i] = frame
+        self.action[i], self.reward[i], self.terminated[i], self.starts[i] = action, reward, terminated, starts
+        self.pos[i] = self._episode_pos
+        self.cursor = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def add(self, obs: np.ndarray, action: int, reward: float, next_obs: np.ndarray, terminated: bool,
+            truncated: bool) -> None:
+        """One environment step from `obs` (a stack; its newest frame is stored)."""
+        self._write(obs[-1], action, reward, terminated, True)
+        self._episode_pos += 1
+        if terminated or truncated:
+            self._write(next_obs[-1], 0, 0.0, False, False)
+            self._episode_pos = 0
+
+    def _age(self, rows: np.ndarray) -> np.ndarray:
+        """0 for the oldest stored row ... size-1 for the newest."""
+        oldest = (self.cursor - self.size) % self.capacity
+        return (rows - oldest) % self.capacity
+
+    def _stacks(self, rows: np.ndarray) -> np.ndarray:
+        """The observation stacks whose newest frames are `rows`."""
+        out = np.zeros((len(rows), self.stack, *self.frames.shape[1:]), np.uint8)
+        for k in range(self.stack):                     # k frames back from the newest
+            back = (rows - k) % self.capacity
+            ok = self.pos[rows] >= k
+            out[ok, self.stack - 1 - k] = self.frames[back[ok]]
+        return out
+
+    def sample(self, batch_size: int, n_step: int, gamma: float, rng: np.random.Generator) -> StackedBatch:
+        """`batch_size` n-step transitions, uniformly among the usable ones (rejection sampling)."""
+        if self.size < 2:
+            raise ValueError("cannot sample from a frame replay with fewer than two frames")
+        chosen: list[np.ndarray] = []
+        need = batch_size
+        for _ in range(1000):
+            rows = rng.integers(0, self.size, max(2 * need, 16))
+            rows = (rows + (self.cursor - self.size)) % self.capacity
+            rows = rows[self._usable(rows, n_step)]
+            chosen.append(rows[:need])
+            need -= len(chosen[-1])
+            if need == 0:
+                break
+        else:
+            raise ValueError("no usable transition in the frame replay yet")
+        rows = np.concatenate(chosen)
+        reward = np.zeros(batch_size, np.float32)
+        discount = np.ones(batch_size, np.float32)
+        alive = np.ones(batch_size, np.bool_)
+        nxt = rows.copy()
+        for k in range(n_step):
+            r = (rows + k) % self.capacity
+            reward[alive] += discount[alive] * self.reward[r[alive]]
+            discount[alive] *= gamma
+            nxt[alive] = (r[alive] + 1) % self.capacity
+            ended = alive & self.terminated[r]
+            discount[ended] = 0.0
+            alive &= ~self.terminated[r] & self.starts[(r + 1) % self.capacity]
+        return StackedBatch(self._stacks(rows), self.action[rows].astype(np.int64), reward, self._stacks(nxt),
+                            discount, np.full(batch_size, self.task, np.int16))
+
+    def _usable(self, rows: np.ndarray, n_step: int) -> np.ndarray:
+        """Rows that start a transition whose stack history and n-step look-ahead are all stored."""
+        age = self._age(rows)
+        ok = self.starts[rows] & (age >= np.minimum(self.pos[rows], self.stack - 1))
+        alive = ok.copy()
+        for k in range(n_step):
+            next_stored = age + k + 1 < self.size         # the row after step k holds its next frame
+            ok &= ~alive | next_stored
+            alive &= next_stored
+            r = (rows + k) % self.capacity
+            alive &= ~self.terminated[r] & self.starts[(r + 1) % self.capacity]
+        return ok

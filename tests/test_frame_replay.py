@@ -1,0 +1,87 @@
+"""Frame replay: one stored frame per step, stacks rebuilt at sampling, correct across episode ends."""
+import numpy as np
+import pytest
+
+from emcluster_dist.frame_replay import FrameRing, frame_ring_bytes
+
+STACK = 3
+
+
+def obs_of(frames):
+    """The stack whose frames are the integers `frames` (0 = the zero frame), as 1x1 images."""
+    return np.array(frames, np.uint8).reshape(STACK, 1, 1)
+
+
+def play(ring, episodes):
+    """Episodes of (length, how they end): frame values count up from 1 over the whole play."""
+    value = 1
+    for length, end in episodes:
+        hist = [0] * (STACK - 1) + [value]
+        for t in range(length):
+            value += 1
+            nxt = hist[1:] + [value]
+            last = t == length - 1
+            ring.add(obs_of(hist[-STACK:]), action=t, reward=float(hist[-1]), next_obs=obs_of(nxt[-STACK:]),
+                     terminated=last and end == "term", truncated=last and end == "trunc")
+            hist = nxt
+        value += 1
+
+
+def stacks(batch):
+    return [tuple(int(x) for x in s.reshape(-1)) for s in batch.obs], [tuple(int(x) for x in s.reshape(-1))
+                                                                        for s in batch.next_obs]
+
+
+def test_each_step_stores_one_frame_and_an_episode_end_stores_the_last_frame():
+    ring = FrameRing(100, (1, 1), STACK)
+    play(ring, [(3, "term"), (2, "trunc")])
+    assert len(ring) == 3 + 1 + 2 + 1
+    assert ring.frames[:7, 0, 0].tolist() == [1, 2, 3, 4, 5, 6, 7]     # 4 and 7: the episodes' last frames
+    assert ring.starts[:7].tolist() == [True, True, True, False, True, True, False]
+
+
+def test_stacks_are_zero_padded_at_episode_starts_and_never_mix_episodes():
+    ring = FrameRing(100, (1, 1), STACK)
+    play(ring, [(3, "term"), (4, "trunc")])
+    b = ring.sample(400, 1, 0.9, np.random.default_rng(0))
+    obs, nxt = stacks(b)
+    seen = set(zip(obs, nxt, [round(float(d), 3) for d in b.discount]))
+    assert ((0, 0, 1), (0, 1, 2), 0.9) in seen          # the first step of episode 1
+    assert ((1, 2, 3), (2, 3, 4), 0.0) in seen          # its terminal step: discount 0
+    assert ((0, 0, 5), (0, 5, 6), 0.9) in seen          # episode 2 starts from zeros, not from episode 1
+    assert ((6, 7, 8), (7, 8, 9), 0.9) in seen          # its last step is cut (truncated): it bootstraps
+    assert len(seen) == 7
+
+
+def test_n_step_returns_stop_at_the_episode_end():
+    ring = FrameRing(100, (1, 1), STACK)
+    play(ring, [(4, "term"), (3, "trunc")])
+    b = ring.sample(500, 3, 0.5, np.random.default_rng(1))
+    obs, nxt = stacks(b)
+    got = {(o, n): (float(r), float(d)) for o, n, r, d in zip(obs, nxt, b.reward, b.discount)}
+    # from frame 1: rewards 1, 2, 3 (each step's reward is its frame's value), next state three steps on
+    assert got[((0, 0, 1), (2, 3, 4))] == (1 + 0.5 * 2 + 0.25 * 3, 0.125)
+    # from frame 3: rewards 3 and 4, the second terminal: discount 0
+    assert got[((1, 2, 3), (3, 4, 5))] == (3 + 0.5 * 4, 0.0)
+    # episode 2 (frames 6, 7, 8, last frame 9) is truncated: from frame 7, two steps to its end, then bootstrap
+    assert got[((0, 6, 7), (7, 8, 9))] == (7 + 0.5 * 8, 0.25)
+
+
+def test_the_episode_in_progress_and_overwritten_history_are_never_sampled():
+    ring = FrameRing(6, (1, 1), STACK)
+    play(ring, [(4, "term"), (4, "trunc")])             # 10 rows into 6: rows of episode 1 are gone
+    b = ring.sample(300, 1, 0.9, np.random.default_rng(2))
+    obs, _ = stacks(b)
+    assert all(6 <= o[-1] <= 9 for o in obs)             # only episode 2's steps (frames 6-9, last frame 10)
+    assert (0, 0, 6) in obs                             # ... its first one padded with zeros
+    ring2 = FrameRing(100, (1, 1), STACK)
+    ring2.add(obs_of([0, 0, 1]), 0, 1.0, obs_of([0, 1, 2]), False, False)
+    ring2.add(obs_of([0, 1, 2]), 0, 1.0, obs_of([1, 2, 3]), False, False)
+    b = ring2.sample(50, 1, 0.9, np.random.default_rng(0))
+    assert {tuple(s.reshape(-1)) for s in b.obs} == {(0, 0, 1)}   # the newest step's next frame is not stored yet
+    with pytest.raises(ValueError, match="fewer than two"):
+        FrameRing(10, (1, 1), STACK).sample(1, 1, 0.9, np.random.default_rng(0))
+
+
+def test_memory_of_a_ring():
+    assert frame_ring_bytes(300_000, (84, 84)) == 300_000 * (84 * 84 + 12)
