@@ -212,9 +212,59 @@ class PCGradTD3Config(MultiTaskTD3Config):
     """Hidden widths, all shared (paper A.2: 128, 128 for pendulum)."""
 
 
+@dataclass
+class IQNConfig:
+    """IQN (Dabney et al. 2018) with a Nature-DQN torso and one output head per game (paper A.4); Dopamine's defaults."""
+
+    kind: Literal["iqn"] = "iqn"
+    num_tau_samples: int = _bounded(64, ge=1)
+    """N: quantile samples of the online network per update."""
+    num_tau_prime_samples: int = _bounded(64, ge=1)
+    """N': quantile samples of the target network per update."""
+    num_quantile_samples: int = _bounded(32, ge=1)
+    """K: quantile samples for choosing actions (mean over them)."""
+    quantile_embedding_dim: int = _bounded(64, ge=1)
+    """Cosine features of a quantile fraction."""
+    kappa: float = _bounded(1.0, gt=0.0)
+    """Huber threshold of the quantile loss."""
+    n_step: int = _bounded(3, ge=1)
+    """Steps summed in the return target."""
+    gamma: float = _bounded(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    lr: float = _bounded(5e-5, gt=0.0)
+    """Adam learning rate."""
+    adam_eps: float = _bounded(3.125e-4, gt=0.0)
+    """Adam epsilon."""
+    batch_size: int = _bounded(32, ge=1)
+    """Transitions per update, from one game's buffer."""
+    update_period: int = _bounded(4, ge=1)
+    """Environment steps per update."""
+    target_update_period: int = _bounded(8000, ge=1)
+    """Environment steps between target network copies."""
+    min_replay: int = _bounded(20_000, ge=1)
+    """Environment steps (per policy) before the first update."""
+    epsilon_start: float = _bounded(1.0, ge=0.0, le=1.0)
+    """Training epsilon at the start (epsilon-greedy)."""
+    epsilon_end: float = _bounded(0.01, ge=0.0, le=1.0)
+    """Training epsilon after the decay."""
+    epsilon_decay_steps: int = _bounded(250_000, ge=1)
+    """Environment steps (after min_replay) over which epsilon falls linearly."""
+    epsilon_eval: float = _bounded(0.001, ge=0.0, le=1.0)
+    """Epsilon of evaluation (E-step) episodes."""
+    reward_clip: float | None = _bounded(1.0, gt=0.0)
+    """Training rewards are clipped to +-this (null: raw); reported returns are always raw."""
+    buffer_capacity: int = _bounded(300_000, ge=2)
+    """Replay capacity in transitions per (policy, game) (paper A.4: 3e5)."""
+    width: float = _bounded(1.0, gt=0.0)
+    """Scales every channel count and hidden width (to match parameter counts across strategies)."""
+    torch_threads: int = _bounded(1, ge=1)
+    """torch threads per learner or evaluator process."""
+
+
 ALGORITHM_CONFIGS: dict[str, type] = {"tabular_q": TabularQConfig, "td3": TD3Config,
-                                      "multihead_td3": MultiHeadTD3Config, "pcgrad_td3": PCGradTD3Config}
-AlgorithmConfig = Union[TabularQConfig, TD3Config, MultiHeadTD3Config, PCGradTD3Config]
+                                      "multihead_td3": MultiHeadTD3Config, "pcgrad_td3": PCGradTD3Config,
+                                      "iqn": IQNConfig}
+AlgorithmConfig = Union[TabularQConfig, TD3Config, MultiHeadTD3Config, PCGradTD3Config, IQNConfig]
 
 # ---------------------------------------------------------------- EM, runtime, observe
 
@@ -233,6 +283,8 @@ class EMConfig:
     """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
     eval_episodes: int = _bounded(3, ge=1)
     """Greedy episodes per (policy, task) pair in the E-step."""
+    eval_steps: int | None = _bounded(None, ge=1)
+    """If set, each pair runs whole episodes until this many steps instead (Atari: 27,000), and scores their mean return."""
     iterations: int = _bounded(200, ge=1)
     """Number of E/M iterations; a final E-step follows the last M-step."""
     task_sampling: Literal["uniform", "least_transitions"] = "uniform"
@@ -479,6 +531,10 @@ def _check_combinations(cfg: Config) -> None:
         raise ConfigError("algorithm.hidden: pcgrad_td3 needs at least one shared hidden layer")
     if cfg.replay.persist and not cfg.replay.actor:
         raise ConfigError("replay.persist: needs replay.actor (the replay actor writes the segments)")
+    if cfg.replay.persist and isinstance(a, IQNConfig):
+        raise ConfigError("replay.persist: not available for iqn, whose frame replay lives in the learner process")
+    if isinstance(a, IQNConfig) and a.epsilon_end > a.epsilon_start:
+        raise ConfigError(f"algorithm.epsilon_end: {a.epsilon_end} is above epsilon_start {a.epsilon_start}")
     r = cfg.runtime
     if r.learner_gpus > 0 and isinstance(a, TabularQConfig):
         raise ConfigError("runtime.learner_gpus: tabular_q runs on the CPU; set it to 0")

@@ -26,13 +26,24 @@ class Evaluator:
     def __init__(self, cfg: Config):
         self.seed = cfg.seed
         self.episodes = cfg.em.eval_episodes
+        self.step_budget = cfg.em.eval_steps
         self.stop_on_nonfinite = cfg.faults.on_nonfinite == "stop"
         self.task_set = make_task_set(cfg.tasks)
         self.algo = make_algorithm(cfg.algorithm, self.task_set)
         self.envs: dict = {}
 
+    def _episodes(self, env, task: int, rng) -> list:
+        """`eval_episodes` episodes, or (with `eval_steps`) whole episodes until that many steps."""
+        episodes, steps = [], 0
+        while (len(episodes) < self.episodes) if self.step_budget is None else (steps < self.step_budget):
+            e = run_episode(self.algo, env, task, rng, explore=False, reseed=not episodes,
+                            stop_on_nonfinite=self.stop_on_nonfinite)
+            episodes.append(e)
+            steps += e.steps + (e.nonfinite is not None)
+        return episodes
+
     def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int]) -> list[EvalResult]:
-        """Mean greedy return of `state` on each of `tasks`, over `eval_episodes` episodes each."""
+        """Mean greedy return of `state` on each of `tasks`, over `eval_episodes` episodes each (or `eval_steps`)."""
         self.algo.set_state(state)
         results = []
         for task in tasks:
@@ -41,8 +52,7 @@ class Evaluator:
                 env = self.envs[task] = self.task_set.make_env(task, "eval")
             rng = seeding.rng(self.seed, "eval", iteration, policy, task)
             try:
-                episodes = [run_episode(self.algo, env, task, rng, explore=False, reseed=i == 0,
-                                        stop_on_nonfinite=self.stop_on_nonfinite) for i in range(self.episodes)]
+                episodes = self._episodes(env, task, rng)
             except NonFinite as e:
                 raise NonFinite(f"E-step of iteration {iteration}, policy {policy}, {e}") from None
             # Skip mode: a cut episode does not count; a pair with none left scores -inf (never assigned

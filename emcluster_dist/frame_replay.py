@@ -87,8 +87,10 @@ class FrameRing:
             out[ok, self.stack - 1 - k] = self.frames[back[ok]]
         return out
 
-    def sample(self, batch_size: int, n_step: int, gamma: float, rng: np.random.Generator) -> StackedBatch:
-        """`batch_size` n-step transitions, uniformly among the usable ones (rejection sampling)."""
+    def sample(self, batch_size: int, n_step: int, gamma: float, rng: np.random.Generator,
+               reward_clip: float | None = None) -> StackedBatch:
+        """`batch_size` n-step transitions, uniformly among the usable ones (rejection sampling); each
+        step's reward clipped to +-`reward_clip` first, if given (training only: stored rewards are raw)."""
         if self.size < 2:
             raise ValueError("cannot sample from a frame replay with fewer than two frames")
         chosen: list[np.ndarray] = []
@@ -110,7 +112,10 @@ class FrameRing:
         nxt = rows.copy()
         for k in range(n_step):
             r = (rows + k) % self.capacity
-            reward[alive] += discount[alive] * self.reward[r[alive]]
+            step_reward = self.reward[r[alive]]
+            if reward_clip is not None:
+                step_reward = np.clip(step_reward, -reward_clip, reward_clip)
+            reward[alive] += discount[alive] * step_reward
             discount[alive] *= gamma
             nxt[alive] = (r[alive] + 1) % self.capacity
             ended = alive & self.terminated[r]
@@ -131,3 +136,44 @@ class FrameRing:
             r = (rows + k) % self.capacity
             alive &= ~self.terminated[r] & self.starts[(r + 1) % self.capacity]
         return ok
+
+
+class FrameReplay:
+    """A policy's frame replay: one FrameRing per game, allocated when the game is first played.
+
+    Batches come from the ring of the game being played (its head learns); while
+    that ring has no usable transition yet (the first steps of a newly assigned
+    game), from the fullest ring instead.
+    """
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
+                 gamma: float, reward_clip: float | None):
+        self.capacity, self.frame_shape, self.stack = capacity, frame_shape, stack
+        self.n_step, self.gamma, self.reward_clip = n_step, gamma, reward_clip
+        self.rings: list[FrameRing | None] = [None] * n_tasks
+
+    def __len__(self) -> int:
+        return sum(len(r) for r in self.rings if r is not None)
+
+    def add(self, obs, action, reward, next_obs, terminated, truncated, task: int) -> None:
+        ring = self.rings[task]
+        if ring is None:
+            ring = self.rings[task] = FrameRing(self.capacity, self.frame_shape, self.stack, task)
+        ring.add(obs, action, reward, next_obs, terminated, truncated)
+
+    def sample(self, batch_size: int, rng: np.random.Generator, task: int) -> StackedBatch | None:
+        """A batch for `task`'s head, or None if no ring has a usable transition yet."""
+        order = [task] + sorted((t for t, r in enumerate(self.rings) if r is not None and t != task),
+                                key=lambda t: -len(self.rings[t]))
+        for t in order:
+            ring = self.rings[t]
+            if ring is None or len(ring) < 2:
+                continue
+            try:
+                return ring.sample(batch_size, self.n_step, self.gamma, rng, self.reward_clip)
+            except ValueError:
+                continue
+        return None
+
+    def drain(self) -> None:
+        pass

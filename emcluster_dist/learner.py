@@ -18,6 +18,7 @@ from emcluster_dist import seeding
 from emcluster_dist.algorithms import algorithm_class, make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
+from emcluster_dist.frame_replay import FrameReplay, frame_ring_bytes
 from emcluster_dist.replay import LocalReplay, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, run_episode
 from emcluster_dist.tasks import make_task_set
@@ -38,7 +39,10 @@ def replay_args(cfg: Config, task_set) -> tuple[int, tuple, tuple, int | None]:
 
 
 def replay_bytes(cfg: Config, task_set) -> int:
-    """Memory one policy's replay takes once full."""
+    """Memory one policy's replay takes once full (a frame replay: every game's ring full)."""
+    if getattr(algorithm_class(cfg.algorithm.kind), "frame_replay", False):
+        return len(task_set.names) * frame_ring_bytes(cfg.algorithm.buffer_capacity,
+                                                      task_set.observation_space.shape[1:])
     capacity, obs_shape, act_shape, n_tasks = replay_args(cfg, task_set)
     return capacity * (n_tasks or 1) * bytes_per_transition(obs_shape, act_shape)
 
@@ -55,17 +59,34 @@ class Learner:
                                    seeding.rng(cfg.seed, "init", policy).integers(2**31), device)
         self.envs: dict = {}
         self.replay = replay
-        if self.algo.uses_replay and replay is None:
+        self.frames = getattr(self.algo, "frame_replay", False)
+        if self.frames:      # stacked frames: a ring per game in this process (no replay actor yet)
+            a = cfg.algorithm
+            self.replay = FrameReplay(a.buffer_capacity, self.task_set.observation_space.shape[1:],
+                                      self.task_set.observation_space.shape[0], len(self.task_set.names),
+                                      a.n_step, a.gamma, a.reward_clip)
+        elif self.algo.uses_replay and replay is None:
             self.replay = LocalReplay(*replay_args(cfg, self.task_set))
 
     def _online_step(self, t: Transition) -> list[dict[str, float]]:
         return [self.algo.update(t)]
 
+    def _sample(self, t: Transition, rng: np.random.Generator):
+        if self.frames:
+            return self.replay.sample(self.algo.batch_size, rng, t.task)
+        return self.replay.sample(self.algo.batch_size, rng)
+
     def _replay_step(self, t: Transition, rng: np.random.Generator) -> list[dict[str, float]]:
-        self.replay.add(_one_row(t))
+        if self.frames:
+            self.replay.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, t.task)
+        else:
+            self.replay.add(_one_row(t))
         out = []
         for _ in range(self.algo.on_env_step()):
-            metrics = self.algo.learn(self.replay.sample(self.algo.batch_size, rng), rng)
+            batch = self._sample(t, rng)
+            if batch is None:            # no usable transition in any ring yet
+                continue
+            metrics = self.algo.learn(batch, rng)
             if metrics.get("nonfinite_loss") and self.cfg.faults.on_nonfinite == "stop":
                 raise NonFinite(f"task {t.task}: non-finite loss in update {self.algo.updates + 1} "
                                 "(faults.on_nonfinite=stop)")

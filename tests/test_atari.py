@@ -91,3 +91,39 @@ def test_config_checks():
         atari(games=["Pong", "Pong"])
     with pytest.raises(C.ConfigError, match=r"tasks.games\[1\]: Environment `Pongg` doesn't exist.*Did you mean: `Pong`"):
         make_task_set(atari(games=["Pong", "Pongg"]))
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
+    import json
+
+    import pyarrow.parquet as pq
+
+    from conftest import CONFIGS, emcluster
+
+    out = emcluster("train", CONFIGS / "atari_smoke.yaml", "--set", "runtime.num_cpus=2", "--run-dir", tmp_path / "r",
+                    timeout=400)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 2 * 1000
+    assert all(r >= 0 for r in summary["returns"])                 # raw game scores
+    assert pq.read_table(tmp_path / "r" / "metrics" / "returns.parquet").num_rows == 3 * 2 * 2
+
+
+def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():
+    from emcluster_dist.learner import Learner
+
+    from conftest import CONFIGS
+
+    cfg = C.load(CONFIGS / "atari_smoke.yaml", ["tasks.games=[SpaceInvaders, DemonAttack, Pong]",
+                                                "tasks.max_episode_steps=100", "algorithm.min_replay=100",
+                                                "em.steps_per_m_step=300"])
+    learner = Learner(cfg, 0)
+    result = learner.train(0, np.array([0, 1, 1]))                # policy 0 holds SpaceInvaders only
+    rings = learner.replay.rings
+    assert rings[0] is not None and rings[1] is None and rings[2] is None   # only the played game's ring exists
+    assert len(rings[0]) == result.env_steps + result.episodes    # a frame per step, a last frame per episode
+    assert result.metrics["updates"] == (result.env_steps - 100) // 4
+    assert "quantile_loss" in result.metrics

@@ -14,7 +14,8 @@ from emcluster_dist.config import AlgorithmConfig
 ALGORITHMS = {"tabular_q": "emcluster_dist.algorithms.tabular_q:TabularQ",
               "td3": "emcluster_dist.algorithms.td3:TD3",
               "multihead_td3": "emcluster_dist.algorithms.multitask_td3:MultiHeadTD3",
-              "pcgrad_td3": "emcluster_dist.algorithms.multitask_td3:PCGradTD3"}
+              "pcgrad_td3": "emcluster_dist.algorithms.multitask_td3:PCGradTD3",
+              "iqn": "emcluster_dist.algorithms.iqn:IQN"}
 
 
 def algorithm_class(kind: str) -> type:
@@ -28,8 +29,11 @@ def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0, device: str = 
 
     Raises IncompatibleTasks if it cannot act in those spaces.
     """
-    return algorithm_class(cfg.kind)(cfg, task_set.observation_space, task_set.action_space,
-                                     len(task_set.names), seed, device)
+    cls = algorithm_class(cfg.kind)
+    extra = {}
+    if getattr(cls, "frame_replay", False):     # a head per game: each game's own action count
+        extra["action_counts"] = getattr(task_set, "action_counts", None)
+    return cls(cfg, task_set.observation_space, task_set.action_space, len(task_set.names), seed, device, **extra)
 
 
 __all__ = ["ALGORITHMS", "Algorithm", "IncompatibleTasks", "OnlineAlgorithm", "ReplayAlgorithm", "TabularQ",

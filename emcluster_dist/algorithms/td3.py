@@ -25,6 +25,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
+from emcluster_dist.algorithms.torch_state import load_module, load_optimizer, module_arrays, optimizer_arrays
 from emcluster_dist.config import TD3Config
 from emcluster_dist.types import PolicyState, TransitionBatch
 
@@ -56,29 +57,6 @@ class MLP(nn.Module):
 def parameter_count(*modules: nn.Module) -> int:
     """Trainable parameters of `modules` (TD3's size: actor and both critics, no targets)."""
     return sum(p.numel() for m in modules for p in m.parameters())
-
-
-def _module_arrays(prefix: str, module: nn.Module) -> dict[str, np.ndarray]:
-    return {f"{prefix}/{k}": v.detach().cpu().numpy().copy() for k, v in module.state_dict().items()}
-
-
-def _optimizer_arrays(prefix: str, opt: torch.optim.Optimizer) -> dict[str, np.ndarray]:
-    out = {}
-    for idx, state in opt.state_dict()["state"].items():
-        for key, value in state.items():
-            out[f"{prefix}/{idx}/{key}"] = torch.as_tensor(value).detach().cpu().numpy().copy()
-    return out
-
-
-def _load_optimizer(prefix: str, opt: torch.optim.Optimizer, arrays: dict[str, np.ndarray]) -> None:
-    state_dict = opt.state_dict()
-    state: dict[int, dict[str, torch.Tensor]] = {}
-    for name, value in arrays.items():
-        if name.startswith(prefix + "/"):
-            idx, key = name[len(prefix) + 1:].split("/")
-            state.setdefault(int(idx), {})[key] = torch.from_numpy(np.array(value))
-    state_dict["state"] = state
-    opt.load_state_dict(state_dict)
 
 
 class TD3:
@@ -249,19 +227,18 @@ class TD3:
     def get_state(self) -> PolicyState:
         arrays: dict[str, np.ndarray] = {}
         for name, module in self._named_nets().items():
-            arrays.update(_module_arrays(name, module))
-        arrays.update(_optimizer_arrays("actor_opt", self.actor_opt))
-        arrays.update(_optimizer_arrays("critic_opt", self.critic_opt))
+            arrays.update(module_arrays(name, module))
+        arrays.update(optimizer_arrays("actor_opt", self.actor_opt))
+        arrays.update(optimizer_arrays("critic_opt", self.critic_opt))
         arrays["credit"] = np.array(self._credit)
         return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
 
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays
         for name, module in self._named_nets().items():
-            module.load_state_dict({k.split("/", 1)[1]: torch.from_numpy(np.array(v))
-                                    for k, v in a.items() if k.split("/", 1)[0] == name})
-        _load_optimizer("actor_opt", self.actor_opt, a)
-        _load_optimizer("critic_opt", self.critic_opt, a)
+            load_module(name, module, a)
+        load_optimizer("actor_opt", self.actor_opt, a)
+        load_optimizer("critic_opt", self.critic_opt, a)
         self._credit = float(a.get("credit", 0.0))
         self.env_steps = int(state.counters["env_steps"])
         self.updates = int(state.counters["updates"])

@@ -28,8 +28,13 @@ class RunObserver:
         if cfg.observe.tensorboard:
             from emcluster_dist.observe.tensorboard import TensorBoardSink
 
+            normalise = None
+            if cfg.tasks.kind == "atari":          # human-normalised scores where the game has reference scores
+                from emcluster_dist.tasks.atari import human_normalised as normalise
             self.tb = TensorBoardSink(self.run_dir / "tb", task_names,
-                                      purge_step=resume_from.env_steps if resume_from else None)
+                                      purge_step=resume_from.env_steps if resume_from else None,
+                                      normalise=normalise,
+                                      eval_steps=resume_from.eval_steps if resume_from else 0)
         self.progress = Progress(cfg.em.iterations, n_policies, cfg.observe.progress_interval_s,
                                  stream or sys.stdout)
         self._step = resume_from.env_steps if resume_from else 0

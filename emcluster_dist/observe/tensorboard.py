@@ -8,6 +8,7 @@ checkpoint does not cover.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -35,10 +36,13 @@ def assignment_image(returns: np.ndarray, assignment: np.ndarray, cell: int = 12
 
 
 class TensorBoardSink:
-    def __init__(self, logdir: Path, task_names: tuple[str, ...], purge_step: int | None):
+    def __init__(self, logdir: Path, task_names: tuple[str, ...], purge_step: int | None,
+                 normalise: Callable[[str, float], float | None] | None = None, eval_steps: int = 0):
         from torch.utils.tensorboard import SummaryWriter  # heavy import: only when TensorBoard is on
 
         self.task_names = task_names
+        self.normalise = normalise        # task name, score -> a human-normalised score (Atari) or None
+        self._eval_steps = eval_steps
         self.writer = SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
 
     def e_step(self, step: int, eval_steps: int, returns: np.ndarray, assignment: np.ndarray,
@@ -57,6 +61,16 @@ class TensorBoardSink:
         w.add_scalar("em/reassigned_tasks", changed, step)
         w.add_scalar("train/eval_steps", eval_steps, step)
         w.add_scalar("perf/e_step_s", wall_s, step)
+        w.add_scalar("perf/eval_steps_per_s", (eval_steps - self._eval_steps) / wall_s if wall_s > 0 else 0.0, step)
+        self._eval_steps = eval_steps
+        if self.normalise is not None:
+            hns = {name: self.normalise(name, float(assigned[t])) for t, name in enumerate(self.task_names)}
+            hns = {name: v for name, v in hns.items() if v is not None}
+            for name, value in hns.items():
+                w.add_scalar(f"eval/hns/{name}", value, step)
+            if hns:
+                w.add_scalar("eval/hns_mean", float(np.mean(list(hns.values()))), step)
+                w.add_scalar("eval/hns_median", float(np.median(list(hns.values()))), step)
 
     def m_step(self, step: int, results: list[TrainResult], wall_s: float) -> None:
         w = self.writer
@@ -64,6 +78,8 @@ class TensorBoardSink:
         w.add_scalar("train/env_steps", step + steps, step)
         w.add_scalar("perf/m_step_s", wall_s, step)
         w.add_scalar("perf/env_steps_per_s", steps / wall_s if wall_s > 0 else 0.0, step)
+        updates = sum(r.metrics.get("updates", 0.0) for r in results)
+        w.add_scalar("perf/updates_per_s", updates / wall_s if wall_s > 0 else 0.0, step)
         for r in results:
             w.add_scalar(f"train/policy_{r.policy}/episode_return", r.mean_episode_return, step)
             w.add_scalar(f"train/policy_{r.policy}/episodes", r.episodes, step)

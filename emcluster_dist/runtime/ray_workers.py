@@ -47,8 +47,10 @@ ReplayActor = ray.remote(ReplayServer)
 
 
 def n_replay_actors(cfg: Config, n_policies: int) -> int:
-    """One replay actor per policy for replay-based algorithms with `replay.actor`, else none."""
-    return n_policies if algorithm_class(cfg.algorithm.kind).uses_replay and cfg.replay.actor else 0
+    """One replay actor per policy for replay-based algorithms with `replay.actor`, else none (a frame
+    replay, IQN's, lives in its learner's process)."""
+    cls = algorithm_class(cfg.algorithm.kind)
+    return n_policies if cls.uses_replay and cfg.replay.actor and not getattr(cls, "frame_replay", False) else 0
 
 
 def _run_error_inside(e: RayError) -> RunError | None:

@@ -1,0 +1,188 @@
+"""IQN (Dabney et al. 2018) in torch: a Nature-DQN torso, a cosine quantile embedding, one output
+head per game on the shared body (paper A.4), Dopamine's defaults.
+
+Pure math, like TD3: the learner feeds it steps and replay batches (frame
+stacks rebuilt by frame_replay.FrameRing, n-step returns summed there). A
+game's head has that game's minimal action count, so a policy only ever
+chooses valid actions. Exploration is epsilon-greedy from the caller's numpy
+generator; quantile fractions are drawn from it too, so a run is fixed by
+its seeds.
+
+Differences from the reference code, on purpose (docs/deviations.md): its
+IQN ran the Python defaults of its Dopamine copy (N = N' = 32, n-step 1,
+lr 2.5e-4) because no gin file was parsed, while the paper claims Dopamine's
+defaults; these are Dopamine's IQN defaults (N = N' = 64, K = 32, n-step 3,
+lr 5e-5). The torso uses unpadded convolutions (7 x 7 x 64 = 3136 features,
+the Nature network), where Dopamine's TF code pads ("SAME", 11 x 11 x 64).
+Updates start after `min_replay` steps of the policy (the reference code
+counted the sampled game's buffer).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from gymnasium import spaces
+from torch import nn
+from torch.nn import functional as F
+
+from emcluster_dist.algorithms.base import IncompatibleTasks
+from emcluster_dist.algorithms.torch_state import load_module, load_optimizer, module_arrays, optimizer_arrays
+from emcluster_dist.config import IQNConfig
+from emcluster_dist.frame_replay import StackedBatch
+from emcluster_dist.types import PolicyState
+
+
+def _scaled(n: int, width: float) -> int:
+    return max(1, int(round(n * width)))
+
+
+class IQNNetwork(nn.Module):
+    """Nature torso -> features * cosine embedding of tau -> 512 -> the game's head."""
+
+    def __init__(self, stack: int, size: int, action_counts: tuple[int, ...], embed: int, width: float = 1.0):
+        super().__init__()
+        c1, c2, c3, hidden = (_scaled(n, width) for n in (32, 64, 64, 512))
+        self.torso = nn.Sequential(nn.Conv2d(stack, c1, 8, 4), nn.ReLU(), nn.Conv2d(c1, c2, 4, 2), nn.ReLU(),
+                                   nn.Conv2d(c2, c3, 3, 1), nn.ReLU(), nn.Flatten())
+        with torch.no_grad():
+            features = self.torso(torch.zeros(1, stack, size, size)).shape[1]
+        self.embed = embed
+        self.phi = nn.Linear(embed, features)
+        self.fc = nn.Linear(features, hidden)
+        self.heads = nn.ModuleList(nn.Linear(hidden, n) for n in action_counts)
+        self.register_buffer("freqs", torch.arange(embed, dtype=torch.float32) * math.pi, persistent=False)
+
+    def forward(self, obs: torch.Tensor, taus: torch.Tensor, task: int) -> torch.Tensor:
+        """Quantile values [batch, taus, actions of `task`] of uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
+        x = self.torso(obs.float() / 255.0)                                   # [B, D]
+        phi = F.relu(self.phi(torch.cos(taus.unsqueeze(-1) * self.freqs)))    # [B, n, D]
+        h = F.relu(self.fc(x.unsqueeze(1) * phi))                             # [B, n, hidden]
+        return self.heads[task](h)
+
+
+def quantile_huber_loss(z: torch.Tensor, target: torch.Tensor, taus: torch.Tensor, kappa: float) -> torch.Tensor:
+    """IQN's loss per sample: sum over the N online quantiles of the mean over the N' targets of
+    |tau_i - 1{delta_ij < 0}| * Huber_kappa(delta_ij) / kappa, delta_ij = target_j - z_i.
+    `z` [B, N], `target` [B, N'], `taus` [B, N]; returns [B]."""
+    delta = target.unsqueeze(1) - z.unsqueeze(2)                              # [B, N, N']
+    abs_delta = delta.abs()
+    huber = torch.where(abs_delta <= kappa, 0.5 * delta ** 2, kappa * (abs_delta - 0.5 * kappa))
+    weight = (taus.unsqueeze(2) - (delta.detach() < 0).float()).abs()
+    return (weight * huber / kappa).mean(2).sum(1)
+
+
+class IQN:
+    uses_replay = True
+    frame_replay = True           # the learner keeps a FrameRing per game (algorithms/../frame_replay.py)
+
+    def __init__(self, cfg: IQNConfig, observation_space: spaces.Space, action_space: spaces.Space, n_tasks: int,
+                 seed: int = 0, device: str = "cpu", action_counts: tuple[int, ...] | None = None):
+        if (not isinstance(observation_space, spaces.Box) or observation_space.dtype != np.uint8
+                or len(observation_space.shape) != 3 or not isinstance(action_space, spaces.Discrete)):
+            raise IncompatibleTasks("iqn needs stacked uint8 frames (a Box of shape [stack, H, W]) and discrete "
+                                    f"actions, got {observation_space} / {action_space}")
+        torch.set_num_threads(cfg.torch_threads)
+        self.cfg = cfg
+        self.device = torch.device(device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise RuntimeError("runtime.learner_gpus is set, but torch in this process sees no CUDA device")
+        self.action_counts = tuple(action_counts or (int(action_space.n),) * n_tasks)
+        stack, size, _ = observation_space.shape
+        self.frame_shape = observation_space.shape[1:]
+        self.stack = stack
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.online = IQNNetwork(stack, size, self.action_counts, cfg.quantile_embedding_dim, cfg.width)
+        self.target = IQNNetwork(stack, size, self.action_counts, cfg.quantile_embedding_dim, cfg.width)
+        self.target.load_state_dict(self.online.state_dict())
+        self.target.requires_grad_(False)
+        self.online.to(self.device)
+        self.target.to(self.device)
+        self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        self.env_steps = 0
+        self.updates = 0
+
+    @property
+    def batch_size(self) -> int:
+        return self.cfg.batch_size
+
+    @property
+    def size(self) -> str:
+        n = sum(p.numel() for p in self.online.parameters())
+        return f"{len(self.action_counts)} heads ({', '.join(map(str, self.action_counts))} actions), {n:,} parameters"
+
+    # ---------------------------------------------------------------- acting
+
+    def epsilon(self) -> float:
+        """Linear from epsilon_start to epsilon_end over epsilon_decay_steps after min_replay (Dopamine)."""
+        c = self.cfg
+        t = min(1.0, max(0.0, (self.env_steps - c.min_replay) / c.epsilon_decay_steps))
+        return c.epsilon_start + t * (c.epsilon_end - c.epsilon_start)
+
+    def act(self, obs: np.ndarray, task: int, explore: bool, rng: np.random.Generator) -> int:
+        eps = self.epsilon() if explore else self.cfg.epsilon_eval
+        n_actions = self.action_counts[task]
+        if rng.random() < eps:
+            return int(rng.integers(n_actions))
+        taus = torch.from_numpy(rng.random((1, self.cfg.num_quantile_samples), np.float32)).to(self.device)
+        with torch.no_grad():
+            x = torch.as_tensor(np.asarray(obs)[None], device=self.device)
+            q = self.online(x, taus, task).mean(1)
+        return int(q.argmax(1).item())
+
+    # ---------------------------------------------------------------- learning
+
+    def on_env_step(self) -> int:
+        """Count a step; copy the target every target_update_period steps; one update every update_period."""
+        c = self.cfg
+        self.env_steps += 1
+        if self.env_steps % c.target_update_period == 0:
+            self.target.load_state_dict(self.online.state_dict())
+        return int(self.env_steps > c.min_replay and self.env_steps % c.update_period == 0)
+
+    def learn(self, batch: StackedBatch, rng: np.random.Generator) -> dict[str, float]:
+        """One update on a batch from one game's buffer (its task id picks the head)."""
+        c = self.cfg
+        task = int(batch.task[0])
+        b = len(batch.action)
+        dev = self.device
+        obs = torch.from_numpy(np.ascontiguousarray(batch.obs)).to(dev)
+        next_obs = torch.from_numpy(np.ascontiguousarray(batch.next_obs)).to(dev)
+        action = torch.from_numpy(batch.action).to(dev)
+        reward = torch.from_numpy(batch.reward).to(dev).unsqueeze(1)
+        discount = torch.from_numpy(batch.discount).to(dev).unsqueeze(1)
+        taus = torch.from_numpy(rng.random((b, c.num_tau_samples), np.float32)).to(dev)
+        taus_next = torch.from_numpy(rng.random((b, c.num_tau_prime_samples), np.float32)).to(dev)
+        taus_act = torch.from_numpy(rng.random((b, c.num_quantile_samples), np.float32)).to(dev)
+        with torch.no_grad():
+            best = self.target(next_obs, taus_act, task).mean(1).argmax(1)                       # [B]
+            z_next = self.target(next_obs, taus_next, task)                                      # [B, N', A]
+            z_next = z_next.gather(2, best.view(b, 1, 1).expand(b, c.num_tau_prime_samples, 1)).squeeze(2)
+            target = reward + discount * z_next
+        z = self.online(obs, taus, task)
+        z = z.gather(2, action.view(b, 1, 1).expand(b, c.num_tau_samples, 1)).squeeze(2)         # [B, N]
+        loss = quantile_huber_loss(z, target, taus, c.kappa).mean()
+        if not bool(torch.isfinite(loss)):
+            return {"nonfinite_loss": 1.0}
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.opt.step()
+        self.updates += 1
+        return {"quantile_loss": loss.item()}
+
+    # ---------------------------------------------------------------- state
+
+    def get_state(self) -> PolicyState:
+        arrays = {**module_arrays("online", self.online), **module_arrays("target", self.target),
+                  **optimizer_arrays("opt", self.opt)}
+        return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
+
+    def set_state(self, state: PolicyState) -> None:
+        a = state.arrays
+        load_module("online", self.online, a)
+        load_module("target", self.target, a)
+        load_optimizer("opt", self.opt, a)
+        self.env_steps = int(state.counters["env_steps"])
+        self.updates = int(state.counters["updates"])

@@ -1,0 +1,38 @@
+"""torch modules and optimizers as flat dicts of numpy arrays (a PolicyState's `arrays`), and back.
+
+Names are "<prefix>/<state_dict key>" for modules and "<prefix>/<param index>/<slot>" for
+optimizer state, so a checkpoint is a plain .npz: nothing is pickled.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+
+def module_arrays(prefix: str, module: nn.Module) -> dict[str, np.ndarray]:
+    return {f"{prefix}/{k}": v.detach().cpu().numpy().copy() for k, v in module.state_dict().items()}
+
+
+def optimizer_arrays(prefix: str, opt: torch.optim.Optimizer) -> dict[str, np.ndarray]:
+    out = {}
+    for idx, state in opt.state_dict()["state"].items():
+        for key, value in state.items():
+            out[f"{prefix}/{idx}/{key}"] = torch.as_tensor(value).detach().cpu().numpy().copy()
+    return out
+
+
+def load_optimizer(prefix: str, opt: torch.optim.Optimizer, arrays: dict[str, np.ndarray]) -> None:
+    state_dict = opt.state_dict()
+    state: dict[int, dict[str, torch.Tensor]] = {}
+    for name, value in arrays.items():
+        if name.startswith(prefix + "/"):
+            idx, key = name[len(prefix) + 1:].split("/")
+            state.setdefault(int(idx), {})[key] = torch.from_numpy(np.array(value))
+    state_dict["state"] = state
+    opt.load_state_dict(state_dict)
+
+
+def load_module(prefix: str, module: nn.Module, arrays: dict[str, np.ndarray]) -> None:
+    module.load_state_dict({k.split("/", 1)[1]: torch.from_numpy(np.array(v))
+                            for k, v in arrays.items() if k.split("/", 1)[0] == prefix})
