@@ -8,6 +8,8 @@ estep: E-step wall time on Ray with 1 and 2 evaluators, measured side by side
        (alternating) on the same learners, next to the same E-step in-process.
 seeds: whole runs on Ray over several seeds and strategies: clustering found,
        per-task return against the optimum, env steps, wall time.
+atari: evaluator frames/s of an evaluator actor, the same Evaluator in-process,
+       and raw ALE stepping with the same preprocessing; IQN updates/s (CPU, GPU).
 """
 from __future__ import annotations
 
@@ -233,4 +235,86 @@ def learner(args) -> int:
         print(f"a/c = {med['a'] / med['c']:.2f}   (target >= 1.5)")
     else:
         print("a/c: Stable-Baselines3 is not installed (pip install -c constraints-dev.txt '.[bench]')")
+    return 0
+
+
+def atari(args) -> int:
+    """Evaluator frames/s: (a) an evaluator actor on Ray, (b) the same Evaluator in-process, (c) raw ALE
+    stepping with the same preprocessing and random actions in one process; and IQN updates/s."""
+    import ray
+    import torch
+
+    from emcluster_dist.algorithms import make_algorithm
+    from emcluster_dist.evaluator import Evaluator
+    from emcluster_dist.frame_replay import FrameRing
+    from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.ray_workers import EvaluatorActor
+
+    if args.repeats < 1 or args.steps < 1:
+        raise UsageError("--repeats and --steps: must be >= 1")
+    path = args.config or "configs/atari12.yaml"
+    cfg, task_set = load_config(path, [*args.set, f"em.eval_steps={args.steps}"])
+    if cfg.algorithm.kind != "iqn":
+        raise UsageError(f"bench atari: needs algorithm.kind iqn, got {cfg.algorithm.kind}")
+    game, skip = task_set.names[0], cfg.tasks.frame_skip
+    state = make_algorithm(cfg.algorithm, task_set, seed=0).get_state()
+    print(f"Atari benchmark: {game}, {args.steps:,} agent steps ({skip} frames each) per measurement, "
+          f"IQN K={cfg.algorithm.num_quantile_samples}, width {cfg.algorithm.width:g}, torch threads "
+          f"{cfg.algorithm.torch_threads}, median of {args.repeats}")
+    rates: dict[str, list[float]] = {"a": [], "b": [], "c": []}
+    cluster.connect(cfg.runtime)
+    try:
+        actor = EvaluatorActor.options(num_cpus=1).remote(cfg)
+        ray.get(actor.__ray_ready__.remote())
+        state_ref = ray.put(state)
+        local = Evaluator(cfg)
+        env = task_set.make_env(0, "eval")
+        rng = np.random.default_rng(0)
+        for repeat in range(args.repeats):
+            start = time.perf_counter()
+            (r,) = ray.get(actor.evaluate.remote(repeat, 0, state_ref, [0]))
+            rates["a"].append(r.steps * skip / (time.perf_counter() - start))
+            start = time.perf_counter()
+            (r,) = local.evaluate(repeat, 0, state, [0])
+            rates["b"].append(r.steps * skip / (time.perf_counter() - start))
+            env.reset(seed=repeat)
+            start = time.perf_counter()
+            for _ in range(args.steps):
+                _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+                if term or trunc:
+                    env.reset()
+            rates["c"].append(args.steps * skip / (time.perf_counter() - start))
+            print(f"  repeat {repeat}: a {rates['a'][-1]:.0f}  b {rates['b'][-1]:.0f}  c {rates['c'][-1]:.0f} "
+                  "frames/s", flush=True)
+        ray.kill(actor)
+    finally:
+        cluster.shutdown()
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    print(f"(a) evaluator actor on Ray (IQN acting):   {med['a']:8.0f} frames/s")
+    print(f"(b) same Evaluator in-process:             {med['b']:8.0f} frames/s")
+    print(f"(c) raw ALE + preprocessing, random acts:  {med['c']:8.0f} frames/s")
+    print(f"a/b = {med['a'] / med['b']:.2f}   a/c = {med['a'] / med['c']:.2f}   (target a/c >= 0.85)")
+
+    # learner updates per second on batches sampled from a filled frame ring
+    algo = make_algorithm(cfg.algorithm, task_set, seed=0)
+    ring = FrameRing(4096, task_set.observation_space.shape[1:], task_set.observation_space.shape[0])
+    obs, _ = env.reset(seed=0)
+    for t in range(3000):
+        nxt, reward, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
+        ring.add(obs, 0, reward, nxt, term, trunc)
+        obs = env.reset()[0] if term or trunc else nxt
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for device in devices:
+        algo = make_algorithm(cfg.algorithm, task_set, seed=0, device=device)
+        batches = [ring.sample(cfg.algorithm.batch_size, cfg.algorithm.n_step, cfg.algorithm.gamma, rng)
+                   for _ in range(6)]
+        algo.learn(batches[0], rng)
+        start = time.perf_counter()
+        for b in batches[1:]:
+            algo.learn(b, rng)
+        if device == "cuda":
+            torch.cuda.synchronize()
+        per_s = (len(batches) - 1) / (time.perf_counter() - start)
+        print(f"IQN updates/s on {device}: {per_s:.2f} (batch {cfg.algorithm.batch_size}, "
+              f"N = N' = {cfg.algorithm.num_tau_samples}/{cfg.algorithm.num_tau_prime_samples})")
     return 0
