@@ -64,8 +64,13 @@ def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None =
 
     if algorithm_class(cfg.algorithm.kind).uses_replay:
         cluster.check_replay_memory(replay_bytes(cfg, task_set), n_policies, local=cfg.runtime.address is None)
+    segments = None
+    if cfg.replay.persist:
+        from emcluster_dist.observe.replay_segments import segment_files_in
+
+        segments = segment_files_in(run_dir)
     cluster.connect(cfg.runtime)
-    return RayWorkers.start(cfg, n_policies, run_dir=run_dir)
+    return RayWorkers.start(cfg, n_policies, replay_segments=segments)
 
 
 def stop_workers(workers) -> None:

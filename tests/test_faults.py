@@ -23,10 +23,11 @@ PENDULUM = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.n_polici
             "tasks.eval_max_steps=50", "runtime.evaluators=1"]
 
 
-def ray_workers(cfg, n_policies, **kw):
+def ray_workers(cfg, n_policies, run_dir=None):
+    from emcluster_dist.observe.replay_segments import segment_files_in
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
-    return RayWorkers.start(cfg, n_policies, **kw)
+    return RayWorkers.start(cfg, n_policies, replay_segments=segment_files_in(run_dir) if run_dir else None)
 
 
 def rows(results):

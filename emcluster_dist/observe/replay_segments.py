@@ -161,3 +161,8 @@ class SegmentFiles:
         for _, end, path in self.segments():
             if end <= rows:
                 path.unlink()
+
+
+def segment_files_in(run_dir: Path):
+    """policy -> the SegmentFiles of its replay under `run_dir`/replay/policy_NNN (for RayWorkers)."""
+    return lambda policy: SegmentFiles(Path(run_dir) / "replay" / f"policy_{policy:03d}")

@@ -5,7 +5,7 @@ import math
 import re
 import sys
 from itertools import groupby
-from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import ray
@@ -84,13 +84,14 @@ class RayWorkers:
     """
 
     def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float,
-                 run_dir: Path | None = None, stream=None):
+                 replay_segments: Callable[[int], Any] | None = None, stream=None):
         self.cfg, self.n_policies = cfg, n_policies
         self.learner_cpus, self.evaluator_cpus = learner_cpus, evaluator_cpus
         self.budget = FailureBudget(cfg.faults.max_failures, stream)
-        self.run_dir = run_dir
-        if cfg.replay.persist and run_dir is None:
-            raise ValueError("replay.persist needs a run directory")
+        # policy -> its replay's segment files (observe.replay_segments.segment_files_in), for replay.persist
+        self.replay_segments = replay_segments
+        if cfg.replay.persist and replay_segments is None:
+            raise ValueError("replay.persist needs replay_segments (where the segments go)")
         self.uses_replay_actors = bool(n_replay_actors(cfg, n_policies))
         self._replay_args = replay_args(cfg, make_task_set(cfg.tasks)) if self.uses_replay_actors else None
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
@@ -107,22 +108,19 @@ class RayWorkers:
         self._state_refs: list[ray.ObjectRef] | None = None
 
     @classmethod
-    def start(cls, cfg: Config, n_policies: int, run_dir: Path | None = None, stream=None) -> "RayWorkers":
+    def start(cls, cfg: Config, n_policies: int, replay_segments: Callable[[int], Any] | None = None,
+              stream=None) -> "RayWorkers":
         """Size the actors to the connected cluster (refusing what does not fit) and start them."""
         from emcluster_dist.runtime.cluster import check_gpus, plan_cpus
 
         check_gpus(cfg.runtime, n_policies)
         return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies)),
-                   run_dir=run_dir, stream=stream)
+                   replay_segments=replay_segments, stream=stream)
 
     # ---------------------------------------------------------------- actors
 
     def _make_replay(self, policy: int):
-        segments = None
-        if self.cfg.replay.persist:
-            from emcluster_dist.observe.replay_segments import SegmentFiles
-
-            segments = SegmentFiles(self.run_dir / "replay" / f"policy_{policy:03d}")
+        segments = self.replay_segments(policy) if self.cfg.replay.persist else None
         return ReplayActor.options(num_cpus=self.learner_cpus).remote(
             *self._replay_args, segments=segments, segment_rows=self.cfg.replay.segment_rows)
 
