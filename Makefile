@@ -23,6 +23,7 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c constraints-dev.txt -e '.[bench]'
 	$(BIN)/emcluster bench estep
 	$(BIN)/emcluster bench learner
+	$(BIN)/emcluster bench atari --set runtime.evaluators=1 --repeats 3 --steps 2000
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
