@@ -106,6 +106,7 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
                     timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
+    assert "human-normalised score over 2 games: mean" in out.stdout
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 2 * 1000
     assert all(r >= 0 for r in summary["returns"])                 # raw game scores
