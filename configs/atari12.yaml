@@ -44,6 +44,8 @@ em:
   eval_steps: 27000
   iterations: 200
   task_sampling: least_transitions
+observe:
+  keep_checkpoints: 3        # each holds 4 policies x (online + target + Adam) = about 130 MB
 runtime:
   evaluators: 24
   learner_gpus: 0.25

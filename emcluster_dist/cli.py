@@ -145,14 +145,9 @@ def cmd_train(args) -> int:
     print(f"done: {summary['iterations']} iterations, {summary['env_steps']:,} env steps "
           f"(+{summary['eval_steps']:,} evaluation steps), {summary['wall_time_s']:.1f} s")
     print(f"mean return over tasks: {summary['mean_return']:.3f}")
-    if cfg.tasks.kind == "atari":
-        from emcluster_dist.tasks.atari import human_normalised
-
-        hns = [h for name, r in zip(summary["tasks"], summary["returns"])
-               if (h := human_normalised(name, r)) is not None]
-        if hns:
-            print(f"human-normalised score over {len(hns)} games: mean {np.mean(hns):.3f}, "
-                  f"median {np.median(hns):.3f}")
+    if "human_normalised" in summary:
+        print(f"human-normalised score over {len(summary['human_normalised'])} games: "
+              f"mean {summary['hns_mean']:.3f}, median {summary['hns_median']:.3f}")
     print("clusters found (assigned policy's greedy return):")
     print_clusters(summary)
     print(f"run directory: {run_dir}")

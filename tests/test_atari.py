@@ -110,6 +110,10 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 2 * 1000
     assert all(r >= 0 for r in summary["returns"])                 # raw game scores
+    hns = summary["human_normalised"]
+    assert set(hns) == {"SpaceInvaders", "DemonAttack"}
+    assert hns["SpaceInvaders"] == pytest.approx((summary["returns"][0] - 148.0) / (1668.7 - 148.0))
+    assert summary["hns_median"] == pytest.approx(np.median(list(hns.values())))
     assert pq.read_table(tmp_path / "r" / "metrics" / "returns.parquet").num_rows == 3 * 2 * 2
 
 

@@ -25,15 +25,17 @@ class RunObserver:
                                     resume_iteration if resume_iteration is not None else 0)
         self.checkpoints = CheckpointStore(self.run_dir / "checkpoints", cfg.observe.keep_checkpoints)
         self.tb = None
+        self.normalise = None
+        if cfg.tasks.kind == "atari":              # human-normalised scores where the game has reference scores
+            from emcluster_dist.tasks.atari import human_normalised
+
+            self.normalise = human_normalised
         if cfg.observe.tensorboard:
             from emcluster_dist.observe.tensorboard import TensorBoardSink
 
-            normalise = None
-            if cfg.tasks.kind == "atari":          # human-normalised scores where the game has reference scores
-                from emcluster_dist.tasks.atari import human_normalised as normalise
             self.tb = TensorBoardSink(self.run_dir / "tb", task_names,
                                       purge_step=resume_from.env_steps if resume_from else None,
-                                      normalise=normalise,
+                                      normalise=self.normalise,
                                       eval_steps=resume_from.eval_steps if resume_from else 0)
         self.progress = Progress(cfg.em.iterations, n_policies, cfg.observe.progress_interval_s,
                                  stream or sys.stdout)
@@ -60,6 +62,13 @@ class RunObserver:
         self.checkpoints.save(loop, states)
 
     def finish(self, summary: dict) -> None:
+        if self.normalise is not None:          # Atari: human-normalised scores next to the raw ones
+            hns = {name: self.normalise(name, r) for name, r in zip(summary["tasks"], summary["returns"])}
+            hns = {name: v for name, v in hns.items() if v is not None}
+            if hns:
+                summary["human_normalised"] = hns
+                summary["hns_mean"] = float(np.mean(list(hns.values())))
+                summary["hns_median"] = float(np.median(list(hns.values())))
         write_summary(self.run_dir, summary)
         self.close()
 
