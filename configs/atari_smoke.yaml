@@ -1,4 +1,4 @@
-# The Atari job in miniature, for 2 cores in about a minute (CI runs it): 2 of the paper's games,
+# The Atari job in miniature, for 2 cores in about 90 s (CI runs it): 2 of the paper's games,
 # IQN at half width with 8 quantile samples (a full-size IQN update takes about 0.4 s on one CPU
 # core; docs/results.md), first update after 500 steps, epsilon decay over 4,000, target copy
 # every 500, n = 2 policies, T_M = 1,000 steps, 200 evaluation steps per pair, episodes cut at

@@ -532,7 +532,7 @@ def _check_combinations(cfg: Config) -> None:
     if cfg.replay.persist and not cfg.replay.actor:
         raise ConfigError("replay.persist: needs replay.actor (the replay actor writes the segments)")
     if cfg.replay.persist and isinstance(a, IQNConfig):
-        raise ConfigError("replay.persist: not available for iqn, whose frame replay lives in the learner process")
+        raise ConfigError("replay.persist: not available for iqn's frame replay yet")
     if isinstance(a, IQNConfig) and a.epsilon_end > a.epsilon_start:
         raise ConfigError(f"algorithm.epsilon_end: {a.epsilon_end} is above epsilon_start {a.epsilon_start}")
     r = cfg.runtime

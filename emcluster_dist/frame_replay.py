@@ -177,3 +177,48 @@ class FrameReplay:
 
     def drain(self) -> None:
         pass
+
+
+@dataclass
+class FrameSteps:
+    """Environment steps as the learner ships them to a replay actor: only each observation's newest
+    frame and each next observation's newest frame travel, not the stacks."""
+
+    frame: np.ndarray          # uint8 [n, H, W]
+    action: np.ndarray
+    reward: np.ndarray
+    next_frame: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    task: np.ndarray
+
+
+class FrameReplayServer:
+    """A policy's FrameReplay, served to its learner (the runtime runs it as a Ray actor).
+
+    Calls run one at a time in the order sent, as for ReplayServer; `sample`
+    returns `n_batches` batches for one game's head, or None while no ring
+    has a usable transition.
+    """
+
+    def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
+                 gamma: float, reward_clip: float | None):
+        self.replay = FrameReplay(capacity, frame_shape, stack, n_tasks, n_step, gamma, reward_clip)
+
+    def add(self, steps: FrameSteps) -> int:
+        for i in range(len(steps.action)):
+            self.replay.add(steps.frame[i][None], int(steps.action[i]), float(steps.reward[i]),
+                            steps.next_frame[i][None], bool(steps.terminated[i]), bool(steps.truncated[i]),
+                            int(steps.task[i]))
+        return len(self.replay)
+
+    def sample(self, n_batches: int, batch_size: int, task: int, seed: int) -> list[StackedBatch] | None:
+        rng = np.random.default_rng(seed)
+        batches = [self.replay.sample(batch_size, rng, task) for _ in range(n_batches)]
+        return None if any(b is None for b in batches) else batches
+
+    def size(self) -> int:
+        return len(self.replay)
+
+    def sizes(self) -> list[int]:
+        return [0 if r is None else len(r) for r in self.replay.rings]

@@ -38,6 +38,12 @@ def replay_args(cfg: Config, task_set) -> tuple[int, tuple, tuple, int | None]:
             len(task_set.names) if per_task else None)
 
 
+def frame_replay_args(cfg: Config, task_set) -> tuple:
+    """FrameReplay's arguments for IQN: capacity per game, frame shape, stack, games, n-step, gamma, clip."""
+    a, space = cfg.algorithm, task_set.observation_space
+    return a.buffer_capacity, space.shape[1:], space.shape[0], len(task_set.names), a.n_step, a.gamma, a.reward_clip
+
+
 def replay_bytes(cfg: Config, task_set) -> int:
     """Memory one policy's replay takes once full (a frame replay: every game's ring full)."""
     if getattr(algorithm_class(cfg.algorithm.kind), "frame_replay", False):
@@ -60,13 +66,10 @@ class Learner:
         self.envs: dict = {}
         self.replay = replay
         self.frames = getattr(self.algo, "frame_replay", False)
-        if self.frames:      # stacked frames: a ring per game in this process (no replay actor yet)
-            a = cfg.algorithm
-            self.replay = FrameReplay(a.buffer_capacity, self.task_set.observation_space.shape[1:],
-                                      self.task_set.observation_space.shape[0], len(self.task_set.names),
-                                      a.n_step, a.gamma, a.reward_clip)
-        elif self.algo.uses_replay and replay is None:
-            self.replay = LocalReplay(*replay_args(cfg, self.task_set))
+        if self.algo.uses_replay and replay is None:
+            # stacked frames (IQN): a ring per game; otherwise one ring (or one per task)
+            self.replay = (FrameReplay(*frame_replay_args(cfg, self.task_set)) if self.frames
+                           else LocalReplay(*replay_args(cfg, self.task_set)))
 
     def _online_step(self, t: Transition) -> list[dict[str, float]]:
         return [self.algo.update(t)]

@@ -99,5 +99,5 @@ def test_refuses_what_is_not_stacked_frames():
 
 
 def test_config_checks():
-    with pytest.raises(C.ConfigError, match="replay.persist: not available for iqn"):
+    with pytest.raises(C.ConfigError, match="replay.persist: not available for iqn.s frame replay"):
         C.from_dict({"tasks": {"kind": "atari"}, "algorithm": {"kind": "iqn"}, "replay": {"persist": True}})

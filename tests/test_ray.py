@@ -171,3 +171,34 @@ def test_more_gpus_than_the_cluster_has_are_refused(ray_local):
     with pytest.raises(ClusterError, match=r"runtime.learner_gpus: 4 learners x 0.5 GPU need 2 GPUs; the cluster has 0"):
         check_gpus(RuntimeConfig(learner_gpus=0.5), 4)
     check_gpus(RuntimeConfig(), 4)
+
+
+def test_a_frame_replay_actor_takes_chunks_of_frames_and_serves_stacked_batches(ray_local):
+    import ray
+
+    from emcluster_dist.frame_replay import FrameReplay, FrameReplayServer
+    from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+
+    server = ray.remote(FrameReplayServer).remote(100, (2, 2), 3, 2, 2, 0.5, 1.0)
+    client = RemoteFrameReplay(server, chunk=4, prefetch=3)
+    local = FrameReplay(100, (2, 2), 3, 2, 2, 0.5, 1.0)
+    rng = np.random.default_rng(0)
+    try:
+        stack = np.zeros((3, 2, 2), np.uint8)
+        for t in range(10):
+            nxt = np.concatenate([stack[1:], np.full((1, 2, 2), t + 1, np.uint8)])
+            args = (stack, 0, 5.0, nxt, False, t == 9, 1)
+            client.add(*args)
+            local.add(*args)
+            stack = nxt
+        assert ray.get(server.size.remote()) == 8                     # two chunks of 4 sent, 2 pending
+        fallback = client.sample(4, rng, task=0)                      # sends the pending steps first; game 0
+        assert (fallback.task == 1).all()                             # has no ring: the fullest one serves
+        batch = client.sample(4, rng, task=1)                         # another game: fetched anew
+        assert ray.get(server.sizes.remote()) == [0, 11] == [0, len(local.rings[1])]
+        assert batch.obs.shape == (4, 3, 2, 2) and (batch.task == 1).all()
+        assert (batch.reward <= 1.0 + 0.5 * 1.0).all()               # rewards of 5 clipped to 1 when sampled
+        client.drain()
+        assert not client._ready and client._in_flight is None
+    finally:
+        ray.kill(server)

@@ -148,11 +148,12 @@ class IQN:
         task = int(batch.task[0])
         b = len(batch.action)
         dev = self.device
-        obs = torch.from_numpy(np.ascontiguousarray(batch.obs)).to(dev)
-        next_obs = torch.from_numpy(np.ascontiguousarray(batch.next_obs)).to(dev)
-        action = torch.from_numpy(batch.action).to(dev)
-        reward = torch.from_numpy(batch.reward).to(dev).unsqueeze(1)
-        discount = torch.from_numpy(batch.discount).to(dev).unsqueeze(1)
+        # Copies: batches from a replay actor arrive as read-only views of Ray's object store.
+        obs = torch.tensor(batch.obs, device=dev)
+        next_obs = torch.tensor(batch.next_obs, device=dev)
+        action = torch.tensor(batch.action, device=dev)
+        reward = torch.tensor(batch.reward, device=dev).unsqueeze(1)
+        discount = torch.tensor(batch.discount, device=dev).unsqueeze(1)
         taus = torch.from_numpy(rng.random((b, c.num_tau_samples), np.float32)).to(dev)
         taus_next = torch.from_numpy(rng.random((b, c.num_tau_prime_samples), np.float32)).to(dev)
         taus_act = torch.from_numpy(rng.random((b, c.num_quantile_samples), np.float32)).to(dev)

@@ -14,11 +14,12 @@ from ray.exceptions import RayError, RayTaskError
 from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
-from emcluster_dist.learner import Learner, replay_args
+from emcluster_dist.frame_replay import FrameReplayServer
+from emcluster_dist.learner import Learner, frame_replay_args, replay_args
 from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
-from emcluster_dist.runtime.replay_client import RemoteReplay
+from emcluster_dist.runtime.replay_client import RemoteFrameReplay, RemoteReplay
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
 
@@ -44,13 +45,13 @@ class WorkerStartFailed(RunError):
 LearnerActor = ray.remote(Learner)
 EvaluatorActor = ray.remote(Evaluator)
 ReplayActor = ray.remote(ReplayServer)
+FrameReplayActor = ray.remote(FrameReplayServer)
 
 
 def n_replay_actors(cfg: Config, n_policies: int) -> int:
-    """One replay actor per policy for replay-based algorithms with `replay.actor`, else none (a frame
-    replay, IQN's, lives in its learner's process)."""
-    cls = algorithm_class(cfg.algorithm.kind)
-    return n_policies if cls.uses_replay and cfg.replay.actor and not getattr(cls, "frame_replay", False) else 0
+    """One replay actor per policy for replay-based algorithms with `replay.actor` (a frame replay for
+    IQN), else none."""
+    return n_policies if algorithm_class(cfg.algorithm.kind).uses_replay and cfg.replay.actor else 0
 
 
 def _run_error_inside(e: RayError) -> RunError | None:
@@ -93,7 +94,11 @@ class RayWorkers:
         if cfg.replay.persist and replay_segments is None:
             raise ValueError("replay.persist needs replay_segments (where the segments go)")
         self.uses_replay_actors = bool(n_replay_actors(cfg, n_policies))
-        self._replay_args = replay_args(cfg, make_task_set(cfg.tasks)) if self.uses_replay_actors else None
+        self.frames = getattr(algorithm_class(cfg.algorithm.kind), "frame_replay", False)
+        self._replay_args = None
+        if self.uses_replay_actors:
+            task_set = make_task_set(cfg.tasks)
+            self._replay_args = frame_replay_args(cfg, task_set) if self.frames else replay_args(cfg, task_set)
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
         self.learners = [self._make_learner(p) for p in range(n_policies)]
         self.evaluators = [self._make_evaluator() for _ in range(cfg.runtime.evaluators)]
@@ -120,13 +125,17 @@ class RayWorkers:
     # ---------------------------------------------------------------- actors
 
     def _make_replay(self, policy: int):
+        if self.frames:
+            return FrameReplayActor.options(num_cpus=self.learner_cpus).remote(*self._replay_args)
         segments = self.replay_segments(policy) if self.cfg.replay.persist else None
         return ReplayActor.options(num_cpus=self.learner_cpus).remote(
             *self._replay_args, segments=segments, segment_rows=self.cfg.replay.segment_rows)
 
     def _make_learner(self, policy: int):
-        client = (RemoteReplay(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch)
-                  if self.uses_replay_actors else None)
+        client = None
+        if self.uses_replay_actors:
+            kind = RemoteFrameReplay if self.frames else RemoteReplay
+            client = kind(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch)
         return LearnerActor.options(num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus).remote(
             self.cfg, policy, client)
 

@@ -17,6 +17,7 @@ from collections import deque
 import numpy as np
 import ray
 
+from emcluster_dist.frame_replay import FrameSteps
 from emcluster_dist.replay import concat, split
 from emcluster_dist.types import TransitionBatch
 
@@ -62,6 +63,69 @@ class RemoteReplay:
 
     def __getstate__(self):
         # Shipped to the learner actor before any use: only the handle and the settings travel.
+        return {"actor": self.actor, "chunk": self.chunk, "prefetch": self.prefetch}
+
+    def __setstate__(self, state):
+        self.__init__(state["actor"], state["chunk"], state["prefetch"])
+
+
+class RemoteFrameReplay:
+    """The learner's side of a frame replay actor (IQN): the same chunking and prefetching, per game.
+
+    A step travels as its two newest frames (FrameSteps), 14 KB at 84 x 84
+    instead of two 28 KB stacks. Prefetched batches are for one game's head;
+    when the learner moves to another game they are dropped and fetched anew
+    (an M-step plays whole episodes of one game at a time).
+    """
+
+    def __init__(self, actor, chunk: int, prefetch: int):
+        self.actor, self.chunk, self.prefetch = actor, chunk, prefetch
+        self._pending: list[tuple] = []
+        self._ready: deque = deque()
+        self._in_flight: ray.ObjectRef | None = None
+        self._key: tuple[int, int] | None = None          # (task, batch_size) of what is prefetched
+
+    def add(self, obs, action, reward, next_obs, terminated, truncated, task: int) -> None:
+        self._pending.append((obs[-1], action, reward, next_obs[-1], terminated, truncated, task))
+        if len(self._pending) >= self.chunk:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._pending:
+            cols = list(zip(*self._pending))
+            self.actor.add.remote(FrameSteps(np.stack(cols[0]), np.array(cols[1], np.int64),
+                                             np.array(cols[2], np.float32), np.stack(cols[3]),
+                                             np.array(cols[4], np.bool_), np.array(cols[5], np.bool_),
+                                             np.array(cols[6], np.int64)))
+            self._pending = []
+
+    def drain(self) -> None:
+        """End of an M-step: send what is pending, drop what was prefetched (see RemoteReplay.drain)."""
+        self.flush()
+        self._ready.clear()
+        self._in_flight, self._key = None, None
+
+    def _request(self, batch_size: int, task: int, rng: np.random.Generator) -> None:
+        self.flush()
+        self._in_flight = self.actor.sample.remote(self.prefetch, batch_size, task, int(rng.integers(2**63)))
+        self._key = (task, batch_size)
+
+    def sample(self, batch_size: int, rng: np.random.Generator, task: int):
+        if self._key != (task, batch_size):
+            self._ready.clear()
+            self._in_flight = None
+        if not self._ready:
+            if self._in_flight is None:
+                self._request(batch_size, task, rng)
+            batches = ray.get(self._in_flight)
+            self._in_flight = None
+            if batches is None:                 # nothing usable yet; ask again at the next update
+                return None
+            self._ready.extend(batches)
+            self._request(batch_size, task, rng)
+        return self._ready.popleft()
+
+    def __getstate__(self):
         return {"actor": self.actor, "chunk": self.chunk, "prefetch": self.prefetch}
 
     def __setstate__(self, state):
