@@ -28,7 +28,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import load_module, load_optimizer, module_arrays, optimizer_arrays
+from emcluster_dist.algorithms.torch_state import (load_module, load_optimizer, module_arrays, optimizer_arrays,
+                                                   torch_device)
 from emcluster_dist.config import IQNConfig
 from emcluster_dist.frame_replay import StackedBatch
 from emcluster_dist.types import PolicyState
@@ -85,9 +86,7 @@ class IQN:
                                     f"actions, got {observation_space} / {action_space}")
         torch.set_num_threads(cfg.torch_threads)
         self.cfg = cfg
-        self.device = torch.device(device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise RuntimeError("runtime.learner_gpus is set, but torch in this process sees no CUDA device")
+        self.device = torch_device(device)
         self.action_counts = tuple(action_counts or (int(action_space.n),) * n_tasks)
         stack, size, _ = observation_space.shape
         self.frame_shape = observation_space.shape[1:]

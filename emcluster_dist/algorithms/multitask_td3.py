@@ -165,7 +165,8 @@ class MultiTaskTD3(TD3):
 
     @staticmethod
     def _task_layers(n_hidden: int) -> set[int]:
-        raise NotImplementedError
+        """Indices of the per-task layers among the n_hidden + 1 layers."""
+        raise NotImplementedError  # abstract
 
     def _make_net(self, inputs: int, outputs: int) -> nn.Module:
         return TaskNet(inputs, self.hidden, outputs, self.n_tasks, self.task_layers)

@@ -16,8 +16,6 @@ paper), and the exploration noise is added once.
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -25,7 +23,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import load_module, load_optimizer, module_arrays, optimizer_arrays
+from emcluster_dist.algorithms.torch_state import (load_module, load_optimizer, module_arrays, optimizer_arrays,
+                                                   torch_device)
 from emcluster_dist.config import TD3Config
 from emcluster_dist.types import PolicyState, TransitionBatch
 
@@ -82,11 +81,7 @@ class TD3:
                                     f"got {type(observation_space).__name__} / {type(action_space).__name__}")
         torch.set_num_threads(cfg.torch_threads)
         self.cfg = cfg
-        self.device = torch.device(device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise RuntimeError("runtime.learner_gpus is set, but torch in this process sees no CUDA device "
-                               f"(CUDA_VISIBLE_DEVICES={os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')}, "
-                               f"torch {torch.__version__})")
+        self.device = torch_device(device)
         self.obs_shape = observation_space.shape
         self.act_shape = action_space.shape
         self.low = action_space.low.astype(np.float32)

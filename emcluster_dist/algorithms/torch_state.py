@@ -1,9 +1,12 @@
-"""torch modules and optimizers as flat dicts of numpy arrays (a PolicyState's `arrays`), and back.
+"""torch modules and optimizers as flat dicts of numpy arrays (a PolicyState's `arrays`), and back;
+and the device a torch algorithm computes on.
 
 Names are "<prefix>/<state_dict key>" for modules and "<prefix>/<param index>/<slot>" for
 optimizer state, so a checkpoint is a plain .npz: nothing is pickled.
 """
 from __future__ import annotations
+
+import os
 
 import numpy as np
 import torch
@@ -36,3 +39,13 @@ def load_optimizer(prefix: str, opt: torch.optim.Optimizer, arrays: dict[str, np
 def load_module(prefix: str, module: nn.Module, arrays: dict[str, np.ndarray]) -> None:
     module.load_state_dict({k.split("/", 1)[1]: torch.from_numpy(np.array(v))
                             for k, v in arrays.items() if k.split("/", 1)[0] == prefix})
+
+
+def torch_device(device: str) -> torch.device:
+    """`device` as a torch device; "cuda" where torch sees none is refused with what it does see."""
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("runtime.learner_gpus is set, but torch in this process sees no CUDA device "
+                           f"(CUDA_VISIBLE_DEVICES={os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')}, "
+                           f"torch {torch.__version__})")
+    return dev

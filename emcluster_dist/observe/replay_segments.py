@@ -82,16 +82,19 @@ class SegmentFiles:
 
     def _write_now(self, start: int, batch: TransitionBatch) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
-        final = self.root / f"seg_{start:012d}_{start + len(batch):012d}.arrow"
+        self._write_segment(start, start + len(batch), _table(batch))
+        fsync_dir(self.root)
+
+    def _write_segment(self, start: int, end: int, rb: pa.RecordBatch) -> None:
+        """Rows [start, end) as one IPC file: temporary name, fsync, rename (the caller fsyncs the directory)."""
+        final = self.root / f"seg_{start:012d}_{end:012d}.arrow"
         tmp = self.root / f".{final.name}.tmp"
-        rb = _table(batch)
         with open(tmp, "wb") as f:
             with ipc.new_file(f, rb.schema) as writer:
                 writer.write_batch(rb)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, final)
-        fsync_dir(self.root)
 
     def write(self, start: int, batch: TransitionBatch) -> None:
         """Queue rows [start, start + len(batch)) for writing."""
@@ -143,15 +146,7 @@ class SegmentFiles:
             if start < rows:
                 with pa.memory_map(str(path)) as source:
                     rb = ipc.open_file(source).get_batch(0)
-                keep = rb.slice(0, rows - start)
-                final = self.root / f"seg_{start:012d}_{rows:012d}.arrow"
-                tmp = self.root / f".{final.name}.tmp"
-                with open(tmp, "wb") as f:
-                    with ipc.new_file(f, keep.schema) as writer:
-                        writer.write_batch(keep)
-                    f.flush()
-                    os.fsync(f.fileno())
-                os.replace(tmp, final)
+                self._write_segment(start, rows, rb.slice(0, rows - start))
             path.unlink()
         if self.root.is_dir():
             fsync_dir(self.root)
