@@ -2,7 +2,8 @@
 # IQN at half width with 8 quantile samples (a full-size IQN update takes about 0.4 s on one CPU
 # core; docs/results.md), first update after 500 steps, epsilon decay over 4,000, target copy
 # every 500, n = 2 policies, T_M = 1,000 steps, 200 evaluation steps per pair, episodes cut at
-# 300 steps. It shows the machinery, not learning.
+# 300 steps; one collector actor per policy plays while its learner trains (the atari12 layout).
+# It shows the machinery, not learning.
 name: atari_smoke
 seed: 0
 tasks:
@@ -29,3 +30,5 @@ em:
   task_sampling: least_transitions
 runtime:
   evaluators: 1
+  collectors: 1
+  collector_sync_steps: 250

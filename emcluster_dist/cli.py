@@ -102,7 +102,8 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
     observer = None
     try:
         if own_workers:
-            print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators", file=stream)
+            collectors = f", {n_policies * cfg.runtime.collectors} collectors" if cfg.runtime.collectors else ""
+            print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators{collectors}", file=stream)
             workers = start_workers(cfg, task_set, n_policies, run_dir)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)

@@ -323,6 +323,14 @@ class RuntimeConfig:
     """Logical CPUs per evaluator actor; null shares the cluster's CPUs among all actors."""
     learner_gpus: float = _bounded(0.0, ge=0.0)
     """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA. Evaluators stay on CPUs."""
+    collectors: int = _bounded(0, ge=0)
+    """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
+    collector_cpus: float | None = _bounded(None, gt=0.0)
+    """Logical CPUs per collector actor; null shares the cluster's CPUs among all actors."""
+    collector_gpus: float = _bounded(0.0, ge=0.0)
+    """GPUs per collector actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
+    collector_sync_steps: int = _bounded(1000, ge=1)
+    """Env steps a collector plays per round; each round starts with the learner's newest weights."""
     include_dashboard: bool = False
     """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
 
@@ -538,8 +546,15 @@ def _check_combinations(cfg: Config) -> None:
     r = cfg.runtime
     if r.learner_gpus > 0 and isinstance(a, TabularQConfig):
         raise ConfigError("runtime.learner_gpus: tabular_q runs on the CPU; set it to 0")
-    if r.learner_gpus > 1 and r.learner_gpus != int(r.learner_gpus):
-        raise ConfigError(f"runtime.learner_gpus: above 1 it must be a whole number (Ray's rule), got {r.learner_gpus}")
+    if r.collectors and not (cfg.replay.actor and not isinstance(a, TabularQConfig)):
+        raise ConfigError("runtime.collectors: collectors feed a replay actor; they need a replay-based algorithm "
+                          "and replay.actor")
+    if r.collector_gpus > 0 and not r.collectors:
+        raise ConfigError("runtime.collector_gpus: set runtime.collectors too")
+    for key in ("learner_gpus", "collector_gpus"):
+        gpus = getattr(r, key)
+        if gpus > 1 and gpus != int(gpus):
+            raise ConfigError(f"runtime.{key}: above 1 it must be a whole number (Ray's rule), got {gpus}")
     if r.address is not None and r.num_cpus is not None:
         raise ConfigError("runtime.num_cpus: sets the CPUs of a local instance; a cluster given by runtime.address has its own")
 

@@ -16,7 +16,7 @@ written. Numpy only: no Ray, no files.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -71,6 +71,13 @@ class FrameRing:
         self._episode_pos += 1
         if terminated or truncated:
             self._write(next_obs[-1], 0, 0.0, False, False)
+            self._episode_pos = 0
+
+    def cut(self) -> None:
+        """End the episode in progress without a final step (skipped non-finite data): its newest row
+        becomes the episode's last frame, so no transition reaches past it."""
+        if self._episode_pos > 0:
+            self.starts[(self.cursor - 1) % self.capacity] = False
             self._episode_pos = 0
 
     def _age(self, rows: np.ndarray) -> np.ndarray:
@@ -175,6 +182,13 @@ class FrameReplay:
                 continue
         return None
 
+    def abandon_episode(self, task: int) -> None:
+        if self.rings[task] is not None:
+            self.rings[task].cut()
+
+    def flush(self) -> None:
+        pass
+
     def drain(self) -> None:
         pass
 
@@ -192,6 +206,12 @@ class FrameSteps:
     truncated: np.ndarray
     task: np.ndarray
 
+    def __len__(self) -> int:
+        return len(self.action)
+
+    def take(self, rows: slice) -> "FrameSteps":
+        return FrameSteps(*(getattr(self, f.name)[rows] for f in fields(self)))
+
 
 class FrameReplayServer:
     """A policy's FrameReplay, served to its learner (the runtime runs it as a Ray actor).
@@ -199,18 +219,57 @@ class FrameReplayServer:
     Calls run one at a time in the order sent, as for ReplayServer; `sample`
     returns `n_batches` batches for one game's head, or None while no ring
     has a usable transition.
+
+    A ring rebuilds stacks and n-step returns from neighbouring rows, so each
+    episode must be written as one unbroken run of rows. With one writer (the
+    learner playing its own episodes) steps are written as they come. Several
+    writers (collector actors, runtime.collectors) each add under their own
+    `stream`: a stream's steps are held back until its episode ends, and the
+    whole episode is then written at once.
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
                  gamma: float, reward_clip: float | None):
         self.replay = FrameReplay(capacity, frame_shape, stack, n_tasks, n_step, gamma, reward_clip)
+        self._held: dict[int, list[FrameSteps]] = {}     # stream -> the steps of its episode in progress
 
-    def add(self, steps: FrameSteps) -> int:
-        for i in range(len(steps.action)):
+    def _write(self, steps: FrameSteps) -> None:
+        for i in range(len(steps)):
             self.replay.add(steps.frame[i][None], int(steps.action[i]), float(steps.reward[i]),
                             steps.next_frame[i][None], bool(steps.terminated[i]), bool(steps.truncated[i]),
                             int(steps.task[i]))
+
+    def add(self, steps: FrameSteps, stream: int | None = None) -> int:
+        if stream is None:
+            self._write(steps)
+            return len(self.replay)
+        held = self._held.setdefault(stream, [])
+        ends = np.flatnonzero(steps.terminated | steps.truncated)
+        if len(ends):
+            last = int(ends[-1]) + 1
+            for piece in [*held, steps.take(slice(0, last))]:
+                self._write(piece)
+            held.clear()
+            steps = steps.take(slice(last, None))
+        if len(steps):
+            held.append(steps)
         return len(self.replay)
+
+    def abandon(self, task: int, stream: int | None = None) -> None:
+        """The writer's episode in progress on `task` was cut: a single writer's rows end there
+        (FrameRing.cut); a stream's held rows are dropped."""
+        if stream is None:
+            self.replay.abandon_episode(task)
+        else:
+            self.reset_stream(stream)
+
+    def reset_stream(self, stream: int) -> None:
+        """Drop what `stream` holds of an unfinished episode (a writer that starts over or abandons one)."""
+        self._held.pop(stream, None)
+
+    def held_steps(self) -> int:
+        """Steps held back for unfinished episodes, over all streams."""
+        return sum(len(piece) for pieces in self._held.values() for piece in pieces)
 
     def sample(self, n_batches: int, batch_size: int, task: int, seed: int) -> list[StackedBatch] | None:
         rng = np.random.default_rng(seed)

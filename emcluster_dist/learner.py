@@ -11,23 +11,20 @@ chunks and prefetches batches.
 from __future__ import annotations
 
 import time
+from collections import deque
 
 import numpy as np
 
 from emcluster_dist import seeding
 from emcluster_dist.algorithms import algorithm_class, make_algorithm
+from emcluster_dist.collector import add_transition
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
 from emcluster_dist.frame_replay import FrameReplay, frame_ring_bytes
 from emcluster_dist.replay import LocalReplay, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, run_episode
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.types import NonFinite, PolicyState, TrainResult, Transition, TransitionBatch
-
-
-def _one_row(t: Transition) -> TransitionBatch:
-    return TransitionBatch(np.asarray(t.obs)[None], np.asarray(t.action)[None], np.array([t.reward]),
-                           np.asarray(t.next_obs)[None], np.array([t.terminated]), np.array([t.task]))
+from emcluster_dist.types import NonFinite, PolicyState, TrainResult, Transition
 
 
 def replay_args(cfg: Config, task_set) -> tuple[int, tuple, tuple, int | None]:
@@ -56,8 +53,9 @@ def replay_bytes(cfg: Config, task_set) -> int:
 class Learner:
     """One policy, its training environments, its replay (if any) and its M-step loop."""
 
-    def __init__(self, cfg: Config, policy: int, replay=None):
+    def __init__(self, cfg: Config, policy: int, replay=None, collectors: list | None = None):
         self.cfg, self.policy = cfg, policy
+        self.collectors = collectors or []       # collector actors playing this policy's episodes (Ray handles)
         self.task_set = make_task_set(cfg.tasks)
         # A learner given GPUs by Ray (runtime.learner_gpus) trains on CUDA; Ray sets CUDA_VISIBLE_DEVICES.
         device = "cuda" if cfg.runtime.learner_gpus > 0 else "cpu"
@@ -74,26 +72,26 @@ class Learner:
     def _online_step(self, t: Transition) -> list[dict[str, float]]:
         return [self.algo.update(t)]
 
-    def _sample(self, t: Transition, rng: np.random.Generator):
-        if self.frames:
-            return self.replay.sample(self.algo.batch_size, rng, t.task)
-        return self.replay.sample(self.algo.batch_size, rng)
+    def _update(self, task: int, rng: np.random.Generator) -> dict[str, float] | None:
+        """One update on a replay batch (for `task`'s head with a frame replay); None while no ring has a
+        usable transition yet."""
+        batch = (self.replay.sample(self.algo.batch_size, rng, task) if self.frames
+                 else self.replay.sample(self.algo.batch_size, rng))
+        if batch is None:
+            return None
+        metrics = self.algo.learn(batch, rng)
+        if metrics.get("nonfinite_loss") and self.cfg.faults.on_nonfinite == "stop":
+            raise NonFinite(f"task {task}: non-finite loss in update {self.algo.updates + 1} "
+                            "(faults.on_nonfinite=stop)")
+        return metrics
 
     def _replay_step(self, t: Transition, rng: np.random.Generator) -> list[dict[str, float]]:
-        if self.frames:
-            self.replay.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, t.task)
-        else:
-            self.replay.add(_one_row(t))
+        add_transition(self.replay, t, self.frames)
         out = []
         for _ in range(self.algo.on_env_step()):
-            batch = self._sample(t, rng)
-            if batch is None:            # no usable transition in any ring yet
-                continue
-            metrics = self.algo.learn(batch, rng)
-            if metrics.get("nonfinite_loss") and self.cfg.faults.on_nonfinite == "stop":
-                raise NonFinite(f"task {t.task}: non-finite loss in update {self.algo.updates + 1} "
-                                "(faults.on_nonfinite=stop)")
-            out.append(metrics)
+            metrics = self._update(t.task, rng)
+            if metrics is not None:
+                out.append(metrics)
         return out
 
     def train(self, iteration: int, assignment: np.ndarray, budget: int | None = None) -> TrainResult:
@@ -105,9 +103,11 @@ class Learner:
         """
         start = time.perf_counter()
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
+        budget = self.cfg.em.steps_per_m_step if budget is None else budget
+        if self.collectors:
+            return self._train_from_collectors(iteration, assignment, budget, rng, start)
         sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
-        budget = self.cfg.em.steps_per_m_step if budget is None else budget
         stop = self.cfg.faults.on_nonfinite == "stop"
         steps, returns, seeded, metrics, skipped = 0, [], set(), MetricMeans(), 0
         while steps < budget:
@@ -125,18 +125,91 @@ class Learner:
             steps += episode.steps
             metrics.merge(episode.metrics)
             if episode.nonfinite is not None:     # skip mode: the bad step counts against T_M, not as data
+                if self.replay is not None:
+                    self.replay.abandon_episode(task)
                 skipped += 1
                 steps += 1
                 continue
             returns.append(episode.ret)
         if self.replay is not None:
             self.replay.drain()
-        extra = {"updates": float(metrics.updates)}
+        return self._result(steps, returns, metrics, skipped, start)
+
+    def _result(self, steps: int, returns: list[float], metrics: MetricMeans, skipped: int, start: float,
+                **extra: float) -> TrainResult:
+        extra["updates"] = float(metrics.updates)
         if skipped or "nonfinite_loss" in metrics.sums:
             extra["nonfinite_skipped"] = float(skipped + metrics.sums.get("nonfinite_loss", 0.0))
         mean_return = float(np.mean(returns)) if returns else float("nan")
         return TrainResult(self.policy, steps, len(returns), mean_return, time.perf_counter() - start,
                            {**metrics.means(), **extra})
+
+    def _train_from_collectors(self, iteration: int, assignment: np.ndarray, budget: int,
+                               rng: np.random.Generator, start: float) -> TrainResult:
+        """The M-step with collector actors (runtime.collectors): they play, this process only trains.
+
+        Rounds of at most `collector_sync_steps` steps are handed out until T_M
+        steps are played or promised; each starts with the newest weights. The
+        updates due for every step played (the algorithm's own schedule:
+        warm-up, update period, target copies) are queued with the step's task
+        and run while the collectors play; a collector whose round is back
+        gets its next one at once. Once the budget is handed out, each
+        collector's last round finishes its episode in progress.
+        """
+        import ray
+        from ray.exceptions import RayTaskError
+
+        from emcluster_dist.types import RunError
+
+        sync = self.cfg.runtime.collector_sync_steps
+        weights, published = ray.put(self.algo.acting_state()), self.algo.updates
+        played, promised = 0, 0
+        returns: list[float] = []
+        metrics, skipped, busy_s = MetricMeans(), 0, 0.0
+        due: deque[int] = deque()
+        running: dict = {}                         # round in flight -> (collector index, is its last round)
+
+        def hand_out(index: int) -> None:
+            nonlocal weights, published, promised
+            if self.algo.updates != published:
+                weights, published = ray.put(self.algo.acting_state()), self.algo.updates
+            steps = max(0, min(sync, budget - promised))
+            promised += steps
+            ref = self.collectors[index].collect.remote(iteration, assignment, weights, steps, steps == 0)
+            running[ref] = (index, steps == 0)
+
+        for index in range(len(self.collectors)):
+            hand_out(index)
+        while running or due:
+            ready, _ = ray.wait(list(running), num_returns=1, timeout=0 if due else None) if running else ([], [])
+            for ref in ready:
+                index, last = running.pop(ref)
+                try:
+                    got = ray.get(ref)
+                except RayTaskError as e:
+                    if isinstance(e.cause, RunError):         # non-finite data: no retry can help
+                        raise type(e.cause)(str(e.cause)) from None
+                    raise
+                played += got.steps
+                returns += got.returns
+                skipped += got.skipped
+                busy_s += got.wall_s
+                for task, n in got.task_steps:
+                    for _ in range(n):
+                        due.extend([task] * self.algo.on_env_step())
+                if not last:
+                    hand_out(index)
+            if due:
+                task = due.popleft()
+                try:
+                    m = self._update(task, rng)
+                except NonFinite as e:
+                    raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, {e}") from None
+                if m is not None:
+                    metrics.add(m)
+        self.replay.drain()
+        return self._result(played, returns, metrics, skipped, start,
+                            collector_steps_per_s=played / busy_s if busy_s > 0 else 0.0)
 
     def get_state(self) -> PolicyState:
         return self.algo.get_state()

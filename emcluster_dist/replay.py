@@ -204,5 +204,11 @@ class LocalReplay:
     def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
         return self.store.sample(1, batch_size, rng)
 
+    def abandon_episode(self, task: int) -> None:
+        """Transitions stand alone here: a cut episode needs nothing."""
+
+    def flush(self) -> None:
+        pass
+
     def drain(self) -> None:
         pass

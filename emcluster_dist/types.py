@@ -36,6 +36,11 @@ class Transition:
     truncated: bool
     task: int
 
+    def as_batch(self) -> "TransitionBatch":
+        """This step as a one-row TransitionBatch (what a transition replay stores)."""
+        return TransitionBatch(np.asarray(self.obs)[None], np.asarray(self.action)[None], np.array([self.reward]),
+                               np.asarray(self.next_obs)[None], np.array([self.terminated]), np.array([self.task]))
+
 
 @dataclass(frozen=True)
 class EvalResult:
@@ -59,6 +64,18 @@ class TrainResult:
     mean_episode_return: float
     wall_s: float
     metrics: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Collected:
+    """What a collector actor reports after one round of play (runtime.collectors)."""
+
+    steps: int                               # env steps played this round (skipped non-finite ones included)
+    task_steps: list[tuple[int, int]]        # (task, steps) runs in the order played
+    returns: list[float]                     # undiscounted returns of the episodes finished this round
+    skipped: int                             # episodes cut at a non-finite step (skip mode)
+    wall_s: float
+    finished: bool                           # no episode left in progress (the collector's last round of an M-step)
 
 
 class RunError(RuntimeError):

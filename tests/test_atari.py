@@ -106,6 +106,7 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
                     timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
+    assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
     assert "human-normalised score over 2 games: mean" in out.stdout
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 2 * 1000
@@ -132,3 +133,26 @@ def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():
     assert len(rings[0]) == result.env_steps + result.episodes    # a frame per step, a last frame per episode
     assert result.metrics["updates"] == (result.env_steps - 100) // 4
     assert "quantile_loss" in result.metrics
+
+
+@pytest.mark.ray
+def test_collectors_on_ray_store_every_atari_episode_whole_in_the_frame_replay(ray_local):
+    import ray
+
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    from conftest import CONFIGS
+
+    cfg = C.load(CONFIGS / "atari_smoke.yaml", ["runtime.collectors=2", "runtime.collector_sync_steps=40",
+                                                "tasks.max_episode_steps=60", "algorithm.min_replay=100",
+                                                "em.steps_per_m_step=200", "em.n_policies=1"])
+    workers = RayWorkers.start(cfg, 1)
+    try:
+        (result,) = workers.train(0, np.array([0, 0]))
+        replay = workers.replays[0]
+        sizes, held = ray.get([replay.sizes.remote(), replay.held_steps.remote()])
+    finally:
+        workers.close()
+    # two writers, each episode written as one run: a frame per step plus a last frame per episode
+    assert held == 0 and sum(sizes) == result.env_steps + result.episodes and min(sizes) > 0
+    assert result.metrics["updates"] == (result.env_steps - 100) // 4 and "quantile_loss" in result.metrics

@@ -85,3 +85,54 @@ def test_the_episode_in_progress_and_overwritten_history_are_never_sampled():
 
 def test_memory_of_a_ring():
     assert frame_ring_bytes(300_000, (84, 84)) == 300_000 * (84 * 84 + 12)
+
+
+def test_a_cut_episode_ends_at_its_newest_row_and_no_transition_reaches_past_it():
+    ring = FrameRing(100, (1, 1), STACK)
+    for stack in ([0, 0, 1], [0, 1, 2], [1, 2, 3]):     # three steps, then a non-finite one (not stored)
+        ring.add(obs_of(stack), 0, 1.0, obs_of([0, 0, 0]), False, False)
+    ring.cut()
+    assert ring.starts[:3].tolist() == [True, True, False]     # frame 3 is now the episode's last frame
+    ring.add(obs_of([0, 0, 7]), 0, 1.0, obs_of([0, 7, 8]), True, False)   # the next episode starts at 0
+    assert ring.pos[3] == 0
+    obs, nxt = stacks(ring.sample(200, 3, 0.5, np.random.default_rng(0)))
+    assert set(zip(obs, nxt)) == {((0, 0, 1), (1, 2, 3)), ((0, 1, 2), (1, 2, 3)), ((0, 0, 7), (0, 7, 8))}
+
+
+def steps_of(values, task=0, end_at=()):
+    """FrameSteps of 1x1 frames `values` (next frame value + 1), episodes ending after indices `end_at`."""
+    from emcluster_dist.frame_replay import FrameSteps
+
+    v = np.array(values, np.uint8).reshape(-1, 1, 1)
+    n = len(values)
+    trunc = np.zeros(n, np.bool_)
+    trunc[list(end_at)] = True
+    return FrameSteps(v, np.array(values), np.ones(n, np.float32), v + 1, np.zeros(n, np.bool_), trunc,
+                      np.full(n, task))
+
+
+def test_writers_on_their_own_streams_store_each_episode_as_one_unbroken_run():
+    from emcluster_dist.frame_replay import FrameReplayServer
+
+    def server():
+        return FrameReplayServer(100, (1, 1), STACK, 1, 1, 0.9, None)
+
+    mixed = server()
+    # two collectors' chunks interleaved: stream 1 plays 10, 11 | 12 (ends); stream 2 plays 20 | 21, 22 (ends), 23
+    mixed.add(steps_of([10, 11]), stream=1)
+    mixed.add(steps_of([20]), stream=2)
+    assert len(mixed.replay) == 0 and mixed.held_steps() == 3            # nothing written mid-episode
+    mixed.add(steps_of([12], end_at=[0]), stream=1)
+    mixed.add(steps_of([21, 22, 23], end_at=[1]), stream=2)
+    assert mixed.held_steps() == 1                                       # 23 starts stream 2's next episode
+    alone = server()
+    alone.add(steps_of([10, 11, 12], end_at=[2]))
+    alone.add(steps_of([20, 21, 22], end_at=[2]))
+    a, b = mixed.replay.rings[0], alone.replay.rings[0]
+    assert len(a) == len(b) == 8
+    for field in ("frames", "action", "starts", "pos", "terminated"):
+        np.testing.assert_array_equal(getattr(a, field)[:8], getattr(b, field)[:8])
+    mixed.reset_stream(2)                                                # a collector starting over
+    assert mixed.held_steps() == 0
+    mixed.abandon(0, stream=1)                                           # nothing held: nothing changes
+    assert len(mixed.replay) == 8

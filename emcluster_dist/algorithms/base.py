@@ -68,6 +68,15 @@ class ReplayAlgorithm(Algorithm, Protocol):
         """One gradient update from `batch`; returns scalar metrics."""
         ...
 
+    def acting_state(self) -> PolicyState:
+        """The part of the state acting needs (weights and counters), smaller than get_state: what
+        collector actors pull (runtime.collectors)."""
+        ...
+
+    def load_acting_state(self, state: PolicyState) -> None:
+        """Load an `acting_state` record; what it does not hold is left as it is."""
+        ...
+
 
 class IncompatibleTasks(ValueError):
     """The algorithm cannot act in the task set's spaces."""

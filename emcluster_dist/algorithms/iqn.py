@@ -179,6 +179,15 @@ class IQN:
                   **optimizer_arrays("opt", self.opt)}
         return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
 
+    def acting_state(self) -> PolicyState:
+        """What acting needs (the online network and the counters the epsilon schedule reads)."""
+        return PolicyState(module_arrays("online", self.online), {"env_steps": self.env_steps, "updates": self.updates})
+
+    def load_acting_state(self, state: PolicyState) -> None:
+        load_module("online", self.online, state.arrays)
+        self.env_steps = int(state.counters["env_steps"])
+        self.updates = int(state.counters["updates"])
+
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays
         load_module("online", self.online, a)

@@ -228,6 +228,15 @@ class TD3:
         arrays["credit"] = np.array(self._credit)
         return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
 
+    def acting_state(self) -> PolicyState:
+        """What acting needs (the actor and the counters): the weights a collector pulls."""
+        return PolicyState(module_arrays("actor", self.actor), {"env_steps": self.env_steps, "updates": self.updates})
+
+    def load_acting_state(self, state: PolicyState) -> None:
+        load_module("actor", self.actor, state.arrays)
+        self.env_steps = int(state.counters["env_steps"])
+        self.updates = int(state.counters["updates"])
+
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays
         for name, module in self._named_nets().items():

@@ -45,7 +45,8 @@ def torch_device(device: str) -> torch.device:
     """`device` as a torch device; "cuda" where torch sees none is refused with what it does see."""
     dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise RuntimeError("runtime.learner_gpus is set, but torch in this process sees no CUDA device "
+        raise RuntimeError("a GPU was asked for (runtime.learner_gpus or collector_gpus), but torch in this "
+                           "process sees no CUDA device "
                            f"(CUDA_VISIBLE_DEVICES={os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')}, "
                            f"torch {torch.__version__})")
     return dev

@@ -12,6 +12,7 @@ import ray
 from ray.exceptions import RayError, RayTaskError
 
 from emcluster_dist.algorithms import algorithm_class
+from emcluster_dist.collector import Collector
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.frame_replay import FrameReplayServer
@@ -46,6 +47,7 @@ LearnerActor = ray.remote(Learner)
 EvaluatorActor = ray.remote(Evaluator)
 ReplayActor = ray.remote(ReplayServer)
 FrameReplayActor = ray.remote(FrameReplayServer)
+CollectorActor = ray.remote(Collector)
 
 
 def n_replay_actors(cfg: Config, n_policies: int) -> int:
@@ -85,9 +87,9 @@ class RayWorkers:
     """
 
     def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float,
-                 replay_segments: Callable[[int], Any] | None = None, stream=None):
+                 collector_cpus: float = 1.0, replay_segments: Callable[[int], Any] | None = None, stream=None):
         self.cfg, self.n_policies = cfg, n_policies
-        self.learner_cpus, self.evaluator_cpus = learner_cpus, evaluator_cpus
+        self.learner_cpus, self.evaluator_cpus, self.collector_cpus = learner_cpus, evaluator_cpus, collector_cpus
         self.budget = FailureBudget(cfg.faults.max_failures, stream)
         # policy -> its replay's segment files (observe.replay_segments.segment_files_in), for replay.persist
         self.replay_segments = replay_segments
@@ -100,10 +102,12 @@ class RayWorkers:
             task_set = make_task_set(cfg.tasks)
             self._replay_args = frame_replay_args(cfg, task_set) if self.frames else replay_args(cfg, task_set)
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
+        self.collectors = [self._make_collectors(p) for p in range(n_policies)]
         self.learners = [self._make_learner(p) for p in range(n_policies)]
         self.evaluators = [self._make_evaluator() for _ in range(cfg.runtime.evaluators)]
         try:
-            ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays])
+            ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays
+                     + self._all_collectors()])
         except RayError as e:
             self.close()
             raise WorkerStartFailed(f"an actor failed to start: {_failure(e)[1]}") from None
@@ -119,7 +123,8 @@ class RayWorkers:
         from emcluster_dist.runtime.cluster import check_gpus, plan_cpus
 
         check_gpus(cfg.runtime, n_policies)
-        return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies)),
+        return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies),
+                                               n_policies * cfg.runtime.collectors),
                    replay_segments=replay_segments, stream=stream)
 
     # ---------------------------------------------------------------- actors
@@ -131,20 +136,38 @@ class RayWorkers:
         return ReplayActor.options(num_cpus=self.learner_cpus).remote(
             *self._replay_args, segments=segments, segment_rows=self.cfg.replay.segment_rows)
 
+    def _replay_client(self, policy: int, stream: int | None = None):
+        """A client of `policy`'s replay actor; a collector writing frames gets its own stream."""
+        if self.frames:
+            return RemoteFrameReplay(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch, stream)
+        return RemoteReplay(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch)
+
     def _make_learner(self, policy: int):
-        client = None
-        if self.uses_replay_actors:
-            kind = RemoteFrameReplay if self.frames else RemoteReplay
-            client = kind(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch)
+        client = self._replay_client(policy) if self.uses_replay_actors else None
         return LearnerActor.options(num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus).remote(
-            self.cfg, policy, client)
+            self.cfg, policy, client, self.collectors[policy])
+
+    def _make_collectors(self, policy: int) -> list:
+        """`runtime.collectors` collector actors for `policy`, spread over the nodes."""
+        rc = self.cfg.runtime
+        return [CollectorActor.options(num_cpus=self.collector_cpus, num_gpus=rc.collector_gpus,
+                                       scheduling_strategy="SPREAD").remote(
+                    self.cfg, policy, i, self._replay_client(policy, stream=i))
+                for i in range(rc.collectors)]
+
+    def _all_collectors(self) -> list:
+        return [c for per_policy in self.collectors for c in per_policy]
 
     def _make_evaluator(self):
-        return EvaluatorActor.options(num_cpus=self.evaluator_cpus).remote(self.cfg)
+        # SPREAD: evaluators go to as many nodes as possible, not packed onto the first that fits.
+        return EvaluatorActor.options(num_cpus=self.evaluator_cpus, scheduling_strategy="SPREAD").remote(self.cfg)
 
     def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
-        """A new learner (and replay actor, where needed) for `policy`, restored to `state` and `replay_rows`."""
+        """A new learner (and replay actor and collectors, where needed) for `policy`, restored to
+        `state` and `replay_rows`."""
         _kill(self.learners[policy])
+        for collector in self.collectors[policy]:
+            _kill(collector)
         if self.uses_replay_actors:
             old = self.replays[policy]
             if self.cfg.replay.persist:
@@ -159,6 +182,7 @@ class RayWorkers:
                     self.replays[policy] = self._make_replay(policy)
                     print(f"warning: the replay of policy {policy} was lost and starts empty "
                           "(replay.persist keeps it on disk)", file=self.budget.stream or sys.stderr)
+        self.collectors[policy] = self._make_collectors(policy)
         self.learners[policy] = self._make_learner(policy)
         ray.get(self.learners[policy].set_state.remote(state))
 
@@ -260,7 +284,7 @@ class RayWorkers:
 
     def close(self) -> None:
         evaluators = self.pool.actors if hasattr(self, "pool") else self.evaluators   # replacements included
-        for actor in self.learners + evaluators + self.replays:
+        for actor in self.learners + evaluators + self.replays + self._all_collectors():
             _kill(actor)
 
 

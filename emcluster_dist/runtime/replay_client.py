@@ -41,6 +41,9 @@ class RemoteReplay:
             self.actor.add.remote(concat(self._pending))
             self._pending = []
 
+    def abandon_episode(self, task: int) -> None:
+        """Transitions stand alone in this replay: a cut episode needs nothing."""
+
     def drain(self) -> None:
         """End of an M-step: send the pending transitions and drop prefetched batches, so that the
         next M-step's batches depend only on its own stream (a resumed or redone M-step draws the same)."""
@@ -78,12 +81,16 @@ class RemoteFrameReplay:
     (an M-step plays whole episodes of one game at a time).
     """
 
-    def __init__(self, actor, chunk: int, prefetch: int):
-        self.actor, self.chunk, self.prefetch = actor, chunk, prefetch
+    def __init__(self, actor, chunk: int, prefetch: int, stream: int | None = None):
+        self.actor, self.chunk, self.prefetch, self.stream = actor, chunk, prefetch, stream
         self._pending: list[tuple] = []
         self._ready: deque = deque()
         self._in_flight: ray.ObjectRef | None = None
         self._key: tuple[int, int] | None = None          # (task, batch_size) of what is prefetched
+        if stream is not None:
+            # A collector (one writer among several) starting, or starting over after a restart: whatever
+            # its stream held of an unfinished episode goes. Calls from one process run in order.
+            actor.reset_stream.remote(stream)
 
     def add(self, obs, action, reward, next_obs, terminated, truncated, task: int) -> None:
         self._pending.append((obs[-1], action, reward, next_obs[-1], terminated, truncated, task))
@@ -96,8 +103,13 @@ class RemoteFrameReplay:
             self.actor.add.remote(FrameSteps(np.stack(cols[0]), np.array(cols[1], np.int64),
                                              np.array(cols[2], np.float32), np.stack(cols[3]),
                                              np.array(cols[4], np.bool_), np.array(cols[5], np.bool_),
-                                             np.array(cols[6], np.int64)))
+                                             np.array(cols[6], np.int64)), stream=self.stream)
             self._pending = []
+
+    def abandon_episode(self, task: int) -> None:
+        """The episode in progress on `task` was cut (a skipped non-finite step); see FrameReplayServer.abandon."""
+        self.flush()
+        self.actor.abandon.remote(task, self.stream)
 
     def drain(self) -> None:
         """End of an M-step: send what is pending, drop what was prefetched (see RemoteReplay.drain)."""
@@ -126,7 +138,7 @@ class RemoteFrameReplay:
         return self._ready.popleft()
 
     def __getstate__(self):
-        return {"actor": self.actor, "chunk": self.chunk, "prefetch": self.prefetch}
+        return {"actor": self.actor, "chunk": self.chunk, "prefetch": self.prefetch, "stream": self.stream}
 
     def __setstate__(self, state):
-        self.__init__(state["actor"], state["chunk"], state["prefetch"])
+        self.__init__(state["actor"], state["chunk"], state["prefetch"], state["stream"])
