@@ -5,7 +5,9 @@
 # steps per policy, each (policy, game) pair evaluated for 27,000 steps, the game with the fewest
 # transitions trained next (A.4). Every replay full: 4 x 12 x 3e5 x 7 KB = 102 GB across the
 # learners' nodes (about 25 GB per learner); the run refuses to start where a learner's share
-# does not fit a node. Learners take a quarter GPU each, evaluators a CPU each.
+# does not fit a node. Learners take a quarter GPU each and only train: 4 collector actors per
+# policy (a CPU each) play the episodes with weights pulled every 1,000 steps and feed the
+# policy's replay actor. Evaluators take a CPU each; collectors and evaluators spread over nodes.
 name: atari12
 seed: 0
 tasks:
@@ -51,3 +53,6 @@ runtime:
   learner_gpus: 0.25
   learner_cpus: 2
   evaluator_cpus: 1
+  collectors: 4
+  collector_cpus: 1
+  collector_sync_steps: 1000

@@ -9,7 +9,8 @@ estep: E-step wall time on Ray with 1 and 2 evaluators, measured side by side
 seeds: whole runs on Ray over several seeds and strategies: clustering found,
        per-task return against the optimum, env steps, wall time.
 atari: evaluator frames/s of an evaluator actor, the same Evaluator in-process,
-       and raw ALE stepping with the same preprocessing; IQN updates/s (CPU, GPU).
+       and raw ALE stepping with the same preprocessing; a collector actor feeding
+       a frame replay actor; IQN updates/s (CPU, GPU).
 """
 from __future__ import annotations
 
@@ -248,7 +249,10 @@ def atari(args) -> int:
     from emcluster_dist.evaluator import Evaluator
     from emcluster_dist.frame_replay import FrameRing
     from emcluster_dist.runtime import cluster
-    from emcluster_dist.runtime.ray_workers import EvaluatorActor
+    from emcluster_dist.learner import frame_replay_args
+    from emcluster_dist.runtime.ray_workers import CollectorActor, EvaluatorActor, FrameReplayActor
+    from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+    from emcluster_dist.types import PolicyState
 
     if args.repeats < 1 or args.steps < 1:
         raise UsageError("--repeats and --steps: must be >= 1")
@@ -261,12 +265,21 @@ def atari(args) -> int:
     print(f"Atari benchmark: {game}, {args.steps:,} agent steps ({skip} frames each) per measurement, "
           f"IQN K={cfg.algorithm.num_quantile_samples}, width {cfg.algorithm.width:g}, torch threads "
           f"{cfg.algorithm.torch_threads}, median of {args.repeats}")
-    rates: dict[str, list[float]] = {"a": [], "b": [], "c": []}
+    rates: dict[str, list[float]] = {"a": [], "b": [], "c": [], "d": []}
     cluster.connect(cfg.runtime)
     try:
         actor = EvaluatorActor.options(num_cpus=1).remote(cfg)
-        ray.get(actor.__ray_ready__.remote())
+        replay = FrameReplayActor.options(num_cpus=0).remote(*frame_replay_args(cfg, task_set))
+        collector = CollectorActor.options(num_cpus=1).remote(
+            cfg, 0, 0, RemoteFrameReplay(replay, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
+        ray.get([a.__ray_ready__.remote() for a in (actor, replay, collector)])
         state_ref = ray.put(state)
+        # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
+        a = cfg.algorithm
+        acting = make_algorithm(a, task_set, seed=0).acting_state()
+        acting_ref = ray.put(PolicyState(acting.arrays, {"env_steps": a.min_replay + a.epsilon_decay_steps,
+                                                         "updates": 0}))
+        only_game_0 = np.array([0] + [1] * (len(task_set.names) - 1))
         local = Evaluator(cfg)
         env = task_set.make_env(0, "eval")
         rng = np.random.default_rng(0)
@@ -284,15 +297,22 @@ def atari(args) -> int:
                 if term or trunc:
                     env.reset()
             rates["c"].append(args.steps * skip / (time.perf_counter() - start))
-            print(f"  repeat {repeat}: a {rates['a'][-1]:.0f}  b {rates['b'][-1]:.0f}  c {rates['c'][-1]:.0f} "
-                  "frames/s", flush=True)
-        ray.kill(actor)
+            start = time.perf_counter()
+            got = ray.get(collector.collect.remote(repeat, only_game_0, acting_ref, args.steps))
+            ray.get(replay.size.remote())                 # its chunks are in the replay
+            rates["d"].append(got.steps * skip / (time.perf_counter() - start))
+            print(f"  repeat {repeat}: a {rates['a'][-1]:.0f}  b {rates['b'][-1]:.0f}  c {rates['c'][-1]:.0f}  "
+                  f"d {rates['d'][-1]:.0f} frames/s", flush=True)
+        for x in (actor, collector, replay):
+            ray.kill(x)
     finally:
         cluster.shutdown()
     med = {k: statistics.median(v) for k, v in rates.items()}
     print(f"(a) evaluator actor on Ray (IQN acting):   {med['a']:8.0f} frames/s")
     print(f"(b) same Evaluator in-process:             {med['b']:8.0f} frames/s")
     print(f"(c) raw ALE + preprocessing, random acts:  {med['c']:8.0f} frames/s")
+    print(f"(d) collector actor -> frame replay actor: {med['d']:8.0f} frames/s  (epsilon "
+          f"{cfg.algorithm.epsilon_end:g}; d/c = {med['d'] / med['c']:.2f})")
     print(f"a/b = {med['a'] / med['b']:.2f}   a/c = {med['a'] / med['c']:.2f}   (target a/c >= 0.85)")
 
     # learner updates per second on batches sampled from a filled frame ring

@@ -6,7 +6,9 @@ life of the run, shared by all of its tasks (one ring per task for the
 multi-task algorithms), each transition stored with its task id: in this
 process (`LocalReplay`), or a replay actor behind a client
 the runtime hands in (`runtime.replay_client.RemoteReplay`), which adds in
-chunks and prefetches batches.
+chunks and prefetches batches. With collector actors (runtime.collectors,
+handed in as `runtime.collector_rounds.CollectorRounds`) the learner plays no
+episodes: the collectors fill its replay actor and it only trains.
 """
 from __future__ import annotations
 
@@ -53,9 +55,10 @@ def replay_bytes(cfg: Config, task_set) -> int:
 class Learner:
     """One policy, its training environments, its replay (if any) and its M-step loop."""
 
-    def __init__(self, cfg: Config, policy: int, replay=None, collectors: list | None = None):
+    def __init__(self, cfg: Config, policy: int, replay=None, collectors=None):
         self.cfg, self.policy = cfg, policy
-        self.collectors = collectors or []       # collector actors playing this policy's episodes (Ray handles)
+        # runtime.collector_rounds.CollectorRounds: the collector actors playing this policy's episodes
+        self.collectors = collectors
         self.task_set = make_task_set(cfg.tasks)
         # A learner given GPUs by Ray (runtime.learner_gpus) trains on CUDA; Ray sets CUDA_VISIBLE_DEVICES.
         device = "cuda" if cfg.runtime.learner_gpus > 0 else "cpu"
@@ -149,47 +152,19 @@ class Learner:
         """The M-step with collector actors (runtime.collectors): they play, this process only trains.
 
         Rounds of at most `collector_sync_steps` steps are handed out until T_M
-        steps are played or promised; each starts with the newest weights. The
+        steps are promised, each with the newest weights (runtime.collector_rounds);
+        then each collector's last round finishes its episode in progress. The
         updates due for every step played (the algorithm's own schedule:
         warm-up, update period, target copies) are queued with the step's task
-        and run while the collectors play; a collector whose round is back
-        gets its next one at once. Once the budget is handed out, each
-        collector's last round finishes its episode in progress.
+        and run while the collectors play.
         """
-        import ray
-        from ray.exceptions import RayTaskError
-
-        from emcluster_dist.types import RunError
-
-        sync = self.cfg.runtime.collector_sync_steps
-        weights, published = ray.put(self.algo.acting_state()), self.algo.updates
-        played, promised = 0, 0
-        returns: list[float] = []
-        metrics, skipped, busy_s = MetricMeans(), 0, 0.0
+        rounds = self.collectors
+        rounds.start(iteration, assignment, budget, self.algo.updates, self.algo.acting_state)
+        played, returns, metrics, skipped, busy_s = 0, [], MetricMeans(), 0, 0.0
         due: deque[int] = deque()
-        running: dict = {}                         # round in flight -> (collector index, is its last round)
-
-        def hand_out(index: int) -> None:
-            nonlocal weights, published, promised
-            if self.algo.updates != published:
-                weights, published = ray.put(self.algo.acting_state()), self.algo.updates
-            steps = max(0, min(sync, budget - promised))
-            promised += steps
-            ref = self.collectors[index].collect.remote(iteration, assignment, weights, steps, steps == 0)
-            running[ref] = (index, steps == 0)
-
-        for index in range(len(self.collectors)):
-            hand_out(index)
-        while running or due:
-            ready, _ = ray.wait(list(running), num_returns=1, timeout=0 if due else None) if running else ([], [])
-            for ref in ready:
-                index, last = running.pop(ref)
-                try:
-                    got = ray.get(ref)
-                except RayTaskError as e:
-                    if isinstance(e.cause, RunError):         # non-finite data: no retry can help
-                        raise type(e.cause)(str(e.cause)) from None
-                    raise
+        while rounds.running or due:
+            # the weights' version is the update count: a new ray.put only when a round starts after updates
+            for got in rounds.poll(not due, self.algo.updates, self.algo.acting_state):
                 played += got.steps
                 returns += got.returns
                 skipped += got.skipped
@@ -197,8 +172,6 @@ class Learner:
                 for task, n in got.task_steps:
                     for _ in range(n):
                         due.extend([task] * self.algo.on_env_step())
-                if not last:
-                    hand_out(index)
             if due:
                 task = due.popleft()
                 try:

@@ -18,6 +18,7 @@ from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.frame_replay import FrameReplayServer
 from emcluster_dist.learner import Learner, frame_replay_args, replay_args
 from emcluster_dist.replay import ReplayServer
+from emcluster_dist.runtime.collector_rounds import CollectorRounds
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteFrameReplay, RemoteReplay
@@ -145,7 +146,8 @@ class RayWorkers:
     def _make_learner(self, policy: int):
         client = self._replay_client(policy) if self.uses_replay_actors else None
         return LearnerActor.options(num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus).remote(
-            self.cfg, policy, client, self.collectors[policy])
+            self.cfg, policy, client,
+            CollectorRounds(self.collectors[policy], self.cfg.runtime.collector_sync_steps) if self.collectors[policy] else None)
 
     def _make_collectors(self, policy: int) -> list:
         """`runtime.collectors` collector actors for `policy`, spread over the nodes."""
