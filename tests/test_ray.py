@@ -58,12 +58,12 @@ def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
 
     assert plan_cpus(RuntimeConfig(evaluators=2), 4) == (pytest.approx(2 / 6),) * 3
     assert plan_cpus(RuntimeConfig(evaluators=1), 1) == (1.0, 1.0, 1.0)
-    assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0, 0.5)
+    assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0, pytest.approx(2 / 3))
     # 2 learners + 2 replay actors + 1 evaluator + 4 collectors share 2 CPUs
     assert plan_cpus(RuntimeConfig(evaluators=1), 2, 2, 4) == (pytest.approx(2 / 9),) * 3
     with pytest.raises(ClusterError, match="need 9 CPUs; the cluster has 2"):
         plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=2.0, evaluator_cpus=1.0), 4)
-    with pytest.raises(ClusterError, match=r"\+ 4 collectors x 0.5 CPU need 3.5 CPUs; the cluster has 2"):
+    with pytest.raises(ClusterError, match=r"\+ 4 collectors x 0.5 CPU need 4.5 CPUs; the cluster has 2"):
         plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=0.5, collector_cpus=0.5), 2, 2, 4)
 
 
