@@ -107,8 +107,14 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
             workers = start_workers(cfg, task_set, n_policies, run_dir)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
+        sinks = []
+        if own_workers:                       # on Ray: Prometheus metrics through ray.util.metrics
+            from emcluster_dist.runtime.metrics import RayMetrics
+
+            sinks.append(RayMetrics(cfg.name, task_set.names))
+            workers.budget.listener = sinks[0].failure
         observer = RunObserver(cfg, run_dir, task_set.names, n_policies,
-                               checkpoint.loop if checkpoint else None, stream=stream)
+                               checkpoint.loop if checkpoint else None, stream=stream, sinks=sinks)
         driver = Driver(cfg, task_set.names, workers, observer)
         return driver.run(checkpoint.loop if checkpoint else LoopState())
     finally:

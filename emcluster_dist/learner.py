@@ -141,6 +141,8 @@ class Learner:
     def _result(self, steps: int, returns: list[float], metrics: MetricMeans, skipped: int, start: float,
                 **extra: float) -> TrainResult:
         extra["updates"] = float(metrics.updates)
+        if isinstance(self.replay, (LocalReplay, FrameReplay)):     # a replay actor's size: the runtime adds it
+            extra["replay_size"] = float(len(self.replay))
         if skipped or "nonfinite_loss" in metrics.sums:
             extra["nonfinite_skipped"] = float(skipped + metrics.sums.get("nonfinite_loss", 0.0))
         mean_return = float(np.mean(returns)) if returns else float("nan")

@@ -198,6 +198,9 @@ class LocalReplay:
                  n_tasks: int | None = None):
         self.store = ReplayStore(capacity, obs_shape, act_shape, n_tasks)
 
+    def __len__(self) -> int:
+        return len(self.store)
+
     def add(self, batch: TransitionBatch) -> None:
         self.store.add(batch)
 

@@ -206,3 +206,24 @@ def test_a_frame_replay_actor_takes_chunks_of_frames_and_serves_stacked_batches(
         assert not client._ready and client._in_flight is None
     finally:
         ray.kill(server)
+
+
+def test_prometheus_metrics_take_the_driver_reports_and_count_failures_by_actor(ray_local):
+    from emcluster_dist.runtime import metrics as M
+    from emcluster_dist.runtime.faults import FailureBudget, TooManyFailures
+    from emcluster_dist.types import TrainResult
+
+    sink = M.RayMetrics("grid", ("a", "b"))
+    sink.e_step(0, None, np.array([[1.0, -np.inf], [0.5, 2.0]]), np.array([0, 1]), 0.5)
+    sink.m_step(0, None, [TrainResult(0, 100, 2, 1.0, 0.5, {"updates": 10.0, "replay_size": 100.0}),
+                          TrainResult(1, 50, 1, 1.0, 0.0, {})], 0.6)
+    assert sink._steps == {0: 100, 1: 50}
+    budget = FailureBudget(1, stream=__import__("io").StringIO())
+    seen = []
+    budget.listener = lambda actor, recovered: (seen.append((actor, recovered)), sink.failure(actor, recovered))
+    budget.spend("evaluator 1 died", "evaluator")
+    with pytest.raises(TooManyFailures):
+        budget.spend("the learner of policy 0 died", "learner")
+    assert seen == [("evaluator", True), ("learner", False)]
+    with pytest.raises(ValueError, match="not a valid Prometheus metric name"):
+        M._checked("emcluster-env-steps")

@@ -17,8 +17,10 @@ from emcluster_dist.types import PolicyState, TrainResult
 
 class RunObserver:
     def __init__(self, cfg: Config, run_dir: Path, task_names: tuple[str, ...], n_policies: int,
-                 resume_from: LoopState | None, stream=None):
+                 resume_from: LoopState | None, stream=None, sinks: list | None = None):
         self.run_dir = Path(run_dir)
+        # more receivers of every E-step and M-step (runtime.metrics.RayMetrics: Prometheus)
+        self.sinks = list(sinks or [])
         self.task_names = task_names
         resume_iteration = resume_from.iteration if resume_from else None
         self.tables = MetricsTables(self.run_dir / "metrics", task_names,
@@ -50,6 +52,8 @@ class RunObserver:
         self.tables.add_e_step(iteration, loop.env_steps, returns, assignment)
         if self.tb:
             self.tb.e_step(loop.env_steps, loop.eval_steps, returns, assignment, changed, wall_s)
+        for sink in self.sinks:
+            sink.e_step(iteration, loop, returns, assignment, wall_s)
         mean = float(np.mean(returns[assignment, np.arange(len(assignment))]))
         self.progress.update(iteration, loop.env_steps, mean, assignment,
                              force=iteration in (0, self.progress.total))
@@ -57,6 +61,8 @@ class RunObserver:
     def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None:
         if self.tb:
             self.tb.m_step(self._step, results, wall_s)
+        for sink in self.sinks:
+            sink.m_step(iteration, loop, results, wall_s)
 
     def checkpoint(self, loop: LoopState, states: list[PolicyState]) -> None:
         self.checkpoints.save(loop, states)

@@ -21,10 +21,14 @@ class FailureBudget:
         self.limit = limit
         self.events: list[str] = []
         self.stream = stream
+        # called with (actor kind, whether the run recovers) on every failure: the Prometheus counters
+        self.listener = None
 
-    def spend(self, what: str) -> None:
-        """Record the failure `what`; raise TooManyFailures if it is one too many."""
+    def spend(self, what: str, actor: str = "actor") -> None:
+        """Record the failure `what` of an `actor` kind; raise TooManyFailures if it is one too many."""
         self.events.append(what)
+        if self.listener is not None:
+            self.listener(actor, len(self.events) <= self.limit)
         if len(self.events) > self.limit:
             raise TooManyFailures(f"{what}; that is failure {len(self.events)}, more than faults.max_failures="
                                   f"{self.limit}: the run stops with its last checkpoint intact "

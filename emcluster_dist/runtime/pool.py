@@ -39,7 +39,7 @@ class ActorPool:
 
     def _fail(self, actor: int, what: str) -> None:
         self.failures += 1
-        self.budget.spend(f"{self.name} {actor} {what}")
+        self.budget.spend(f"{self.name} {actor} {what}", self.name)
         try:
             ray.kill(self.actors[actor], no_restart=True)
         except Exception:  # already gone  # noqa: BLE001
@@ -55,7 +55,7 @@ class ActorPool:
         except (RayError, ray.exceptions.GetTimeoutError) as e:
             self.alive[actor] = False
             self.failures += 1
-            self.budget.spend(f"the replacement of {self.name} {actor} did not start ({type(e).__name__})")
+            self.budget.spend(f"the replacement of {self.name} {actor} did not start ({type(e).__name__})", self.name)
 
     def map(self, submit: Callable[[Any, Any], ray.ObjectRef], items: Sequence[Any]) -> list[Any]:
         """`[ray.get(submit(actor, item)) for item in items]`, spread over the actors."""

@@ -245,9 +245,12 @@ class RayWorkers:
                     raise inner from None
                 verb, cause = _failure(e)
                 self.budget.spend(f"the learner of policy {policy} {verb} during the M-step of iteration "
-                                  f"{iteration} ({cause})")
+                                  f"{iteration} ({cause})", "learner")
                 self._restart_policy(policy, start_states[policy], replay_rows[policy])
                 running[policy] = submit(policy)
+        if self.replays:
+            for result, size in zip(results, ray.get([r.size.remote() for r in self.replays])):
+                result.metrics["replay_size"] = float(size)
         self.states = states
         self._state_refs = None
         return results

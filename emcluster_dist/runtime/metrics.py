@@ -1,0 +1,88 @@
+"""Custom Prometheus metrics through `ray.util.metrics` (glossary: docs/metrics.md).
+
+The driver records them; the metrics agent of the driver's node exports them
+on its metrics port (`ray start --metrics-export-port`), where Prometheus
+scrapes them (deploy/prometheus/prometheus.yml). Ray prefixes custom metric
+names with `ray_` on export and adds `_total` to counters, so
+`emcluster_env_steps` is scraped as `ray_emcluster_env_steps`. Every metric
+carries a `run` tag (the config's name) so runs sharing a cluster stay apart.
+"""
+from __future__ import annotations
+
+import re
+
+import numpy as np
+from ray.util import metrics
+
+from emcluster_dist.types import TrainResult
+
+_NAME = re.compile(r"^[a-zA-Z_:][a-zA-Z0-9_:]*$")    # what Prometheus accepts (Ray drops others)
+
+
+def _checked(name: str) -> str:
+    if not _NAME.match(name):
+        raise ValueError(f"not a valid Prometheus metric name: {name!r}")
+    return name
+
+
+class RayMetrics:
+    """An observer sink (observe.observer.RunObserver's `sinks`) and the failure budget's listener."""
+
+    def __init__(self, run: str, task_names: tuple[str, ...]):
+        self.task_names = task_names
+        self._steps: dict[int, int] = {}
+
+        def gauge(name: str, doc: str, *tags: str) -> metrics.Gauge:
+            g = metrics.Gauge(_checked(name), doc, tag_keys=("run", *tags))
+            g.set_default_tags({"run": run})
+            return g
+
+        def counter(name: str, doc: str, *tags: str) -> metrics.Counter:
+            c = metrics.Counter(_checked(name), doc, tag_keys=("run", *tags))
+            c.set_default_tags({"run": run})
+            return c
+
+        self.iteration = gauge("emcluster_iteration", "EM iterations completed")
+        self.env_steps = gauge("emcluster_env_steps", "training env steps of a policy so far (this driver)", "policy")
+        self.env_steps_per_s = gauge("emcluster_env_steps_per_second",
+                                     "env steps per second of a policy's last M-step", "policy")
+        self.updates_per_s = gauge("emcluster_updates_per_second",
+                                   "gradient (or table) updates per second of a policy's last M-step", "policy")
+        self.replay_size = gauge("emcluster_replay_size", "transitions (frames for Atari) a policy's replay holds",
+                                 "policy")
+        self.e_step_s = gauge("emcluster_e_step_seconds", "wall time of the last E-step")
+        self.m_step_s = gauge("emcluster_m_step_seconds", "wall time of the last M-step")
+        self.task_return = gauge("emcluster_task_return",
+                                 "greedy return of the policy a task is assigned to, at the last E-step", "task")
+        self.task_policy = gauge("emcluster_task_policy", "the policy a task is assigned to, at the last E-step",
+                                 "task")
+        self.clusters = gauge("emcluster_clusters", "policies holding at least one task, at the last E-step")
+        self.failures = counter("emcluster_actor_failures", "actor failures (deaths, hangs)", "actor")
+        self.restarts = counter("emcluster_actor_restarts", "actors replaced after a failure", "actor")
+
+    def e_step(self, iteration: int, loop, returns: np.ndarray, assignment: np.ndarray, wall_s: float) -> None:
+        self.iteration.set(iteration)
+        self.e_step_s.set(wall_s)
+        assigned = returns[assignment, np.arange(len(assignment))]
+        for t, name in enumerate(self.task_names):
+            if np.isfinite(assigned[t]):
+                self.task_return.set(float(assigned[t]), tags={"task": name})
+            self.task_policy.set(int(assignment[t]), tags={"task": name})
+        self.clusters.set(len(set(assignment.tolist())))
+
+    def m_step(self, iteration: int, loop, results: list[TrainResult], wall_s: float) -> None:
+        self.m_step_s.set(wall_s)
+        for r in results:
+            tags = {"policy": str(r.policy)}
+            self._steps[r.policy] = self._steps.get(r.policy, 0) + r.env_steps
+            self.env_steps.set(self._steps[r.policy], tags=tags)
+            if r.wall_s > 0:
+                self.env_steps_per_s.set(r.env_steps / r.wall_s, tags=tags)
+                self.updates_per_s.set(r.metrics.get("updates", 0.0) / r.wall_s, tags=tags)
+            if "replay_size" in r.metrics:
+                self.replay_size.set(r.metrics["replay_size"], tags=tags)
+
+    def failure(self, actor: str, recovered: bool) -> None:
+        self.failures.inc(1, tags={"actor": actor})
+        if recovered:
+            self.restarts.inc(1, tags={"actor": actor})

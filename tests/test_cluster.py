@@ -1,0 +1,118 @@
+"""A real two-node Ray cluster on loopback, started the way users start one: `ray start --head` and
+`ray start --address` (separate processes, token authentication on), a tiny EM job submitted with
+`ray job submit`, and this system's custom metrics read from the head's metrics endpoint."""
+import os
+import secrets
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from conftest import CONFIGS
+
+pytestmark = [pytest.mark.ray, pytest.mark.slow]
+BIN = Path(sys.executable).parent
+
+
+def free_ports(n):
+    socks = [socket.socket() for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports
+
+
+def stop_cluster(temp_dir: str) -> None:
+    """Stop only this cluster's processes (found by its temp dir): `ray stop` would stop every Ray on the machine."""
+    mine = []
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                if temp_dir.encode() in (proc / "cmdline").read_bytes():
+                    mine.append(int(proc.name))
+            except OSError:
+                continue
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in mine:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        time.sleep(2)
+
+
+def metrics_text(port: int, token: str | None) -> tuple[int, str]:
+    request = urllib.request.Request(f"http://127.0.0.1:{port}/metrics")
+    if token:
+        request.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(request, timeout=5) as r:
+            return r.status, r.read().decode()
+    except urllib.error.HTTPError as e:
+        return e.code, ""
+    except OSError:
+        return 0, ""
+
+
+def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported(tmp_path):
+    token = secrets.token_hex(16)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_ADDRESS")}
+    env.update(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=token, RAY_USAGE_STATS_ENABLED="0",
+               PATH=f"{BIN}:{env.get('PATH', '')}", PYTHONUNBUFFERED="1")
+    temp_dir = tempfile.mkdtemp(prefix="rt", dir="/tmp")        # short: Ray's socket paths must fit 107 bytes
+    gcs, dash, m_head, m_worker, client, *agents = free_ports(11)
+
+    def ray(*args, timeout=120):
+        return subprocess.run([str(BIN / "ray"), *map(str, args)], env=env, capture_output=True, text=True,
+                              timeout=timeout, cwd=tmp_path)
+
+    try:
+        # The head keeps no CPUs, so every actor of the job runs on the worker node; the driver on the head.
+        head = ray("start", "--head", f"--port={gcs}", "--node-ip-address=127.0.0.1", "--num-cpus=0",
+                   f"--dashboard-port={dash}", "--dashboard-host=127.0.0.1", "--include-dashboard=true",
+                   f"--metrics-export-port={m_head}", f"--ray-client-server-port={client}",
+                   f"--dashboard-agent-listen-port={agents[0]}", f"--dashboard-agent-grpc-port={agents[1]}",
+                   f"--runtime-env-agent-port={agents[2]}", f"--temp-dir={temp_dir}", "--disable-usage-stats")
+        assert head.returncode == 0, head.stdout[-2000:] + head.stderr[-2000:]
+        worker = ray("start", f"--address=127.0.0.1:{gcs}", "--node-ip-address=127.0.0.1", "--num-cpus=2",
+                     f"--metrics-export-port={m_worker}", f"--dashboard-agent-listen-port={agents[3]}",
+                     f"--dashboard-agent-grpc-port={agents[4]}", f"--runtime-env-agent-port={agents[5]}",
+                     "--disable-usage-stats")
+        assert worker.returncode == 0, worker.stdout[-2000:] + worker.stderr[-2000:]
+
+        run_dir = tmp_path / "grid"
+        # `ray job submit` as users run it: it waits for the job, streams its output, exits 0 or 1
+        submit = subprocess.Popen(
+            [str(BIN / "ray"), "job", "submit", "--address", f"http://127.0.0.1:{dash}", "--submission-id", "grid",
+             "--", "emcluster", "train", str(CONFIGS / "corner_grid.yaml"), "--address", "auto", "--run-dir",
+             str(run_dir), "--set", "em.iterations=30", "--set", "runtime.evaluators=1"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+
+        # the custom metrics appear at the driver's node (the head)
+        deadline, text, status = time.time() + 150, "", 0
+        while time.time() < deadline and "ray_emcluster_env_steps" not in text:
+            time.sleep(1)
+            status, text = metrics_text(m_head, token)
+        logs, _ = submit.communicate(timeout=240)
+        assert submit.returncode == 0, logs[-3000:]
+        assert "done: 30 iterations" in logs and (run_dir / "summary.json").exists()
+        assert "starting Ray: 4 learners, 1 evaluators" in logs
+        assert "ray_emcluster_env_steps" in text, f"no emcluster metrics at the head's endpoint (HTTP {status})"
+        series = [line for line in text.splitlines() if line.startswith("ray_emcluster_")]
+        names = {line.split("{")[0] for line in series}
+        assert {"ray_emcluster_env_steps", "ray_emcluster_env_steps_per_second", "ray_emcluster_e_step_seconds",
+                "ray_emcluster_m_step_seconds", "ray_emcluster_task_return", "ray_emcluster_iteration",
+                "ray_emcluster_updates_per_second", "ray_emcluster_clusters"} <= names, names
+        assert any('policy="3"' in line and 'run="corner_grid"' in line for line in series
+                   if line.startswith("ray_emcluster_env_steps{"))
+        assert metrics_text(m_head, None)[0] in (401, 403)           # the endpoint wants the token
+    finally:
+        stop_cluster(temp_dir)
