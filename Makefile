@@ -24,6 +24,7 @@ bench: $(STAMP)
 	$(BIN)/emcluster bench estep
 	$(BIN)/emcluster bench learner
 	$(BIN)/emcluster bench atari --set runtime.evaluators=1 --repeats 3 --steps 2000
+	$(BIN)/emcluster bench envs --repeats 5 --steps 3000
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -221,7 +221,8 @@ def cmd_eval(args) -> int:
 def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
-    return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari}[args.what](args)
+    return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
+            "envs": bench.envs}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -254,15 +255,17 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
-    b.add_argument("what", choices=["estep", "seeds", "learner", "atari"],
+    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs"],
                    help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
-                        "frames/s against raw ALE, and IQN updates/s")
+                        "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
+                        "against stock BipedalWalker-v3")
     b.add_argument("config", nargs="?", help="config (default: configs/corner_grid.yaml; "
-                                            "learner: configs/pendulum.yaml; atari: configs/atari12.yaml)")
+                                            "learner: configs/pendulum.yaml; atari: configs/atari12.yaml; "
+                                            "envs: both bipedal configs)")
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
-    b.add_argument("--steps", type=int, default=3000, help="learner, atari: timed env steps per measurement")
+    b.add_argument("--steps", type=int, default=3000, help="learner, atari, envs: timed env steps per measurement")
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
     b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
     b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")

@@ -125,9 +125,81 @@ class AtariTasks:
     """Agent steps per episode before it is cut (27,000 = 108,000 frames)."""
 
 
+# BipedalWalker geometry in meters: gymnasium's terrain step is 14/30 m, the walker starts at 4.67 m,
+# gymnasium's course ends at 88.67 m (190 steps).
+_STEP_M = 14 / 30
+_COURSE_M = 190 * _STEP_M
+
+
+@dataclass
+class BipedalTrackTasks:
+    """BipedalWalker track and field (paper A.3; reference 1.4): different rewards, one body, flat ground."""
+
+    kind: Literal["bipedal_track"] = "bipedal_track"
+    tasks: list[str] = _list(["high_jump", "long_jump", "sprint", "medium_run", "marathon", "hurdles"])
+    """Which events, in task order (each at most once): high_jump, long_jump, sprint, medium_run, marathon, hurdles."""
+    leg_length: float = _bounded(45.0, gt=0.0)
+    """Length of each leg segment in gymnasium's 1/30 m units (its own walker: 34; the paper: 45)."""
+    long_jump_finish: float = _bounded(0.3 * _COURSE_M, gt=0.0)
+    """x (m) that ends a long-jump episode (reference code: 0.3 of the course, 26.6 m)."""
+    sprint_finish: float = _bounded(0.3 * _COURSE_M, gt=0.0)
+    """x (m) of the sprint's finish line (0.3 of the course, 26.6 m)."""
+    medium_run_finish: float = _bounded(0.5 * _COURSE_M, gt=0.0)
+    """x (m) of the medium run's finish line (44.3 m)."""
+    marathon_finish: float = _bounded(_COURSE_M, gt=0.0)
+    """x (m) of the marathon's and the hurdles' finish line (the whole course, 88.67 m)."""
+    hurdle_height: float = _bounded(1.0, gt=0.0)
+    """Height of a hurdle (m)."""
+    hurdle_width: float = _bounded(_STEP_M, gt=0.0)
+    """Width of a hurdle (m; one terrain step)."""
+    hurdle_spacing: float = _bounded(4.0, gt=0.0)
+    """Ground between two hurdles (m)."""
+    first_hurdle: float = _bounded(20 * _STEP_M, gt=0.0)
+    """x (m) of the first hurdle's left edge (the end of the start pad, 9.33 m)."""
+    energy_cost: float = _bounded(3.5e-4, ge=0.0)
+    """Energy cost c: each step pays c * 80 * sum |a_i| (paper: 3.5e-4)."""
+    marathon_energy_cost: float = _bounded(3.5e-4, ge=0.0)
+    """The marathon's energy cost (the reference code used 6.5e-4; the paper names 3.5e-4)."""
+    fall_penalty: float = _bounded(100.0, ge=0.0)
+    """A fall (hull on the ground, or leaving the course to the left) ends the episode with -this."""
+    train_max_steps: int = _bounded(2000, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = _bounded(2000, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes."""
+
+
+@dataclass
+class BipedalLegsTasks:
+    """BipedalWalker leg length x obstacles (paper A.3; reference 1.5): gymnasium's reward, different bodies and stumps."""
+
+    kind: Literal["bipedal_legs"] = "bipedal_legs"
+    leg_lengths: list[float] = _bounded([25.0, 35.0, 45.0], gt=0.0)
+    """Leg segment lengths (1/30 m units); each is tried with every obstacle spacing."""
+    obstacle_spacings: list[float] = _bounded([0.0, 2.0, 4.0], ge=0.0)
+    """Ground between two stumps (m), one task each per leg length; 0 is flat ground with no stump."""
+    obstacle_height: float = _bounded(0.25, gt=0.0)
+    """Height of a stump (m)."""
+    obstacle_width: float = _bounded(_STEP_M, gt=0.0)
+    """Width of a stump (m; one terrain step)."""
+    first_obstacle: float = _bounded(20 * _STEP_M, gt=0.0)
+    """x (m) of the first stump's left edge (the end of the start pad)."""
+    finish_x: float = _bounded(_COURSE_M, gt=0.0)
+    """x (m) that ends an episode (gymnasium's finish line, 88.67 m)."""
+    energy_cost: float = _bounded(3.5e-4, ge=0.0)
+    """Energy cost c: each step pays c * 80 * sum |a_i| (gymnasium's own 3.5e-4)."""
+    fall_penalty: float = _bounded(100.0, ge=0.0)
+    """A fall ends the episode with -this (gymnasium: 100)."""
+    train_max_steps: int = _bounded(2000, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = _bounded(2000, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes."""
+
+
+_TRACK_EVENTS = ("high_jump", "long_jump", "sprint", "medium_run", "marathon", "hurdles")
 TASK_CONFIGS: dict[str, type] = {"chain": ChainTasks, "corner_grid": CornerGridTasks, "pendulum": PendulumTasks,
-                                 "atari": AtariTasks}
-TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks, AtariTasks]
+                                 "atari": AtariTasks, "bipedal_track": BipedalTrackTasks,
+                                 "bipedal_legs": BipedalLegsTasks}
+TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks, AtariTasks, BipedalTrackTasks, BipedalLegsTasks]
 
 # --------------------------------------------------------------- algorithms
 
@@ -532,6 +604,17 @@ def _check_combinations(cfg: Config) -> None:
             raise ConfigError("tasks.games: needs at least one game")
         if len(set(t.games)) != len(t.games):
             raise ConfigError(f"tasks.games: a game is listed twice in {t.games}")
+    if isinstance(t, BipedalTrackTasks):
+        if not t.tasks:
+            raise ConfigError("tasks.tasks: needs at least one event")
+        unknown = [e for e in t.tasks if e not in _TRACK_EVENTS]
+        if unknown:
+            raise ConfigError(f"tasks.tasks: unknown event {unknown[0]!r} (known: {', '.join(_TRACK_EVENTS)})")
+        if len(set(t.tasks)) != len(t.tasks):
+            raise ConfigError(f"tasks.tasks: an event is listed twice in {t.tasks}")
+    if isinstance(t, BipedalLegsTasks):
+        if not t.leg_lengths or not t.obstacle_spacings:
+            raise ConfigError("tasks.leg_lengths, tasks.obstacle_spacings: each needs at least one value")
     a = cfg.algorithm
     if isinstance(a, MultiHeadTD3Config) and len(a.hidden) < 2:
         raise ConfigError(f"algorithm.hidden: multihead_td3 needs at least two hidden layers (a per-task one and a shared one), got {a.hidden}")

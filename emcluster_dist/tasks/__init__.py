@@ -4,12 +4,13 @@ from __future__ import annotations
 from emcluster_dist.config import TaskConfig
 from emcluster_dist.tasks.atari import AtariTaskSet
 from emcluster_dist.tasks.base import Mode, TaskSet
+from emcluster_dist.tasks.bipedal import BipedalLegsTaskSet, BipedalTrackTaskSet
 from emcluster_dist.tasks.chain import ChainTaskSet
 from emcluster_dist.tasks.corner_grid import CornerGridTaskSet
 from emcluster_dist.tasks.pendulum import PendulumTaskSet
 
 TASK_SETS = {"chain": ChainTaskSet, "corner_grid": CornerGridTaskSet, "pendulum": PendulumTaskSet,
-             "atari": AtariTaskSet}
+             "atari": AtariTaskSet, "bipedal_track": BipedalTrackTaskSet, "bipedal_legs": BipedalLegsTaskSet}
 
 
 def make_task_set(cfg: TaskConfig) -> TaskSet:
