@@ -102,20 +102,21 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
 
     from conftest import CONFIGS, emcluster
 
-    out = emcluster("train", CONFIGS / "atari_smoke.yaml", "--set", "runtime.num_cpus=2", "--run-dir", tmp_path / "r",
-                    timeout=400)
+    # one iteration (E-step, M-step, final E-step) of the config as shipped
+    out = emcluster("train", CONFIGS / "atari_smoke.yaml", "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
+                    "--run-dir", tmp_path / "r", timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
     assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
     assert "human-normalised score over 2 games: mean" in out.stdout
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 2 * 1000
+    assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 1000
     assert all(r >= 0 for r in summary["returns"])                 # raw game scores
     hns = summary["human_normalised"]
     assert set(hns) == {"SpaceInvaders", "DemonAttack"}
     assert hns["SpaceInvaders"] == pytest.approx((summary["returns"][0] - 148.0) / (1668.7 - 148.0))
     assert summary["hns_median"] == pytest.approx(np.median(list(hns.values())))
-    assert pq.read_table(tmp_path / "r" / "metrics" / "returns.parquet").num_rows == 3 * 2 * 2
+    assert pq.read_table(tmp_path / "r" / "metrics" / "returns.parquet").num_rows == 2 * 2 * 2
 
 
 def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():

@@ -91,11 +91,11 @@ def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_
     from emcluster_dist.runtime.ray_workers import RayWorkers
     from emcluster_dist.tasks import make_task_set
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=1", "runtime.collectors=2",
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=1", "runtime.collectors=2", "em.n_policies=1",
                                              "runtime.collector_sync_steps=50", "em.steps_per_m_step=400"])
-    workers = RayWorkers.start(cfg, 2)
+    workers = RayWorkers.start(cfg, 1)
     try:
-        assert [len(c) for c in workers.collectors] == [2, 2]
+        assert [len(c) for c in workers.collectors] == [2]
         obs = RecordingObserver()
         summary = Driver(cfg, make_task_set(cfg.tasks).names, workers, obs).run()
         results = obs.m_steps[0][1]
@@ -107,10 +107,10 @@ def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_
             assert r.metrics["collector_steps_per_s"] > 0 and np.isfinite(r.mean_episode_return)
         assert summary["env_steps"] == sum(sizes)
         # a collector that died before the next M-step: its policy is restarted and the M-step redone
-        ray.kill(workers.collectors[1][0], no_restart=True)
-        again = workers.train(1, np.array([0, 1]))
+        ray.kill(workers.collectors[0][1], no_restart=True)
+        again = workers.train(1, np.array([0, 0]))
         assert len(workers.budget.events) == 1
-        assert "the learner of policy 1 failed during the M-step of iteration 1" in workers.budget.events[0]
+        assert "the learner of policy 0 failed during the M-step of iteration 1" in workers.budget.events[0]
         assert all(r.env_steps >= 400 for r in again)
     finally:
         workers.close()

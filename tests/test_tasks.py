@@ -23,7 +23,9 @@ def rollout(env, actions):
 
 @pytest.mark.parametrize("kind", list(TASK_SETS))
 def test_every_task_passes_the_gymnasium_env_checker(kind):
-    ts = make_task_set(C.TASK_CONFIGS[kind]())
+    # Atari: three of the twelve games (each game's preprocessing is the same code; test_atari covers the games)
+    ts = make_task_set(C.TASK_CONFIGS[kind](games=["Alien", "Pong", "Zaxxon"]) if kind == "atari"
+                       else C.TASK_CONFIGS[kind]())
     for task in range(len(ts.names)):
         for mode in ("train", "eval"):
             check_env(ts.make_env(task, mode), skip_render_check=True)
