@@ -37,6 +37,8 @@ def add_transition(replay, t: Transition, frames: bool) -> None:
 
 
 class Collector:
+    """Collector `index` of `policy`: its environments, a policy shell for acting, its replay client."""
+
     def __init__(self, cfg: Config, policy: int, index: int, replay):
         self.cfg, self.policy, self.index, self.replay = cfg, policy, index, replay
         self.task_set = make_task_set(cfg.tasks)

@@ -70,12 +70,16 @@ class RayWorkers:
 
     A replay-based algorithm gets a replay-buffer actor per policy (unless
     `replay.actor` is false); the learner reaches it through a RemoteReplay
-    client.
+    client. With `runtime.collectors`, each policy also gets that many
+    collector actors, which play its episodes into the replay actor in rounds
+    the learner hands out (runtime.collector_rounds).
 
     The driver keeps every policy's state as of its last M-step (one fetch per
     M-step); the E-step's evaluators take it from the object store by
     reference (one put per policy per M-step, owned by the driver, so it
     outlives the learner's node), and the assignment is put once per M-step.
+    After each M-step the replay actors' sizes are added to the results
+    (`replay_size`, for TensorBoard and Prometheus).
 
     Failures (docs/fault-tolerance.md), each charged to `faults.max_failures`:
     an evaluator that dies or hangs is replaced and its work rescheduled (the
@@ -83,8 +87,9 @@ class RayWorkers:
     the learner restored to the state it had at the start of that M-step and
     the replay to its rows at that point (from disk with `replay.persist`;
     otherwise a live replay actor is kept as it is and a dead one starts
-    empty), and the policy's M-step is redone. Ray places replacements on the
-    nodes that are left.
+    empty), and the policy's M-step is redone; a dead collector fails its
+    learner's M-step, and is replaced with the learner. Ray places
+    replacements on the nodes that are left.
     """
 
     def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float,
@@ -145,9 +150,10 @@ class RayWorkers:
 
     def _make_learner(self, policy: int):
         client = self._replay_client(policy) if self.uses_replay_actors else None
+        collectors = self.collectors[policy]
+        rounds = CollectorRounds(collectors, self.cfg.runtime.collector_sync_steps) if collectors else None
         return LearnerActor.options(num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus).remote(
-            self.cfg, policy, client,
-            CollectorRounds(self.collectors[policy], self.cfg.runtime.collector_sync_steps) if self.collectors[policy] else None)
+            self.cfg, policy, client, rounds)
 
     def _make_collectors(self, policy: int) -> list:
         """`runtime.collectors` collector actors for `policy`, spread over the nodes."""
