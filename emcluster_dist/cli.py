@@ -1,11 +1,13 @@
-"""`emcluster`: train, list task sets, evaluate a run, benchmark.
+"""`emcluster`: train, sweep, list task sets, evaluate a run, benchmark.
 
     emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
+    emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--set K=V ...] [--out DIR] [--parallel K]
     emcluster tasks [CONFIG] [--set K=V ...]
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
     emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
     emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
+    emcluster bench atari | envs [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -15,6 +17,7 @@ import argparse
 import json
 import shlex
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -163,6 +166,33 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from emcluster_dist import sweep
+    from emcluster_dist.runtime import cluster
+
+    if args.seeds < 1:
+        raise UsageError("--seeds: must be >= 1")
+    if args.parallel is not None and args.parallel < 1:
+        raise UsageError("--parallel: must be >= 1")
+    strategies = [s for s in args.strategies.split(",") if s]
+    overrides = list(args.set or [])
+    if args.address is not None:
+        overrides.append(f"runtime.address={json.dumps(args.address)}")
+    sweep.plan(args.config, overrides, strategies, args.seeds)          # every run's config checked first
+    base, _ = load_config(args.config, overrides)
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+    cluster.connect(base.runtime)
+    try:
+        result = sweep.run(args.config, overrides, strategies, args.seeds, out, args.parallel)
+    finally:
+        cluster.shutdown()
+    if result["failed"]:
+        print(f"{len(result['failed'])} of {len(result['failed']) + len(result['runs'])} runs failed; run the same "
+              "command again to retry them (finished runs are kept)", file=sys.stderr)
+        return 1
+    return 0
+
+
 # ------------------------------------------------------------------ tasks, eval
 
 
@@ -243,6 +273,17 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
     t.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
     t.set_defaults(func=cmd_train)
+
+    sw = sub.add_parser("sweep", help="every (strategy, seed) run on Ray, concurrently, then one table of curves")
+    sw.add_argument("config")
+    sw.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (default 3)")
+    sw.add_argument("--strategies", default="em,single,per_task,random_fixed",
+                    help="comma-separated strategies (default em,single,per_task,random_fixed)")
+    add_set(sw)
+    sw.add_argument("--out", help="directory of the runs and curves.parquet (default runs/sweep-<name>-<timestamp>)")
+    sw.add_argument("--parallel", type=int, help="runs at a time (default: one per CPU of the cluster)")
+    sw.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
+    sw.set_defaults(func=cmd_sweep)
 
     ts = sub.add_parser("tasks", help="list the task sets and their tasks")
     ts.add_argument("config", nargs="?", help="show the task set of this config instead")

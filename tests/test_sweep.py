@@ -1,0 +1,39 @@
+"""`emcluster sweep`: every (strategy, seed) run on Ray, concurrently, into its own run directory,
+then one table of curves; a stopped sweep continues; bad input is one line."""
+import io
+
+import pyarrow.parquet as pq
+import pytest
+
+from conftest import CONFIGS, emcluster
+from test_cli import one_error_line
+
+pytestmark = pytest.mark.ray
+CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]
+
+
+def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_local, tmp_path):
+    from emcluster_dist import sweep
+
+    out = io.StringIO()
+    result = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2, stream=out)
+    assert sorted(result["runs"]) == [("em", 0), ("em", 1), ("single", 0), ("single", 1)] and not result["failed"]
+    text = out.getvalue()
+    assert "4 runs (em, single x 2 seeds), 2 at a time" in text and "final mean return (95% CI)" in text
+    for name in ("em-seed0", "em-seed1", "single-seed0", "single-seed1"):
+        assert (tmp_path / name / "summary.json").exists()
+    table = pq.read_table(result["curves"])
+    assert table.num_rows == 4 * 4 * 10 and set(table.column("strategy").to_pylist()) == {"em", "single"}
+    # the same sweep again: every run is finished, nothing runs twice, the table is the same
+    again = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2,
+                      stream=io.StringIO())
+    assert pq.read_table(again["curves"]).equals(table)
+
+
+def test_sweep_usage_errors_are_one_line_with_exit_code_2(tmp_path):
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--strategies", "em,best", "--out", tmp_path)
+    assert out.returncode == 2 and "--strategies: unknown strategy 'best'" in one_error_line(out)
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--seeds", "0")
+    assert out.returncode == 2 and "--seeds: must be >= 1" in one_error_line(out)
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--set", "em.iterations=-1")
+    assert out.returncode == 2 and "em.iterations" in one_error_line(out)
