@@ -2,6 +2,7 @@
 
     emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
     emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--set K=V ...] [--out DIR] [--parallel K]
+    emcluster plot RUN_DIR... [--out DIR]
     emcluster tasks [CONFIG] [--set K=V ...]
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
@@ -193,6 +194,23 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_plot(args) -> int:
+    from emcluster_dist.observe.plots import plot
+
+    paths = [Path(p) for p in args.run_dirs]
+    for p in paths:
+        if not p.is_dir():
+            raise UsageError(f"{p}: no such directory")
+    out = Path(args.out) if args.out else (paths[0] / "plots" if len(paths) == 1 else Path("plots"))
+    try:
+        written = plot(paths, out)
+    except FileNotFoundError as e:
+        raise UsageError(str(e)) from None
+    for path in written:
+        print(path)
+    return 0
+
+
 # ------------------------------------------------------------------ tasks, eval
 
 
@@ -284,6 +302,11 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--parallel", type=int, help="runs at a time (default: one per CPU of the cluster)")
     sw.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
     sw.set_defaults(func=cmd_sweep)
+
+    pl = sub.add_parser("plot", help="learning curves with 95%% CIs and assignment pictures (PNG) of runs")
+    pl.add_argument("run_dirs", nargs="+", help="run directories, or sweep directories holding them")
+    pl.add_argument("--out", help="where the PNGs go (default: DIR/plots for one directory, else ./plots)")
+    pl.set_defaults(func=cmd_plot)
 
     ts = sub.add_parser("tasks", help="list the task sets and their tasks")
     ts.add_argument("config", nargs="?", help="show the task set of this config instead")

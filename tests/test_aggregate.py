@@ -60,3 +60,34 @@ def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_pat
     assert em["env_steps"][-1] == pytest.approx(np.mean([summaries["em", s]["env_steps"] for s in (0, 1)]))
     with pytest.raises(FileNotFoundError, match="not a run directory"):
         collect_curves([tmp_path / "nothing"])
+
+
+def test_plot_writes_the_learning_curves_and_an_assignment_picture_per_run(tmp_path):
+    from PIL import Image
+
+    from emcluster_dist.cli import train
+    from emcluster_dist.observe.plots import plot
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.tasks import make_task_set
+
+    for strategy, seed in (("em", 0), ("em", 1), ("single", 0)):
+        cfg = C.load(CONFIGS / "corner_grid.yaml", [f"em.strategy={strategy}", f"seed={seed}", "em.iterations=4",
+                                                    "observe.tensorboard=false"])
+        ts = make_task_set(cfg.tasks)
+        n = 4 if strategy == "em" else 1
+        train(cfg, ts, tmp_path / "sweep" / f"{strategy}-seed{seed}", resume=False, stream=io.StringIO(),
+              workers=InlineWorkers(cfg, n))
+    written = plot([tmp_path / "sweep"], tmp_path / "png")
+    names = sorted(p.name for p in written)
+    assert names == ["assignments_em-seed0.png", "assignments_em-seed1.png", "assignments_single-seed0.png",
+                     "learning_curves.png"]
+    for path in written:
+        with Image.open(path) as img:
+            img.verify()                                     # a whole, valid PNG
+        with Image.open(path) as img:
+            w, h = img.size
+            assert img.format == "PNG" and w >= 400 and h >= 200
+            colours = np.unique(np.asarray(img.convert("RGB")).reshape(-1, 3), axis=0)
+            assert len(colours) > 20                         # lines, bands, dots: not a blank canvas
+    with pytest.raises(FileNotFoundError, match="no run directory"):
+        plot([tmp_path / "png"], tmp_path / "x")

@@ -37,3 +37,10 @@ def test_sweep_usage_errors_are_one_line_with_exit_code_2(tmp_path):
     assert out.returncode == 2 and "--seeds: must be >= 1" in one_error_line(out)
     out = emcluster("sweep", CONFIGS / "chain.yaml", "--set", "em.iterations=-1")
     assert out.returncode == 2 and "em.iterations" in one_error_line(out)
+
+
+def test_plot_usage_errors_are_one_line_with_exit_code_2(tmp_path):
+    out = emcluster("plot", tmp_path / "missing")
+    assert out.returncode == 2 and "no such directory" in one_error_line(out)
+    out = emcluster("plot", tmp_path)
+    assert out.returncode == 2 and "no run directory in" in one_error_line(out)
