@@ -431,6 +431,8 @@ class ObserveConfig:
     """Keep the newest this many checkpoints; 0 keeps all."""
     progress_interval_s: float = _bounded(5.0, ge=0.0)
     """Seconds between progress lines when the console is not a terminal."""
+    plot_every: int = _bounded(100, ge=0)
+    """Draw the learning curve and the assignment picture (as `emcluster plot`) into TensorBoard every this many E-steps, and at the last; 0 never."""
 
 
 @dataclass

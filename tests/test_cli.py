@@ -101,6 +101,8 @@ def test_tensorboard_has_the_documented_tags(short_run):
     assert {"eval/mean_return", "eval/task/goal_0_0", "eval/policy_3/goal_6_1", "train/env_steps",
             "perf/env_steps_per_s", "em/clusters"} <= scalars
     assert "em/assignment" in acc.Tags()["images"]
+    # emcluster plot's pictures, at the last E-step (observe.plot_every = 100 > 6 iterations)
+    assert len(acc.Images("plots/learning_curve")) == 1 and len(acc.Images("plots/assignments")) == 1
     assert len(acc.Scalars("eval/mean_return")) == 7
 
 

@@ -18,6 +18,7 @@ from emcluster_dist.types import PolicyState, TrainResult
 class RunObserver:
     def __init__(self, cfg: Config, run_dir: Path, task_names: tuple[str, ...], n_policies: int,
                  resume_from: LoopState | None, stream=None, sinks: list | None = None):
+        self.cfg = cfg
         self.run_dir = Path(run_dir)
         # more receivers of every E-step and M-step (runtime.metrics.RayMetrics: Prometheus)
         self.sinks = list(sinks or [])
@@ -54,9 +55,30 @@ class RunObserver:
             self.tb.e_step(loop.env_steps, loop.eval_steps, returns, assignment, changed, wall_s)
         for sink in self.sinks:
             sink.e_step(iteration, loop, returns, assignment, wall_s)
+        every = self.cfg.observe.plot_every
+        if self.tb and every and iteration > 0 and (iteration % every == 0 or iteration == self.cfg.em.iterations):
+            self._pictures(loop.env_steps)
         mean = float(np.mean(returns[assignment, np.arange(len(assignment))]))
         self.progress.update(iteration, loop.env_steps, mean, assignment,
                              force=iteration in (0, self.progress.total))
+
+    def _pictures(self, step: int) -> None:
+        """`emcluster plot`'s two pictures of this run so far, as TensorBoard images."""
+        import pyarrow as pa
+
+        from emcluster_dist.observe import plots
+        from emcluster_dist.observe.aggregate import CURVES_SCHEMA
+
+        a, r = self.tables.assignments.columns, self.tables.returns.columns
+        score = {(i, t, p): v for i, t, p, v in zip(r["iteration"], r["task"], r["policy"], r["return"])}
+        n = len(a["iteration"])
+        curves = pa.table({"strategy": [self.cfg.em.strategy] * n, "seed": [self.cfg.seed] * n,
+                           "run": [self.run_dir.name] * n, "iteration": a["iteration"], "env_steps": a["env_steps"],
+                           "task": a["task"], "policy": a["policy"],
+                           "return": [score.get(k, float("nan")) for k in zip(a["iteration"], a["task"], a["policy"])]},
+                          schema=CURVES_SCHEMA)
+        self.tb.image("plots/learning_curve", plots.as_rgb(plots.learning_curves, curves), step)
+        self.tb.image("plots/assignments", plots.as_rgb(plots.assignment_picture, curves, self.run_dir.name), step)
 
     def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None:
         if self.tb:

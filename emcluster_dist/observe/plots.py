@@ -41,7 +41,7 @@ def run_dirs_in(paths) -> list[Path]:
     return out
 
 
-def learning_curves(curves: pa.Table, path: Path, title: str | None = None) -> Path:
+def learning_curves(curves: pa.Table, path, title: str | None = None):
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
     for strategy, c in mean_return_curves(curves).items():
@@ -59,8 +59,9 @@ def learning_curves(curves: pa.Table, path: Path, title: str | None = None) -> P
     return path
 
 
-def assignment_picture(curves: pa.Table, run: str, path: Path) -> Path:
-    """The assignment picture of one run (`run` is its directory name in `curves`)."""
+def assignment_picture(curves: pa.Table, run: str, path):
+    """The assignment picture of one run (`run` is its directory name in `curves`); `path` may be a file
+    object (TensorBoard's copy)."""
     plt = _pyplot()
     d = curves.filter(pc.equal(curves["run"], run)).to_pydict()
     tasks = list(dict.fromkeys(d["task"]))
@@ -103,3 +104,16 @@ def plot(paths, out: Path) -> list[Path]:
     for d in dirs:
         written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png"))
     return written
+
+
+def as_rgb(draw, *args) -> np.ndarray:
+    """A picture as an HWC uint8 array (for TensorBoard): `draw(*args, file)` renders into memory."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    draw(*args, buf)
+    buf.seek(0)
+    with Image.open(buf) as img:
+        return np.asarray(img.convert("RGB"))

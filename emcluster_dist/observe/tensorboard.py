@@ -86,6 +86,9 @@ class TensorBoardSink:
             for k, v in r.metrics.items():
                 w.add_scalar(f"train/policy_{r.policy}/{k}", v, step)
 
+    def image(self, tag: str, rgb: np.ndarray, step: int) -> None:
+        self.writer.add_image(tag, rgb, step, dataformats="HWC")
+
     def close(self) -> None:
         self.writer.flush()
         self.writer.close()
