@@ -49,6 +49,20 @@ def run_inline(path, *overrides):
     return summary, observer, task_set, workers
 
 
+def _summary_of(args) -> dict:
+    return run_inline(*args)[0]
+
+
+def run_inline_many(runs: list[tuple]) -> list[dict]:
+    """The summaries of several in-process runs, each `(path, *overrides)`, two at a time in fresh
+    processes: an in-process run uses one core, and these machines have two."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_summary_of, runs))
+
+
 def optimal(task_set) -> np.ndarray:
     return np.array([task_set.optimal_return(t) for t in range(len(task_set.names))])
 

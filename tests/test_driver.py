@@ -8,7 +8,7 @@ from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, RecordingObserver, optimal, run_inline
+from conftest import CONFIGS, RecordingObserver, optimal, run_inline, run_inline_many
 
 GRID = CONFIGS / "corner_grid.yaml"
 CHAIN = CONFIGS / "chain.yaml"
@@ -60,22 +60,19 @@ def test_resume_from_a_checkpointed_state_continues_exactly():
 
 @pytest.mark.slow
 def test_corner_grid_em_groups_by_corner_over_ten_seeds_and_beats_single_policy():
-    exact, near_optimal = 0, 0
-    for seed in range(10):
-        summary, _, ts, _ = run_inline(GRID, f"seed={seed}")
-        exact += is_exact(summary["assignment"], ts.true_clusters())
-        near_optimal += (np.array(summary["returns"]) >= 0.95 * optimal(ts)).mean()
+    ts = make_task_set(C.load(GRID).tasks)
+    *seeds, sp = run_inline_many([(GRID, f"seed={seed}") for seed in range(10)] + [(GRID, "em.strategy=single")])
+    exact = sum(is_exact(s["assignment"], ts.true_clusters()) for s in seeds)
+    near_optimal = sum((np.array(s["returns"]) >= 0.95 * optimal(ts)).mean() for s in seeds)
     assert exact >= 8
     assert near_optimal / 10 >= 0.8      # share of (seed, task) pairs at >= 95% of optimal (docs/results.md)
-    sp = run_inline(GRID, "em.strategy=single")[0]
-    em = run_inline(GRID)[0]
-    assert sp["mean_return"] < 0.6 * em["mean_return"]
+    assert sp["mean_return"] < 0.6 * seeds[0]["mean_return"]          # SP against EM, both seed 0
 
 
 @pytest.mark.slow
 def test_chain_em_separates_left_from_right_goals():
-    for seed in range(3):
-        summary, _, ts, _ = run_inline(CHAIN, f"seed={seed}")
+    ts = make_task_set(C.load(CHAIN).tasks)
+    for summary in run_inline_many([(CHAIN, f"seed={seed}") for seed in range(3)]):
         assert is_exact(summary["assignment"], ts.true_clusters())
         assert (np.array(summary["returns"]) >= 0.95 * optimal(ts)).all()
 
