@@ -28,8 +28,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (load_module, load_optimizer, module_arrays, optimizer_arrays,
-                                                   torch_device)
+from emcluster_dist.algorithms.torch_state import (acting_record, load_acting_record, load_module, load_optimizer,
+                                                   module_arrays, optimizer_arrays, torch_device)
 from emcluster_dist.config import IQNConfig
 from emcluster_dist.frame_replay import StackedBatch
 from emcluster_dist.types import PolicyState
@@ -181,12 +181,10 @@ class IQN:
 
     def acting_state(self) -> PolicyState:
         """What acting needs (the online network and the counters the epsilon schedule reads)."""
-        return PolicyState(module_arrays("online", self.online), {"env_steps": self.env_steps, "updates": self.updates})
+        return acting_record("online", self.online, self)
 
     def load_acting_state(self, state: PolicyState) -> None:
-        load_module("online", self.online, state.arrays)
-        self.env_steps = int(state.counters["env_steps"])
-        self.updates = int(state.counters["updates"])
+        load_acting_record("online", self.online, self, state)
 
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays

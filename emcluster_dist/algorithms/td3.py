@@ -23,8 +23,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (load_module, load_optimizer, module_arrays, optimizer_arrays,
-                                                   torch_device)
+from emcluster_dist.algorithms.torch_state import (acting_record, load_acting_record, load_module, load_optimizer,
+                                                   module_arrays, optimizer_arrays, torch_device)
 from emcluster_dist.config import TD3Config
 from emcluster_dist.types import PolicyState, TransitionBatch
 
@@ -230,12 +230,10 @@ class TD3:
 
     def acting_state(self) -> PolicyState:
         """What acting needs (the actor and the counters): the weights a collector pulls."""
-        return PolicyState(module_arrays("actor", self.actor), {"env_steps": self.env_steps, "updates": self.updates})
+        return acting_record("actor", self.actor, self)
 
     def load_acting_state(self, state: PolicyState) -> None:
-        load_module("actor", self.actor, state.arrays)
-        self.env_steps = int(state.counters["env_steps"])
-        self.updates = int(state.counters["updates"])
+        load_acting_record("actor", self.actor, self, state)
 
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays

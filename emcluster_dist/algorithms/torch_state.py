@@ -12,6 +12,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from emcluster_dist.types import PolicyState
+
 
 def module_arrays(prefix: str, module: nn.Module) -> dict[str, np.ndarray]:
     return {f"{prefix}/{k}": v.detach().cpu().numpy().copy() for k, v in module.state_dict().items()}
@@ -39,6 +41,17 @@ def load_optimizer(prefix: str, opt: torch.optim.Optimizer, arrays: dict[str, np
 def load_module(prefix: str, module: nn.Module, arrays: dict[str, np.ndarray]) -> None:
     module.load_state_dict({k.split("/", 1)[1]: torch.from_numpy(np.array(v))
                             for k, v in arrays.items() if k.split("/", 1)[0] == prefix})
+
+
+def acting_record(prefix: str, module: nn.Module, algo) -> PolicyState:
+    """The acting part of `algo`'s state: the module that chooses actions and the step counters."""
+    return PolicyState(module_arrays(prefix, module), {"env_steps": algo.env_steps, "updates": algo.updates})
+
+
+def load_acting_record(prefix: str, module: nn.Module, algo, state: PolicyState) -> None:
+    load_module(prefix, module, state.arrays)
+    algo.env_steps = int(state.counters["env_steps"])
+    algo.updates = int(state.counters["updates"])
 
 
 def torch_device(device: str) -> torch.device:
