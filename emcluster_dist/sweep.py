@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import io
 import sys
-import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import replace
 from pathlib import Path
 
 from emcluster_dist import config as config_mod
@@ -60,7 +60,6 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     out = Path(out)
     print(f"sweep: {len(runs)} runs ({', '.join(strategies)} x {seeds} seeds), {parallel} at a time on "
           f"{total:g} CPUs, into {out}", file=stream, flush=True)
-    lock = threading.Lock()
     done, failed = [], []
 
     def one(strategy: str, seed: int, extra: list[str]) -> dict:
@@ -72,8 +71,8 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         cfg, task_set = load_config(config, extra)
         n = build_strategy(cfg, len(task_set.names)).n_policies
         share = slice_cpus / _actors(cfg, n)
-        cfg, task_set = load_config(config, [*extra, f"runtime.learner_cpus={share}",
-                                             f"runtime.evaluator_cpus={share}", f"runtime.collector_cpus={share}"])
+        cfg = replace(cfg, runtime=replace(cfg.runtime, learner_cpus=share, evaluator_cpus=share,
+                                           collector_cpus=share))
         workers = RayWorkers.start(cfg, n)
         try:
             return train(cfg, task_set, run_dir, resume=(run_dir / "config.yaml").exists(), stream=io.StringIO(),
@@ -86,18 +85,17 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         futures = {pool.submit(one, s, seed, extra): (s, seed) for s, seed, extra in runs}
         for future in as_completed(futures):
             strategy, seed = futures[future]
-            with lock:
-                try:
-                    summary = future.result()
-                except Exception as e:  # a failed run is reported; the others go on  # noqa: BLE001
-                    failed.append((strategy, seed, f"{type(e).__name__}: {e}"))
-                    why = str(e).splitlines()[0] if str(e) else type(e).__name__
-                    print(f"  {strategy:<13} seed {seed:<3} FAILED: {why}", file=stream, flush=True)
-                    continue
-                done.append((strategy, seed, summary))
-                print(f"  {strategy:<13} seed {seed:<3} mean return {summary['mean_return']:9.3f}  "
-                      f"env steps {summary['env_steps']:>11,}  ({len(done) + len(failed)}/{len(runs)}, "
-                      f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)
+            try:
+                summary = future.result()
+            except Exception as e:  # a failed run is reported; the others go on  # noqa: BLE001
+                failed.append((strategy, seed, f"{type(e).__name__}: {e}"))
+                why = str(e).splitlines()[0] if str(e) else type(e).__name__
+                print(f"  {strategy:<13} seed {seed:<3} FAILED: {why}", file=stream, flush=True)
+                continue
+            done.append((strategy, seed, summary))
+            print(f"  {strategy:<13} seed {seed:<3} mean return {summary['mean_return']:9.3f}  "
+                  f"env steps {summary['env_steps']:>11,}  ({len(done) + len(failed)}/{len(runs)}, "
+                  f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)
     dirs = [out / f"{s}-seed{seed}" for s, seed, _ in done]
     curves_path = out / "curves.parquet"
     if dirs:

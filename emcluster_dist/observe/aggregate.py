@@ -48,21 +48,27 @@ def mean_ci95(values) -> tuple[float, float]:
     return float(x.mean()), t_critical_95(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
 
 
-def run_curves(run_dir: Path) -> pa.Table:
-    """One run's learning curve: at every E-step, each task's assigned policy and its return."""
-    run_dir = Path(run_dir)
-    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
-    returns = pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict()
-    assigned = pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict()
+def curves_table(strategy: str, seed: int, run: str, returns: dict, assigned: dict) -> pa.Table:
+    """A run's learning curve from its returns and assignments columns (as in metrics/*.parquet): at every
+    E-step, each task's assigned policy and its return."""
     score = {(i, t, p): r for i, t, p, r in zip(returns["iteration"], returns["task"], returns["policy"],
                                                 returns["return"])}
     n = len(assigned["iteration"])
-    rows = {"strategy": [cfg["em"]["strategy"]] * n, "seed": [int(cfg["seed"])] * n, "run": [run_dir.name] * n,
+    rows = {"strategy": [strategy] * n, "seed": [int(seed)] * n, "run": [run] * n,
             "iteration": assigned["iteration"], "env_steps": assigned["env_steps"], "task": assigned["task"],
             "policy": assigned["policy"],
             "return": [score.get(key, math.nan) for key in zip(assigned["iteration"], assigned["task"],
                                                                 assigned["policy"])]}
     return pa.table(rows, schema=CURVES_SCHEMA)
+
+
+def run_curves(run_dir: Path) -> pa.Table:
+    """One run's learning curve, read from its directory."""
+    run_dir = Path(run_dir)
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    return curves_table(cfg["em"]["strategy"], cfg["seed"], run_dir.name,
+                        pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict(),
+                        pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict())
 
 
 def collect_curves(run_dirs) -> pa.Table:

@@ -64,19 +64,11 @@ class RunObserver:
 
     def _pictures(self, step: int) -> None:
         """`emcluster plot`'s two pictures of this run so far, as TensorBoard images."""
-        import pyarrow as pa
-
         from emcluster_dist.observe import plots
-        from emcluster_dist.observe.aggregate import CURVES_SCHEMA
+        from emcluster_dist.observe.aggregate import curves_table
 
-        a, r = self.tables.assignments.columns, self.tables.returns.columns
-        score = {(i, t, p): v for i, t, p, v in zip(r["iteration"], r["task"], r["policy"], r["return"])}
-        n = len(a["iteration"])
-        curves = pa.table({"strategy": [self.cfg.em.strategy] * n, "seed": [self.cfg.seed] * n,
-                           "run": [self.run_dir.name] * n, "iteration": a["iteration"], "env_steps": a["env_steps"],
-                           "task": a["task"], "policy": a["policy"],
-                           "return": [score.get(k, float("nan")) for k in zip(a["iteration"], a["task"], a["policy"])]},
-                          schema=CURVES_SCHEMA)
+        curves = curves_table(self.cfg.em.strategy, self.cfg.seed, self.run_dir.name,
+                              self.tables.returns.columns, self.tables.assignments.columns)
         self.tb.image("plots/learning_curve", plots.as_rgb(plots.learning_curves, curves), step)
         self.tb.image("plots/assignments", plots.as_rgb(plots.assignment_picture, curves, self.run_dir.name), step)
 
