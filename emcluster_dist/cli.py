@@ -1,8 +1,9 @@
 """`emcluster`: train, sweep, list task sets, evaluate a run, benchmark.
 
     emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
-    emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--set K=V ...] [--out DIR] [--parallel K]
-    emcluster plot RUN_DIR... [--out DIR]
+    emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--vary K=V1,V2,...] [--set K=V ...]
+                    [--out DIR] [--parallel K]
+    emcluster plot RUN_DIR... [--out DIR] [--no-assignments]
     emcluster tasks [CONFIG] [--set K=V ...]
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
@@ -179,12 +180,13 @@ def cmd_sweep(args) -> int:
     overrides = list(args.set or [])
     if args.address is not None:
         overrides.append(f"runtime.address={json.dumps(args.address)}")
-    sweep.plan(args.config, overrides, strategies, args.seeds)          # every run's config checked first
+    vary = list(args.vary or [])
+    sweep.plan(args.config, overrides, strategies, args.seeds, vary)    # every run's config checked first
     base, _ = load_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     cluster.connect(base.runtime)
     try:
-        result = sweep.run(args.config, overrides, strategies, args.seeds, out, args.parallel)
+        result = sweep.run(args.config, overrides, strategies, args.seeds, out, args.parallel, vary=vary)
     finally:
         cluster.shutdown()
     if result["failed"]:
@@ -203,8 +205,8 @@ def cmd_plot(args) -> int:
             raise UsageError(f"{p}: no such directory")
     out = Path(args.out) if args.out else (paths[0] / "plots" if len(paths) == 1 else Path("plots"))
     try:
-        written = plot(paths, out)
-    except FileNotFoundError as e:
+        written = plot(paths, out, assignments=not args.no_assignments, stream=sys.stdout)
+    except (FileNotFoundError, ValueError) as e:
         raise UsageError(str(e)) from None
     for path in written:
         print(path)
@@ -292,12 +294,16 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
     t.set_defaults(func=cmd_train)
 
-    sw = sub.add_parser("sweep", help="every (strategy, seed) run on Ray, concurrently, then one table of curves")
+    sw = sub.add_parser("sweep", help="every (strategy, varied value, seed) run on Ray, concurrently, then one "
+                                      "table of curves and a summary")
     sw.add_argument("config")
     sw.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (default 3)")
     sw.add_argument("--strategies", default="em,single,per_task,random_fixed",
                     help="comma-separated strategies (default em,single,per_task,random_fixed)")
     add_set(sw)
+    sw.add_argument("--vary", action="append", metavar="KEY=V1,V2,...",
+                    help="run every strategy and seed once per value of this config key (repeatable: every "
+                         "combination), e.g. --vary em.n_policies=1,2,3,4,5,6")
     sw.add_argument("--out", help="directory of the runs and curves.parquet (default runs/sweep-<name>-<timestamp>)")
     sw.add_argument("--parallel", type=int, help="runs at a time (default: one per CPU of the cluster)")
     sw.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
@@ -306,6 +312,7 @@ def parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="learning curves with 95%% CIs and assignment pictures (PNG) of runs")
     pl.add_argument("run_dirs", nargs="+", help="run directories, or sweep directories holding them")
     pl.add_argument("--out", help="where the PNGs go (default: DIR/plots for one directory, else ./plots)")
+    pl.add_argument("--no-assignments", action="store_true", help="skip the assignment picture of every run")
     pl.set_defaults(func=cmd_plot)
 
     ts = sub.add_parser("tasks", help="list the task sets and their tasks")

@@ -1,6 +1,12 @@
-"""`emcluster sweep CONFIG --seeds N --strategies em,single,...`: every (strategy, seed) run on Ray,
-as many at once as the cluster holds, each in its own run directory, then one table of all their
-learning curves (`curves.parquet`, observe.aggregate) and a printed summary.
+"""`emcluster sweep CONFIG --seeds N --strategies em,single,... [--vary KEY=V1,V2,...]`: every
+(strategy, varied value, seed) run on Ray, as many at once as the cluster holds, each in its own run
+directory, then one table of all their learning curves (`curves.parquet`, observe.aggregate) and a
+printed summary (observe.aggregate.summary_text).
+
+`--vary em.n_policies=1,2,3` runs every strategy and seed once per value (several
+`--vary` give every combination); the runs are named `<strategy>-<key><value>-seed<k>`
+and grouped by value in the table, the summary and the pictures (the ablations
+of docs/results.md).
 
 Concurrency: `parallel` runs at a time (default: one per CPU of the cluster,
 at most the number of runs). Each run's actors share an equal slice of the
@@ -17,12 +23,14 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import replace
+from itertools import product
 from pathlib import Path
 
 from emcluster_dist import config as config_mod
 from emcluster_dist.driver import build_strategy
 from emcluster_dist.em import STRATEGIES
-from emcluster_dist.observe.aggregate import collect_curves, mean_ci95, write_table
+from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
+from emcluster_dist.observe.run_dir import optimal_returns
 
 
 def _actors(cfg, n_policies: int) -> int:
@@ -31,39 +39,78 @@ def _actors(cfg, n_policies: int) -> int:
     return n_policies + cfg.runtime.evaluators + n_replay_actors(cfg, n_policies) + n_policies * cfg.runtime.collectors
 
 
-def plan(config: str, overrides: list[str], strategies: list[str], seeds: int) -> list[tuple[str, int, list[str]]]:
-    """(strategy, seed, the run's overrides) for every run, checked before anything starts."""
+def split_values(text: str) -> list[str]:
+    """`1,2,[3,4]` -> ['1', '2', '[3,4]']: commas inside brackets or braces belong to the value."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        depth += ch in "[{"
+        depth -= ch in "]}"
+        if ch == "," and depth == 0:
+            out.append(cur.strip())
+            cur = ""
+        else:
+            cur += ch
+    out.append(cur.strip())
+    return out
+
+
+def parse_vary(items: list[str]) -> list[tuple[str, list[str]]]:
+    """`--vary KEY=V1,V2,...` arguments as (key, values), refused with the argument when malformed."""
+    out = []
+    for item in items:
+        key, eq, values = item.partition("=")
+        vals = split_values(values) if eq else []
+        if not key.strip() or not vals or any(not v for v in vals):
+            raise config_mod.ConfigError(f"--vary {item}: expected KEY=V1,V2,... (e.g. em.n_policies=1,2,3)")
+        if key.strip() in ("seed", "em.strategy"):
+            raise config_mod.ConfigError(f"--vary {item}: use --seeds and --strategies for {key.strip()}")
+        out.append((key.strip(), vals))
+    return out
+
+
+def _slug(key: str, value: str) -> str:
+    return key.rsplit(".", 1)[-1] + "".join(c if c.isalnum() or c in "._" else "_" for c in value)
+
+
+def plan(config: str, overrides: list[str], strategies: list[str], seeds: int,
+         vary: list[str] = ()) -> list[tuple[str, int, str, list[str]]]:
+    """(strategy, seed, run directory name, the run's overrides) for every run, checked before anything starts."""
     for s in strategies:
         if s not in STRATEGIES:
             raise config_mod.ConfigError(f"--strategies: unknown strategy {s!r} (known: {', '.join(STRATEGIES)})")
+    axes = parse_vary(list(vary))
     runs = []
     for strategy in strategies:
-        for seed in range(seeds):
-            extra = [*overrides, f"em.strategy={strategy}", f"seed={seed}"]
-            config_mod.load(config, extra)           # a bad combination is refused here, with its key
-            runs.append((strategy, seed, extra))
+        for combo in product(*[[(k, v) for v in vals] for k, vals in axes]):
+            for seed in range(seeds):
+                extra = [*overrides, *(f"{k}={v}" for k, v in combo), f"em.strategy={strategy}", f"seed={seed}"]
+                config_mod.load(config, extra)       # a bad combination is refused here, with its key
+                name = "-".join([strategy, *(_slug(k, v) for k, v in combo), f"seed{seed}"])
+                runs.append((strategy, seed, name, extra))
     return runs
 
 
 def run(config: str, overrides: list[str], strategies: list[str], seeds: int, out: Path,
-        parallel: int | None = None, stream=sys.stdout) -> dict:
-    """Run the sweep on the connected Ray cluster; returns {"runs": [...], "failed": [...], "curves": path}."""
+        parallel: int | None = None, stream=sys.stdout, vary: list[str] = ()) -> dict:
+    """Run the sweep on the connected Ray cluster; returns {"runs": [run directory names],
+    "failed": [(name, why)], "curves": path}."""
     import ray
 
     from emcluster_dist.cli import load_config, train
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
-    runs = plan(config, overrides, strategies, seeds)
+    runs = plan(config, overrides, strategies, seeds, vary)
     total = float(ray.cluster_resources().get("CPU", 0.0))
     parallel = max(1, min(len(runs), parallel or int(total) or 1))
     slice_cpus = total / parallel
     out = Path(out)
-    print(f"sweep: {len(runs)} runs ({', '.join(strategies)} x {seeds} seeds), {parallel} at a time on "
+    varied = "".join(f" x {k.rsplit('.', 1)[-1]} {','.join(v)}" for k, v in parse_vary(list(vary)))
+    print(f"sweep: {len(runs)} runs ({', '.join(strategies)}{varied} x {seeds} seeds), {parallel} at a time on "
           f"{total:g} CPUs, into {out}", file=stream, flush=True)
     done, failed = [], []
 
-    def one(strategy: str, seed: int, extra: list[str]) -> dict:
-        run_dir = out / f"{strategy}-seed{seed}"
+    def one(name: str, extra: list[str]) -> dict:
+        run_dir = out / name
         if (run_dir / "summary.json").exists():
             import json
 
@@ -81,33 +128,27 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
             workers.close()
 
     start = time.perf_counter()
+    width = max(len(name) for _, _, name, _ in runs)
     with ThreadPoolExecutor(max_workers=parallel) as pool:
-        futures = {pool.submit(one, s, seed, extra): (s, seed) for s, seed, extra in runs}
+        futures = {pool.submit(one, name, extra): name for _, _, name, extra in runs}
         for future in as_completed(futures):
-            strategy, seed = futures[future]
+            name = futures[future]
             try:
                 summary = future.result()
             except Exception as e:  # a failed run is reported; the others go on  # noqa: BLE001
-                failed.append((strategy, seed, f"{type(e).__name__}: {e}"))
+                failed.append((name, f"{type(e).__name__}: {e}"))
                 why = str(e).splitlines()[0] if str(e) else type(e).__name__
-                print(f"  {strategy:<13} seed {seed:<3} FAILED: {why}", file=stream, flush=True)
+                print(f"  {name:<{width}} FAILED: {why}", file=stream, flush=True)
                 continue
-            done.append((strategy, seed, summary))
-            print(f"  {strategy:<13} seed {seed:<3} mean return {summary['mean_return']:9.3f}  "
+            done.append(name)
+            print(f"  {name:<{width}} mean return {summary['mean_return']:9.3f}  "
                   f"env steps {summary['env_steps']:>11,}  ({len(done) + len(failed)}/{len(runs)}, "
                   f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)
-    dirs = [out / f"{s}-seed{seed}" for s, seed, _ in done]
+    dirs = sorted(out / name for name in done)
     curves_path = out / "curves.parquet"
     if dirs:
-        write_table(collect_curves(sorted(dirs)), curves_path)
-    print(f"\n{'strategy':<13} {'runs':>4} {'final mean return (95% CI)':>28} {'env steps':>12}", file=stream)
-    for strategy in strategies:
-        rs = [summary for s, _, summary in done if s == strategy]
-        if not rs:
-            continue
-        mean, half = mean_ci95([r["mean_return"] for r in rs])
-        steps = sum(r["env_steps"] for r in rs) / len(rs)
-        print(f"{strategy:<13} {len(rs):>4} {mean:>14.3f} +- {half:<11.3f} {steps:>12,.0f}", file=stream)
-    if dirs:
+        curves = collect_curves(dirs)
+        write_table(curves, curves_path)
+        print("\n" + summary_text(curves, optimal_returns(dirs)), file=stream)
         print(f"curves: {curves_path}", file=stream)
-    return {"runs": [(s, seed) for s, seed, _ in done], "failed": failed, "curves": curves_path}
+    return {"runs": sorted(done), "failed": failed, "curves": curves_path}

@@ -91,3 +91,103 @@ def test_plot_writes_the_learning_curves_and_an_assignment_picture_per_run(tmp_p
             assert len(colours) > 20                         # lines, bands, dots: not a blank canvas
     with pytest.raises(FileNotFoundError, match="no run directory"):
         plot([tmp_path / "png"], tmp_path / "x")
+
+
+def test_welch_interval_of_a_difference_on_hand_computed_data():
+    from emcluster_dist.observe.aggregate import diff_ci95
+
+    # a: mean 2, var 1, n 3; b: mean 5, var 20/3, n 4. se^2 = 1/3 + 5/3 = 2;
+    # df = 4 / ((1/3)^2/2 + (5/3)^2/3) = 4.08 -> t(4) = 2.776
+    diff, half = diff_ci95([1, 2, 3], [2, 4, 6, 8])
+    assert diff == -3.0 and half == pytest.approx(2.776 * math.sqrt(2))
+    assert diff_ci95([1.0, 1.0], [0.0, 0.0]) == (1.0, 0.0)
+    assert diff_ci95([3.0], [1.0, 2.0]) == (1.5, math.inf)
+    assert all(math.isnan(v) for v in diff_ci95([], [1.0]))
+
+
+def _synthetic(strategy, seed, run, per_iteration, variant="", steps=100):
+    """A curves table of two tasks held by policy 0: per_iteration = [(return of a, return of b), ...]."""
+    from emcluster_dist.observe.aggregate import curves_table
+
+    its = [i for i in range(len(per_iteration)) for _ in range(2)]
+    tasks = ["a", "b"] * len(per_iteration)
+    returns = {"iteration": its, "task": tasks, "policy": [0] * len(its),
+               "return": [r for pair in per_iteration for r in pair]}
+    assigned = {"iteration": its, "env_steps": [steps * i for i in its], "task": tasks, "policy": [0] * len(its)}
+    return curves_table(strategy, seed, run, returns, assigned, variant)
+
+
+def test_steps_to_95_percent_of_optimal_the_tail_mean_and_the_return_gap():
+    import pyarrow as pa
+
+    from emcluster_dist.observe.aggregate import mean_return_curves, return_gaps, run_stats, summary_text
+
+    table = pa.concat_tables([
+        # mean fraction of optimal (10, 10): 0.3, 0.925, 0.96, 1.0 -> first >= 0.95 at E-step 2 (200 steps)
+        _synthetic("em", 0, "em-n2-seed0", [(2, 4), (9, 9.5), (10, 9.2), (10, 10)], "n_policies=2"),
+        # 0.5, 0.95 -> E-step 1 already (100 steps)
+        _synthetic("em", 1, "em-n2-seed1", [(5, 5), (9.5, 9.5), (9, 9), (8, 8)], "n_policies=2"),
+        _synthetic("random_fixed", 0, "rf-n2-seed0", [(1, 1), (2, 2), (3, 3), (4, 4)], "n_policies=2"),
+        _synthetic("random_fixed", 1, "rf-n2-seed1", [(1, 1), (2, 2), (2, 2), (2, 2)], "n_policies=2"),
+    ])
+    optimal = {run: {"a": 10.0, "b": 10.0} for run in ("em-n2-seed0", "em-n2-seed1", "rf-n2-seed0", "rf-n2-seed1")}
+    stats = run_stats(table, optimal, tail=0.5)                  # the last 2 of 4 E-steps
+    assert stats["em-n2-seed0"]["steps_to"] == 200 and stats["em-n2-seed1"]["steps_to"] == 100
+    assert stats["rf-n2-seed0"]["steps_to"] is None
+    assert stats["em-n2-seed0"]["final"] == 10.0 and stats["em-n2-seed0"]["tail"] == pytest.approx(9.8)
+    assert stats["em-n2-seed1"]["tail"] == 8.5 and stats["em-n2-seed1"]["env_steps"] == 300
+    gaps = return_gaps(stats)
+    # em tails 9.8, 8.5; random tails 3.5, 2 -> gap 6.4; Welch df = 0.985^2 / (0.4225^2 + 0.5625^2) = 1.96
+    gap, half, na, nb = gaps["n_policies=2"]
+    se = math.sqrt(np.var([9.8, 8.5], ddof=1) / 2 + np.var([3.5, 2.0], ddof=1) / 2)
+    assert gap == pytest.approx(6.4) and na == nb == 2
+    assert half == pytest.approx(12.706 * se)                   # rounded down to 1 degree of freedom
+    curves = mean_return_curves(table)
+    assert list(curves) == ["em n_policies=2", "random_fixed n_policies=2"]
+    assert curves["em n_policies=2"]["variant"] == "n_policies=2"
+    text = summary_text(table, optimal, tail=0.5)
+    row = next(line for line in text.splitlines() if line.startswith("em n_policies=2"))
+    assert "150 +- 635" in row and row.endswith("2/2")        # steps to 95%: mean 150, 12.706 * 50
+    assert next(line for line in text.splitlines() if line.startswith("random_fixed")).endswith("0/2")
+    assert "return gap, em - random_fixed" in text and "6.400" in text
+    assert "env steps to" not in summary_text(table)            # no optima known: no such column
+
+
+def test_a_run_s_variant_is_what_sets_its_config_apart():
+    from emcluster_dist.observe.aggregate import variants
+
+    base = {"seed": 0, "name": "g", "em": {"strategy": "em", "n_policies": 4}, "runtime": {"learner_cpus": 0.1}}
+    other = {"seed": 1, "name": "g", "em": {"strategy": "random_fixed", "n_policies": 2},
+             "runtime": {"learner_cpus": 0.2}}
+    assert variants({"a": base, "b": other}) == {"a": "n_policies=4", "b": "n_policies=2"}
+    assert variants({"a": base, "b": dict(base, seed=3)}) == {"a": "", "b": ""}
+
+
+def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp_path):
+    from PIL import Image
+
+    from emcluster_dist.cli import train
+    from emcluster_dist.observe.plots import plot
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.tasks import make_task_set
+
+    for strategy in ("em", "random_fixed"):
+        for n in (2, 3):
+            for seed in (0, 1):
+                cfg = C.load(CONFIGS / "corner_grid.yaml", [f"em.strategy={strategy}", f"seed={seed}",
+                                                            f"em.n_policies={n}", "em.iterations=2",
+                                                            "observe.tensorboard=false"])
+                train(cfg, make_task_set(cfg.tasks), tmp_path / "ab" / f"{strategy}-n_policies{n}-seed{seed}",
+                      resume=False, stream=io.StringIO(), workers=InlineWorkers(cfg, n))
+    printed = io.StringIO()
+    written = plot([tmp_path / "ab"], tmp_path / "png", assignments=False, stream=printed)
+    assert sorted(p.name for p in written) == ["learning_curves.png", "learning_curves_em.png",
+                                               "learning_curves_random_fixed.png", "return_gap.png"]
+    for path in written:
+        with Image.open(path) as img:
+            img.verify()
+    text = printed.getvalue()
+    rows = [line.split()[:3] for line in text.splitlines()[1:5]]
+    assert rows == [["em", "n_policies=2", "2"], ["em", "n_policies=3", "2"],
+                    ["random_fixed", "n_policies=2", "2"], ["random_fixed", "n_policies=3", "2"]]
+    assert "env steps to 95% of optimal" in text and "return gap, em - random_fixed" in text

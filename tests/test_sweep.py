@@ -17,9 +17,11 @@ def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_lo
 
     out = io.StringIO()
     result = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2, stream=out)
-    assert sorted(result["runs"]) == [("em", 0), ("em", 1), ("single", 0), ("single", 1)] and not result["failed"]
+    assert result["runs"] == ["em-seed0", "em-seed1", "single-seed0", "single-seed1"] and not result["failed"]
     text = out.getvalue()
     assert "4 runs (em, single x 2 seeds), 2 at a time" in text and "final mean return (95% CI)" in text
+    em_row = next(line for line in text.splitlines() if line.startswith("em "))
+    assert em_row.split()[1] == "2" and em_row.endswith("/2")    # 2 seeds; steps to 95% of the chain's optima
     for name in ("em-seed0", "em-seed1", "single-seed0", "single-seed1"):
         assert (tmp_path / name / "summary.json").exists()
     table = pq.read_table(result["curves"])
@@ -44,3 +46,28 @@ def test_plot_usage_errors_are_one_line_with_exit_code_2(tmp_path):
     assert out.returncode == 2 and "no such directory" in one_error_line(out)
     out = emcluster("plot", tmp_path)
     assert out.returncode == 2 and "no run directory in" in one_error_line(out)
+
+
+def test_vary_plans_a_run_per_value_of_the_key_named_by_it():
+    from emcluster_dist import sweep
+
+    runs = sweep.plan(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "random_fixed"], 2, ["em.n_policies=1,3"])
+    names = [name for _, _, name, _ in runs]
+    assert names == ["em-n_policies1-seed0", "em-n_policies1-seed1", "em-n_policies3-seed0", "em-n_policies3-seed1",
+                     "random_fixed-n_policies1-seed0", "random_fixed-n_policies1-seed1",
+                     "random_fixed-n_policies3-seed0", "random_fixed-n_policies3-seed1"]
+    strategy, seed, _, extra = runs[3]
+    assert (strategy, seed) == ("em", 1) and "em.n_policies=3" in extra and extra[-2:] == ["em.strategy=em", "seed=1"]
+    assert sweep.split_values("1, [2,3],{a: 1, b: 2}") == ["1", "[2,3]", "{a: 1, b: 2}"]
+    grid = sweep.plan(str(CONFIGS / "chain.yaml"), CHAIN, ["em"], 1, ["em.n_policies=1,2", "em.eval_episodes=1,3"])
+    assert [name for _, _, name, _ in grid] == ["em-n_policies1-eval_episodes1-seed0", "em-n_policies1-eval_episodes3-seed0",
+                                                "em-n_policies2-eval_episodes1-seed0", "em-n_policies2-eval_episodes3-seed0"]
+
+
+def test_vary_errors_are_one_line_with_exit_code_2(tmp_path):
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--vary", "em.n_policies", "--out", tmp_path)
+    assert out.returncode == 2 and "--vary em.n_policies: expected KEY=V1,V2" in one_error_line(out)
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--vary", "em.n_policies=2,0", "--out", tmp_path)
+    assert out.returncode == 2 and "em.n_policies" in one_error_line(out)
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--vary", "seed=1,2", "--out", tmp_path)
+    assert out.returncode == 2 and "use --seeds and --strategies" in one_error_line(out)

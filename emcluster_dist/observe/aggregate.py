@@ -1,13 +1,20 @@
-"""Many runs into one table: learning curves per (strategy, seed), and means with 95% confidence
-intervals over seeds (`emcluster sweep` writes the table; docs/results.md reads it).
+"""Many runs into one table: learning curves per (strategy, variant, seed), and means with 95%
+confidence intervals over seeds (`emcluster sweep` writes the table and prints `summary_text`;
+`emcluster plot` draws it; docs/results.md reads it).
 
 A run directory is read through its `config.yaml` (strategy, seed, task set)
 and `metrics/` tables: at each E-step, the return of the policy each task is
-assigned to. Numpy and pyarrow only.
+assigned to. A run's *variant* names the config values that set it apart from
+the other runs read with it, other than its strategy and seed (for example
+`n_policies=3` in a sweep over the number of policies): runs are grouped by
+(strategy, variant), and the seeds of a group are its samples. Numpy and
+pyarrow only.
 """
 from __future__ import annotations
 
+import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +22,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
-CURVES_SCHEMA = pa.schema([("strategy", pa.string()), ("seed", pa.int64()), ("run", pa.string()),
+CURVES_SCHEMA = pa.schema([("strategy", pa.string()), ("variant", pa.string()), ("seed", pa.int64()),
+                           ("run", pa.string()),
                            ("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                            ("policy", pa.int32()), ("return", pa.float64())])
 
@@ -48,13 +56,13 @@ def mean_ci95(values) -> tuple[float, float]:
     return float(x.mean()), t_critical_95(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
 
 
-def curves_table(strategy: str, seed: int, run: str, returns: dict, assigned: dict) -> pa.Table:
+def curves_table(strategy: str, seed: int, run: str, returns: dict, assigned: dict, variant: str = "") -> pa.Table:
     """A run's learning curve from its returns and assignments columns (as in metrics/*.parquet): at every
     E-step, each task's assigned policy and its return."""
     score = {(i, t, p): r for i, t, p, r in zip(returns["iteration"], returns["task"], returns["policy"],
                                                 returns["return"])}
     n = len(assigned["iteration"])
-    rows = {"strategy": [strategy] * n, "seed": [int(seed)] * n, "run": [run] * n,
+    rows = {"strategy": [strategy] * n, "variant": [variant] * n, "seed": [int(seed)] * n, "run": [run] * n,
             "iteration": assigned["iteration"], "env_steps": assigned["env_steps"], "task": assigned["task"],
             "policy": assigned["policy"],
             "return": [score.get(key, math.nan) for key in zip(assigned["iteration"], assigned["task"],
@@ -62,48 +70,193 @@ def curves_table(strategy: str, seed: int, run: str, returns: dict, assigned: di
     return pa.table(rows, schema=CURVES_SCHEMA)
 
 
-def run_curves(run_dir: Path) -> pa.Table:
+# Config keys that never make a variant: what a sweep sets per run, and settings of the machinery.
+_NOT_VARIANT = ("seed", "name", "em.strategy")
+_NOT_VARIANT_SECTIONS = ("runtime.", "observe.")
+
+
+def variants(configs: dict[str, dict]) -> dict[str, str]:
+    """Per run, its variant: `leaf=value` for each config key whose value differs among `configs`
+    (run name -> its config mapping), strategy, seed, runtime and observe settings left out."""
+    from emcluster_dist.observe.run_dir import flatten
+
+    flats = {run: {k: json.dumps(v, sort_keys=True) for k, v in flatten(c).items()} for run, c in configs.items()}
+    keys = sorted(set().union(*flats.values())) if flats else []
+    differing = [k for k in keys if k not in _NOT_VARIANT and not k.startswith(_NOT_VARIANT_SECTIONS)
+                 and len({f.get(k) for f in flats.values()}) > 1]
+    return {run: ", ".join(f"{k.rsplit('.', 1)[-1]}={json.loads(f[k]) if k in f else None}" for k in differing)
+            for run, f in flats.items()}
+
+
+def label(strategy: str, variant: str) -> str:
+    """How a (strategy, variant) group is named in tables and legends."""
+    return f"{strategy} {variant}" if variant else strategy
+
+
+def _natural(text: str) -> list:
+    """Sort key that puts n_policies=2 before n_policies=10."""
+    return [(0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", text)]
+
+
+def run_curves(run_dir: Path, variant: str = "") -> pa.Table:
     """One run's learning curve, read from its directory."""
     run_dir = Path(run_dir)
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     return curves_table(cfg["em"]["strategy"], cfg["seed"], run_dir.name,
                         pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict(),
-                        pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict())
+                        pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict(), variant)
 
 
 def collect_curves(run_dirs) -> pa.Table:
-    """The curves of several runs, one table (runs without metrics are an error naming them)."""
-    tables = []
-    for d in run_dirs:
-        d = Path(d)
+    """The curves of several runs, one table, each run's variant set against the others (runs without
+    metrics are an error naming them)."""
+    dirs = [Path(d) for d in run_dirs]
+    for d in dirs:
         if not (d / "metrics" / "assignments.parquet").exists() or not (d / "config.yaml").exists():
             raise FileNotFoundError(f"{d}: not a run directory (no config.yaml or metrics/assignments.parquet)")
-        tables.append(run_curves(d))
+    names = [d.name for d in dirs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"two run directories have the same name: {sorted(n for n in names if names.count(n) > 1)[0]}")
+    var = variants({d.name: yaml.safe_load((d / "config.yaml").read_text()) for d in dirs})
+    tables = [run_curves(d, var[d.name]) for d in dirs]
     return pa.concat_tables(tables) if tables else CURVES_SCHEMA.empty_table()
 
 
-def mean_return_curves(curves: pa.Table) -> dict[str, dict[str, np.ndarray]]:
-    """Per strategy, over E-steps: env steps (the seeds' mean at that E-step), the mean over seeds of
-    the mean return over tasks, and its 95% half-width. Only E-steps every seed reached are kept."""
+def _per_run(curves: pa.Table) -> dict[str, dict]:
+    """Per run: strategy, variant, seed, and over its E-steps (in order) the env steps and the mean return
+    over tasks."""
     d = curves.to_pydict()
-    per: dict[tuple[str, int, int], list[float]] = {}
-    steps: dict[tuple[str, int, int], int] = {}
-    for s, seed, it, es, r in zip(d["strategy"], d["seed"], d["iteration"], d["env_steps"], d["return"]):
-        per.setdefault((s, seed, it), []).append(r)
-        steps[(s, seed, it)] = es
-    out: dict[str, dict[str, np.ndarray]] = {}
-    for strategy in dict.fromkeys(d["strategy"]):
-        seeds = sorted({k[1] for k in per if k[0] == strategy})
-        its = sorted(set.intersection(*({k[2] for k in per if k[0] == strategy and k[1] == s} for s in seeds)))
+    runs: dict[str, dict] = {}
+    for s, v, seed, run, it, es, task, r in zip(d["strategy"], d["variant"], d["seed"], d["run"], d["iteration"],
+                                                d["env_steps"], d["task"], d["return"]):
+        e = runs.setdefault(run, {"strategy": s, "variant": v, "seed": seed, "steps": {}, "returns": {}})
+        e["steps"][it] = es
+        e["returns"].setdefault(it, {})[task] = r
+    return runs
+
+
+def _groups(runs: dict[str, dict]) -> dict[tuple[str, str], list[str]]:
+    """(strategy, variant) -> its runs; strategies in order of appearance, variants in natural order."""
+    order = list(dict.fromkeys(e["strategy"] for e in runs.values()))
+    groups: dict[tuple[str, str], list[str]] = {}
+    for run, e in sorted(runs.items(), key=lambda kv: (order.index(kv[1]["strategy"]), _natural(kv[1]["variant"]),
+                                                       kv[1]["seed"])):
+        groups.setdefault((e["strategy"], e["variant"]), []).append(run)
+    return groups
+
+
+def mean_return_curves(curves: pa.Table) -> dict[str, dict[str, np.ndarray]]:
+    """Per (strategy, variant) group, by its label, over E-steps: env steps (the seeds' mean at that
+    E-step), the mean over seeds of the mean return over tasks, and its 95% half-width. Only E-steps
+    every seed reached are kept. Each entry also names its "strategy" and "variant"."""
+    runs = _per_run(curves)
+    out: dict[str, dict] = {}
+    for (strategy, variant), members in _groups(runs).items():
+        its = sorted(set.intersection(*(set(runs[r]["returns"]) for r in members)))
         mean, half, es = [], [], []
         for it in its:
-            m, h = mean_ci95([float(np.mean(per[(strategy, s, it)])) for s in seeds])
+            m, h = mean_ci95([float(np.mean(list(runs[r]["returns"][it].values()))) for r in members])
             mean.append(m)
             half.append(h)
-            es.append(float(np.mean([steps[(strategy, s, it)] for s in seeds])))
-        out[strategy] = {"env_steps": np.array(es), "mean": np.array(mean), "ci95": np.array(half),
-                         "seeds": np.array([len(seeds)] * len(its))}
+            es.append(float(np.mean([runs[r]["steps"][it] for r in members])))
+        out[label(strategy, variant)] = {"strategy": strategy, "variant": variant, "env_steps": np.array(es),
+                                         "mean": np.array(mean), "ci95": np.array(half),
+                                         "seeds": np.array([len(members)] * len(its))}
     return out
+
+
+def run_stats(curves: pa.Table, optimal: dict[str, dict[str, float]] | None = None, fraction: float = 0.95,
+              tail: float = 0.1) -> dict[str, dict]:
+    """Per run: its final mean return over tasks, the mean of that over the last `tail` of its E-steps (at
+    least one), its final env steps and, where `optimal` gives the run's optimal return per task (run ->
+    task -> value), the env steps at the first E-step whose mean over tasks of return / optimal reached
+    `fraction` (None if it never did)."""
+    out = {}
+    for run, e in _per_run(curves).items():
+        its = sorted(e["returns"])
+        means = [float(np.mean(list(e["returns"][it].values()))) for it in its]
+        k = max(1, math.ceil(tail * len(its)))
+        stats = {"strategy": e["strategy"], "variant": e["variant"], "seed": e["seed"], "final": means[-1],
+                 "tail": float(np.mean(means[-k:])), "env_steps": e["steps"][its[-1]], "steps_to": None,
+                 "has_optimal": bool(optimal and run in optimal)}
+        if stats["has_optimal"]:
+            best = optimal[run]
+            for it in its:
+                frac = np.mean([r / best[t] for t, r in e["returns"][it].items()])
+                if frac >= fraction:
+                    stats["steps_to"] = e["steps"][it]
+                    break
+        out[run] = stats
+    return out
+
+
+def diff_ci95(a, b) -> tuple[float, float]:
+    """mean(a) - mean(b) and the half-width of its 95% confidence interval (Welch's t: unequal variances;
+    fewer than two values on a side gives an infinite width)."""
+    x, y = (np.asarray(v, dtype=np.float64) for v in (a, b))
+    x, y = x[~np.isnan(x)], y[~np.isnan(y)]
+    if len(x) == 0 or len(y) == 0:
+        return math.nan, math.nan
+    diff = float(x.mean() - y.mean())
+    if len(x) < 2 or len(y) < 2:
+        return diff, math.inf
+    vx, vy = x.var(ddof=1) / len(x), y.var(ddof=1) / len(y)
+    if vx + vy == 0:
+        return diff, 0.0
+    df = (vx + vy) ** 2 / (vx**2 / (len(x) - 1) + vy**2 / (len(y) - 1))
+    return diff, t_critical_95(max(1, int(df))) * math.sqrt(vx + vy)
+
+
+def return_gaps(stats: dict[str, dict], a: str = "em", b: str = "random_fixed") -> dict[str, tuple]:
+    """Per variant that both strategies ran: mean over the last E-steps (run_stats' `tail`) of strategy
+    `a` minus that of `b`, with its 95% half-width (diff_ci95), and the two run counts."""
+    out = {}
+    variants_ = sorted({s["variant"] for s in stats.values()}, key=_natural)
+    for v in variants_:
+        xa = [s["tail"] for s in stats.values() if s["strategy"] == a and s["variant"] == v]
+        xb = [s["tail"] for s in stats.values() if s["strategy"] == b and s["variant"] == v]
+        if xa and xb:
+            out[v] = (*diff_ci95(xa, xb), len(xa), len(xb))
+    return out
+
+
+def _pm(mean: float, half: float) -> str:
+    """`mean +- half`, 26 characters wide."""
+    return f"{mean:>14.3f} +- {'inf' if math.isinf(half) else f'{half:.3f}':<8}"
+
+
+def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None = None, fraction: float = 0.95,
+                 tail: float = 0.1) -> str:
+    """The printed summary of runs: per (strategy, variant), the final mean return and its mean over the
+    last `tail` of the E-steps (95% CI over seeds), the env steps, and, where every run's optimal returns
+    are known, the env steps to `fraction` of optimal (over the runs that reached it); then the return
+    gap of EM over fixed random assignment per variant, where both ran."""
+    stats = run_stats(curves, optimal, fraction, tail)
+    groups = _groups(_per_run(curves))
+    width = max([len("strategy")] + [len(label(*g)) for g in groups])
+    with_optimal = bool(stats) and all(s["has_optimal"] for s in stats.values())
+    pct = f"{fraction:.0%}"
+    head = (f"{'strategy':<{width}} {'runs':>4}  {'final mean return (95% CI)':>26}  "
+            f"{f'mean of the last {tail:.0%} (CI)':>26}  {'env steps':>11}")
+    if with_optimal:
+        head += f"  {f'env steps to {pct} of optimal':>30}  reached"
+    lines = [head]
+    for (strategy, variant), members in groups.items():
+        rs = [stats[r] for r in members]
+        line = (f"{label(strategy, variant):<{width}} {len(rs):>4}  {_pm(*mean_ci95([r['final'] for r in rs]))}  "
+                f"{_pm(*mean_ci95([r['tail'] for r in rs]))}  {np.mean([r['env_steps'] for r in rs]):>11,.0f}")
+        if with_optimal:
+            reached = [r["steps_to"] for r in rs if r["steps_to"] is not None]
+            m, h = mean_ci95(reached)
+            cell = "-" if not reached else f"{m:,.0f} +- {'inf' if math.isinf(h) else f'{h:,.0f}'}"
+            line += f"  {cell:>30}  {len(reached)}/{len(rs)}"
+        lines.append(line)
+    gaps = return_gaps(stats)
+    if gaps:
+        lines.append(f"\nreturn gap, em - random_fixed, mean return over the last {tail:.0%} of E-steps (95% CI, Welch):")
+        for v, (gap, half, na, nb) in gaps.items():
+            lines.append(f"  {v or '(all)':<{width - 2}} {_pm(gap, half)}  ({na} and {nb} runs)")
+    return "\n".join(lines)
 
 
 def write_table(table: pa.Table, path: Path) -> None:

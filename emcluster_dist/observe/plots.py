@@ -1,8 +1,14 @@
-"""`emcluster plot RUN_DIR...`: the paper's pictures from run directories (Figs. 2-4).
+"""`emcluster plot RUN_DIR...`: the paper's pictures from run directories (Figs. 2-4, 7, 8, 12),
+and the summary table of the runs (observe.aggregate.summary_text).
 
-- `learning_curves.png`: per strategy, the mean over seeds of the mean return over tasks (of each
-  task's assigned policy, at each E-step) against training env steps, with its 95% confidence band
-  (observe.aggregate.mean_return_curves).
+- `learning_curves.png`: per (strategy, variant), the mean over seeds of the mean return over tasks
+  (of each task's assigned policy, at each E-step) against training env steps, with its 95%
+  confidence band (observe.aggregate.mean_return_curves).
+- `learning_curves_<strategy>.png`, where the runs have variants (a `--vary` sweep): one strategy's
+  curves, one per variant (Fig. 7 for em over n_policies).
+- `return_gap.png`, where em and random_fixed ran two or more variants each: the gap between their
+  mean returns over training, per variant, and its mean over the last 10% of E-steps against the
+  variant with a 95% interval (Fig. 12).
 - `assignments_<run>.png`: per run, a panel per policy; at each E-step a dot per task the policy
   holds, at that task's row, coloured by the policy's return on it.
 
@@ -16,7 +22,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from emcluster_dist.observe.aggregate import collect_curves, mean_return_curves
+from emcluster_dist.observe.aggregate import (collect_curves, mean_return_curves, return_gaps, run_stats,
+                                              summary_text)
 
 X_LABEL = "training env steps (summed over the run's policies; evaluation steps not counted)"
 
@@ -41,18 +48,59 @@ def run_dirs_in(paths) -> list[Path]:
     return out
 
 
-def learning_curves(curves: pa.Table, path, title: str | None = None):
+def _band(ax, x, mean, half, name):
+    line, = ax.plot(x, mean, label=name)
+    half = np.where(np.isfinite(half), half, 0.0)
+    ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+
+
+def learning_curves(curves: pa.Table, path, title: str | None = None, strategy: str | None = None):
+    """Mean return with a 95% band per (strategy, variant) group; only `strategy`'s groups if given."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
-    for strategy, c in mean_return_curves(curves).items():
-        line, = ax.plot(c["env_steps"], c["mean"], label=f"{strategy} ({int(c['seeds'][0])} seeds)")
-        half = np.where(np.isfinite(c["ci95"]), c["ci95"], 0.0)
-        ax.fill_between(c["env_steps"], c["mean"] - half, c["mean"] + half, color=line.get_color(), alpha=0.2)
+    for name, c in mean_return_curves(curves).items():
+        if strategy is None or c["strategy"] == strategy:
+            _band(ax, c["env_steps"], c["mean"], c["ci95"],
+                  f"{c['variant'] if strategy else name} ({int(c['seeds'][0])} seeds)")
     ax.set_xlabel(X_LABEL, fontsize=8)
     ax.set_ylabel("mean greedy return over tasks (95% CI over seeds)")
-    ax.set_title(title or "learning curves")
+    ax.set_title(title or (f"{strategy}: learning curves" if strategy else "learning curves"))
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed"):
+    """Left: mean return of `a` minus that of `b` over training, per variant (E-steps both reached, at
+    `a`'s mean env steps). Right: that gap's mean over the last 10% of E-steps against the variant,
+    with its 95% interval (Welch's t over the runs)."""
+    plt = _pyplot()
+    groups = mean_return_curves(curves)
+    gaps = return_gaps(run_stats(curves), a, b)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100)
+    for variant in gaps:
+        ca = next(c for c in groups.values() if (c["strategy"], c["variant"]) == (a, variant))
+        cb = next(c for c in groups.values() if (c["strategy"], c["variant"]) == (b, variant))
+        k = min(len(ca["mean"]), len(cb["mean"]))
+        left.plot(ca["env_steps"][:k], ca["mean"][:k] - cb["mean"][:k], label=variant or "(all)")
+    left.axhline(0.0, color="grey", lw=0.8)
+    left.set_xlabel(X_LABEL, fontsize=7)
+    left.set_ylabel(f"mean return, {a} - {b}")
+    left.set_title("return gap over training", fontsize=10)
+    left.legend(fontsize=7)
+    left.grid(alpha=0.3)
+    names = list(gaps)
+    mean = np.array([gaps[v][0] for v in names])
+    half = np.array([gaps[v][1] for v in names])
+    right.errorbar(range(len(names)), mean, yerr=np.where(np.isfinite(half), half, 0.0), fmt="o-", capsize=4)
+    right.axhline(0.0, color="grey", lw=0.8)
+    right.set_xticks(range(len(names)), [v or "(all)" for v in names], fontsize=8, rotation=20)
+    right.set_ylabel(f"{a} - {b}, last 10% of E-steps (95% CI)")
+    right.set_title("return gap at the end of training", fontsize=10)
+    right.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
@@ -92,17 +140,29 @@ def assignment_picture(curves: pa.Table, run: str, path):
     return path
 
 
-def plot(paths, out: Path) -> list[Path]:
-    """Every picture of the runs in `paths` into `out`; the paths written."""
+def plot(paths, out: Path, assignments: bool = True, stream=None) -> list[Path]:
+    """Every picture of the runs in `paths` into `out`; the paths written. With `stream`, the summary
+    table of the runs is printed to it first."""
+    from emcluster_dist.observe.run_dir import optimal_returns
+
     dirs = run_dirs_in(paths)
     if not dirs:
         raise FileNotFoundError(f"no run directory in {', '.join(map(str, paths))}")
     curves = collect_curves(dirs)
+    if stream is not None:
+        print(summary_text(curves, optimal_returns(dirs)) + "\n", file=stream)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = [learning_curves(curves, out / "learning_curves.png")]
-    for d in dirs:
-        written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png"))
+    groups = mean_return_curves(curves)
+    if any(c["variant"] for c in groups.values()):
+        for strategy in dict.fromkeys(c["strategy"] for c in groups.values()):
+            written.append(learning_curves(curves, out / f"learning_curves_{strategy}.png", strategy=strategy))
+    if len(return_gaps(run_stats(curves))) >= 2:
+        written.append(return_gap(curves, out / "return_gap.png"))
+    if assignments:
+        for d in dirs:
+            written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png"))
     return written
 
 

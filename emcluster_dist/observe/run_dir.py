@@ -18,11 +18,12 @@ def default_run_dir(cfg: Config, root: Path = Path("runs")) -> Path:
     return root / f"{cfg.name}-{time.strftime('%Y%m%d-%H%M%S')}"
 
 
-def _flatten(d: dict, prefix: str = "") -> dict:
+def flatten(d: dict, prefix: str = "") -> dict:
+    """A nested mapping as one level of dotted keys."""
     out = {}
     for k, v in d.items():
         key = f"{prefix}{k}"
-        out.update(_flatten(v, key + ".") if isinstance(v, dict) else {key: v})
+        out.update(flatten(v, key + ".") if isinstance(v, dict) else {key: v})
     return out
 
 
@@ -40,7 +41,7 @@ def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
             old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
         except ConfigError as e:
             raise ConfigError(f"{saved}: the saved config is invalid ({e})") from None
-        a, b = _flatten(old), _flatten(to_dict(cfg))
+        a, b = flatten(old), flatten(to_dict(cfg))
         for key in sorted(set(a) | set(b)):
             if key.startswith(RESUMABLE_CHANGES):
                 continue
@@ -63,3 +64,17 @@ def _unstarted(run_dir: Path, resolved: bytes) -> bool:
 
 def write_summary(run_dir: Path, summary: dict) -> None:
     write_json_atomic(run_dir / "summary.json", summary)
+
+
+def optimal_returns(run_dirs) -> dict[str, dict[str, float]]:
+    """Per run directory (by name) whose task set knows every task's optimal E-step return: task -> that
+    return (the tabular task sets; others are left out)."""
+    from emcluster_dist.tasks import make_task_set
+
+    out = {}
+    for d in map(Path, run_dirs):
+        task_set = make_task_set(from_dict(yaml.safe_load((d / "config.yaml").read_text())).tasks)
+        best = [task_set.optimal_return(t) for t in range(len(task_set.names))]
+        if all(b is not None for b in best):
+            out[d.name] = dict(zip(task_set.names, best))
+    return out
