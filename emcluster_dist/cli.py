@@ -352,6 +352,9 @@ def main(argv: list[str] | None = None) -> int:
         return fail(str(e))
     except RunError as e:  # the runtime's and observer's own errors: one line, no traceback
         return fail(str(e), e.exit_code)
+    except KeyboardInterrupt:
+        return fail("interrupted; what was written is kept (a run continues from its last checkpoint with "
+                    "--resume, a sweep when run again)", 130)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import replace
@@ -108,8 +109,11 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     print(f"sweep: {len(runs)} runs ({', '.join(strategies)}{varied} x {seeds} seeds), {parallel} at a time on "
           f"{total:g} CPUs, into {out}", file=stream, flush=True)
     done, failed = [], []
+    stopping = threading.Event()
 
     def one(name: str, extra: list[str]) -> dict:
+        if stopping.is_set():
+            raise RuntimeError("the sweep was interrupted")
         run_dir = out / name
         if (run_dir / "summary.json").exists():
             import json
@@ -129,7 +133,8 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
 
     start = time.perf_counter()
     width = max(len(name) for _, _, name, _ in runs)
-    with ThreadPoolExecutor(max_workers=parallel) as pool:
+    pool = ThreadPoolExecutor(max_workers=parallel)
+    try:
         futures = {pool.submit(one, name, extra): name for _, _, name, extra in runs}
         for future in as_completed(futures):
             name = futures[future]
@@ -144,6 +149,15 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
             print(f"  {name:<{width}} mean return {summary['mean_return']:9.3f}  "
                   f"env steps {summary['env_steps']:>11,}  ({len(done) + len(failed)}/{len(runs)}, "
                   f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)
+    except KeyboardInterrupt:
+        stopping.set()
+        # Runs not started are dropped; the running ones stop when the caller shuts Ray down, and resume
+        # from their last checkpoint when the same sweep is run again.
+        pool.shutdown(wait=False, cancel_futures=True)
+        print(f"sweep: interrupted after {len(done)} of {len(runs)} runs; finished runs are kept, run the same "
+              "command again to continue", file=stream, flush=True)
+        raise
+    pool.shutdown()
     dirs = sorted(out / name for name in done)
     curves_path = out / "curves.parquet"
     if dirs:

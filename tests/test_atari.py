@@ -102,15 +102,16 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
 
     from conftest import CONFIGS, emcluster
 
-    # one iteration (E-step, M-step, final E-step) of the config as shipped
+    # one iteration (E-step, M-step, final E-step) of the config as shipped, with M-steps of 600 steps: past
+    # min_replay (500), so each policy's collector feeds its frame replay and its learner updates
     out = emcluster("train", CONFIGS / "atari_smoke.yaml", "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
-                    "--run-dir", tmp_path / "r", timeout=400)
+                    "--set", "em.steps_per_m_step=600", "--run-dir", tmp_path / "r", timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
     assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
     assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
     assert "human-normalised score over 2 games: mean" in out.stdout
     summary = json.loads((tmp_path / "r" / "summary.json").read_text())
-    assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 1000
+    assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 600
     assert all(r >= 0 for r in summary["returns"])                 # raw game scores
     hns = summary["human_normalised"]
     assert set(hns) == {"SpaceInvaders", "DemonAttack"}

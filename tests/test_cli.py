@@ -159,10 +159,12 @@ TD3_PERSISTED = [f"--set={kv}" for kv in (
     (CONFIGS / "pendulum.yaml", TD3_PERSISTED, 2),        # TD3 with its replay on disk resumes exactly too
 ], ids=["tabular", "td3-persisted-replay"])
 def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_path, config, args, kill_after):
+    # The uninterrupted run and the run to be killed start together (each its own local Ray): most of a
+    # short run is Ray's start-up, which overlaps.
     straight = tmp_path / "straight"
-    out = emcluster("train", config, *args, "--run-dir", straight)
-    assert out.returncode == 0, out.stderr[-3000:]
-
+    whole = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
+                              "--run-dir", str(straight)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
     run_dir = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
                              "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.DEVNULL,
@@ -176,6 +178,8 @@ def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_pat
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (run_dir / "summary.json").exists()
+    _, err = whole.communicate(timeout=300)
+    assert whole.returncode == 0, err[-3000:]
     out = emcluster("train", config, *args, "--run-dir", run_dir, "--resume")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "resuming" in out.stdout
