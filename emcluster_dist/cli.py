@@ -3,7 +3,7 @@
     emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
     emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--vary K=V1,V2,...] [--set K=V ...]
                     [--out DIR] [--parallel K]
-    emcluster plot RUN_DIR... [--out DIR] [--no-assignments]
+    emcluster plot RUN_DIR... [--out DIR] [--assignments all|none|RUN,...]
     emcluster tasks [CONFIG] [--set K=V ...]
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
@@ -205,7 +205,9 @@ def cmd_plot(args) -> int:
             raise UsageError(f"{p}: no such directory")
     out = Path(args.out) if args.out else (paths[0] / "plots" if len(paths) == 1 else Path("plots"))
     try:
-        written = plot(paths, out, assignments=not args.no_assignments, stream=sys.stdout)
+        which = {"all": None, "none": []}.get(args.assignments)
+        which = [n for n in args.assignments.split(",") if n] if which is None and args.assignments != "all" else which
+        written = plot(paths, out, assignments=which, stream=sys.stdout)
     except (FileNotFoundError, ValueError) as e:
         raise UsageError(str(e)) from None
     for path in written:
@@ -312,7 +314,8 @@ def parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="learning curves with 95%% CIs and assignment pictures (PNG) of runs")
     pl.add_argument("run_dirs", nargs="+", help="run directories, or sweep directories holding them")
     pl.add_argument("--out", help="where the PNGs go (default: DIR/plots for one directory, else ./plots)")
-    pl.add_argument("--no-assignments", action="store_true", help="skip the assignment picture of every run")
+    pl.add_argument("--assignments", default="all", metavar="WHICH",
+                    help="whose assignment pictures: all (default), none, or run directory names, comma-separated")
     pl.set_defaults(func=cmd_plot)
 
     ts = sub.add_parser("tasks", help="list the task sets and their tasks")

@@ -180,9 +180,10 @@ def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp
                 train(cfg, make_task_set(cfg.tasks), tmp_path / "ab" / f"{strategy}-n_policies{n}-seed{seed}",
                       resume=False, stream=io.StringIO(), workers=InlineWorkers(cfg, n))
     printed = io.StringIO()
-    written = plot([tmp_path / "ab"], tmp_path / "png", assignments=False, stream=printed)
-    assert sorted(p.name for p in written) == ["learning_curves.png", "learning_curves_em.png",
-                                               "learning_curves_random_fixed.png", "return_gap.png"]
+    written = plot([tmp_path / "ab"], tmp_path / "png", assignments=["em-n_policies3-seed1"], stream=printed)
+    assert sorted(p.name for p in written) == ["assignments_em-n_policies3-seed1.png", "learning_curves.png",
+                                               "learning_curves_em.png", "learning_curves_random_fixed.png",
+                                               "return_gap.png"]
     for path in written:
         with Image.open(path) as img:
             img.verify()
@@ -191,3 +192,5 @@ def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp
     assert rows == [["em", "n_policies=2", "2"], ["em", "n_policies=3", "2"],
                     ["random_fixed", "n_policies=2", "2"], ["random_fixed", "n_policies=3", "2"]]
     assert "env steps to 95% of optimal" in text and "return gap, em - random_fixed" in text
+    with pytest.raises(FileNotFoundError, match="--assignments: no run directory 'em-seed9'"):
+        plot([tmp_path / "ab"], tmp_path / "png", assignments=["em-seed9"])

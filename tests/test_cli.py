@@ -177,6 +177,7 @@ def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_pat
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert len(done) >= kill_after, f"the run wrote {len(done)} checkpoints in 240 s"
     assert not (run_dir / "summary.json").exists()
     _, err = whole.communicate(timeout=300)
     assert whole.returncode == 0, err[-3000:]

@@ -118,8 +118,8 @@ def assignment_picture(curves: pa.Table, run: str, path):
     returns = np.array(d["return"], dtype=np.float64)
     finite = returns[np.isfinite(returns)]
     lo, hi = (finite.min(), finite.max()) if len(finite) else (0.0, 1.0)
-    fig, axes = plt.subplots(1, n, figsize=(2.2 * n + 1.5, 0.25 * len(tasks) + 1.8), dpi=100, sharey=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(2.2 * n + 1.5, 0.25 * len(tasks) + 1.8), dpi=100, sharex=True,
+                             sharey=True, squeeze=False)
     scatter = None
     for p in range(n):
         ax = axes[0, p]
@@ -140,14 +140,19 @@ def assignment_picture(curves: pa.Table, run: str, path):
     return path
 
 
-def plot(paths, out: Path, assignments: bool = True, stream=None) -> list[Path]:
-    """Every picture of the runs in `paths` into `out`; the paths written. With `stream`, the summary
-    table of the runs is printed to it first."""
+def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) -> list[Path]:
+    """Every picture of the runs in `paths` into `out`, the assignment pictures of every run or of those
+    named in `assignments` (directory names); the paths written. With `stream`, the summary table of
+    the runs is printed to it first."""
     from emcluster_dist.observe.run_dir import optimal_returns
 
     dirs = run_dirs_in(paths)
     if not dirs:
         raise FileNotFoundError(f"no run directory in {', '.join(map(str, paths))}")
+    if assignments is not None:
+        unknown = sorted(set(assignments) - {d.name for d in dirs})
+        if unknown:
+            raise FileNotFoundError(f"--assignments: no run directory {unknown[0]!r} among the runs")
     curves = collect_curves(dirs)
     if stream is not None:
         print(summary_text(curves, optimal_returns(dirs)) + "\n", file=stream)
@@ -160,8 +165,8 @@ def plot(paths, out: Path, assignments: bool = True, stream=None) -> list[Path]:
             written.append(learning_curves(curves, out / f"learning_curves_{strategy}.png", strategy=strategy))
     if len(return_gaps(run_stats(curves))) >= 2:
         written.append(return_gap(curves, out / "return_gap.png"))
-    if assignments:
-        for d in dirs:
+    for d in dirs:
+        if assignments is None or d.name in assignments:
             written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png"))
     return written
 
