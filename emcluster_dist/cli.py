@@ -205,8 +205,7 @@ def cmd_plot(args) -> int:
             raise UsageError(f"{p}: no such directory")
     out = Path(args.out) if args.out else (paths[0] / "plots" if len(paths) == 1 else Path("plots"))
     try:
-        which = {"all": None, "none": []}.get(args.assignments)
-        which = [n for n in args.assignments.split(",") if n] if which is None and args.assignments != "all" else which
+        which = None if args.assignments == "all" else [n for n in args.assignments.split(",") if n not in ("", "none")]
         written = plot(paths, out, assignments=which, stream=sys.stdout)
     except (FileNotFoundError, ValueError) as e:
         raise UsageError(str(e)) from None
