@@ -1,25 +1,42 @@
 # One image for every Ray node (head, workers) and the driver: Ray and Python pinned to the
-# package's own (ray 2.61.0, Python 3.11), the package installed with the dev constraints.
+# package's own (ray 2.61.0, Python 3.11), every package at the version of requirements/base.lock.
 #
 #   CPU (default):  docker build -t emcluster_dist:0.1.0-ray2.61.0-py311-cpu .
-#   CUDA:           docker build --build-arg VARIANT=gpu --build-arg TORCH_INDEX=https://pypi.org/simple \
-#                     -t emcluster_dist:0.1.0-ray2.61.0-py311-gpu .
+#   CUDA:           docker build --build-arg VARIANT=gpu -t emcluster_dist:0.1.0-ray2.61.0-py311-gpu .
 #
-# VARIANT picks the rayproject/ray base (-cpu, or -gpu with CUDA); TORCH_INDEX where torch==2.13.0
-# comes from (the CPU wheel index by default, so the CPU image does not pull CUDA libraries).
+# VARIANT picks the rayproject/ray base (-cpu, or -gpu with CUDA). The lock holds the CPU build of
+# torch (torch==2.13.0+cpu, from TORCH_INDEX); the CUDA image installs torch==2.13.0 from PyPI
+# instead, whose CUDA libraries torch pins exactly itself. Every other version is the lock's, and
+# the build fails if what is installed differs from it (requirements/verify.py).
 # No Ray token goes into the image: it is mounted at run time (RAY_AUTH_TOKEN_PATH, SECURITY.md).
 ARG RAY_VERSION=2.61.0
 ARG PYTHON_TAG=py311
 ARG VARIANT=cpu
 FROM rayproject/ray:${RAY_VERSION}-${PYTHON_TAG}-${VARIANT}
 
+ARG VARIANT
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
 WORKDIR /home/ray/emcluster_dist
-COPY --chown=ray:users pyproject.toml constraints-dev.txt README.md ./
+COPY --chown=ray:users requirements/base.lock requirements/verify.py ./requirements/
+RUN if [ "${VARIANT}" = "gpu" ]; then sed -i 's/^torch==\([0-9.]*\)+cpu$/torch==\1/' requirements/base.lock; fi \
+    && pip install --no-cache-dir --extra-index-url "${TORCH_INDEX}" -r requirements/base.lock \
+    && python requirements/verify.py requirements/base.lock
+COPY --chown=ray:users pyproject.toml README.md ./
 COPY --chown=ray:users emcluster_dist ./emcluster_dist
-COPY --chown=ray:users configs ./configs
-RUN pip install --no-cache-dir -c constraints-dev.txt --extra-index-url "${TORCH_INDEX}" . \
-    && python -c "import emcluster_dist, ray, torch; assert ray.__version__ == '2.61.0', ray.__version__"
+RUN pip install --no-cache-dir --no-deps . \
+    && python -c "import emcluster_dist, ray, torch; assert ray.__version__ == '2.61.0', ray.__version__" \
+    && emcluster tasks corner_grid > /dev/null
+
+# The base image gives the ray user passwordless sudo; a Ray node needs none, and a process that can
+# become root turns any code a job runs into root on the node.
+USER root
+RUN rm -f /etc/sudoers.d/* && sed -i '/^ray /d;/^%sudo/d' /etc/sudoers \
+    && mkdir -p /runs && chown ray:users /runs && chmod 2775 /runs
+USER ray
+
+# /runs: run directories. It exists and belongs to ray, so a new named volume mounted there
+# (compose) starts owned by ray, not root; on Kubernetes the pods' fsGroup does the same.
+VOLUME /runs
 
 # Token authentication on for every process started from this image (Ray 2.61's default, made explicit).
 ENV RAY_AUTH_MODE=token \

@@ -1,14 +1,22 @@
 # Everything a fresh machine needs: `make run` (the demo) and `make test` (the suite).
+# The environment is the lock: requirements/dev.lock pins every package (dev and bench
+# included) for Python 3.11 on Linux x86_64; `make lock` regenerates it (requirements/README.md).
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+LOCK := requirements/dev.lock
 
-.PHONY: run test install bench results clean
+.PHONY: run test install bench results lock clean
 
-$(STAMP): pyproject.toml constraints-dev.txt
+$(STAMP): pyproject.toml $(LOCK)
+	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
+		{ echo "make: requirements/*.lock are for Python 3.11; $(PY) is $$($(PY) -V 2>&1) (make PY=python3.11 ...)"; exit 2; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -c constraints-dev.txt -e '.[dev]'
+	$(BIN)/python -m pip install -q -r $(LOCK)
+	$(BIN)/python -m pip install -q --no-deps -e .
+	@$(BIN)/python requirements/verify.py $(LOCK) --exact || \
+		{ echo "make: $(VENV) is not the lock (above); make clean install rebuilds it"; exit 1; }
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -20,7 +28,6 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/python -m pip install -q -c constraints-dev.txt -e '.[bench]'
 	$(BIN)/emcluster bench estep
 	$(BIN)/emcluster bench learner
 	$(BIN)/emcluster bench atari --set runtime.evaluators=1 --repeats 3 --steps 2000
@@ -42,5 +49,18 @@ results: $(STAMP)
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
 	$(BIN)/emcluster plot $(R)/pendulum --out docs/figures/pendulum --assignments em-seed0
 
+# Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
+# Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest
+# release that fits. base.lock (the image's runtime packages) takes its versions from dev.lock.
+LOCK_TOOL := .venv-lock
+PIP_TOOLS := pip-tools==7.6.2
+COMPILE = CUSTOM_COMPILE_COMMAND="make lock" $(LOCK_TOOL)/bin/pip-compile --quiet --allow-unsafe \
+	--strip-extras --no-emit-index-url --no-emit-find-links
+lock:
+	test -x $(LOCK_TOOL)/bin/pip-compile || { $(PY) -m venv $(LOCK_TOOL) && $(LOCK_TOOL)/bin/pip install -q $(PIP_TOOLS); }
+	$(COMPILE) $(UPGRADE) --extra dev --extra bench -c requirements/pins.in -o requirements/dev.lock pyproject.toml
+	rm -f requirements/base.lock
+	$(COMPILE) -c requirements/dev.lock -o requirements/base.lock pyproject.toml
+
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) $(LOCK_TOOL) runs .pytest_cache

@@ -1,6 +1,9 @@
 """The deployment files parse and keep the rules: loopback-only published ports, token auth on
-and never disabled, no token in the image, one pinned image for all Ray nodes, /dev/shm sized,
-GPUs on the learner group, Prometheus and Grafana wired to this system's metrics."""
+and never disabled (KubeRay's authOptions, `ray up`'s own token shipping), no token in the image,
+one pinned image for all Ray nodes built once, /dev/shm sized, /runs writable by the ray user,
+no privilege escalation in any container, health-gated start-up, GPUs on the learner group,
+Prometheus, its alert rules and Grafana on the metric names really exported. The schemas of the
+tools themselves are checked by ../shared/tools/deploy-check (.ci/run)."""
 import json
 import re
 import subprocess
@@ -66,18 +69,29 @@ def test_every_ray_node_runs_with_token_auth_from_a_secret_and_the_same_pinned_i
         assert "RAY_AUTH_MODE=disabled" not in path.read_text() and "RAY_AUTH_MODE: disabled" not in path.read_text()
 
 
-def test_the_dockerfile_pins_ray_and_python_and_bakes_no_token():
+def test_the_dockerfile_pins_ray_and_python_installs_the_lock_and_bakes_no_token():
     text = (ROOT / "Dockerfile").read_text()
     assert f"ARG RAY_VERSION={RAY_VERSION}" in text and "ARG PYTHON_TAG=py311" in text
     assert "FROM rayproject/ray:${RAY_VERSION}-${PYTHON_TAG}-${VARIANT}" in text
     assert "ARG VARIANT=cpu" in text                               # CUDA by --build-arg VARIANT=gpu
-    assert "-c constraints-dev.txt" in text
+    assert "-r requirements/base.lock" in text and "python requirements/verify.py requirements/base.lock" in text
+    assert "pip install --no-cache-dir --no-deps ." in text        # the project on top of the lock, nothing else
     assert "RAY_AUTH_MODE=token" in text
     assert not re.search(r"RAY_AUTH_TOKEN[^_]", text) and "auth_token" not in text
     ignored = (ROOT / ".dockerignore").read_text().split()
     assert "deploy/secrets" in ignored and ".venv" in ignored
-    constraints = (ROOT / "constraints-dev.txt").read_text()
-    assert f"ray=={RAY_VERSION}" in constraints or f"ray[default]=={RAY_VERSION}" in constraints
+    base = (ROOT / "requirements" / "base.lock").read_text()
+    assert f"\nray=={RAY_VERSION}\n" in base
+
+
+def test_the_image_takes_sudo_away_and_gives_runs_to_the_ray_user():
+    text = (ROOT / "Dockerfile").read_text()
+    root_part = text[text.index("USER root"):text.index("USER ray")]
+    assert "/etc/sudoers.d/*" in root_part and "/etc/sudoers" in root_part       # no passwordless sudo left
+    assert "mkdir -p /runs" in root_part and "chown ray:users /runs" in root_part
+    assert text.rstrip().splitlines()[-1].strip().startswith("RAY_USAGE_STATS_ENABLED")  # ENV block is last
+    assert text.index("USER ray") > text.index("USER root") and "USER root" not in text[text.index("USER ray"):]
+    assert "VOLUME /runs" in text
 
 
 def test_no_secret_is_committed():
@@ -86,20 +100,32 @@ def test_no_secret_is_committed():
     assert tracked in ([], ["deploy/secrets/README.md"]), tracked
 
 
-def test_kuberay_cluster_pins_one_image_keeps_auth_on_and_puts_gpus_on_the_learner_group():
+def kuberay_pods():
     docs = load_all(DEPLOY / "kubernetes" / "raycluster.yaml")
     (cluster,) = [d for d in docs if d["kind"] == "RayCluster"]
     spec = cluster["spec"]
+    pods = [spec["headGroupSpec"]["template"]["spec"]] + [g["template"]["spec"] for g in spec["workerGroupSpecs"]]
+    (job,) = load_all(DEPLOY / "kubernetes" / "rayjob.yaml")
+    return docs, spec, pods, job["spec"]["submitterPodTemplate"]["spec"]
+
+
+def test_kuberay_cluster_pins_one_image_uses_auth_options_and_puts_gpus_on_the_learner_group():
+    docs, spec, pods, submitter = kuberay_pods()
     assert spec["rayVersion"] == RAY_VERSION
     assert spec["headGroupSpec"]["serviceType"] == "ClusterIP"
-    pods = [spec["headGroupSpec"]["template"]["spec"]] + [g["template"]["spec"] for g in spec["workerGroupSpecs"]]
-    images = {c["image"] for pod in pods for c in pod["containers"]}
+    images = {c["image"] for pod in pods + [submitter] for c in pod["containers"]}
     assert len(images) == 1 and f"ray{RAY_VERSION}" in images.pop()
+    # Token auth through KubeRay itself: it wires the token into every Ray container, the submitter
+    # and its own dashboard client; nothing is wired by hand, which its dashboard client would miss.
+    assert spec["authOptions"] == {"mode": "token", "secretName": "emcluster-ray-token"}
+    text = (DEPLOY / "kubernetes" / "raycluster.yaml").read_text()
+    assert "--from-file=auth_token=" in text and "--from-literal" not in text    # KubeRay's key; no token in `ps`
+    for pod in pods + [submitter]:
+        for c in pod["containers"]:
+            names = {e["name"] for e in c.get("env", [])}
+            assert not names & {"RAY_AUTH_TOKEN", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN_PATH"}, c["name"]
     for pod in pods:
         for c in pod["containers"]:
-            env = {e["name"]: e for e in c["env"]}
-            assert env["RAY_AUTH_MODE"]["value"] == "token"
-            assert "secretKeyRef" in env["RAY_AUTH_TOKEN"]["valueFrom"]          # from a Secret, not a literal
             assert any(m["mountPath"] == "/dev/shm" for m in c["volumeMounts"])
             assert any(m["mountPath"] == "/runs" for m in c["volumeMounts"])
         assert any(v.get("emptyDir", {}).get("medium") == "Memory" for v in pod["volumes"])
@@ -111,8 +137,38 @@ def test_kuberay_cluster_pins_one_image_keeps_auth_on_and_puts_gpus_on_the_learn
     cpu_limits = groups["cpu-workers"]["template"]["spec"]["containers"][0]["resources"]["limits"]
     assert "nvidia.com/gpu" not in cpu_limits
     assert spec["headGroupSpec"]["rayStartParams"]["num-cpus"] == "0"         # no actor on the driver's node
+
+
+def test_no_kubernetes_container_can_escalate_and_runs_is_the_ray_users():
+    _, _, pods, submitter = kuberay_pods()
+    for pod in pods + [submitter]:
+        sc = pod["securityContext"]
+        assert sc["runAsNonRoot"] is True and sc["runAsUser"] == 1000, sc
+        assert sc["seccompProfile"] == {"type": "RuntimeDefault"}
+        for c in pod["containers"]:
+            csc = c["securityContext"]
+            assert csc["allowPrivilegeEscalation"] is False and csc["capabilities"]["drop"] == ["ALL"], c["name"]
+    for pod in pods:                                        # the volume at /runs is group-writable for ray
+        assert pod["securityContext"]["fsGroup"] == 100
+
+
+def test_the_runs_claim_names_its_storage_class_and_a_network_policy_guards_the_pods():
+    docs, _, _, submitter = kuberay_pods()
     (pvc,) = [d for d in docs if d["kind"] == "PersistentVolumeClaim"]
-    assert "ReadWriteMany" in pvc["spec"]["accessModes"]
+    assert "ReadWriteMany" in pvc["spec"]["accessModes"] and pvc["spec"]["storageClassName"]
+    text = (DEPLOY / "kubernetes" / "raycluster.yaml").read_text()
+    assert "efs-sc" in text and "azurefile" in text and "filestore" in text      # RWX classes named for the reader
+    (policy,) = [d for d in docs if d["kind"] == "NetworkPolicy"]
+    spec = policy["spec"]
+    assert spec["podSelector"] == {"matchLabels": {"ray.io/cluster": "emcluster"}} and spec["policyTypes"] == ["Ingress"]
+    rules = spec["ingress"]
+    assert rules[0] == {"from": [{"podSelector": {"matchLabels": {"ray.io/cluster": "emcluster"}}}]}
+    outside = {p["port"] for rule in rules[1:] for p in rule["ports"]}
+    assert outside == {8265, 8080}                         # Jobs API and metrics only; never 6379 or 10001
+    (job,) = load_all(DEPLOY / "kubernetes" / "rayjob.yaml")
+    labels = job["spec"]["submitterPodTemplate"]["metadata"]["labels"]
+    assert {"podSelector": {"matchLabels": {"app.kubernetes.io/component":
+                                           labels["app.kubernetes.io/component"]}}} in rules[1]["from"]
 
 
 def test_the_rayjob_runs_the_atari12_config_on_that_cluster():
@@ -120,36 +176,132 @@ def test_the_rayjob_runs_the_atari12_config_on_that_cluster():
     assert job["kind"] == "RayJob"
     assert job["spec"]["clusterSelector"]["ray.io/cluster"] == "emcluster"
     entry = job["spec"]["entrypoint"]
-    assert entry.startswith("emcluster train configs/atari12.yaml") and "--address auto" in entry
+    assert entry.startswith("emcluster train atari12 ") and "--address auto" in entry   # a built-in config
     assert "--run-dir /runs/" in entry
-    assert (ROOT / "configs" / "atari12.yaml").exists()
+    assert (ROOT / "emcluster_dist" / "configs" / "atari12.yaml").exists()
 
 
-def test_the_cluster_launcher_config_pins_the_image_and_turns_auth_on():
+def test_the_cluster_launcher_lets_ray_ship_the_token_and_mounts_runs():
     cfg = yaml.safe_load((DEPLOY / "cluster.yaml").read_text())
     assert cfg["provider"]["type"] == "aws"
     assert f"ray{RAY_VERSION}" in cfg["docker"]["image"]
+    assert cfg["auth_mode"] == "token"
+    # `ray up` mounts the local token at ~/.ray/auth_token itself; a mount of ours there, under any
+    # spelling of the path, would be a second mount of the same container path
+    for target in cfg.get("file_mounts") or {}:
+        assert not target.replace("/home/ray", "~").endswith(".ray/auth_token"), target
     options = " ".join(cfg["docker"]["run_options"])
-    assert "RAY_AUTH_MODE=token" in options and "--shm-size" in options
+    assert "RAY_AUTH_MODE=token" in options and "--shm-size" in options and "RAY_AUTH_TOKEN" not in options
+    assert "-v /runs:/runs" in options and "no-new-privileges" in options
+    init = " ".join(cfg["initialization_commands"])
+    assert "mkdir -p /runs" in init and "chown 1000:100 /runs" in init
     assert cfg["head_node_type"] in cfg["available_node_types"]
     assert any("--dashboard-host=127.0.0.1" in c for c in cfg["head_start_ray_commands"])
 
 
-def test_prometheus_scrapes_every_ray_node_with_the_token_and_grafana_reads_it():
+def test_every_image_reference_is_one_placeholder_that_says_to_push_your_own():
+    images = {yaml.safe_load((DEPLOY / "cluster.yaml").read_text())["docker"]["image"]}
+    _, _, pods, submitter = kuberay_pods()
+    images |= {c["image"] for pod in pods + [submitter] for c in pod["containers"]}
+    assert len(images) == 1
+    (image,) = images
+    assert image.startswith("registry.example.com/your-org/"), image
+    for path in [DEPLOY / "cluster.yaml", DEPLOY / "kubernetes" / "raycluster.yaml"]:
+        assert "registry of your own" in path.read_text(), path
+
+
+def exported_names() -> set[str]:
+    """The series names RayMetrics exports, as scraped: Ray's `ray_` prefix, `_total` on counters."""
+    source = (ROOT / "emcluster_dist" / "runtime" / "metrics.py").read_text()
+    gauges = re.findall(r'gauge\("(emcluster_[a-z_]+)"', source)
+    counters = re.findall(r'counter\("(emcluster_[a-z_]+)"', source)
+    assert len(gauges) >= 10 and len(counters) == 2
+    return {f"ray_{g}" for g in gauges} | {f"ray_{c}_total" for c in counters}
+
+
+def test_prometheus_scrapes_every_ray_node_the_dashboard_and_the_autoscaler_with_the_token():
     prom = yaml.safe_load((DEPLOY / "prometheus" / "prometheus.yml").read_text())
-    (job,) = prom["scrape_configs"]
-    assert job["authorization"]["credentials_file"] == "/run/secrets/ray_token"
-    assert job["static_configs"][0]["targets"] == ["ray-head:8080"]
-    assert job["dns_sd_configs"][0]["names"] == ["ray-worker"] and job["dns_sd_configs"][0]["port"] == 8080
+    jobs = {j["job_name"]: j for j in prom["scrape_configs"]}
+    assert set(jobs) == {"ray", "ray-dashboard", "ray-autoscaler"}
+    for job in jobs.values():
+        assert job["authorization"]["credentials_file"] == "/run/secrets/ray_token"
+    assert jobs["ray"]["static_configs"][0]["targets"] == ["ray-head:8080"]
+    dns = jobs["ray"]["dns_sd_configs"][0]
+    assert dns["names"] == ["ray-worker"] and dns["port"] == 8080
+    assert jobs["ray-dashboard"]["static_configs"][0]["targets"] == ["ray-head:44227"]
+    assert jobs["ray-autoscaler"]["static_configs"][0]["targets"] == ["ray-head:44217"]
+    assert prom["rule_files"] == ["/etc/prometheus/rules.yml"]
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    assert "./deploy/prometheus/rules.yml:/etc/prometheus/rules.yml:ro" in compose["services"]["prometheus"]["volumes"]
+
+
+def test_the_dashboard_the_alert_rules_and_the_glossary_use_the_names_really_exported():
+    exported = exported_names()
     datasource = yaml.safe_load((DEPLOY / "grafana" / "provisioning" / "datasources" / "prometheus.yml").read_text())
     assert datasource["datasources"][0]["url"] == "http://prometheus:9090"
     dash = json.loads((DEPLOY / "grafana" / "dashboards" / "emcluster.json").read_text())
-    exprs = " ".join(t["expr"] for p in dash["panels"] for t in p["targets"])
-    from emcluster_dist.runtime.metrics import RayMetrics  # noqa: F401  (the names below are its metrics)
-    names = set(re.findall(r"ray_(emcluster_[a-z_]+)", exprs))
-    assert names >= {"emcluster_env_steps", "emcluster_env_steps_per_second", "emcluster_replay_size",
-                     "emcluster_e_step_seconds", "emcluster_m_step_seconds", "emcluster_task_return",
-                     "emcluster_actor_failures_total", "emcluster_actor_restarts_total"}
-    source = (ROOT / "emcluster_dist" / "runtime" / "metrics.py").read_text()
-    for name in names:
-        assert f'"{name.removesuffix("_total")}"' in source, f"the dashboard reads {name}, which is never recorded"
+    in_dashboard = set(re.findall(r"ray_emcluster_[a-z_]+", " ".join(t["expr"] for p in dash["panels"]
+                                                                        for t in p["targets"])))
+    assert in_dashboard == exported, in_dashboard ^ exported           # every metric plotted, none unknown
+    rules = yaml.safe_load((DEPLOY / "prometheus" / "rules.yml").read_text())
+    exprs = " ".join(r["expr"] for g in rules["groups"] for r in g["rules"])
+    in_rules = set(re.findall(r"ray_emcluster_[a-z_]+", exprs))
+    assert in_rules and in_rules <= exported, in_rules - exported
+    glossary = (ROOT / "docs" / "metrics.md").read_text()
+    in_docs = set(re.findall(r"`(ray_emcluster_[a-z_]+)`", glossary))
+    assert in_docs == exported, in_docs ^ exported
+
+
+def test_the_installed_exporter_adds_no_unit_to_ray_metric_names():
+    """Ray records every metric with unit "1"; exporter 0.42b0 appended it (`..._env_steps_1`), which
+    would leave the dashboard and the rules matching nothing. This is the installed exporter, fed as
+    Ray feeds it."""
+    from opentelemetry.exporter.prometheus import PrometheusMetricReader
+    from opentelemetry.sdk.metrics import MeterProvider
+    from prometheus_client import CollectorRegistry, generate_latest
+
+    reader = PrometheusMetricReader()
+    provider = MeterProvider(metric_readers=[reader])
+    try:
+        meter = provider.get_meter("emcluster-test")
+        meter.create_gauge("ray_emcluster_env_steps", unit="1").set(5, {"policy": "0"})
+        meter.create_counter("ray_emcluster_actor_failures", unit="1").add(1, {"actor": "learner"})
+        registry = CollectorRegistry()
+        registry.register(reader._collector)
+        names = {line.split("{")[0].split(" ")[0] for line in generate_latest(registry).decode().splitlines()
+                 if line.startswith("ray_")}
+    finally:
+        provider.shutdown()
+    assert names == {"ray_emcluster_env_steps", "ray_emcluster_actor_failures_total"}, names
+
+
+def test_every_compose_service_is_hardened_and_the_image_is_built_once(compose):
+    services = compose["services"]
+    assert "name" not in compose                                    # Compose v1 refuses a top-level name
+    for name, s in services.items():
+        assert "no-new-privileges:true" in s.get("security_opt", []), name
+        assert s.get("cap_drop") == ["ALL"], name
+        assert s.get("privileged") is not True and s.get("user") not in ("root", "0"), name
+    built = [name for name, s in services.items() if "build" in s]
+    assert built == ["ray-head"]
+    image = services["ray-head"]["image"]
+    for name, s in services.items():
+        if s.get("image") == image and name != "ray-head":
+            assert s.get("pull_policy") == "never", f"{name} would look for the local image in a registry"
+
+
+def test_compose_waits_for_a_healthy_head(compose):
+    head = compose["services"]["ray-head"]
+    test = " ".join(head["healthcheck"]["test"])
+    assert "/api/gcs_healthz" in test and head["healthcheck"]["start_period"]
+    for name in ("ray-worker", "tensorboard"):
+        assert compose["services"][name]["depends_on"] == {"ray-head": {"condition": "service_healthy"}}, name
+    text = (ROOT / "docker-compose.yml").read_text()
+    assert "up -d --build --wait" in text and "up -d --build --wait" in (ROOT / "docs" / "deploying.md").read_text()
+
+
+def test_secret_files_are_group_readable_only_by_the_services_that_read_them(compose):
+    for name in ("ray-head", "ray-worker", "prometheus", "grafana"):
+        assert compose["services"][name]["group_add"] == ["${SECRETS_GID:-2000}"], name
+    for text in ((ROOT / "docker-compose.yml").read_text(), (ROOT / "SECURITY.md").read_text()):
+        assert "chmod 640 deploy/secrets/*" in text and "chgrp" in text

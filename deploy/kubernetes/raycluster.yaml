@@ -1,9 +1,21 @@
-# A KubeRay RayCluster for emcluster_dist (KubeRay >= 1.1, apiVersion ray.io/v1):
+# A KubeRay RayCluster for emcluster_dist. Needs KubeRay >= 1.6.0 (apiVersion ray.io/v1, and
+# spec.authOptions with a secretName of your own; checked against the v1.7 CRDs):
 # - head: the driver runs here (num-cpus 0, so no actor lands on it); dashboard and Jobs API on 8265
 # - cpu-workers: evaluators, collectors and replay actors
 # - gpu-workers: the learners (runtime.learner_gpus asks Ray for GPUs, which only this group has)
-# Token authentication: RAY_AUTH_MODE=token on every node, the token from the Secret
-# emcluster-ray-token (kubectl create secret generic emcluster-ray-token --from-literal=token=$(openssl rand -hex 32)).
+#
+# Token authentication: authOptions below. KubeRay sets RAY_AUTH_MODE=token and RAY_AUTH_TOKEN (from
+# the Secret emcluster-ray-token, key auth_token) on every Ray container, the RayJob submitter among
+# them, and its own dashboard client sends the token too (without it a RayJob is marked Failed once
+# the operator's status calls get 401). Create the Secret from a file, so the token never appears
+# in a process list or the shell history:
+#   openssl rand -hex 32 > ray_token && chmod 600 ray_token
+#   kubectl create secret generic emcluster-ray-token --from-file=auth_token=ray_token && rm ray_token
+#
+# The image: registry.example.com/your-org/... is a placeholder. Build the CUDA image (Dockerfile,
+# VARIANT=gpu), push it to a registry of your own that the nodes pull from, and put its name in
+# every `image:` here and in rayjob.yaml (a test checks they are one).
+#
 # Run directories live on the ReadWriteMany volume emcluster-runs, mounted at /runs on every node.
 apiVersion: ray.io/v1
 kind: RayCluster
@@ -14,6 +26,9 @@ metadata:
 spec:
   rayVersion: "2.61.0"
   enableInTreeAutoscaling: false
+  authOptions:
+    mode: token
+    secretName: emcluster-ray-token      # key auth_token, as KubeRay expects
   headGroupSpec:
     serviceType: ClusterIP          # never LoadBalancer: reach it with kubectl port-forward (SECURITY.md)
     rayStartParams:
@@ -22,20 +37,25 @@ spec:
       metrics-export-port: "8080"
       disable-usage-stats: "true"
     template:
+      metadata:
+        labels:
+          app.kubernetes.io/name: emcluster-dist
       spec:
+        securityContext: &pod-security
+          runAsNonRoot: true
+          runAsUser: 1000                # the image's ray user
+          runAsGroup: 100
+          fsGroup: 100                   # /runs (the volume) writable by ray
+          seccompProfile: {type: RuntimeDefault}
         containers:
           - name: ray-head
-            image: ghcr.io/emcluster-dist/emcluster_dist:0.1.0-ray2.61.0-py311-gpu
+            image: registry.example.com/your-org/emcluster_dist:0.1.0-ray2.61.0-py311-gpu
             env: &ray-env
-              - name: RAY_AUTH_MODE
-                value: token
-              - name: RAY_AUTH_TOKEN
-                valueFrom:
-                  secretKeyRef:
-                    name: emcluster-ray-token
-                    key: token
               - name: RAY_USAGE_STATS_ENABLED
                 value: "0"
+            securityContext: &container-security
+              allowPrivilegeEscalation: false
+              capabilities: {drop: [ALL]}
             ports:
               - {containerPort: 6379, name: gcs}
               - {containerPort: 8265, name: dashboard}
@@ -62,11 +82,16 @@ spec:
         metrics-export-port: "8080"
         disable-usage-stats: "true"
       template:
+        metadata:
+          labels:
+            app.kubernetes.io/name: emcluster-dist
         spec:
+          securityContext: *pod-security
           containers:
             - name: ray-worker
-              image: ghcr.io/emcluster-dist/emcluster_dist:0.1.0-ray2.61.0-py311-gpu
+              image: registry.example.com/your-org/emcluster_dist:0.1.0-ray2.61.0-py311-gpu
               env: *ray-env
+              securityContext: *container-security
               ports:
                 - {containerPort: 8080, name: metrics}
               resources:
@@ -84,11 +109,16 @@ spec:
         metrics-export-port: "8080"
         disable-usage-stats: "true"
       template:
+        metadata:
+          labels:
+            app.kubernetes.io/name: emcluster-dist
         spec:
+          securityContext: *pod-security
           containers:
             - name: ray-worker
-              image: ghcr.io/emcluster-dist/emcluster_dist:0.1.0-ray2.61.0-py311-gpu
+              image: registry.example.com/your-org/emcluster_dist:0.1.0-ray2.61.0-py311-gpu
               env: *ray-env
+              securityContext: *container-security
               ports:
                 - {containerPort: 8080, name: metrics}
               resources:
@@ -101,13 +131,55 @@ spec:
           tolerations:
             - {key: nvidia.com/gpu, operator: Exists, effect: NoSchedule}
 ---
-# The run directories: checkpoints, metrics, TensorBoard events, persisted replay.
+# The run directories: checkpoints, metrics, TensorBoard events, persisted replay. Every node mounts
+# it, so it must be ReadWriteMany, which the common default classes (gp2/gp3 EBS, GCE PD, Azure Disk,
+# local-path) are not: a claim on them stays Pending. Set storageClassName to an RWX-capable class of
+# your cluster: efs-sc (AWS EFS CSI), filestore (GKE Filestore CSI), azurefile-csi (Azure Files),
+# nfs-client (NFS subdir provisioner), cephfs (Rook), ... (`kubectl get storageclass` lists yours).
 apiVersion: v1
 kind: PersistentVolumeClaim
 metadata:
   name: emcluster-runs
 spec:
+  storageClassName: efs-sc          # <- an RWX-capable class of your cluster (see above)
   accessModes: [ReadWriteMany]
   resources:
     requests:
       storage: 500Gi
+---
+# Who may reach the cluster's pods: each other (Ray's GCS, object transfer and worker ports), the
+# job submitter (the Jobs API), the KubeRay operator (dashboard status calls) and Prometheus (the
+# metrics port). Anyone reaching a Ray port can run code on the cluster (SECURITY.md); kubectl
+# port-forward still works. Needs a CNI that enforces NetworkPolicy (Calico, Cilium, ...). Adjust
+# the operator's and Prometheus's namespaces and labels to your installation.
+apiVersion: networking.k8s.io/v1
+kind: NetworkPolicy
+metadata:
+  name: emcluster-ray
+spec:
+  podSelector:
+    matchLabels:
+      ray.io/cluster: emcluster
+  policyTypes: [Ingress]
+  ingress:
+    - from:
+        - podSelector:
+            matchLabels:
+              ray.io/cluster: emcluster
+    - from:
+        - podSelector:
+            matchLabels:
+              app.kubernetes.io/component: emcluster-job-submitter
+        - namespaceSelector: {}
+          podSelector:
+            matchLabels:
+              app.kubernetes.io/name: kuberay-operator
+      ports:
+        - {protocol: TCP, port: 8265}
+    - from:
+        - namespaceSelector: {}
+          podSelector:
+            matchLabels:
+              app.kubernetes.io/name: prometheus
+      ports:
+        - {protocol: TCP, port: 8080}
