@@ -44,7 +44,7 @@ def estep(args) -> int:
 
     if args.repeats < 1:
         raise UsageError("--repeats: must be >= 1")
-    args.config = args.config or "configs/corner_grid.yaml"
+    args.config = args.config or "corner_grid"
     base, task_set = load_config(args.config, args.set)
     workloads = [("config", base.em.eval_episodes), ("heavy (x100 episodes)", base.em.eval_episodes * 100)]
     cluster.connect(base.runtime)
@@ -95,7 +95,7 @@ def seeds(args) -> int:
 
     if args.seeds < 1:
         raise UsageError("--seeds: must be >= 1")
-    args.config = args.config or "configs/corner_grid.yaml"
+    args.config = args.config or "corner_grid"
     strategies = args.strategies.split(",") if args.strategies else [None]
     for s in strategies:
         if s is not None and s not in STRATEGIES:
@@ -194,10 +194,10 @@ def learner(args) -> int:
     except ImportError:
         have_sb3 = False
     overrides = ["tasks.lengths=[1.0]", "em.strategy=single", "runtime.evaluators=1", *args.set]
-    cfg, _ = load_config(args.config or "configs/pendulum.yaml", overrides)
+    cfg, _ = load_config(args.config or "pendulum", overrides)
     if cfg.algorithm.kind != "td3":
         raise UsageError(f"bench learner: needs algorithm.kind td3, got {cfg.algorithm.kind}")
-    warm = config_mod.load(args.config or "configs/pendulum.yaml",
+    warm = config_mod.load(args.config or "pendulum",
                            [*overrides, f"em.steps_per_m_step={cfg.algorithm.warmup_steps + 200}"])
     assignment = np.zeros(1, dtype=np.int64)
     print(f"learner benchmark: TD3 {cfg.algorithm.hidden}, batch {cfg.algorithm.batch_size}, "
@@ -237,7 +237,7 @@ def learner(args) -> int:
     if have_sb3:
         print(f"a/c = {med['a'] / med['c']:.2f}   (target >= 1.5)")
     else:
-        print("a/c: Stable-Baselines3 is not installed (pip install -c constraints-dev.txt '.[bench]')")
+        print("a/c: Stable-Baselines3 is not installed (make install installs it: requirements/dev.lock)")
     return 0
 
 
@@ -258,7 +258,7 @@ def atari(args) -> int:
 
     if args.repeats < 1 or args.steps < 1:
         raise UsageError("--repeats and --steps: must be >= 1")
-    path = args.config or "configs/atari12.yaml"
+    path = args.config or "atari12"
     cfg, task_set = load_config(path, [*args.set, f"em.eval_steps={args.steps}"])
     if cfg.algorithm.kind != "iqn":
         raise UsageError(f"bench atari: needs algorithm.kind iqn, got {cfg.algorithm.kind}")
@@ -364,7 +364,7 @@ def envs(args) -> int:
 
     if args.repeats < 1 or args.steps < 1:
         raise UsageError("--repeats and --steps: must be >= 1")
-    paths = [args.config] if args.config else ["configs/bipedal_track.yaml", "configs/bipedal_legs.yaml"]
+    paths = [args.config] if args.config else ["bipedal_track", "bipedal_legs"]
     sets = [make_task_set(load_config(p, args.set)[0].tasks) for p in paths]
     if not all(ts.kind.startswith("bipedal") for ts in sets):
         raise UsageError("bench envs: needs a bipedal_track or bipedal_legs config")

@@ -228,6 +228,8 @@ def cmd_tasks(args) -> int:
         for i, name in enumerate(ts.names):
             best = ts.optimal_return(i)
             print(f"  {i:3d}  {name:<18} {ts.describe(i)}" + ("" if best is None else f"; optimal return {best:.3f}"))
+    if not (args.config or args.set):
+        print(f"shipped configs (emcluster train NAME, from any directory): {', '.join(config_mod.builtin_configs())}")
     return 0
 
 
@@ -288,7 +290,7 @@ def parser() -> argparse.ArgumentParser:
                         help="override a config field, e.g. --set em.n_policies=4 (value parsed as YAML)")
 
     t = sub.add_parser("train", help="run the E/M loop on Ray")
-    t.add_argument("config", help="YAML config file, e.g. configs/corner_grid.yaml")
+    t.add_argument("config", help="a YAML config file, or the name of a shipped config (corner_grid, atari12, ...: emcluster tasks lists them)")
     add_set(t)
     t.add_argument("--run-dir", help="run directory (default runs/<name>-<timestamp>)")
     t.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
@@ -297,7 +299,7 @@ def parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser("sweep", help="every (strategy, varied value, seed) run on Ray, concurrently, then one "
                                       "table of curves and a summary")
-    sw.add_argument("config")
+    sw.add_argument("config", help="a YAML config file or a shipped config's name")
     sw.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 (default 3)")
     sw.add_argument("--strategies", default="em,single,per_task,random_fixed",
                     help="comma-separated strategies (default em,single,per_task,random_fixed)")
@@ -333,8 +335,7 @@ def parser() -> argparse.ArgumentParser:
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
                         "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
                         "against stock BipedalWalker-v3")
-    b.add_argument("config", nargs="?", help="config (default: configs/corner_grid.yaml; "
-                                            "learner: configs/pendulum.yaml; atari: configs/atari12.yaml; "
+    b.add_argument("config", nargs="?", help="config (default: corner_grid; learner: pendulum; atari: atari12; "
                                             "envs: both bipedal configs)")
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
@@ -357,6 +358,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return fail("interrupted; what was written is kept (a run continues from its last checkpoint with "
                     "--resume, a sweep when run again)", 130)
+    except BrokenPipeError:                 # output piped into `head` and the like: stop quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

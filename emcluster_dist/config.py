@@ -712,11 +712,31 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
     return out
 
 
-def read_yaml(path: str | Path) -> dict:
-    """Read a config file's raw mapping."""
+BUILTIN_CONFIGS = Path(__file__).resolve().parent / "configs"
+"""The shipped configs (package data; `configs/` at the top of the repository links here)."""
+
+
+def builtin_configs() -> list[str]:
+    """Names of the shipped configs (`corner_grid`, `atari12`, ...)."""
+    return sorted(p.stem for p in BUILTIN_CONFIGS.glob("*.yaml"))
+
+
+def resolve_config(path: str | Path) -> Path:
+    """A config file: `path` where it exists, else the shipped config it names, from any directory:
+    `corner_grid`, `corner_grid.yaml` or `configs/corner_grid.yaml`."""
     p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{p}: no such config file")
+    if p.is_file():
+        return p
+    name = p.name.removesuffix(".yaml").removesuffix(".yml")
+    if str(p.parent) in (".", "configs") and (BUILTIN_CONFIGS / f"{name}.yaml").is_file():
+        return BUILTIN_CONFIGS / f"{name}.yaml"
+    raise ConfigError(f"{p}: no such config file, and no shipped config of that name "
+                      f"(shipped: {', '.join(builtin_configs())})")
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Read a config file's raw mapping (a path, or the name of a shipped config: resolve_config)."""
+    p = resolve_config(path)
     try:
         data = yaml.safe_load(p.read_text())
     except yaml.YAMLError as e:
