@@ -252,6 +252,7 @@ def atari(args) -> int:
     from emcluster_dist.frame_replay import FrameRing
     from emcluster_dist.runtime import cluster
     from emcluster_dist.learner import frame_replay_args
+    from emcluster_dist.runtime.actors import Ask, kill_and_release, start_timeout_s, wait_started
     from emcluster_dist.runtime.ray_workers import CollectorActor, EvaluatorActor, FrameReplayActor
     from emcluster_dist.runtime.replay_client import RemoteFrameReplay
     from emcluster_dist.types import PolicyState
@@ -274,7 +275,9 @@ def atari(args) -> int:
         replay = FrameReplayActor.options(num_cpus=0).remote(*frame_replay_args(cfg, task_set))
         collector = CollectorActor.options(num_cpus=1).remote(
             cfg, 0, 0, RemoteFrameReplay(replay, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
-        ray.get([a.__ray_ready__.remote() for a in (actor, replay, collector)])
+        asks = [Ask("evaluator", "0", {"CPU": 1}), Ask("replay", "0"), Ask("collector", "0", {"CPU": 1})]
+        wait_started(list(zip(asks, (actor, replay, collector))),
+                     start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
         state_ref = ray.put(state)
         # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
         a = cfg.algorithm
@@ -305,8 +308,7 @@ def atari(args) -> int:
             rates["d"].append(got.steps * skip / (time.perf_counter() - start))
             print(f"  repeat {repeat}: a {rates['a'][-1]:.0f}  b {rates['b'][-1]:.0f}  c {rates['c'][-1]:.0f}  "
                   f"d {rates['d'][-1]:.0f} frames/s", flush=True)
-        for x in (actor, collector, replay):
-            ray.kill(x)
+        kill_and_release(list(zip(asks, (actor, replay, collector))))
     finally:
         cluster.shutdown()
     med = {k: statistics.median(v) for k, v in rates.items()}

@@ -405,6 +405,8 @@ class RuntimeConfig:
     """Env steps a collector plays per round; each round starts with the learner's newest weights."""
     include_dashboard: bool = False
     """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
+    start_timeout_s: float | None = _bounded(None, gt=0.0)
+    """Seconds the run's actors (and any replacement) may take to be placed and started; past it the run stops naming the actors and resources that could not be placed. null: 300 on a local instance, 1800 when joining a cluster (an autoscaler may be adding nodes)."""
 
 
 @dataclass

@@ -98,6 +98,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     import ray
 
     from emcluster_dist.cli import load_config, train
+    from emcluster_dist.runtime.cluster import floor_share
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
     runs = plan(config, overrides, strategies, seeds, vary)
@@ -121,7 +122,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
             return json.loads((run_dir / "summary.json").read_text())
         cfg, task_set = load_config(config, extra)
         n = build_strategy(cfg, len(task_set.names)).n_policies
-        share = slice_cpus / _actors(cfg, n)
+        share = floor_share(slice_cpus / _actors(cfg, n))
         cfg = replace(cfg, runtime=replace(cfg.runtime, learner_cpus=share, evaluator_cpus=share,
                                            collector_cpus=share))
         workers = RayWorkers.start(cfg, n)

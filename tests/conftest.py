@@ -63,6 +63,17 @@ def run_inline_many(runs: list[tuple]) -> list[dict]:
         return list(pool.map(_summary_of, runs))
 
 
+def exported_names() -> set[str]:
+    """The series names RayMetrics exports, as scraped: Ray's `ray_` prefix, `_total` on counters."""
+    import re
+
+    source = (ROOT / "emcluster_dist" / "runtime" / "metrics.py").read_text()
+    gauges = re.findall(r'gauge\("(emcluster_[a-z_]+)"', source)
+    counters = re.findall(r'counter\("(emcluster_[a-z_]+)"', source)
+    assert len(gauges) >= 10 and len(counters) == 2
+    return {f"ray_{g}" for g in gauges} | {f"ray_{c}_total" for c in counters}
+
+
 def optimal(task_set) -> np.ndarray:
     return np.array([task_set.optimal_return(t) for t in range(len(task_set.names))])
 

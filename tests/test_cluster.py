@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import CONFIGS
+from conftest import exported_names
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 BIN = Path(sys.executable).parent
@@ -92,7 +92,7 @@ def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported
         # `ray job submit` as users run it: it waits for the job, streams its output, exits 0 or 1
         submit = subprocess.Popen(
             [str(BIN / "ray"), "job", "submit", "--address", f"http://127.0.0.1:{dash}", "--submission-id", "grid",
-             "--", "emcluster", "train", str(CONFIGS / "corner_grid.yaml"), "--address", "auto", "--run-dir",
+             "--", "emcluster", "train", "corner_grid", "--address", "auto", "--run-dir",
              str(run_dir), "--set", "em.iterations=30", "--set", "runtime.evaluators=1"],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
 
@@ -110,9 +110,18 @@ def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported
         names = {line.split("{")[0] for line in series}
         assert {"ray_emcluster_env_steps", "ray_emcluster_env_steps_per_second", "ray_emcluster_e_step_seconds",
                 "ray_emcluster_m_step_seconds", "ray_emcluster_task_return", "ray_emcluster_iteration",
-                "ray_emcluster_updates_per_second", "ray_emcluster_clusters"} <= names, names
+                "ray_emcluster_updates_per_second", "ray_emcluster_clusters", "ray_emcluster_task_policy"} <= names, names
+        # exactly the names the dashboard, the alert rules and docs/metrics.md use (no unit suffix)
+        assert names <= exported_names(), names - exported_names()
         assert any('policy="3"' in line and 'run="corner_grid"' in line for line in series
                    if line.startswith("ray_emcluster_env_steps{"))
         assert metrics_text(m_head, None)[0] in (401, 403)           # the endpoint wants the token
+
+        # a job the CLI refuses (exit 2) is a FAILED job, and `ray job submit` exits 1 for it (docs/deploying.md)
+        bad = subprocess.run(
+            [str(BIN / "ray"), "job", "submit", "--address", f"http://127.0.0.1:{dash}", "--", "emcluster", "train",
+             "nosuch", "--address", "auto"], env=env, capture_output=True, text=True, cwd=tmp_path, timeout=120)
+        assert bad.returncode == 1, bad.stdout[-2000:]
+        assert "emcluster: error: nosuch: no such config file" in bad.stdout + bad.stderr
     finally:
         stop_cluster(temp_dir)

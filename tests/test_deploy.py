@@ -11,7 +11,7 @@ import subprocess
 import pytest
 import yaml
 
-from conftest import ROOT
+from conftest import ROOT, exported_names
 
 RAY_VERSION = "2.61.0"
 DEPLOY = ROOT / "deploy"
@@ -208,15 +208,6 @@ def test_every_image_reference_is_one_placeholder_that_says_to_push_your_own():
     assert image.startswith("registry.example.com/your-org/"), image
     for path in [DEPLOY / "cluster.yaml", DEPLOY / "kubernetes" / "raycluster.yaml"]:
         assert "registry of your own" in path.read_text(), path
-
-
-def exported_names() -> set[str]:
-    """The series names RayMetrics exports, as scraped: Ray's `ray_` prefix, `_total` on counters."""
-    source = (ROOT / "emcluster_dist" / "runtime" / "metrics.py").read_text()
-    gauges = re.findall(r'gauge\("(emcluster_[a-z_]+)"', source)
-    counters = re.findall(r'counter\("(emcluster_[a-z_]+)"', source)
-    assert len(gauges) >= 10 and len(counters) == 2
-    return {f"ray_{g}" for g in gauges} | {f"ray_{c}_total" for c in counters}
 
 
 def test_prometheus_scrapes_every_ray_node_the_dashboard_and_the_autoscaler_with_the_token():

@@ -56,7 +56,7 @@ def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
 def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
     from emcluster_dist.runtime.cluster import ClusterError, plan_cpus
 
-    assert plan_cpus(RuntimeConfig(evaluators=2), 4) == (pytest.approx(2 / 6),) * 3
+    assert plan_cpus(RuntimeConfig(evaluators=2), 4) == (0.3333,) * 3      # 2/6 rounded down to Ray's 1e-4
     assert plan_cpus(RuntimeConfig(evaluators=1), 1) == (1.0, 1.0, 1.0)
     assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0, pytest.approx(2 / 3))
     # 2 learners + 2 replay actors + 1 evaluator + 4 collectors share 2 CPUs

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
 import socket
 
@@ -85,6 +86,12 @@ def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, local: bo
                            f"this node has {available / 2**30:.1f} GiB")
 
 
+def floor_share(cpus: float) -> float:
+    """`cpus` rounded down to Ray's resource precision (1e-4), so that n shares of total / n never add
+    up to more than the total (rounded up, the last actor of a full cluster would wait for room)."""
+    return math.floor(cpus * 1e4) / 1e4
+
+
 def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0,
               n_collectors: int = 0) -> tuple[float, float, float]:
     """Logical CPUs per learner, per evaluator and per collector actor.
@@ -96,7 +103,7 @@ def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0,
     """
     total = float(ray.cluster_resources().get("CPU", 0.0))
     n_actors = n_learners + rc.evaluators + n_replay + n_collectors
-    even = min(1.0, total / n_actors) if total > 0 else 0.0
+    even = min(1.0, floor_share(total / n_actors)) if total > 0 else 0.0
     learner = rc.learner_cpus if rc.learner_cpus is not None else even
     evaluator = rc.evaluator_cpus if rc.evaluator_cpus is not None else even
     collector = rc.collector_cpus if rc.collector_cpus is not None else even

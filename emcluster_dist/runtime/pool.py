@@ -17,6 +17,7 @@ from typing import Any, Callable, Sequence
 import ray
 from ray.exceptions import RayActorError, RayError
 
+from emcluster_dist.runtime.actors import ActorsNotPlaced
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.types import RunError
 
@@ -27,8 +28,11 @@ class NoLiveActors(RunError):
 
 class ActorPool:
     def __init__(self, actors: Sequence[Any], max_in_flight: int = 2, make_actor: Callable[[], Any] | None = None,
-                 budget: FailureBudget | None = None, timeout_s: float | None = None, name: str = "actor"):
+                 budget: FailureBudget | None = None, timeout_s: float | None = None, name: str = "actor",
+                 start: Callable[[Any], None] | None = None):
         self.actors = list(actors)
+        # waits until a replacement has started, raising past its deadline (RayWorkers: runtime.start_timeout_s)
+        self.start = start or (lambda actor: ray.get(actor.__ray_ready__.remote(), timeout=300))
         self.alive = [True] * len(self.actors)
         self.max_in_flight = max_in_flight
         self.make_actor = make_actor
@@ -51,8 +55,8 @@ class ActorPool:
         # taken for a hang; one that cannot start is one more failure.
         self.actors[actor] = self.make_actor()
         try:
-            ray.get(self.actors[actor].__ray_ready__.remote(), timeout=300)
-        except (RayError, ray.exceptions.GetTimeoutError) as e:
+            self.start(self.actors[actor])
+        except (RayError, ray.exceptions.GetTimeoutError, ActorsNotPlaced) as e:
             self.alive[actor] = False
             self.failures += 1
             self.budget.spend(f"the replacement of {self.name} {actor} did not start ({type(e).__name__})", self.name)

@@ -18,6 +18,8 @@ from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.frame_replay import FrameReplayServer
 from emcluster_dist.learner import Learner, frame_replay_args, replay_args
 from emcluster_dist.replay import ReplayServer
+from emcluster_dist.runtime import actors as actor_life
+from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
@@ -97,6 +99,9 @@ class RayWorkers:
         self.cfg, self.n_policies = cfg, n_policies
         self.learner_cpus, self.evaluator_cpus, self.collector_cpus = learner_cpus, evaluator_cpus, collector_cpus
         self.budget = FailureBudget(cfg.faults.max_failures, stream)
+        self.start_timeout_s = actor_life.start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None)
+        # every actor this object made (replacements included), with what it asked Ray for: close() kills them all
+        self._spawned: list[tuple[Ask, Any]] = []
         # policy -> its replay's segment files (observe.replay_segments.segment_files_in), for replay.persist
         self.replay_segments = replay_segments
         if cfg.replay.persist and replay_segments is None:
@@ -112,13 +117,16 @@ class RayWorkers:
         self.learners = [self._make_learner(p) for p in range(n_policies)]
         self.evaluators = [self._make_evaluator() for _ in range(cfg.runtime.evaluators)]
         try:
-            ray.get([a.__ray_ready__.remote() for a in self.learners + self.evaluators + self.replays
-                     + self._all_collectors()])
+            self._wait_started(self._spawned)
         except RayError as e:
             self.close()
             raise WorkerStartFailed(f"an actor failed to start: {_failure(e)[1]}") from None
+        except actor_life.ActorsNotPlaced:
+            self.close()
+            raise
         self.pool = ActorPool(self.evaluators, make_actor=self._make_evaluator, budget=self.budget,
-                              timeout_s=cfg.faults.eval_timeout_s, name="evaluator")
+                              timeout_s=cfg.faults.eval_timeout_s, name="evaluator",
+                              start=lambda actor: self._wait_started([self._ask_of(actor)]))
         self.states: list[PolicyState] = ray.get([learner.get_state.remote() for learner in self.learners])
         self._state_refs: list[ray.ObjectRef] | None = None
 
@@ -135,12 +143,26 @@ class RayWorkers:
 
     # ---------------------------------------------------------------- actors
 
+    def _spawn(self, actor_class, role: str, index: Any, *args, num_cpus: float, num_gpus: float = 0.0,
+               **options):
+        """A new actor, recorded with what it asks Ray for (for close() and the start deadline)."""
+        handle = actor_class.options(num_cpus=num_cpus, num_gpus=num_gpus, **options).remote(*args)
+        self._spawned.append((Ask(role, str(index), {"CPU": num_cpus, "GPU": num_gpus}), handle))
+        return handle
+
+    def _ask_of(self, handle) -> tuple[Ask, Any]:
+        return next(pair for pair in reversed(self._spawned) if pair[1] is handle)
+
+    def _wait_started(self, actors: list[tuple[Ask, Any]]) -> None:
+        """Every actor of `actors` started within runtime.start_timeout_s, or ActorsNotPlaced."""
+        actor_life.wait_started(actors, self.start_timeout_s, progress=actor_life.stderr_progress(self.budget.stream))
+
     def _make_replay(self, policy: int):
         if self.frames:
-            return FrameReplayActor.options(num_cpus=self.learner_cpus).remote(*self._replay_args)
+            return self._spawn(FrameReplayActor, "replay", policy, *self._replay_args, num_cpus=self.learner_cpus)
         segments = self.replay_segments(policy) if self.cfg.replay.persist else None
-        return ReplayActor.options(num_cpus=self.learner_cpus).remote(
-            *self._replay_args, segments=segments, segment_rows=self.cfg.replay.segment_rows)
+        return self._spawn(ReplayActor, "replay", policy, *self._replay_args, segments, self.cfg.replay.segment_rows,
+                           num_cpus=self.learner_cpus)
 
     def _replay_client(self, policy: int, stream: int | None = None):
         """A client of `policy`'s replay actor; a collector writing frames gets its own stream."""
@@ -152,15 +174,15 @@ class RayWorkers:
         client = self._replay_client(policy) if self.uses_replay_actors else None
         collectors = self.collectors[policy]
         rounds = CollectorRounds(collectors, self.cfg.runtime.collector_sync_steps) if collectors else None
-        return LearnerActor.options(num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus).remote(
-            self.cfg, policy, client, rounds)
+        return self._spawn(LearnerActor, "learner", policy, self.cfg, policy, client, rounds,
+                           num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus)
 
     def _make_collectors(self, policy: int) -> list:
         """`runtime.collectors` collector actors for `policy`, spread over the nodes."""
         rc = self.cfg.runtime
-        return [CollectorActor.options(num_cpus=self.collector_cpus, num_gpus=rc.collector_gpus,
-                                       scheduling_strategy="SPREAD").remote(
-                    self.cfg, policy, i, self._replay_client(policy, stream=i))
+        return [self._spawn(CollectorActor, "collector", f"{policy}.{i}", self.cfg, policy, i,
+                            self._replay_client(policy, stream=i), num_cpus=self.collector_cpus,
+                            num_gpus=rc.collector_gpus, scheduling_strategy="SPREAD")
                 for i in range(rc.collectors)]
 
     def _all_collectors(self) -> list:
@@ -168,7 +190,9 @@ class RayWorkers:
 
     def _make_evaluator(self):
         # SPREAD: evaluators go to as many nodes as possible, not packed onto the first that fits.
-        return EvaluatorActor.options(num_cpus=self.evaluator_cpus, scheduling_strategy="SPREAD").remote(self.cfg)
+        index = sum(ask.role == "evaluator" for ask, _ in self._spawned)
+        return self._spawn(EvaluatorActor, "evaluator", index, self.cfg, num_cpus=self.evaluator_cpus,
+                           scheduling_strategy="SPREAD")
 
     def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
         """A new learner (and replay actor and collectors, where needed) for `policy`, restored to
@@ -192,6 +216,8 @@ class RayWorkers:
                           "(replay.persist keeps it on disk)", file=self.budget.stream or sys.stderr)
         self.collectors[policy] = self._make_collectors(policy)
         self.learners[policy] = self._make_learner(policy)
+        fresh = {id(h) for h in [self.learners[policy], *self.collectors[policy], *self.replays[policy:policy + 1]]}
+        self._wait_started([pair for pair in self._spawned if id(pair[1]) in fresh])
         ray.get(self.learners[policy].set_state.remote(state))
 
     # ---------------------------------------------------------------- E-step
@@ -294,13 +320,10 @@ class RayWorkers:
         self._state_refs = None
 
     def close(self) -> None:
-        evaluators = self.pool.actors if hasattr(self, "pool") else self.evaluators   # replacements included
-        for actor in self.learners + evaluators + self.replays + self._all_collectors():
-            _kill(actor)
+        """Kill every actor this object made (replacements and ones a caller took over included) and
+        wait until Ray has their resources back."""
+        spawned, self._spawned = self._spawned, []
+        actor_life.kill_and_release(spawned)
 
 
-def _kill(actor) -> None:
-    try:
-        ray.kill(actor, no_restart=True)
-    except Exception:  # already gone  # noqa: BLE001
-        pass
+_kill = actor_life.kill
