@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 import sys
+import sysconfig
 from importlib import metadata
 from pathlib import Path
 
@@ -36,7 +37,11 @@ def read_lock(path: Path) -> dict[str, str]:
 
 
 def installed() -> dict[str, str]:
-    return {canonical(d.metadata["Name"]): d.version for d in metadata.distributions() if d.metadata["Name"]}
+    """{canonical name: version} of what pip installed into this interpreter's site-packages (not
+    whatever else is on sys.path: Ray, once imported, adds the packages it vendors there)."""
+    paths = sorted({sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]})
+    return {canonical(d.metadata["Name"]): d.version for d in metadata.distributions(path=paths)
+            if d.metadata["Name"]}
 
 
 def differences(pins: dict[str, str], have: dict[str, str], exact: bool) -> list[str]:

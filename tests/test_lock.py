@@ -24,6 +24,8 @@ def requirement_names(specs: list[str]) -> set[str]:
 def test_this_interpreter_has_exactly_the_dev_lock():
     if Path(sys.prefix).resolve() != (ROOT / ".venv").resolve():
         pytest.skip(f"not the project's .venv ({sys.prefix}); `make test` runs there")
+    import ray  # noqa: F401  (puts the packages Ray vendors on sys.path: they are not installed ones)
+
     assert verify.differences(DEV, verify.installed(), exact=True) == []
 
 

@@ -58,9 +58,9 @@ def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
 
     assert plan_cpus(RuntimeConfig(evaluators=2), 4) == (0.3333,) * 3      # 2/6 rounded down to Ray's 1e-4
     assert plan_cpus(RuntimeConfig(evaluators=1), 1) == (1.0, 1.0, 1.0)
-    assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0, pytest.approx(2 / 3))
+    assert plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=0.5, evaluator_cpus=1.0), 2) == (0.5, 1.0, 0.6666)
     # 2 learners + 2 replay actors + 1 evaluator + 4 collectors share 2 CPUs
-    assert plan_cpus(RuntimeConfig(evaluators=1), 2, 2, 4) == (pytest.approx(2 / 9),) * 3
+    assert plan_cpus(RuntimeConfig(evaluators=1), 2, 2, 4) == (0.2222,) * 3
     with pytest.raises(ClusterError, match="need 9 CPUs; the cluster has 2"):
         plan_cpus(RuntimeConfig(evaluators=1, learner_cpus=2.0, evaluator_cpus=1.0), 4)
     with pytest.raises(ClusterError, match=r"\+ 4 collectors x 0.5 CPU need 4.5 CPUs; the cluster has 2"):
