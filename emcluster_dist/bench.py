@@ -24,7 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from emcluster_dist import config as config_mod
-from emcluster_dist.cli import UsageError, load_config
+from emcluster_dist.runner import load_config
+from emcluster_dist.types import UsageError
 from emcluster_dist.driver import build_strategy
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.em.clusters import is_exact, is_pure
@@ -88,7 +89,7 @@ def estep(args) -> int:
 
 
 def seeds(args) -> int:
-    from emcluster_dist.cli import train
+    from emcluster_dist.runner import train
     from emcluster_dist.observe.files import write_json_atomic
     from emcluster_dist.runtime import cluster
     from emcluster_dist.runtime.ray_workers import RayWorkers

@@ -7,7 +7,6 @@ observation layer (TensorBoard, Parquet, checkpoints, console).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -16,7 +15,7 @@ from emcluster_dist import seeding
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_strategy
 from emcluster_dist.em.strategies import Strategy
-from emcluster_dist.types import EvalResult, PolicyState, TrainResult
+from emcluster_dist.types import EvalResult, LoopState, PolicyState, TrainResult
 
 
 class Workers(Protocol):
@@ -34,22 +33,6 @@ class Workers(Protocol):
     def get_states(self) -> list[PolicyState]: ...
 
     def set_states(self, states: list[PolicyState]) -> None: ...
-
-
-@dataclass
-class LoopState:
-    """The driver's progress, saved with every checkpoint.
-
-    `iteration` is the next iteration to run; `returns` and `assignments` hold
-    one entry per E-step done so far, in order.
-    """
-
-    iteration: int = 0
-    env_steps: int = 0
-    eval_steps: int = 0
-    wall_time_s: float = 0.0
-    returns: list[np.ndarray] = field(default_factory=list)
-    assignments: list[np.ndarray] = field(default_factory=list)
 
 
 class Observer(Protocol):

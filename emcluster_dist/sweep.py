@@ -97,7 +97,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     "failed": [(name, why)], "curves": path}."""
     import ray
 
-    from emcluster_dist.cli import load_config, train
+    from emcluster_dist.runner import load_config, train
     from emcluster_dist.runtime.cluster import floor_share
     from emcluster_dist.runtime.ray_workers import RayWorkers
 

@@ -104,3 +104,23 @@ class TransitionBatch:
 
     def __len__(self) -> int:
         return len(self.reward)
+
+
+class UsageError(Exception):
+    """A mistake in how the program was called (a flag's value, a missing argument); exit status 2."""
+
+
+@dataclass
+class LoopState:
+    """The driver's progress, saved with every checkpoint.
+
+    `iteration` is the next iteration to run; `returns` and `assignments` hold
+    one entry per E-step done so far, in order.
+    """
+
+    iteration: int = 0
+    env_steps: int = 0
+    eval_steps: int = 0
+    wall_time_s: float = 0.0
+    returns: list[np.ndarray] = field(default_factory=list)
+    assignments: list[np.ndarray] = field(default_factory=list)

@@ -30,7 +30,7 @@ def test_mean_and_ci95_on_hand_computed_data():
 
 
 def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_path):
-    from emcluster_dist.cli import train
+    from emcluster_dist.runner import train
     from emcluster_dist.driver import build_strategy
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.tasks import make_task_set
@@ -65,7 +65,7 @@ def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_pat
 def test_plot_writes_the_learning_curves_and_an_assignment_picture_per_run(tmp_path):
     from PIL import Image
 
-    from emcluster_dist.cli import train
+    from emcluster_dist.runner import train
     from emcluster_dist.observe.plots import plot
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.tasks import make_task_set
@@ -166,7 +166,7 @@ def test_a_run_s_variant_is_what_sets_its_config_apart():
 def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp_path):
     from PIL import Image
 
-    from emcluster_dist.cli import train
+    from emcluster_dist.runner import train
     from emcluster_dist.observe.plots import plot
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.tasks import make_task_set

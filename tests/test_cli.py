@@ -38,9 +38,20 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
     assert message in one_error_line(emcluster(*args))
 
 
-def test_usage_errors_exit_2():
-    assert emcluster("train").returncode == 2
-    assert emcluster("frobnicate").returncode == 2
+@pytest.mark.parametrize("args,message", [
+    (["train"], "train: the following arguments are required: config (see emcluster train --help)"),
+    (["frobnicate"], "argument command: invalid choice: 'frobnicate'"),
+    (["sweep", "chain", "--seeds", "x"], "sweep: argument --seeds: invalid int value: 'x'"),
+    (["bench", "nope"], "bench: argument what: invalid choice: 'nope'"),
+    (["train", "chain", "--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+])
+def test_usage_errors_are_one_line_and_exit_2(args, message):
+    assert message in one_error_line(emcluster(*args))
+
+
+def test_help_is_still_argparse_help():
+    out = emcluster("train", "--help")
+    assert out.returncode == 0 and out.stdout.startswith("usage: emcluster train") and "--resume" in out.stdout
 
 
 def test_tasks_lists_every_task_set():

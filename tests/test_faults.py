@@ -277,7 +277,7 @@ def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_previous_one(ra
 def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
     import io
 
-    from emcluster_dist.cli import train
+    from emcluster_dist.runner import train
 
     overrides = [*PENDULUM, "replay.persist=true", "replay.segment_rows=100", "em.iterations=3"]
     cfg = C.load(CONFIGS / "pendulum.yaml", overrides)

@@ -101,3 +101,14 @@ def test_refuses_what_is_not_stacked_frames():
 def test_config_checks():
     with pytest.raises(C.ConfigError, match="replay.persist: not available for iqn.s frame replay"):
         C.from_dict({"tasks": {"kind": "atari"}, "algorithm": {"kind": "iqn"}, "replay": {"persist": True}})
+
+
+def test_the_quantile_embedding_is_dopamines_cos_pi_i_tau_for_i_1_to_64():
+    from emcluster_dist.algorithms.iqn import IQNNetwork
+
+    net = IQNNetwork(4, 84, (3,), embed=64, width=0.25)
+    np.testing.assert_allclose(net.freqs.numpy(), np.pi * np.arange(1, 65), rtol=1e-6)
+    tau = torch.tensor([[0.5]])
+    features = torch.cos(tau.unsqueeze(-1) * net.freqs)[0, 0]
+    np.testing.assert_allclose(features[:4].numpy(), [0.0, -1.0, 0.0, 1.0], atol=1e-5)   # cos(pi i / 2), i = 1..4
+

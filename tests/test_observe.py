@@ -4,7 +4,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from emcluster_dist.driver import LoopState
+from emcluster_dist.types import LoopState
 from emcluster_dist.observe.checkpoints import CheckpointError, CheckpointStore
 from emcluster_dist.observe.tables import MetricsTables
 from emcluster_dist.observe.tensorboard import assignment_image

@@ -15,7 +15,10 @@ defaults; these are Dopamine's IQN defaults (N = N' = 64, K = 32, n-step 3,
 lr 5e-5). The torso uses unpadded convolutions (7 x 7 x 64 = 3136 features,
 the Nature network), where Dopamine's TF code pads ("SAME", 11 x 11 x 64).
 Updates start after `min_replay` steps of the policy (the reference code
-counted the sampled game's buffer).
+counted the sampled game's buffer). Against Dopamine itself: the target copy
+of a step that also updates happens before that update (Dopamine copies after
+it), and layers keep torch's default initialisation (Dopamine: variance
+scaling, 1/sqrt(3), uniform, fan in).
 """
 from __future__ import annotations
 
@@ -53,7 +56,8 @@ class IQNNetwork(nn.Module):
         self.phi = nn.Linear(embed, features)
         self.fc = nn.Linear(features, hidden)
         self.heads = nn.ModuleList(nn.Linear(hidden, n) for n in action_counts)
-        self.register_buffer("freqs", torch.arange(embed, dtype=torch.float32) * math.pi, persistent=False)
+        # cos(pi * i * tau) for i = 1..embed, as Dopamine (tf.range(1, embed + 1)); i = 0 would be a constant feature
+        self.register_buffer("freqs", torch.arange(1, embed + 1, dtype=torch.float32) * math.pi, persistent=False)
 
     def forward(self, obs: torch.Tensor, taus: torch.Tensor, task: int) -> torch.Tensor:
         """Quantile values [batch, taus, actions of `task`] of uint8 frame stacks `obs` at fractions `taus` [batch, n]."""

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from emcluster_dist.driver import LoopState
+from emcluster_dist.types import LoopState
 from emcluster_dist.observe.files import fsync_dir
 from emcluster_dist.types import PolicyState, RunError
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from emcluster_dist.config import Config
-from emcluster_dist.driver import LoopState
+from emcluster_dist.types import LoopState
 from emcluster_dist.observe.checkpoints import CheckpointStore
 from emcluster_dist.observe.progress import Progress
 from emcluster_dist.observe.run_dir import write_summary

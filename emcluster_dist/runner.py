@@ -1,0 +1,98 @@
+"""Loading a config and running it: what `emcluster train`, `emcluster sweep` and the benchmarks
+share. The CLI parses and prints; this module checks a config, connects to Ray, starts the
+workers and runs the loop into a run directory."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from emcluster_dist import config as config_mod
+from emcluster_dist.algorithms import IncompatibleTasks, make_algorithm
+from emcluster_dist.config import Config, ConfigError
+from emcluster_dist.driver import Driver, build_strategy
+from emcluster_dist.tasks import make_task_set
+from emcluster_dist.types import LoopState
+
+
+def load_config(path: str | None, overrides: list[str], address: str | None = None) -> tuple[Config, object]:
+    """Load and check a config and its task set, before anything starts."""
+    overrides = list(overrides or [])
+    if address is not None:
+        overrides.append(f"runtime.address={json.dumps(address)}")
+    cfg = config_mod.load(path, overrides)
+    task_set = make_task_set(cfg.tasks)
+    try:
+        make_algorithm(cfg.algorithm, task_set)
+    except IncompatibleTasks as e:
+        raise ConfigError(f"algorithm.kind: {e} (tasks.kind is {cfg.tasks.kind})") from None
+    return cfg, task_set
+
+
+def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None = None):
+    """Check the memory, connect to Ray and create the actors; the only place the CLI touches the runtime."""
+    from emcluster_dist.algorithms import algorithm_class
+    from emcluster_dist.learner import replay_bytes
+    from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    if algorithm_class(cfg.algorithm.kind).uses_replay:
+        cluster.check_replay_memory(replay_bytes(cfg, task_set), n_policies, local=cfg.runtime.address is None)
+    segments = None
+    if cfg.replay.persist:
+        from emcluster_dist.observe.replay_segments import segment_files_in
+
+        segments = segment_files_in(run_dir)
+    cluster.connect(cfg.runtime)
+    return RayWorkers.start(cfg, n_policies, replay_segments=segments)
+
+
+def stop_workers(workers) -> None:
+    from emcluster_dist.runtime import cluster
+
+    if workers is not None:
+        workers.close()
+    cluster.shutdown()
+
+
+def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout, workers=None) -> dict:
+    """One run, from config to summary.json. `workers` defaults to Ray actors."""
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+    from emcluster_dist.observe.observer import RunObserver
+    from emcluster_dist.observe.run_dir import prepare
+
+    prepare(run_dir, cfg, resume)
+    n_policies = build_strategy(cfg, len(task_set.names)).n_policies
+    checkpoint = None
+    if resume:
+        checkpoint = CheckpointStore(run_dir / "checkpoints").latest(
+            warn=lambda m: print(m, file=sys.stderr))
+        if checkpoint is None:
+            print(f"no checkpoint in {run_dir}; starting from iteration 0", file=stream)
+        else:
+            print(f"resuming {run_dir} from {checkpoint.path.name} "
+                  f"(iteration {checkpoint.loop.iteration}, {checkpoint.loop.env_steps:,} env steps)", file=stream)
+    own_workers = workers is None
+    observer = None
+    try:
+        if own_workers:
+            collectors = f", {n_policies * cfg.runtime.collectors} collectors" if cfg.runtime.collectors else ""
+            print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators{collectors}", file=stream)
+            workers = start_workers(cfg, task_set, n_policies, run_dir)
+        if checkpoint is not None:
+            workers.set_states(checkpoint.states)
+        sinks = []
+        if own_workers:                       # on Ray: Prometheus metrics through ray.util.metrics
+            from emcluster_dist.runtime.metrics import RayMetrics
+
+            sinks.append(RayMetrics(cfg.name, task_set.names))
+            workers.budget.listener = sinks[0].failure
+        observer = RunObserver(cfg, run_dir, task_set.names, n_policies,
+                               checkpoint.loop if checkpoint else None, stream=stream, sinks=sinks)
+        driver = Driver(cfg, task_set.names, workers, observer)
+        return driver.run(checkpoint.loop if checkpoint else LoopState())
+    finally:
+        if observer is not None:
+            observer.close()
+        if own_workers:
+            stop_workers(workers)
