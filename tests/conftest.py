@@ -63,6 +63,70 @@ def run_inline_many(runs: list[tuple]) -> list[dict]:
         return list(pool.map(_summary_of, runs))
 
 
+def dies_once(cls, method: str, when, marker: Path):
+    """A subclass of the worker class `cls` whose process dies (os._exit, as a crash) inside a call
+    of `method`: the first call, in any process, for which `when(self, calls, args)` is true (`calls`:
+    this instance's calls of `method` so far, this one included). The marker file, claimed
+    atomically, lets exactly one instance die, so the replacement the runtime makes from the same
+    class lives on. Ray ships the class by value to its workers; `when` must be a closure or a
+    lambda for that too (a test module is not importable there)."""
+    def wrapped(self, *args, **kwargs):
+        self._dies_once_calls = getattr(self, "_dies_once_calls", 0) + 1
+        if when(self, self._dies_once_calls, args):
+            try:
+                os.close(os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            except FileExistsError:
+                pass
+            else:
+                os._exit(1)
+        return getattr(cls, method)(self, *args, **kwargs)
+
+    return type(f"Dying{cls.__name__}", (cls,), {method: wrapped})
+
+
+def ray_workers(cfg, n_policies, run_dir=None):
+    """RayWorkers sized to the connected cluster, with replay segments under `run_dir` when given."""
+    from emcluster_dist.observe.replay_segments import segment_files_in
+    from emcluster_dist.runtime.ray_workers import RayWorkers
+
+    return RayWorkers.start(cfg, n_policies, replay_segments=segment_files_in(run_dir) if run_dir else None)
+
+
+# A pendulum TD3 run small enough for a test: two lengths, short episodes and M-steps.
+PENDULUM = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.n_policies=2", "em.steps_per_m_step=300",
+            "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",
+            "tasks.eval_max_steps=50", "runtime.evaluators=1"]
+
+
+def one_error_line(result):
+    assert result.returncode == 2, result.stderr
+    lines = [l for l in result.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1 and lines[0].startswith("emcluster: error: "), result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    return lines[0]
+
+
+class NaNAfter:
+    """Wraps an environment: the reward (or the observation) turns NaN at step `at` of each episode."""
+
+    def __init__(self, env, at, what="reward"):
+        self.env, self.at, self.what, self.t = env, at, what, 0
+
+    def reset(self, **kw):
+        self.t = 0
+        return self.env.reset(**kw)
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.env.step(action)
+        self.t += 1
+        if self.t == self.at:
+            if self.what == "reward":
+                r = float("nan")
+            else:
+                obs = np.full_like(obs, np.inf)
+        return obs, r, term, trunc, info
+
+
 def exported_names() -> set[str]:
     """The series names RayMetrics exports, as scraped: Ray's `ray_` prefix, `_total` on counters."""
     import re
@@ -72,6 +136,21 @@ def exported_names() -> set[str]:
     counters = re.findall(r'counter\("(emcluster_[a-z_]+)"', source)
     assert len(gauges) >= 10 and len(counters) == 2
     return {f"ray_{g}" for g in gauges} | {f"ray_{c}_total" for c in counters}
+
+
+def check_env_strictly(env) -> None:
+    """gymnasium's env checker with its warnings as failures: it only warns, for example of an
+    observation outside the observation space. The one advice left a warning is that Box actions be
+    symmetric and normalised, which pendulum's [-2, 2] torque is not, as in gymnasium's Pendulum."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=".*we recommend using a symmetric and normalized space")
+        warnings.filterwarnings("ignore", message="builtin type swig.* has no __module__", category=DeprecationWarning)
+        check_env(env, skip_render_check=True)
 
 
 def optimal(task_set) -> np.ndarray:

@@ -1,11 +1,13 @@
 """The Atari task set: the Machado et al. / Dopamine preprocessing on real ALE games."""
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.tasks.atari import AtariEnv, area_weights, human_normalised
+from emcluster_dist.tasks.atari import AtariEnv, area_weights
+from emcluster_dist.tasks.atari_scores import REFERENCE_SCORES, human_normalised
+
+from conftest import check_env_strictly
 
 pytest.importorskip("ale_py")
 
@@ -75,7 +77,7 @@ def test_a_lost_life_is_not_a_terminal_and_rewards_are_raw():
 def test_every_game_passes_the_gymnasium_env_checker_and_renders():
     cfg = atari(games=["Pong"])
     env = AtariEnv("Pong", cfg, render_mode="rgb_array")
-    check_env(env, skip_render_check=True)
+    check_env_strictly(env)
     env.reset(seed=0)
     assert env.render().shape == (210, 160, 3)
 
@@ -83,7 +85,24 @@ def test_every_game_passes_the_gymnasium_env_checker_and_renders():
 def test_human_normalised_score():
     assert human_normalised("Alien", 227.8) == 0.0
     assert human_normalised("Alien", 7127.7) == pytest.approx(1.0)
-    assert human_normalised("Pong", 3.0) is None
+    # Atari-57, by hand from the published table: (score - random) / (human - random)
+    assert human_normalised("Pong", 0.0) == pytest.approx(20.7 / 35.3)                 # random -20.7, human 14.6
+    assert human_normalised("Breakout", 30.5) == pytest.approx(1.0)                     # 1.7, 30.5
+    assert human_normalised("MontezumaRevenge", 4753.3 / 2) == pytest.approx(0.5)       # 0.0, 4753.3
+    assert human_normalised("Skiing", -4336.9) == pytest.approx(1.0)                    # -17098.1, -4336.9
+    assert human_normalised("VideoPinball", 17667.9) == pytest.approx(1.0)              # 16256.9, 17667.9
+    assert human_normalised("NoSuchGame", 1.0) is None
+
+
+def test_the_reference_scores_cover_atari_57_under_alepy_names():
+    import ale_py
+    import gymnasium as gym
+
+    gym.register_envs(ale_py)
+    ale_games = {k.split("/")[1].split("-")[0] for k in gym.registry if k.startswith("ALE/")}
+    assert len(REFERENCE_SCORES) == 57 and set(REFERENCE_SCORES) <= ale_games
+    assert {"Jamesbond", "Riverraid", "UpNDown", "Qbert", "Hero"} <= set(REFERENCE_SCORES)
+    assert all(human != random for random, human in REFERENCE_SCORES.values())
 
 
 def test_config_checks():
@@ -118,6 +137,18 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
     assert hns["SpaceInvaders"] == pytest.approx((summary["returns"][0] - 148.0) / (1668.7 - 148.0))
     assert summary["hns_median"] == pytest.approx(np.median(list(hns.values())))
     assert pq.read_table(tmp_path / "r" / "metrics" / "returns.parquet").num_rows == 2 * 2 * 2
+    # the M-step really learned: each policy's learner updated, each collector filled its replay
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tmp_path / "r" / "tb"), size_guidance={"scalars": 0})
+    acc.Reload()
+    (steps,) = [e.value for e in acc.Scalars("train/env_steps")]
+    assert steps >= 2 * 600
+    for p in range(2):
+        (updates,) = [e.value for e in acc.Scalars(f"train/policy_{p}/updates")]
+        (frames,) = [e.value for e in acc.Scalars(f"train/policy_{p}/replay_size")]
+        assert frames >= 600, (p, frames)                      # a frame per step played, one more per episode
+        assert updates >= (600 - 500) // 4, (p, updates)       # one per 4 steps past min_replay
 
 
 def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():

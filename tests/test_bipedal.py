@@ -3,13 +3,12 @@ the body and the stumps as configured, rendering, and a smoke EM run with TD3 on
 import numpy as np
 import pytest
 from gymnasium.envs.box2d import bipedal_walker as bw
-from gymnasium.utils.env_checker import check_env
 
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.bipedal import COURSE_END, START_X, WalkerEnv
 
-from conftest import CONFIGS, run_inline
+from conftest import CONFIGS, check_env_strictly, run_inline
 
 HOP = [([0, 1, 1, 0], 12), ([0, -1, -1, -1], 7), ([0, 0, 0, 0], 60)]    # a crouch, a push, then still
 
@@ -47,7 +46,7 @@ def test_every_task_passes_gymnasiums_env_checker(kind):
     ts = task_set(kind)
     assert len(ts.names) == {"bipedal_track": 6, "bipedal_legs": 9}[kind]
     for t in range(len(ts.names)):
-        check_env(ts.make_env(t, "train"), skip_render_check=True)
+        check_env_strictly(ts.make_env(t, "train"))
     assert ts.observation_space.shape == (24,) and ts.action_space.shape == (4,)
 
 

@@ -11,17 +11,9 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from conftest import CONFIGS, ROOT, emcluster
+from conftest import CONFIGS, ROOT, emcluster, one_error_line
 
 GRID = CONFIGS / "corner_grid.yaml"
-
-
-def one_error_line(result):
-    assert result.returncode == 2, result.stderr
-    lines = [l for l in result.stderr.splitlines() if l.strip()]
-    assert len(lines) == 1 and lines[0].startswith("emcluster: error: "), result.stderr
-    assert "Traceback" not in result.stderr + result.stdout
-    return lines[0]
 
 
 @pytest.mark.parametrize("args, message", [

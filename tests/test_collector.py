@@ -9,12 +9,10 @@ from emcluster_dist.learner import Learner, replay_args
 from emcluster_dist.replay import LocalReplay
 from emcluster_dist.types import NonFinite
 
-from conftest import CONFIGS, RecordingObserver
-from test_faults import NaNAfter
+import conftest
+from conftest import CONFIGS, NaNAfter, RecordingObserver
 
-PENDULUM = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.n_policies=2", "em.steps_per_m_step=300",
-            "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",
-            "tasks.eval_max_steps=50", "runtime.evaluators=1", "runtime.collectors=1"]
+PENDULUM = [*conftest.PENDULUM, "runtime.collectors=1"]
 ASSIGNMENT = np.array([0, 0])
 
 
@@ -84,16 +82,25 @@ def test_collectors_need_a_replay_actor_and_gpus_need_collectors():
 
 
 @pytest.mark.ray
-def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_dead_one_is_replaced(ray_local):
+@pytest.mark.slow
+def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_dead_one_is_replaced(
+        ray_local, tmp_path, monkeypatch):
     import ray
 
     from emcluster_dist.driver import Driver
-    from emcluster_dist.runtime.ray_workers import RayWorkers
+    from emcluster_dist.runtime import ray_workers as rw
     from emcluster_dist.tasks import make_task_set
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=1", "runtime.collectors=2", "em.n_policies=1",
                                              "runtime.collector_sync_steps=50", "em.steps_per_m_step=400"])
-    workers = RayWorkers.start(cfg, 1)
+    def second_round_of_iteration_1(self, calls, args):     # collect(iteration, ...); a closure: Ray ships it by value
+        self.rounds_in_1 = getattr(self, "rounds_in_1", 0) + (args[0] == 1)
+        return args[0] == 1 and self.rounds_in_1 == 2
+
+    # one collector dies inside its second round of the M-step of iteration 1
+    monkeypatch.setattr(rw, "CollectorActor", ray.remote(
+        conftest.dies_once(Collector, "collect", second_round_of_iteration_1, tmp_path / "died")))
+    workers = rw.RayWorkers.start(cfg, 1)
     try:
         assert [len(c) for c in workers.collectors] == [2]
         obs = RecordingObserver()
@@ -106,10 +113,10 @@ def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_
             assert r.metrics["updates"] == r.env_steps - 200          # one update per step after the warm-up
             assert r.metrics["collector_steps_per_s"] > 0 and np.isfinite(r.mean_episode_return)
         assert summary["env_steps"] == sum(sizes)
-        # a collector that died before the next M-step: its policy is restarted and the M-step redone
-        ray.kill(workers.collectors[0][1], no_restart=True)
+        assert not (tmp_path / "died").exists()
+        # the collector that dies mid-M-step: its policy is restarted and the M-step redone
         again = workers.train(1, np.array([0, 0]))
-        assert len(workers.budget.events) == 1
+        assert (tmp_path / "died").exists() and len(workers.budget.events) == 1
         assert "the learner of policy 0 failed during the M-step of iteration 1" in workers.budget.events[0]
         assert all(r.env_steps >= 400 for r in again)
     finally:

@@ -1,9 +1,10 @@
-"""Failures during a run, on real Ray: evaluators that die or hang, learners and replay actors
-that die, a node that leaves, non-finite data, a full disk, the failure budget."""
+"""Failures during a run, on real Ray: evaluators that die or hang, learners, replay actors and
+collectors that die inside their calls (conftest.dies_once: the actor's process exits at a set
+point of its own work, so the failure lands mid-call on any host speed), a node that leaves,
+non-finite data, a full disk, the failure budget and what it prints."""
 import re
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -14,20 +15,10 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import NonFinite
 
-from conftest import CONFIGS, ROOT, RecordingObserver
+from conftest import CONFIGS, PENDULUM, ROOT, NaNAfter, RecordingObserver, dies_once, ray_workers
 
 pytestmark = pytest.mark.ray
 GRID = CONFIGS / "corner_grid.yaml"
-PENDULUM = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.n_policies=2", "em.steps_per_m_step=300",
-            "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",
-            "tasks.eval_max_steps=50", "runtime.evaluators=1"]
-
-
-def ray_workers(cfg, n_policies, run_dir=None):
-    from emcluster_dist.observe.replay_segments import segment_files_in
-    from emcluster_dist.runtime.ray_workers import RayWorkers
-
-    return RayWorkers.start(cfg, n_policies, replay_segments=segment_files_in(run_dir) if run_dir else None)
 
 
 def rows(results):
@@ -37,21 +28,41 @@ def rows(results):
 # ---------------------------------------------------------------- evaluators
 
 
-def test_a_dead_evaluator_is_replaced_and_its_pairs_rescheduled(ray_local):
+def dying(monkeypatch, actor: str, cls, method: str, when, marker):
+    """Make the runtime build `actor` (e.g. "EvaluatorActor") from dies_once(cls, ...) from now on."""
     import ray
 
-    workers = ray_workers(C.load(GRID, ["runtime.evaluators=2"]), 4)
+    from emcluster_dist.runtime import ray_workers as rw
+
+    monkeypatch.setattr(rw, actor, ray.remote(dies_once(cls, method, when, marker)))
+
+
+def warnings_in(err: str) -> list[str]:
+    return [line for line in err.splitlines() if line.startswith("warning: ")]
+
+
+def test_an_evaluator_that_dies_mid_e_step_is_replaced_and_its_pairs_rescheduled(ray_local, tmp_path, monkeypatch,
+                                                                                capfd):
+    from emcluster_dist.evaluator import Evaluator
+    from emcluster_dist.runtime.inline import InlineWorkers
+
+    cfg = C.load(GRID, ["runtime.evaluators=2"])
+    pairs = [(p, t) for p in range(4) for t in range(12)]
+    expected = InlineWorkers(cfg, 4).evaluate(0, pairs)
+    # the first evaluator to start its second work item dies inside it
+    dying(monkeypatch, "EvaluatorActor", Evaluator, "evaluate", lambda self, calls, args: calls == 2,
+          tmp_path / "died")
+    workers = ray_workers(cfg, 4)
     try:
-        pairs = [(p, t) for p in range(4) for t in range(12)]
-        expected = workers.evaluate(0, pairs)
-        dead = workers.pool.actors[0]
-        ray.kill(dead, no_restart=True)
         again = workers.evaluate(0, pairs)
+        assert (tmp_path / "died").exists()
         assert rows(again) == rows(expected)
-        assert workers.pool.failures == 1 and workers.pool.actors[0] is not dead
-        assert len(workers.budget.events) == 1 and "evaluator 0 died" in workers.budget.events[0]
+        assert workers.pool.failures == 1
+        assert len(workers.budget.events) == 1 and re.search(r"evaluator \d died", workers.budget.events[0])
     finally:
         workers.close()
+    (line,) = warnings_in(capfd.readouterr().err)          # one warning line per recovery
+    assert re.match(r"warning: evaluator \d died .*; recovering \(failure 1 of 3 survivable\)$", line), line
 
 
 def test_a_hung_evaluator_times_out_is_replaced_and_the_result_is_unchanged(ray_local):
@@ -96,8 +107,9 @@ def test_past_the_failure_budget_the_run_stops_with_one_line(ray_local):
 # ---------------------------------------------------------------- learners and replay actors
 
 
-def test_a_dead_learner_is_restarted_and_its_m_step_redone_exactly(ray_local):
-    import ray
+def test_a_learner_that_dies_mid_m_step_is_restarted_and_its_m_step_redone_exactly(ray_local, tmp_path,
+                                                                                    monkeypatch, capfd):
+    from emcluster_dist.learner import Learner
 
     cfg = C.load(GRID, ["runtime.evaluators=1"])
     assignment = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3])
@@ -107,33 +119,33 @@ def test_a_dead_learner_is_restarted_and_its_m_step_redone_exactly(ray_local):
         want_states = reference.get_states()
     finally:
         reference.close()
+    # policy 2's learner dies at its 300th step of the M-step (of 500)
+    dying(monkeypatch, "LearnerActor", Learner, "_online_step",
+          lambda self, calls, args: self.policy == 2 and calls == 300, tmp_path / "died")
     workers = ray_workers(cfg, 4)
     try:
-        ray.kill(workers.learners[2], no_restart=True)
         got = [(r.env_steps, r.mean_episode_return) for r in workers.train(0, assignment)]
+        assert (tmp_path / "died").exists()
         assert got == want
         for a, b in zip(workers.get_states(), want_states):
             np.testing.assert_array_equal(a.arrays["q"], b.arrays["q"])
+        assert len(workers.budget.events) == 1
         assert "the learner of policy 2 died during the M-step of iteration 0" in workers.budget.events[0]
     finally:
         workers.close()
+    (line,) = warnings_in(capfd.readouterr().err)
+    assert line.startswith("warning: the learner of policy 2 died during the M-step of iteration 0")
 
 
-def train_pendulum(cfg, tmp_path, kill=None):
-    """Two M-steps of TD3 with a persisted replay; `kill(workers)` runs 1.5 s into the second."""
+def train_pendulum(cfg, tmp_path):
+    """Two M-steps of TD3; (results of the second, states, replay sizes, failures)."""
     import ray
 
-    workers = ray_workers(cfg, 2, run_dir=tmp_path)
+    workers = ray_workers(cfg, 2, run_dir=tmp_path if cfg.replay.persist else None)
     try:
         assignment = np.array([0, 1])
         workers.train(0, assignment)
-        timer = None
-        if kill is not None:
-            timer = threading.Timer(1.5, kill, [workers, ray])
-            timer.start()
         results = workers.train(1, assignment)
-        if timer is not None:
-            timer.join()
         states = workers.get_states()
         sizes = ray.get([r.sizes.remote() for r in workers.replays])
         return results, states, sizes, list(workers.budget.events)
@@ -141,18 +153,65 @@ def train_pendulum(cfg, tmp_path, kill=None):
         workers.close()
 
 
-def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_step_redone(ray_local, tmp_path):
+def the_second_m_step():
+    """When a replay actor's add is 200 rows into the second M-step (1,500 rows per M-step). A closure,
+    so that Ray ships it by value (a test module is not importable on its workers)."""
+    return lambda self, calls, args: self.rows >= 1700
+
+
+def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_step_redone(ray_local, tmp_path,
+                                                                                        monkeypatch):
+    from emcluster_dist.replay import ReplayServer
+
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64",
                                              "em.steps_per_m_step=1500"])
     want, want_states, want_sizes, _ = train_pendulum(cfg, tmp_path / "a")
-    got, states, sizes, events = train_pendulum(
-        cfg, tmp_path / "b", kill=lambda w, ray: ray.kill(w.replays[1], no_restart=True))
-    assert len(events) == 1 and "the learner of policy 1 failed during the M-step of iteration 1" in events[0]
+    dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
+    got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
+    assert (tmp_path / "died").exists()
+    assert len(events) == 1 and re.search(r"the learner of policy \d failed during the M-step of iteration 1",
+                                          events[0])
     assert [(r.env_steps, r.mean_episode_return) for r in got] == [(r.env_steps, r.mean_episode_return) for r in want]
     assert sizes == want_sizes
     for a, b in zip(states, want_states):
         for key in ("actor/layers.0.weight", "critic1/layers.2.bias"):
             np.testing.assert_array_equal(a.arrays[key], b.arrays[key])
+
+
+def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a_warning(ray_local, tmp_path,
+                                                                                       monkeypatch, capfd):
+    from emcluster_dist.replay import ReplayServer
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.steps_per_m_step=1500"])
+    dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
+    got, _, sizes, events = train_pendulum(cfg, tmp_path)
+    assert (tmp_path / "died").exists() and len(events) == 1
+    lost = int(re.search(r"the learner of policy (\d) failed", events[0])[1])
+    # the new, empty buffer holds the redone M-step's rows only; the other buffer both M-steps'
+    assert sizes[lost] == [got[lost].env_steps] and sizes[1 - lost] == [3000]
+    lines = warnings_in(capfd.readouterr().err)
+    assert len(lines) == 2, lines
+    assert lines[0].startswith(f"warning: the learner of policy {lost} failed during the M-step of iteration 1")
+    assert lines[1] == (f"warning: the replay of policy {lost} was lost and starts empty (replay.persist keeps it "
+                        "on disk)")
+
+
+def test_a_persisted_replay_actor_that_dies_between_m_steps_stops_the_run_with_replay_lost(ray_local, tmp_path):
+    import ray
+
+    from emcluster_dist.runtime.ray_workers import ReplayLost
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64"])
+    workers = ray_workers(cfg, 2, run_dir=tmp_path)
+    try:
+        workers.train(0, np.array([0, 1]))
+        ray.kill(workers.replays[1], no_restart=True)       # between M-steps: its rows not yet on disk are gone
+        with pytest.raises(ReplayLost, match=r"the replay actor of policy 1 died between M-steps .*; the last "
+                                             r"checkpoint is intact, continue with --resume") as e:
+            workers.train(1, np.array([0, 1]))
+        assert "\n" not in str(e.value)
+    finally:
+        workers.close()
 
 
 def test_a_node_that_leaves_takes_its_actors_and_the_run_goes_on(tmp_path):
@@ -313,25 +372,6 @@ def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_loca
     assert [s.counters["replay_rows"] for s in a.states] == [s.counters["replay_rows"] for s in b.states]
 
 
-class NaNAfter:
-    """Wraps an environment: the reward (or the observation) turns NaN at step `at` of each episode."""
-
-    def __init__(self, env, at, what="reward"):
-        self.env, self.at, self.what, self.t = env, at, what, 0
-
-    def reset(self, **kw):
-        self.t = 0
-        return self.env.reset(**kw)
-
-    def step(self, action):
-        obs, r, term, trunc, info = self.env.step(action)
-        self.t += 1
-        if self.t == self.at:
-            if self.what == "reward":
-                r = float("nan")
-            else:
-                obs = np.full_like(obs, np.inf)
-        return obs, r, term, trunc, info
 
 
 def nan_learner(what, mode):

@@ -8,16 +8,10 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, RecordingObserver
+from conftest import CONFIGS, RecordingObserver, ray_workers
 
 pytestmark = pytest.mark.ray
 GRID = CONFIGS / "corner_grid.yaml"
-
-
-def ray_workers(cfg, n_policies):
-    from emcluster_dist.runtime.ray_workers import RayWorkers
-
-    return RayWorkers.start(cfg, n_policies)
 
 
 def test_ray_run_equals_in_process_run_for_any_evaluator_count(ray_local):

@@ -5,8 +5,7 @@ import io
 import pyarrow.parquet as pq
 import pytest
 
-from conftest import CONFIGS, emcluster
-from test_cli import one_error_line
+from conftest import CONFIGS, emcluster, one_error_line
 
 pytestmark = pytest.mark.ray
 CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]

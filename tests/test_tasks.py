@@ -2,10 +2,11 @@ import math
 
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 from emcluster_dist import config as C
 from emcluster_dist.tasks import TASK_SETS, make_task_set
+
+from conftest import check_env_strictly
 
 
 def chain(**kw):
@@ -28,7 +29,7 @@ def test_every_task_passes_the_gymnasium_env_checker(kind):
                        else C.TASK_CONFIGS[kind]())
     for task in range(len(ts.names)):
         for mode in ("train", "eval"):
-            check_env(ts.make_env(task, mode), skip_render_check=True)
+            check_env_strictly(ts.make_env(task, mode))
 
 
 def test_registry_matches_the_config_kinds():
@@ -136,3 +137,22 @@ def test_pendulum_time_limits_truncate():
     for mode, limit in (("train", 5), ("eval", 3)):
         steps = rollout(ts.make_env(2, mode), [np.zeros(1, np.float32)] * limit)
         assert [s[3] for s in steps] == [False] * (limit - 1) + [True] and not any(s[2] for s in steps)
+
+
+def test_the_strict_env_checker_fails_an_observation_outside_the_space():
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    class Leaves(gym.Env):
+        observation_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        action_space = spaces.Discrete(2)
+
+        def reset(self, seed=None, options=None):
+            super().reset(seed=seed)
+            return np.zeros(2, np.float32), {}
+
+        def step(self, action):
+            return np.array([5.0, 0.0], np.float32), 0.0, False, False, {}
+
+    with pytest.raises(UserWarning, match="not within the observation space"):
+        check_env_strictly(Leaves())

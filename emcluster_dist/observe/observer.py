@@ -30,7 +30,7 @@ class RunObserver:
         self.tb = None
         self.normalise = None
         if cfg.tasks.kind == "atari":              # human-normalised scores where the game has reference scores
-            from emcluster_dist.tasks.atari import human_normalised
+            from emcluster_dist.tasks.atari_scores import human_normalised
 
             self.normalise = human_normalised
         if cfg.observe.tensorboard:

@@ -21,25 +21,6 @@ from emcluster_dist.config import AtariTasks, ConfigError
 from emcluster_dist.tasks.base import Mode
 
 
-# (random, human) scores for the human-normalised score (score - random) / (human - random): the DQN Zoo
-# table (dqn_zoo/atari_data.py; no-op starts, no sticky actions, 108k-frame cap). Runs here use sticky
-# actions, so normalised scores compare with Dopamine-protocol results, not exactly with no-op tables.
-REFERENCE_SCORES = {
-    "Alien": (227.8, 7127.7), "Assault": (222.4, 742.0), "BankHeist": (14.2, 753.1),
-    "ChopperCommand": (811.0, 7387.8), "DemonAttack": (152.1, 1971.0), "Jamesbond": (29.0, 302.8),
-    "MsPacman": (307.3, 6951.6), "Phoenix": (761.4, 7242.6), "Riverraid": (1338.5, 17118.0),
-    "SpaceInvaders": (148.0, 1668.7), "WizardOfWor": (563.5, 4756.5), "Zaxxon": (32.5, 9173.3),
-}
-
-
-def human_normalised(game: str, score: float) -> float | None:
-    """(score - random) / (human - random) for a game in REFERENCE_SCORES, else None."""
-    if game not in REFERENCE_SCORES:
-        return None
-    random, human = REFERENCE_SCORES[game]
-    return (score - random) / (human - random)
-
-
 def area_weights(n_in: int, n_out: int) -> np.ndarray:
     """[n_out, n_in] averaging weights of an area resize: output cell i averages the input interval
     [i, i+1) * n_in / n_out, partial input cells weighted by their overlap (OpenCV's INTER_AREA)."""
