@@ -164,6 +164,23 @@ def emcluster(*args, timeout=300, cwd=ROOT):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Markers that stay true by themselves: every test on the shared local Ray is `ray` (tests that
+    start Ray in a subprocess carry the mark by hand), and `gpu` tests are skipped where torch sees
+    no CUDA device."""
+    cuda = None
+    for item in items:
+        if "ray_local" in item.fixturenames:
+            item.add_marker(pytest.mark.ray)
+        if item.get_closest_marker("gpu"):
+            if cuda is None:
+                import torch
+
+                cuda = torch.cuda.is_available()
+            if not cuda:
+                item.add_marker(pytest.mark.skip(reason="needs a CUDA device (torch.cuda.is_available() is False)"))
+
+
 @pytest.fixture(scope="session")
 def ray_local():
     """One real 2-CPU local Ray instance shared by the in-process Ray tests."""

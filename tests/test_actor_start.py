@@ -14,7 +14,6 @@ from emcluster_dist.runtime.ray_workers import RayWorkers
 
 from conftest import CONFIGS
 
-pytestmark = [pytest.mark.ray, pytest.mark.slow]
 GRID = CONFIGS / "corner_grid.yaml"
 
 
@@ -51,6 +50,7 @@ def test_the_default_deadline_is_generous_on_a_cluster():
         C.load(GRID, ["runtime.start_timeout_s=0"])
 
 
+@pytest.mark.slow
 def test_workers_that_cannot_be_placed_stop_with_one_line_naming_them(ray_local, capsys):
     wait_free(2.0)
     blocker = Holder.options(num_cpus=2).remote()          # the whole cluster, taken by someone else
@@ -77,6 +77,7 @@ def test_workers_that_cannot_be_placed_stop_with_one_line_naming_them(ray_local,
     workers.close()
 
 
+@pytest.mark.slow
 def test_a_wait_longer_than_its_note_says_what_it_waits_for(ray_local):
     wait_free(2.0)
     blocker = Holder.options(num_cpus=2).remote()
@@ -105,6 +106,7 @@ def test_a_constructor_that_raises_is_reported_at_once_not_at_the_deadline(ray_l
         kill_and_release([(Ask("learner", "0", {"CPU": 3.0}), waiting), (Ask("evaluator", "0"), broken)])
 
 
+@pytest.mark.slow
 def test_close_kills_every_actor_made_and_gives_their_cpus_back(ray_local):
     """`bench estep` swaps the workers' pool for pools of its own: the evaluator outside the last
     pool used to live on, and the next workers, asking for the whole cluster, waited for it forever."""

@@ -194,3 +194,36 @@ def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp
     assert "env steps to 95% of optimal" in text and "return gap, em - random_fixed" in text
     with pytest.raises(FileNotFoundError, match="--assignments: no run directory 'em-seed9'"):
         plot([tmp_path / "ab"], tmp_path / "png", assignments=["em-seed9"])
+
+
+def test_the_e_step_from_which_the_final_clustering_held_by_hand():
+    import pyarrow as pa
+
+    from emcluster_dist.observe.aggregate import clustering, curves_table, run_stats, settled_at, summary_text
+
+    a, b = frozenset({frozenset("ab"), frozenset("c")}), frozenset({frozenset("abc")})
+    c = frozenset({frozenset("ac"), frozenset("b")})
+    assert settled_at([b, a, c, a, a]) == 3 and settled_at([a, a, a]) == 0 and settled_at([a, b]) == 1
+    # policies renumbered, the same partition
+    assert clustering({"a": 0, "b": 0, "c": 1}) == clustering({"a": 3, "b": 3, "c": 2}) == a
+
+    def run(name, strategy, policies):       # tasks a, b, c; E-steps 0.. with these assignments
+        its = [i for i in range(len(policies)) for _ in "abc"]
+        returns = {"iteration": its, "task": list("abc") * len(policies), "policy": [p for ps in policies for p in ps],
+                   "return": [1.0] * len(its)}
+        assigned = {"iteration": its, "env_steps": [10 * i for i in its], "task": list("abc") * len(policies),
+                    "policy": [p for ps in policies for p in ps]}
+        return curves_table(strategy, int(name[-1]), name, returns, assigned)
+
+    table = pa.concat_tables([
+        run("em-seed0", "em", [(0, 1, 2), (0, 0, 1), (1, 1, 0), (1, 1, 0)]),    # {ab}{c} from E-step 1 on
+        run("em-seed1", "em", [(0, 0, 0), (0, 1, 0), (0, 1, 1), (2, 1, 1)]),    # {a}{bc} from E-step 2
+        run("single-seed0", "single", [(0, 0, 0)] * 4),
+    ])
+    stats = run_stats(table)
+    assert [stats[r]["settled"] for r in ("em-seed0", "em-seed1", "single-seed0")] == [1, 2, 0]
+    text = summary_text(table)
+    assert "E-step from which the final clustering held" in text
+    (line,) = [l for l in text.splitlines() if l.strip().startswith("em ") and "median" in l]
+    assert line.split()[1:] == ["median", "1.5,", "range", "1-2:", "em-seed0", "1,", "em-seed1", "2"]
+    assert not [l for l in text.splitlines() if l.strip().startswith("single") and "median" in l]

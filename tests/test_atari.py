@@ -151,6 +151,7 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
         assert updates >= (600 - 500) // 4, (p, updates)       # one per 4 steps past min_replay
 
 
+@pytest.mark.slow
 def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():
     from emcluster_dist.learner import Learner
 
@@ -169,6 +170,7 @@ def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_collectors_on_ray_store_every_atari_episode_whole_in_the_frame_replay(ray_local):
     import ray
 

@@ -73,6 +73,7 @@ def short_run(tmp_path_factory):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_train_on_local_ray_writes_the_run_directory(short_run):
     run_dir, out = short_run
     assert f"run directory: {run_dir}" in out.stdout
@@ -94,6 +95,7 @@ def test_train_on_local_ray_writes_the_run_directory(short_run):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_tensorboard_has_the_documented_tags(short_run):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -110,6 +112,7 @@ def test_tensorboard_has_the_documented_tags(short_run):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_eval_prints_the_latest_checkpoints_returns(short_run):
     run_dir, _ = short_run
     out = emcluster("eval", run_dir)
@@ -119,6 +122,7 @@ def test_eval_prints_the_latest_checkpoints_returns(short_run):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_a_run_directory_is_never_overwritten(short_run):
     run_dir, _ = short_run
     before = (run_dir / "summary.json").read_text()
@@ -127,12 +131,14 @@ def test_a_run_directory_is_never_overwritten(short_run):
 
 
 @pytest.mark.ray
+@pytest.mark.slow
 def test_a_run_that_cannot_fit_the_cluster_is_refused(tmp_path):
     out = emcluster("train", GRID, "--set", "runtime.learner_cpus=4", "--set", "runtime.num_cpus=2",
                     "--run-dir", tmp_path / "r")
     assert "the cluster has 2" in one_error_line(out)
 
 
+@pytest.mark.slow
 def test_more_gpus_than_the_cluster_has_are_refused_with_one_line(tmp_path):
     out = emcluster("train", CONFIGS / "pendulum.yaml", "--set", "runtime.learner_gpus=64",
                     "--set", "runtime.num_cpus=2", "--run-dir", tmp_path / "r")

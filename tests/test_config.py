@@ -95,3 +95,17 @@ def test_resolved_config_round_trips():
 def test_float_fields_accept_yaml_exponent_strings():
     # PyYAML reads 1e-6 (no dot) as a string.
     assert C.load(None, ["algorithm.epsilon_decay=1e-6"]).algorithm.epsilon_decay == 1e-6
+
+
+@pytest.mark.parametrize("override,message", [
+    ("algorithm.lr=.nan", "algorithm.lr: must be a finite number, got nan"),
+    ("algorithm.tau=-.inf", "algorithm.tau: must be a finite number, got -inf"),
+    ("tasks.lengths=[1.0, .inf]", "tasks.lengths[1]: must be a finite number, got inf"),
+    ("em.eval_episodes=.nan", "em.eval_episodes: expected int, got nan"),
+    ("faults.eval_timeout_s=.inf", "faults.eval_timeout_s: expected float or null, got inf"),
+])
+def test_non_finite_config_values_are_refused_naming_the_field(override, message):
+    with pytest.raises(C.ConfigError) as e:
+        C.load(CONFIGS / "pendulum.yaml", [override])
+    assert str(e.value) == message
+

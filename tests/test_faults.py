@@ -17,7 +17,6 @@ from emcluster_dist.types import NonFinite
 
 from conftest import CONFIGS, PENDULUM, ROOT, NaNAfter, RecordingObserver, dies_once, ray_workers
 
-pytestmark = pytest.mark.ray
 GRID = CONFIGS / "corner_grid.yaml"
 
 
@@ -41,6 +40,7 @@ def warnings_in(err: str) -> list[str]:
     return [line for line in err.splitlines() if line.startswith("warning: ")]
 
 
+@pytest.mark.slow
 def test_an_evaluator_that_dies_mid_e_step_is_replaced_and_its_pairs_rescheduled(ray_local, tmp_path, monkeypatch,
                                                                                 capfd):
     from emcluster_dist.evaluator import Evaluator
@@ -65,6 +65,7 @@ def test_an_evaluator_that_dies_mid_e_step_is_replaced_and_its_pairs_rescheduled
     assert re.match(r"warning: evaluator \d died .*; recovering \(failure 1 of 3 survivable\)$", line), line
 
 
+@pytest.mark.slow
 def test_a_hung_evaluator_times_out_is_replaced_and_the_result_is_unchanged(ray_local):
     import ray
 
@@ -107,6 +108,7 @@ def test_past_the_failure_budget_the_run_stops_with_one_line(ray_local):
 # ---------------------------------------------------------------- learners and replay actors
 
 
+@pytest.mark.slow
 def test_a_learner_that_dies_mid_m_step_is_restarted_and_its_m_step_redone_exactly(ray_local, tmp_path,
                                                                                     monkeypatch, capfd):
     from emcluster_dist.learner import Learner
@@ -137,6 +139,27 @@ def test_a_learner_that_dies_mid_m_step_is_restarted_and_its_m_step_redone_exact
     assert line.startswith("warning: the learner of policy 2 died during the M-step of iteration 0")
 
 
+@pytest.mark.slow
+def test_a_learner_that_died_between_m_steps_is_restarted_by_the_next_one_with_the_same_result(ray_local):
+    import ray
+
+    cfg = C.load(GRID, ["runtime.evaluators=1"])
+    assignment = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3])
+    results = []
+    for kill in (False, True):
+        workers = ray_workers(cfg, 4)
+        try:
+            workers.train(0, assignment)
+            if kill:
+                ray.kill(workers.learners[1], no_restart=True)
+            results.append([(r.env_steps, r.mean_episode_return) for r in workers.train(1, assignment)])
+            events = list(workers.budget.events)
+        finally:
+            workers.close()
+    assert results[0] == results[1]
+    assert len(events) == 1 and "the learner of policy 1 died during the M-step of iteration 1" in events[0]
+
+
 def train_pendulum(cfg, tmp_path):
     """Two M-steps of TD3; (results of the second, states, replay sizes, failures)."""
     import ray
@@ -159,6 +182,7 @@ def the_second_m_step():
     return lambda self, calls, args: self.rows >= 1700
 
 
+@pytest.mark.slow
 def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_step_redone(ray_local, tmp_path,
                                                                                         monkeypatch):
     from emcluster_dist.replay import ReplayServer
@@ -178,6 +202,7 @@ def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_ste
             np.testing.assert_array_equal(a.arrays[key], b.arrays[key])
 
 
+@pytest.mark.slow
 def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a_warning(ray_local, tmp_path,
                                                                                        monkeypatch, capfd):
     from emcluster_dist.replay import ReplayServer
@@ -196,6 +221,7 @@ def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a
                         "on disk)")
 
 
+@pytest.mark.slow
 def test_a_persisted_replay_actor_that_dies_between_m_steps_stops_the_run_with_replay_lost(ray_local, tmp_path):
     import ray
 
@@ -214,6 +240,8 @@ def test_a_persisted_replay_actor_that_dies_between_m_steps_stops_the_run_with_r
         workers.close()
 
 
+@pytest.mark.slow
+@pytest.mark.ray
 def test_a_node_that_leaves_takes_its_actors_and_the_run_goes_on(tmp_path):
     script = tmp_path / "node_loss.py"
     script.write_text(NODE_LOSS)
@@ -264,9 +292,45 @@ print("EVENTS", workers.budget.events)
 """
 
 
+@pytest.mark.slow
+@pytest.mark.ray
+def test_past_the_failure_budget_the_cli_exits_1_with_one_line_and_keeps_its_checkpoints(tmp_path):
+    """The command line as a user runs it, with an evaluator that dies in the second E-step and a
+    budget of no failures."""
+    script = tmp_path / "budget.py"
+    script.write_text(BUDGET_CLI)
+    run_dir = tmp_path / "run"
+    out = subprocess.run([sys.executable, str(script), str(tmp_path / "died"), str(run_dir)], capture_output=True,
+                         text=True, timeout=240, cwd=ROOT)
+    assert out.returncode == 1, out.stdout[-2000:] + out.stderr[-2000:]
+    errors = [l for l in out.stderr.splitlines() if l.startswith("emcluster: error: ")]
+    assert len(errors) == 1 and "Traceback" not in out.stderr, out.stderr[-3000:]
+    assert re.match(r"emcluster: error: evaluator \d died .*; that is failure 1, more than faults.max_failures=0: "
+                    r"the run stops with its last checkpoint intact \(continue with --resume\)$", errors[0]), errors
+    assert (run_dir / "checkpoints" / "iter_000001").is_dir() and not (run_dir / "summary.json").exists()
+
+
+BUDGET_CLI = """
+import sys
+import ray
+sys.path.insert(0, "tests")
+from conftest import dies_once
+from emcluster_dist import cli
+from emcluster_dist.evaluator import Evaluator
+from emcluster_dist.runtime import ray_workers
+
+# each E-step gives an evaluator two work items: its third call is in the second E-step
+ray_workers.EvaluatorActor = ray.remote(dies_once(Evaluator, "evaluate", lambda self, calls, args: calls == 3,
+                                                  sys.argv[1]))
+sys.exit(cli.main(["train", "corner_grid", "--set", "faults.max_failures=0", "--set", "em.iterations=3",
+                   "--set", "runtime.num_cpus=2", "--set", "observe.tensorboard=false", "--run-dir", sys.argv[2]]))
+"""
+
+
 # ---------------------------------------------------------------- non-finite data
 
 
+@pytest.mark.slow
 def test_a_non_finite_loss_stops_the_run_naming_policy_and_task(ray_local):
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1"])
     names = make_task_set(cfg.tasks).names
@@ -279,6 +343,7 @@ def test_a_non_finite_loss_stops_the_run_naming_policy_and_task(ray_local):
         workers.close()
 
 
+@pytest.mark.slow
 def test_skip_mode_drops_non_finite_losses_and_counts_them(ray_local):
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1",
                                              "faults.on_nonfinite=skip", "em.iterations=1"])
@@ -296,6 +361,7 @@ def test_skip_mode_drops_non_finite_losses_and_counts_them(ray_local):
 # ---------------------------------------------------------------- a full disk
 
 
+@pytest.mark.slow
 def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_previous_one(ray_local, tmp_path, monkeypatch):
     import emcluster_dist.observe.checkpoints as ck
 
@@ -333,6 +399,7 @@ def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_previous_one(ra
 # ---------------------------------------------------------------- resume with the replay on disk
 
 
+@pytest.mark.slow
 def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
     import io
 

@@ -112,3 +112,19 @@ def test_the_quantile_embedding_is_dopamines_cos_pi_i_tau_for_i_1_to_64():
     features = torch.cos(tau.unsqueeze(-1) * net.freqs)[0, 0]
     np.testing.assert_allclose(features[:4].numpy(), [0.0, -1.0, 0.0, 1.0], atol=1e-5)   # cos(pi i / 2), i = 1..4
 
+
+
+@pytest.mark.gpu
+def test_an_iqn_update_on_cuda_matches_the_cpu_update():
+    """The same weights, batch and quantile draws on both devices: the same loss and greedy actions."""
+    cfg = IQNConfig(**SMALL)
+    cpu = IQN(cfg, OBS, spaces.Discrete(7), 2, seed=0, action_counts=(3, 7))
+    gpu = IQN(cfg, OBS, spaces.Discrete(7), 2, seed=0, device="cuda", action_counts=(3, 7))
+    assert next(gpu.online.parameters()).is_cuda
+    gpu.set_state(cpu.get_state())
+    b = batch(task=1, n_actions=7)
+    loss_cpu = cpu.learn(b, np.random.default_rng(5))["quantile_loss"]
+    loss_gpu = gpu.learn(b, np.random.default_rng(5))["quantile_loss"]
+    assert loss_gpu == pytest.approx(loss_cpu, rel=1e-3)
+    for obs in b.obs[:4]:
+        assert cpu.act(obs, 1, False, np.random.default_rng(1)) == gpu.act(obs, 1, False, np.random.default_rng(1))

@@ -10,10 +10,10 @@ from emcluster_dist.tasks import make_task_set
 
 from conftest import CONFIGS, RecordingObserver, ray_workers
 
-pytestmark = pytest.mark.ray
 GRID = CONFIGS / "corner_grid.yaml"
 
 
+@pytest.mark.slow
 def test_ray_run_equals_in_process_run_for_any_evaluator_count(ray_local):
     cfg = C.load(GRID, ["em.iterations=6"])
     names = make_task_set(cfg.tasks).names
@@ -90,6 +90,7 @@ def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
     np.testing.assert_array_equal(draws[0], draws[1])
 
 
+@pytest.mark.slow
 def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
     cfg = C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[0.8,1.2]", "em.n_policies=2", "em.iterations=2",
                                              "em.steps_per_m_step=300", "algorithm.warmup_steps=200",
@@ -146,6 +147,7 @@ else:
 """
 
 
+@pytest.mark.slow
 def test_a_gpu_learner_gets_a_gpu_from_ray_and_says_when_torch_cannot_use_it(tmp_path):
     import subprocess
     import sys
@@ -169,6 +171,26 @@ def test_more_gpus_than_the_cluster_has_are_refused(ray_local):
     with pytest.raises(ClusterError, match=r"runtime.learner_gpus: 4 learners x 0.5 GPU need 2 GPUs; the cluster has 0"):
         check_gpus(RuntimeConfig(learner_gpus=0.5), 4)
     check_gpus(RuntimeConfig(), 4)
+
+
+def test_a_gpu_ask_larger_than_the_largest_node_is_refused_though_the_cluster_has_enough(monkeypatch):
+    """Two nodes of one GPU each: 2 GPUs in all, but no actor can get 2 on one node (Ray would leave it
+    pending forever). The cluster's figures are Ray's, as a two-node GPU cluster reports them."""
+    import ray
+
+    from emcluster_dist.runtime.cluster import ClusterError, check_gpus
+
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 16.0, "GPU": 2.0})
+    monkeypatch.setattr(ray, "nodes", lambda: [{"Alive": True, "Resources": {"CPU": 8.0, "GPU": 1.0}},
+                                               {"Alive": True, "Resources": {"CPU": 8.0, "GPU": 1.0}},
+                                               {"Alive": False, "Resources": {"CPU": 8.0, "GPU": 4.0}}])
+    with pytest.raises(ClusterError, match=r"^runtime.learner_gpus: one of the learners asks for 2 GPUs; "
+                                           r"the largest node has 1$"):
+        check_gpus(RuntimeConfig(learner_gpus=2.0), 1)
+    with pytest.raises(ClusterError, match=r"runtime.collector_gpus: one of the collectors asks for 2 GPUs"):
+        check_gpus(RuntimeConfig(collectors=1, collector_gpus=2.0), 1)
+    check_gpus(RuntimeConfig(learner_gpus=1.0), 2)                 # one per node fits
+    check_gpus(RuntimeConfig(learner_gpus=0.5), 4)
 
 
 def test_a_frame_replay_actor_takes_chunks_of_frames_and_serves_stacked_batches(ray_local):

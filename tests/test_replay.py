@@ -38,7 +38,7 @@ def test_uniform_sampling_covers_the_stored_rows_only():
 
 
 def test_bytes_per_transition():
-    assert bytes_per_transition((3,), (1,)) == 4 * (3 + 3 + 1 + 1) + 1 + 2
+    assert bytes_per_transition((3,), (1,)) == 4 * (3 + 3 + 1 + 1) + 1 + 2 == 35     # the pendulum (docs)
 
 
 def test_segments_round_trip_rebuilds_the_rings_exactly(tmp_path):

@@ -7,10 +7,10 @@ import pytest
 
 from conftest import CONFIGS, emcluster, one_error_line
 
-pytestmark = pytest.mark.ray
 CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]
 
 
+@pytest.mark.slow
 def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_local, tmp_path):
     from emcluster_dist import sweep
 

@@ -127,12 +127,31 @@ def _per_run(curves: pa.Table) -> dict[str, dict]:
     over tasks."""
     d = curves.to_pydict()
     runs: dict[str, dict] = {}
-    for s, v, seed, run, it, es, task, r in zip(d["strategy"], d["variant"], d["seed"], d["run"], d["iteration"],
-                                                d["env_steps"], d["task"], d["return"]):
-        e = runs.setdefault(run, {"strategy": s, "variant": v, "seed": seed, "steps": {}, "returns": {}})
+    for s, v, seed, run, it, es, task, pol, r in zip(d["strategy"], d["variant"], d["seed"], d["run"],
+                                                     d["iteration"], d["env_steps"], d["task"], d["policy"],
+                                                     d["return"]):
+        e = runs.setdefault(run, {"strategy": s, "variant": v, "seed": seed, "steps": {}, "returns": {},
+                                  "policies": {}})
         e["steps"][it] = es
         e["returns"].setdefault(it, {})[task] = r
+        e["policies"].setdefault(it, {})[task] = pol
     return runs
+
+
+def clustering(policies: dict[str, int]) -> frozenset[frozenset[str]]:
+    """The partition of tasks an assignment makes (task -> policy), whatever the policies' numbers."""
+    groups: dict[int, set[str]] = {}
+    for task, policy in policies.items():
+        groups.setdefault(policy, set()).add(task)
+    return frozenset(frozenset(g) for g in groups.values())
+
+
+def settled_at(partitions: list) -> int:
+    """The first E-step index from which every later E-step has the last one's clustering."""
+    k = len(partitions) - 1
+    while k > 0 and partitions[k - 1] == partitions[-1]:
+        k -= 1
+    return k
 
 
 def _groups(runs: dict[str, dict]) -> dict[tuple[str, str], list[str]]:
@@ -178,7 +197,8 @@ def run_stats(curves: pa.Table, optimal: dict[str, dict[str, float]] | None = No
         k = max(1, math.ceil(tail * len(its)))
         stats = {"strategy": e["strategy"], "variant": e["variant"], "seed": e["seed"], "final": means[-1],
                  "tail": float(np.mean(means[-k:])), "env_steps": e["steps"][its[-1]], "steps_to": None,
-                 "has_optimal": bool(optimal and run in optimal)}
+                 "has_optimal": bool(optimal and run in optimal),
+                 "settled": its[settled_at([clustering(e["policies"][it]) for it in its])]}
         if stats["has_optimal"]:
             best = optimal[run]
             for it in its:
@@ -229,7 +249,8 @@ def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None =
                  tail: float = 0.1) -> str:
     """The printed summary of runs: per (strategy, variant), the final mean return and its mean over the
     last `tail` of the E-steps (95% CI over seeds), the env steps, and, where every run's optimal returns
-    are known, the env steps to `fraction` of optimal (over the runs that reached it); then the return
+    are known, the env steps to `fraction` of optimal (over the runs that reached it); then, for groups
+    whose assignment moves, the E-step from which each run's final clustering held; then the return
     gap of EM over fixed random assignment per variant, where both ran."""
     stats = run_stats(curves, optimal, fraction, tail)
     groups = _groups(_per_run(curves))
@@ -251,6 +272,14 @@ def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None =
             cell = "-" if not reached else f"{m:,.0f} +- {'inf' if math.isinf(h) else f'{h:,.0f}'}"
             line += f"  {cell:>30}  {len(reached)}/{len(rs)}"
         lines.append(line)
+    moving = [(g, members) for g, members in groups.items() if any(stats[r]["settled"] > 0 for r in members)]
+    if moving:
+        lines.append("\nE-step from which the final clustering held (per run; strategies whose assignment moves):")
+        for g, members in moving:
+            held = [stats[r]["settled"] for r in members]
+            runs_ = ", ".join(f"{r} {stats[r]['settled']}" for r in members)
+            lines.append(f"  {label(*g):<{width - 2}} median {float(np.median(held)):g}, range {min(held)}-{max(held)}: "
+                         f"{runs_}")
     gaps = return_gaps(stats)
     if gaps:
         lines.append(f"\nreturn gap, em - random_fixed, mean return over the last {tail:.0%} of E-steps (95% CI, Welch):")

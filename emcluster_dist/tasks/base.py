@@ -45,7 +45,7 @@ def optimal_return(step, start, n_actions: int, horizon: int) -> float:
     `step(state, action) -> (next_state, reward, terminated)` is a deterministic
     model. Finds the fewest steps h <= horizon that can terminate, then the
     highest undiscounted return of the trajectories that terminate within h
-    steps (12.43 for the corner goal (0, 0); 19.05 for the chain with k = 2).
+    steps (12.785 for the corner goal (0, 0) of the 7x7 grid; 19.05 for the chain with k = 2).
     A policy that dawdles to collect dense rewards can beat this within the
     time limit; a discounted learner does not prefer to, so this is the target.
     Returns -inf if no trajectory terminates within `horizon`.
