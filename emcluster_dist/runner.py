@@ -30,7 +30,7 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
 
 
 def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None = None):
-    """Check the memory, connect to Ray and create the actors; the only place the CLI touches the runtime."""
+    """Check the memory, connect to Ray and create the actors: where a run of the CLI starts the runtime."""
     from emcluster_dist.algorithms import algorithm_class
     from emcluster_dist.learner import replay_bytes
     from emcluster_dist.runtime import cluster

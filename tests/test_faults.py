@@ -177,9 +177,9 @@ def train_pendulum(cfg, tmp_path):
 
 
 def the_second_m_step():
-    """When a replay actor's add is 200 rows into the second M-step (1,500 rows per M-step). A closure,
+    """When a replay actor's add is 100 rows into the second M-step (600 rows per M-step). A closure,
     so that Ray ships it by value (a test module is not importable on its workers)."""
-    return lambda self, calls, args: self.rows >= 1700
+    return lambda self, calls, args: self.rows >= 700
 
 
 @pytest.mark.slow
@@ -188,7 +188,7 @@ def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_ste
     from emcluster_dist.replay import ReplayServer
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64",
-                                             "em.steps_per_m_step=1500"])
+                                             "em.steps_per_m_step=600"])
     want, want_states, want_sizes, _ = train_pendulum(cfg, tmp_path / "a")
     dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
     got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
@@ -207,13 +207,13 @@ def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a
                                                                                        monkeypatch, capfd):
     from emcluster_dist.replay import ReplayServer
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.steps_per_m_step=1500"])
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.steps_per_m_step=600"])
     dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
     got, _, sizes, events = train_pendulum(cfg, tmp_path)
     assert (tmp_path / "died").exists() and len(events) == 1
     lost = int(re.search(r"the learner of policy (\d) failed", events[0])[1])
     # the new, empty buffer holds the redone M-step's rows only; the other buffer both M-steps'
-    assert sizes[lost] == [got[lost].env_steps] and sizes[1 - lost] == [3000]
+    assert sizes[lost] == [got[lost].env_steps] and sizes[1 - lost] == [1200]
     lines = warnings_in(capfd.readouterr().err)
     assert len(lines) == 2, lines
     assert lines[0].startswith(f"warning: the learner of policy {lost} failed during the M-step of iteration 1")

@@ -147,6 +147,7 @@ else:
 """
 
 
+@pytest.mark.ray
 @pytest.mark.slow
 def test_a_gpu_learner_gets_a_gpu_from_ray_and_says_when_torch_cannot_use_it(tmp_path):
     import subprocess

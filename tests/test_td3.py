@@ -113,4 +113,4 @@ def test_td3_learns_a_single_pendulum():
                                     "em.eval_episodes=10")
     returns = [float(r[0, 0]) for _, _, r, _ in obs.e_steps]
     assert returns[0] < -900                        # the untrained actor
-    assert returns[-1] >= -200, returns              # at the end (docs/results.md prints the whole curve)
+    assert returns[-1] >= -200, returns              # at the end (docs/results.md: the same run on Ray)

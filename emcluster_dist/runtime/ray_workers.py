@@ -205,6 +205,7 @@ class RayWorkers:
             if self.cfg.replay.persist:
                 _kill(old)
                 self.replays[policy] = self._make_replay(policy)
+                self._wait_started([self._ask_of(self.replays[policy])])
                 ray.get(self.replays[policy].restore.remote(replay_rows))
             else:
                 try:
