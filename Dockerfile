@@ -5,8 +5,8 @@
 #   CUDA:           docker build --build-arg VARIANT=gpu -t emcluster_dist:0.1.0-ray2.61.0-py311-gpu .
 #
 # VARIANT picks the rayproject/ray base (-cpu, or -gpu with CUDA). The lock holds the CPU build of
-# torch (torch==2.13.0+cpu, from TORCH_INDEX); the CUDA image installs torch==2.13.0 from PyPI
-# instead, whose CUDA libraries torch pins exactly itself. Every other version is the lock's, and
+# torch (torch==2.13.0+cpu, from TORCH_INDEX, the PyTorch CPU index); the CUDA image installs
+# torch==2.13.0 from PyPI instead, whose CUDA libraries torch pins exactly itself. Every other version is the lock's, and
 # the build fails if what is installed differs from it (requirements/verify.py).
 # No Ray token goes into the image: it is mounted at run time (RAY_AUTH_TOKEN_PATH, SECURITY.md).
 ARG RAY_VERSION=2.61.0
@@ -18,8 +18,13 @@ ARG VARIANT
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
 WORKDIR /home/ray/emcluster_dist
 COPY --chown=ray:users requirements/base.lock requirements/verify.py ./requirements/
-RUN if [ "${VARIANT}" = "gpu" ]; then sed -i 's/^torch==\([0-9.]*\)+cpu$/torch==\1/' requirements/base.lock; fi \
-    && pip install --no-cache-dir --extra-index-url "${TORCH_INDEX}" -r requirements/base.lock \
+# CUDA: PyPI's torch==2.13.0 only (with the CPU index too, pip would prefer 2.13.0+cpu).
+RUN if [ "${VARIANT}" = "gpu" ]; then \
+        sed -i 's/^torch==\([0-9.]*\)+cpu$/torch==\1/' requirements/base.lock \
+        && pip install --no-cache-dir -r requirements/base.lock; \
+    else \
+        pip install --no-cache-dir --extra-index-url "${TORCH_INDEX}" -r requirements/base.lock; \
+    fi \
     && python requirements/verify.py requirements/base.lock
 COPY --chown=ray:users pyproject.toml README.md ./
 COPY --chown=ray:users emcluster_dist ./emcluster_dist
@@ -30,7 +35,8 @@ RUN pip install --no-cache-dir --no-deps . \
 # The base image gives the ray user passwordless sudo; a Ray node needs none, and a process that can
 # become root turns any code a job runs into root on the node.
 USER root
-RUN rm -f /etc/sudoers.d/* && sed -i '/^ray /d;/^%sudo/d' /etc/sudoers \
+RUN rm -f /etc/sudoers.d/* && if [ -f /etc/sudoers ]; then sed -i '/^ray /d;/^%sudo/d' /etc/sudoers; fi \
+    && ! su ray -s /bin/sh -c 'sudo -n true' 2>/dev/null \
     && mkdir -p /runs && chown ray:users /runs && chmod 2775 /runs
 USER ray
 

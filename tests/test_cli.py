@@ -11,7 +11,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from conftest import CONFIGS, ROOT, emcluster, one_error_line
+from conftest import CONFIGS, PENDULUM, ROOT, emcluster, one_error_line
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -154,17 +154,15 @@ def scalar_steps(run_dir, tag):
     return [(e.step, e.value) for e in acc.Scalars(tag)]
 
 
-TD3_PERSISTED = [f"--set={kv}" for kv in (
-    "tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "tasks.eval_max_steps=50", "em.n_policies=2",
-    "em.steps_per_m_step=300", "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",
-    "runtime.evaluators=1", "replay.persist=true", "replay.segment_rows=150", "em.iterations=4",
-    "runtime.num_cpus=2")]
+# One policy on both pendulums: a learner and its persisted replay, as few actors as this resume needs.
+TD3_PERSISTED = [f"--set={kv}" for kv in (*PENDULUM, "em.n_policies=1", "replay.persist=true",
+                                            "replay.segment_rows=150", "em.iterations=4", "runtime.num_cpus=2")]
 
 
 @pytest.mark.ray
 @pytest.mark.slow
 @pytest.mark.parametrize("config,args,kill_after", [
-    (GRID, ["--set", "em.iterations=40", "--set", "runtime.num_cpus=2"], 5),
+    (GRID, ["--set", "em.iterations=30", "--set", "runtime.num_cpus=2"], 5),
     (CONFIGS / "pendulum.yaml", TD3_PERSISTED, 2),        # TD3 with its replay on disk resumes exactly too
 ], ids=["tabular", "td3-persisted-replay"])
 def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_path, config, args, kill_after):

@@ -88,6 +88,7 @@ def test_the_image_takes_sudo_away_and_gives_runs_to_the_ray_user():
     text = (ROOT / "Dockerfile").read_text()
     root_part = text[text.index("USER root"):text.index("USER ray")]
     assert "/etc/sudoers.d/*" in root_part and "/etc/sudoers" in root_part       # no passwordless sudo left
+    assert "! su ray -s /bin/sh -c 'sudo -n true'" in root_part            # and the build proves it
     assert "mkdir -p /runs" in root_part and "chown ray:users /runs" in root_part
     assert text.rstrip().splitlines()[-1].strip().startswith("RAY_USAGE_STATS_ENABLED")  # ENV block is last
     assert text.index("USER ray") > text.index("USER root") and "USER root" not in text[text.index("USER ray"):]

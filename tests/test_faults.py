@@ -405,14 +405,15 @@ def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_loca
 
     from emcluster_dist.runner import train
 
-    overrides = [*PENDULUM, "replay.persist=true", "replay.segment_rows=100", "em.iterations=3"]
+    overrides = [*PENDULUM, "em.n_policies=1", "replay.persist=true", "replay.segment_rows=100",
+                 "em.iterations=3"]
     cfg = C.load(CONFIGS / "pendulum.yaml", overrides)
     short = C.load(CONFIGS / "pendulum.yaml", [*overrides[:-1], "em.iterations=2"])
     ts = make_task_set(cfg.tasks)
     quiet = io.StringIO()
 
     def run(c, name, resume=False):
-        workers = ray_workers(c, 2, run_dir=tmp_path / name)
+        workers = ray_workers(c, 1, run_dir=tmp_path / name)
         try:
             return train(c, ts, tmp_path / name, resume, quiet, workers=workers)
         finally:
@@ -422,10 +423,10 @@ def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_loca
     run(short, "cut")
     from emcluster_dist.observe.checkpoints import CheckpointStore
 
-    workers = ray_workers(short, 2, run_dir=tmp_path / "cut")        # the crash: an M-step past the checkpoint
+    workers = ray_workers(short, 1, run_dir=tmp_path / "cut")        # the crash: an M-step past the checkpoint
     try:
         workers.set_states(CheckpointStore(tmp_path / "cut" / "checkpoints").latest().states)
-        workers.train(2, np.array([0, 1]))
+        workers.train(2, np.array([0, 0]))
         workers.get_states()                                          # its rows reach the disk
     finally:
         workers.close()

@@ -12,7 +12,7 @@ from emcluster_dist.config import MultiHeadTD3Config, PCGradTD3Config, TD3Config
 from emcluster_dist.replay import ReplayStore
 from emcluster_dist.types import TransitionBatch
 
-from conftest import CONFIGS, run_inline
+from conftest import CONFIGS, PENDULUM, run_inline
 
 OBS = spaces.Box(-1.0, 1.0, (3,), np.float32)
 ACT = spaces.Box(-2.0, 2.0, (1,), np.float32)
@@ -215,11 +215,10 @@ def test_config_checks():
 
 @pytest.mark.parametrize("kind", ["multihead_td3", "pcgrad_td3"])
 def test_a_single_policy_run_trains_every_task_from_its_own_ring(kind):
-    summary, obs, _, workers = run_inline(CONFIGS / "pendulum.yaml", f"algorithm.kind={kind}", "em.strategy=single",
-                                          "tasks.lengths=[0.8, 1.2]", "em.steps_per_m_step=300",
-                                          "algorithm.warmup_steps=200", "algorithm.batch_size=16",
-                                          "em.iterations=2", "em.eval_episodes=1", "tasks.eval_max_steps=20",
-                                          "tasks.train_max_steps=50")
+    # the algorithm's kind first: setting it starts its section from that kind's defaults
+    summary, obs, _, workers = run_inline(CONFIGS / "pendulum.yaml", f"algorithm.kind={kind}", *PENDULUM,
+                                          "em.strategy=single", "algorithm.batch_size=16", "em.iterations=2",
+                                          "tasks.eval_max_steps=20", "tasks.train_max_steps=50")
     learner = workers.learners[0]
     assert sum(len(r) for r in learner.replay.store.rings) == summary["env_steps"]
     assert all(len(r) > 0 for r in learner.replay.store.rings)

@@ -8,7 +8,7 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, RecordingObserver, ray_workers
+from conftest import CONFIGS, PENDULUM, RecordingObserver, ray_workers
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -92,9 +92,7 @@ def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
 
 @pytest.mark.slow
 def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
-    cfg = C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[0.8,1.2]", "em.n_policies=2", "em.iterations=2",
-                                             "em.steps_per_m_step=300", "algorithm.warmup_steps=200",
-                                             "em.eval_episodes=1", "runtime.evaluators=1"])
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=2"])
     names = make_task_set(cfg.tasks).names
     runs = []
     for _ in range(2):
@@ -114,11 +112,8 @@ def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
 def test_multihead_on_ray_fills_one_ring_per_task_in_its_replay_actor(ray_local):
     import ray
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", ["algorithm.kind=multihead_td3", "em.strategy=single",
-                                             "tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=50",
-                                             "em.iterations=1", "em.steps_per_m_step=300",
-                                             "algorithm.warmup_steps=200", "algorithm.batch_size=16",
-                                             "em.eval_episodes=1", "runtime.evaluators=1"])
+    cfg = C.load(CONFIGS / "pendulum.yaml", ["algorithm.kind=multihead_td3", *PENDULUM, "em.strategy=single",
+                                             "tasks.train_max_steps=50", "em.iterations=1", "algorithm.batch_size=16"])
     names = make_task_set(cfg.tasks).names
     workers = ray_workers(cfg, 1)
     try:
