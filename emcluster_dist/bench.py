@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from emcluster_dist import config as config_mod
-from emcluster_dist.runner import load_config
-from emcluster_dist.types import UsageError
 from emcluster_dist.driver import build_strategy
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.em.clusters import is_exact, is_pure
+from emcluster_dist.runner import load_config
+from emcluster_dist.types import UsageError
 
 
 def _timed(fn) -> float:
@@ -276,9 +276,9 @@ def atari(args) -> int:
         replay = FrameReplayActor.options(num_cpus=0).remote(*frame_replay_args(cfg, task_set))
         collector = CollectorActor.options(num_cpus=1).remote(
             cfg, 0, 0, RemoteFrameReplay(replay, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
-        asks = [Ask("evaluator", "0", {"CPU": 1}), Ask("replay", "0"), Ask("collector", "0", {"CPU": 1})]
-        wait_started(list(zip(asks, (actor, replay, collector))),
-                     start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
+        started = [(Ask("evaluator", "0", {"CPU": 1}), actor), (Ask("replay", "0"), replay),
+                   (Ask("collector", "0", {"CPU": 1}), collector)]
+        wait_started(started, start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
         state_ref = ray.put(state)
         # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
         a = cfg.algorithm
@@ -309,7 +309,7 @@ def atari(args) -> int:
             rates["d"].append(got.steps * skip / (time.perf_counter() - start))
             print(f"  repeat {repeat}: a {rates['a'][-1]:.0f}  b {rates['b'][-1]:.0f}  c {rates['c'][-1]:.0f}  "
                   f"d {rates['d'][-1]:.0f} frames/s", flush=True)
-        kill_and_release(list(zip(asks, (actor, replay, collector))))
+        kill_and_release(started)
     finally:
         cluster.shutdown()
     med = {k: statistics.median(v) for k, v in rates.items()}

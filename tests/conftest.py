@@ -84,6 +84,15 @@ def dies_once(cls, method: str, when, marker: Path):
     return type(f"Dying{cls.__name__}", (cls,), {method: wrapped})
 
 
+def dying(monkeypatch, actor: str, cls, method: str, when, marker: Path) -> None:
+    """Make the runtime build its `actor` class (e.g. "EvaluatorActor") from dies_once(cls, ...) from now on."""
+    import ray
+
+    from emcluster_dist.runtime import ray_workers as rw
+
+    monkeypatch.setattr(rw, actor, ray.remote(dies_once(cls, method, when, marker)))
+
+
 def ray_workers(cfg, n_policies, run_dir=None):
     """RayWorkers sized to the connected cluster, with replay segments under `run_dir` when given."""
     from emcluster_dist.observe.replay_segments import segment_files_in

@@ -93,13 +93,14 @@ def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=1", "runtime.collectors=2", "em.n_policies=1",
                                              "runtime.collector_sync_steps=50", "em.steps_per_m_step=400"])
+
     def second_round_of_iteration_1(self, calls, args):     # collect(iteration, ...); a closure: Ray ships it by value
         self.rounds_in_1 = getattr(self, "rounds_in_1", 0) + (args[0] == 1)
         return args[0] == 1 and self.rounds_in_1 == 2
 
     # one collector dies inside its second round of the M-step of iteration 1
-    monkeypatch.setattr(rw, "CollectorActor", ray.remote(
-        conftest.dies_once(Collector, "collect", second_round_of_iteration_1, tmp_path / "died")))
+    conftest.dying(monkeypatch, "CollectorActor", Collector, "collect", second_round_of_iteration_1,
+                   tmp_path / "died")
     workers = rw.RayWorkers.start(cfg, 1)
     try:
         assert [len(c) for c in workers.collectors] == [2]

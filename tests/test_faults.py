@@ -15,7 +15,7 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import NonFinite
 
-from conftest import CONFIGS, PENDULUM, ROOT, NaNAfter, RecordingObserver, dies_once, ray_workers
+from conftest import CONFIGS, PENDULUM, ROOT, NaNAfter, RecordingObserver, dying, ray_workers
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -25,15 +25,6 @@ def rows(results):
 
 
 # ---------------------------------------------------------------- evaluators
-
-
-def dying(monkeypatch, actor: str, cls, method: str, when, marker):
-    """Make the runtime build `actor` (e.g. "EvaluatorActor") from dies_once(cls, ...) from now on."""
-    import ray
-
-    from emcluster_dist.runtime import ray_workers as rw
-
-    monkeypatch.setattr(rw, actor, ray.remote(dies_once(cls, method, when, marker)))
 
 
 def warnings_in(err: str) -> list[str]:

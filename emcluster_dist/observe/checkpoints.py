@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from emcluster_dist.types import LoopState
 from emcluster_dist.observe.files import fsync_dir
-from emcluster_dist.types import PolicyState, RunError
+from emcluster_dist.types import LoopState, PolicyState, RunError
 
 FORMAT = 1
 NAME = re.compile(r"^iter_(\d{6,})$")

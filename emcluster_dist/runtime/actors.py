@@ -38,9 +38,6 @@ class Ask:
     index: str
     resources: dict[str, float] = field(default_factory=dict)
 
-    def __str__(self) -> str:
-        return f"{self.role} {self.index}"
-
 
 def start_timeout_s(timeout_s: float | None, local: bool) -> float:
     """runtime.start_timeout_s, or its default: generous on a cluster, where nodes may still be coming."""

@@ -17,7 +17,7 @@ from typing import Any, Callable, Sequence
 import ray
 from ray.exceptions import RayActorError, RayError
 
-from emcluster_dist.runtime.actors import ActorsNotPlaced
+from emcluster_dist.runtime.actors import ActorsNotPlaced, kill
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.types import RunError
 
@@ -44,10 +44,7 @@ class ActorPool:
     def _fail(self, actor: int, what: str) -> None:
         self.failures += 1
         self.budget.spend(f"{self.name} {actor} {what}", self.name)
-        try:
-            ray.kill(self.actors[actor], no_restart=True)
-        except Exception:  # already gone  # noqa: BLE001
-            pass
+        kill(self.actors[actor])
         if self.make_actor is None:
             self.alive[actor] = False
             return

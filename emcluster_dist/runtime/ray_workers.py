@@ -197,13 +197,13 @@ class RayWorkers:
     def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
         """A new learner (and replay actor and collectors, where needed) for `policy`, restored to
         `state` and `replay_rows`."""
-        _kill(self.learners[policy])
+        actor_life.kill(self.learners[policy])
         for collector in self.collectors[policy]:
-            _kill(collector)
+            actor_life.kill(collector)
         if self.uses_replay_actors:
             old = self.replays[policy]
             if self.cfg.replay.persist:
-                _kill(old)
+                actor_life.kill(old)
                 self.replays[policy] = self._make_replay(policy)
                 self._wait_started([self._ask_of(self.replays[policy])])
                 ray.get(self.replays[policy].restore.remote(replay_rows))
@@ -211,7 +211,7 @@ class RayWorkers:
                 try:
                     ray.get(old.size.remote(), timeout=60)
                 except (RayError, ray.exceptions.GetTimeoutError):
-                    _kill(old)
+                    actor_life.kill(old)
                     self.replays[policy] = self._make_replay(policy)
                     print(f"warning: the replay of policy {policy} was lost and starts empty "
                           "(replay.persist keeps it on disk)", file=self.budget.stream or sys.stderr)
@@ -326,5 +326,3 @@ class RayWorkers:
         spawned, self._spawned = self._spawned, []
         actor_life.kill_and_release(spawned)
 
-
-_kill = actor_life.kill
