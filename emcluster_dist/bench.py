@@ -4,8 +4,9 @@ learner: TD3 env steps/s (updates included) of (a) a learner actor with its
        replay actor on Ray, (b) the same Learner in a bare in-process loop,
        (c) Stable-Baselines3 TD3 with the same sizes; with the ratios a/b, a/c.
 
-estep: E-step wall time on Ray with 1 and 2 evaluators, measured side by side
-       (alternating) on the same learners, next to the same E-step in-process.
+estep: the config's E-step on Ray, batched with 1 and 2 evaluators and one
+       environment at a time with 2, measured side by side (alternating) on the
+       same policies, next to the batched E-step in-process.
 seeds: whole runs on Ray over several seeds and strategies: clustering found,
        per-task return against the optimum, env steps, wall time.
 envs:  env steps/s of each custom BipedalWalker task against stock
@@ -38,53 +39,66 @@ def _timed(fn) -> float:
 
 
 def estep(args) -> int:
+    """The config's E-step on Ray: batched play (runtime.envs_per_actor) with 1 and 2 evaluators, one
+    environment at a time with 2 evaluators, and batched in-process; alternating, on the same policies."""
     from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.actors import kill_and_release
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.runtime.pool import ActorPool
-    from emcluster_dist.runtime.ray_workers import RayWorkers
+    from emcluster_dist.runtime.ray_workers import EvaluatorActor, RayWorkers
+    from emcluster_dist.tasks import envs_per_actor
 
     if args.repeats < 1:
         raise UsageError("--repeats: must be >= 1")
     args.config = args.config or "corner_grid"
-    base, task_set = load_config(args.config, args.set)
-    workloads = [("config", base.em.eval_episodes), ("heavy (x100 episodes)", base.em.eval_episodes * 100)]
-    cluster.connect(base.runtime)
+    cfg, task_set = load_config(args.config, [*args.set, "runtime.evaluators=5"])
+    single = config_mod.load(args.config, [*args.set, "runtime.evaluators=5", "runtime.envs_per_actor=1"])
+    strategy = build_strategy(cfg, len(task_set.names))
+    n, pairs = strategy.n_policies, strategy.pairs()
+    cluster.connect(cfg.runtime)
     try:
-        print(f"E-step benchmark: {task_set.kind}, {len(task_set.names)} tasks, strategy {base.em.strategy}, "
-              f"median of {args.repeats} E-steps per setting, 1- and 2-evaluator E-steps alternating")
-        print(f"{'workload':<24} {'pairs':>5} {'eval steps':>10} {'in-process':>11} {'1 evaluator':>12} "
-              f"{'2 evaluators':>13} {'1/2 ratio':>9}")
-        for label, episodes in workloads:
-            cfg = config_mod.load(args.config, [*args.set, f"em.eval_episodes={episodes}", "runtime.evaluators=3"])
-            strategy = build_strategy(cfg, len(task_set.names))
-            n = strategy.n_policies
-            workers = RayWorkers.start(cfg, n)
+        workers = RayWorkers.start(cfg, n)
+        try:
+            trained = cfg.em.steps_per_m_step * n <= 200_000
+            if trained:     # one M-step first, so that the policies are not all the same untrained one
+                workers.train(0, np.arange(len(task_set.names)) % n)
             inline = InlineWorkers(cfg, n)
-            try:
-                # One M-step first, so that the policies are not all the same untrained table.
-                uniform = np.arange(len(task_set.names)) % n
-                workers.train(0, uniform)
-                inline.set_states(workers.get_states())
-                pairs = strategy.pairs()
-                one, two = ActorPool(workers.evaluators[:1]), ActorPool(workers.evaluators[1:])
-                results = inline.evaluate(1, pairs)
-                steps = sum(r.steps for r in results)
-                times = {"inline": [], 1: [], 2: []}
-                for pool in (one, two):      # warm-up: envs built, code paths hot
+            inline.set_states(workers.get_states())
+            # two of the five evaluators become one-environment-at-a-time evaluators, with the same CPU share
+            old = [(ask, h) for ask, h in workers._spawned if h in workers.evaluators[3:]]
+            kill_and_release(old)
+            ones = [workers._spawn(EvaluatorActor, "evaluator", f"one-env {i}", single,
+                                   num_cpus=workers.evaluator_cpus, scheduling_strategy="SPREAD") for i in range(2)]
+            workers._wait_started([workers._ask_of(h) for h in ones])
+            pools = {"1": ActorPool(workers.evaluators[:1]), "2": ActorPool(workers.evaluators[1:3]),
+                     "one-env": ActorPool(ones)}
+            results = inline.evaluate(1, pairs)
+            steps = sum(r.steps for r in results)
+            b = envs_per_actor(cfg)
+            print(f"E-step benchmark: {task_set.kind}, {len(task_set.names)} tasks, strategy {cfg.em.strategy}, "
+                  f"{len(pairs)} pairs, {steps:,} evaluation steps, {b} environments per evaluator, "
+                  f"{'policies after one M-step' if trained else 'untrained policies (the M-step is long)'}; "
+                  f"median of {args.repeats} E-steps per setting, alternating")
+            times: dict[str, list[float]] = {"inline": [], **{k: [] for k in pools}}
+            for pool in pools.values():      # warm-up: envs built, code paths hot
+                workers.pool = pool
+                workers.evaluate(1, pairs)
+            for _ in range(args.repeats):
+                times["inline"].append(_timed(lambda: inline.evaluate(1, pairs)))
+                for key, pool in pools.items():
                     workers.pool = pool
-                    workers.evaluate(1, pairs)
-                for _ in range(args.repeats):
-                    times["inline"].append(_timed(lambda: inline.evaluate(1, pairs)))
-                    for key, pool in ((1, one), (2, two)):
-                        workers.pool = pool
-                        times[key].append(_timed(lambda: workers.evaluate(1, pairs)))
-            finally:
-                workers.close()
-            med = {k: statistics.median(v) for k, v in times.items()}
-            print(f"{label:<24} {len(pairs):>5} {steps:>10,} {med['inline'] * 1e3:>9.1f}ms {med[1] * 1e3:>10.1f}ms "
-                  f"{med[2] * 1e3:>11.1f}ms {med[1] / med[2]:>9.2f}")
+                    times[key].append(_timed(lambda: workers.evaluate(1, pairs)))
+        finally:
+            workers.close()
     finally:
         cluster.shutdown()
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print(f"{'setting':<44} {'wall time':>10} {'eval steps/s':>13}")
+    for key, label in (("inline", f"batched ({b} envs), in-process"), ("1", f"batched ({b} envs), 1 evaluator"),
+                       ("2", f"batched ({b} envs), 2 evaluators"), ("one-env", "one env at a time, 2 evaluators")):
+        print(f"{label:<44} {med[key] * 1e3:>8.1f}ms {steps / med[key]:>13,.0f}")
+    print(f"one env at a time / batched, 2 evaluators: {med['one-env'] / med['2']:.2f}x the wall time   "
+          f"1 / 2 evaluators (batched): {med['1'] / med['2']:.2f}")
     return 0
 
 

@@ -394,7 +394,13 @@ class RuntimeConfig:
     evaluator_cpus: float | None = _bounded(None, gt=0.0)
     """Logical CPUs per evaluator actor; null shares the cluster's CPUs among all actors."""
     learner_gpus: float = _bounded(0.0, ge=0.0)
-    """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA. Evaluators stay on CPUs."""
+    """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA."""
+    evaluator_gpus: float = _bounded(0.0, ge=0.0)
+    """GPUs per evaluator actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
+    envs_per_actor: int | None = _bounded(None, ge=1)
+    """Environments an evaluator steps at once, with one forward pass per step for all of them; null: the task set's default (chain and corner grid 16, pendulum 140, Atari and the walkers 8). 1 plays one environment at a time."""
+    inference_dtype: Literal["float32", "bfloat16", "float16"] = "float32"
+    """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: bfloat16 autocasts on a CPU (fast with AMX or AVX-512 BF16; slower without), float16 needs the acting actors on CUDA. torch algorithms only."""
     collectors: int = _bounded(0, ge=0)
     """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
     collector_cpus: float | None = _bounded(None, gt=0.0)
@@ -638,7 +644,20 @@ def _check_combinations(cfg: Config) -> None:
                           "and replay.actor")
     if r.collector_gpus > 0 and not r.collectors:
         raise ConfigError("runtime.collector_gpus: set runtime.collectors too")
-    for key in ("learner_gpus", "collector_gpus"):
+    if isinstance(a, TabularQConfig):
+        if r.evaluator_gpus > 0:
+            raise ConfigError("runtime.evaluator_gpus: tabular_q runs on the CPU; set it to 0")
+        if r.inference_dtype != "float32":
+            raise ConfigError(f"runtime.inference_dtype: tabular_q has no precision to choose; {r.inference_dtype} "
+                              "is for torch algorithms")
+    if r.inference_dtype == "float16":
+        players = [("evaluator_gpus", r.evaluator_gpus),
+                   ("collector_gpus", r.collector_gpus) if r.collectors else ("learner_gpus", r.learner_gpus)]
+        cpu = [key for key, gpus in players if gpus <= 0]
+        if cpu:
+            raise ConfigError(f"runtime.inference_dtype: float16 acting needs CUDA, but runtime.{cpu[0]} is 0 "
+                              "(bfloat16 is the CPU's reduced precision)")
+    for key in ("learner_gpus", "evaluator_gpus", "collector_gpus"):
         gpus = getattr(r, key)
         if gpus > 1 and gpus != int(gpus):
             raise ConfigError(f"runtime.{key}: above 1 it must be a whole number (Ray's rule), got {gpus}")

@@ -13,6 +13,7 @@ import pytest
 from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
+from emcluster_dist.tasks.batch import SerialBatchEnv
 from emcluster_dist.types import NonFinite
 
 from conftest import CONFIGS, PENDULUM, ROOT, NaNAfter, RecordingObserver, dying, ray_workers
@@ -310,8 +311,8 @@ from emcluster_dist import cli
 from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.runtime import ray_workers
 
-# each E-step gives an evaluator two work items: its third call is in the second E-step
-ray_workers.EvaluatorActor = ray.remote(dies_once(Evaluator, "evaluate", lambda self, calls, args: calls == 3,
+# an evaluator dies in its first work item of the second E-step (iteration 1)
+ray_workers.EvaluatorActor = ray.remote(dies_once(Evaluator, "evaluate", lambda self, calls, args: args[0] == 1,
                                                   sys.argv[1]))
 sys.exit(cli.main(["train", "corner_grid", "--set", "faults.max_failures=0", "--set", "em.iterations=3",
                    "--set", "runtime.num_cpus=2", "--set", "observe.tensorboard=false", "--run-dir", sys.argv[2]]))
@@ -468,6 +469,7 @@ def test_an_evaluation_episode_cut_by_nan_scores_minus_inf_in_skip_mode_and_stop
         ev = Evaluator(cfg)
         make = ev.task_set.make_env
         ev.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5)
+        ev.env = SerialBatchEnv(ev.task_set, "eval", ev.n_envs)      # the batched play over the wrapped envs
         state = ev.algo.get_state()
         if mode == "stop":
             with pytest.raises(NonFinite, match=r"E-step of iteration 2, policy 1, task 0, step 5"):

@@ -23,9 +23,11 @@ def algorithm_class(kind: str) -> type:
     return getattr(importlib.import_module(module), name)
 
 
-def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0, device: str = "cpu") -> Algorithm:
+def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0, device: str = "cpu",
+                   inference_dtype: str = "float32") -> Algorithm:
     """A fresh policy of kind `cfg.kind` for `task_set`'s spaces, its initial weights drawn from `seed`,
-    computing on `device` (torch algorithms; "cuda" on a GPU learner).
+    computing on `device` (torch algorithms; "cuda" on a GPU learner), acting in `inference_dtype`
+    (runtime.inference_dtype; torch algorithms only, a table has no precision to choose).
 
     Raises IncompatibleTasks if it cannot act in those spaces.
     """
@@ -33,7 +35,10 @@ def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0, device: str = 
     extra = {}
     if getattr(cls, "frame_replay", False):     # a head per game: each game's own action count
         extra["action_counts"] = getattr(task_set, "action_counts", None)
-    return cls(cfg, task_set.observation_space, task_set.action_space, len(task_set.names), seed, device, **extra)
+    algo = cls(cfg, task_set.observation_space, task_set.action_space, len(task_set.names), seed, device, **extra)
+    if hasattr(algo, "inference_dtype"):
+        algo.inference_dtype = inference_dtype
+    return algo
 
 
 __all__ = ["ALGORITHMS", "Algorithm", "IncompatibleTasks", "OnlineAlgorithm", "ReplayAlgorithm", "TabularQ",

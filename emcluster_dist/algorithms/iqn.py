@@ -31,8 +31,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (acting_record, load_acting_record, load_module, load_optimizer,
-                                                   module_arrays, optimizer_arrays, torch_device)
+from emcluster_dist.algorithms.torch_state import (acting_precision, acting_record, load_acting_record, load_module,
+                                                   load_optimizer, module_arrays, optimizer_arrays, torch_device)
 from emcluster_dist.config import IQNConfig
 from emcluster_dist.frame_replay import StackedBatch
 from emcluster_dist.types import PolicyState
@@ -59,12 +59,15 @@ class IQNNetwork(nn.Module):
         # cos(pi * i * tau) for i = 1..embed, as Dopamine (tf.range(1, embed + 1)); i = 0 would be a constant feature
         self.register_buffer("freqs", torch.arange(1, embed + 1, dtype=torch.float32) * math.pi, persistent=False)
 
-    def forward(self, obs: torch.Tensor, taus: torch.Tensor, task: int) -> torch.Tensor:
-        """Quantile values [batch, taus, actions of `task`] of uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
+    def body(self, obs: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
+        """The shared body's output [batch, taus, hidden] for uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
         x = self.torso(obs.float() / 255.0)                                   # [B, D]
         phi = F.relu(self.phi(torch.cos(taus.unsqueeze(-1) * self.freqs)))    # [B, n, D]
-        h = F.relu(self.fc(x.unsqueeze(1) * phi))                             # [B, n, hidden]
-        return self.heads[task](h)
+        return F.relu(self.fc(x.unsqueeze(1) * phi))                          # [B, n, hidden]
+
+    def forward(self, obs: torch.Tensor, taus: torch.Tensor, task: int) -> torch.Tensor:
+        """Quantile values [batch, taus, actions of `task`] of uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
+        return self.heads[task](self.body(obs, taus))
 
 
 def quantile_huber_loss(z: torch.Tensor, target: torch.Tensor, taus: torch.Tensor, kappa: float) -> torch.Tensor:
@@ -104,6 +107,7 @@ class IQN:
         self.online.to(self.device)
         self.target.to(self.device)
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        self.inference_dtype = "float32"     # runtime.inference_dtype, set by make_algorithm (acting only)
         self.env_steps = 0
         self.updates = 0
 
@@ -125,15 +129,28 @@ class IQN:
         return c.epsilon_start + t * (c.epsilon_end - c.epsilon_start)
 
     def act(self, obs: np.ndarray, task: int, explore: bool, rng: np.random.Generator) -> int:
+        return int(self.act_batch(np.asarray(obs)[None], np.array([task]), explore, rng)[0])
+
+    def act_batch(self, obs: np.ndarray, tasks: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        """Epsilon-greedy actions for the stacks `obs` (row i on game `tasks[i]`): one draw per row decides
+        exploring, the greedy rows share one pass through the body and each game's rows its head."""
         eps = self.epsilon() if explore else self.cfg.epsilon_eval
-        n_actions = self.action_counts[task]
-        if rng.random() < eps:
-            return int(rng.integers(n_actions))
-        taus = torch.from_numpy(rng.random((1, self.cfg.num_quantile_samples), np.float32)).to(self.device)
-        with torch.no_grad():
-            x = torch.as_tensor(np.asarray(obs)[None], device=self.device)
-            q = self.online(x, taus, task).mean(1)
-        return int(q.argmax(1).item())
+        tasks = np.asarray(tasks, np.int64)
+        counts = np.asarray(self.action_counts)[tasks]
+        explores = rng.random(len(tasks)) < eps
+        actions = np.zeros(len(tasks), np.int64)
+        if explores.any():
+            actions[explores] = rng.integers(counts[explores])
+        greedy = np.flatnonzero(~explores)
+        if greedy.size:
+            taus = torch.from_numpy(rng.random((greedy.size, self.cfg.num_quantile_samples), np.float32)).to(self.device)
+            with torch.no_grad(), acting_precision(self.device, self.inference_dtype):
+                h = self.online.body(torch.as_tensor(np.asarray(obs)[greedy], device=self.device), taus)
+                for task in np.unique(tasks[greedy]):
+                    rows = np.flatnonzero(tasks[greedy] == task)
+                    q = self.online.heads[task](h[torch.as_tensor(rows, device=self.device)]).float().mean(1)
+                    actions[greedy[rows]] = q.argmax(1).cpu().numpy()
+        return actions
 
     # ---------------------------------------------------------------- learning
 

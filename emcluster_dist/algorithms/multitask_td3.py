@@ -171,9 +171,13 @@ class MultiTaskTD3(TD3):
     def _make_net(self, inputs: int, outputs: int) -> nn.Module:
         return TaskNet(inputs, self.hidden, outputs, self.n_tasks, self.task_layers)
 
-    def _policy_input(self, obs: np.ndarray, task: int) -> tuple[torch.Tensor, torch.Tensor]:
-        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(1, 1, -1)
-        return x, torch.tensor([task], device=self.device)
+    def _actor_rows(self, x: torch.Tensor, tasks: np.ndarray) -> torch.Tensor:
+        """Rows of one task go through that task's layers together: one forward pass per task present."""
+        out = torch.empty(len(x), int(np.prod(self.act_shape)), device=self.device)
+        for task in np.unique(tasks):
+            rows = torch.as_tensor(np.flatnonzero(tasks == task), device=self.device)
+            out[rows] = self.actor(x[rows].unsqueeze(0), torch.tensor([int(task)], device=self.device))[0].float()
+        return out
 
     def _groups(self, batch: TransitionBatch) -> torch.Tensor:
         b = self.cfg.batch_size

@@ -53,6 +53,10 @@ class TabularQ:
             return int(rng.integers(self.n_actions))
         return greedy_action(self.q[obs], rng)
 
+    def act_batch(self, obs: np.ndarray, tasks: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        """`act` row by row: a table lookup per row costs less than any numpy batching of it."""
+        return np.array([self.act(int(o), int(t), explore, rng) for o, t in zip(obs, tasks)], np.int64)
+
     def update(self, t: Transition) -> dict[str, float]:
         final = t.terminated or (t.truncated and not self.cfg.bootstrap_truncated)
         target = t.reward if final else t.reward + self.cfg.gamma * max(self.q[t.next_obs])

@@ -23,8 +23,8 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (acting_record, load_acting_record, load_module, load_optimizer,
-                                                   module_arrays, optimizer_arrays, torch_device)
+from emcluster_dist.algorithms.torch_state import (acting_precision, acting_record, load_acting_record, load_module,
+                                                   load_optimizer, module_arrays, optimizer_arrays, torch_device)
 from emcluster_dist.config import TD3Config
 from emcluster_dist.types import PolicyState, TransitionBatch
 
@@ -106,6 +106,7 @@ class TD3:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
         self.critic_opt = torch.optim.Adam([*self.critic1.parameters(), *self.critic2.parameters()],
                                            lr=cfg.lr, fused=True)
+        self.inference_dtype = "float32"     # runtime.inference_dtype, set by make_algorithm (acting only)
         self.env_steps = 0       # environment steps this policy has trained on
         self.updates = 0         # critic updates
         self._credit = 0.0       # fractional updates owed (update_rate < 1)
@@ -129,8 +130,9 @@ class TD3:
     def _make_net(self, inputs: int, outputs: int) -> nn.Module:
         return MLP(inputs, self.hidden, outputs)
 
-    def _policy_input(self, obs: np.ndarray, task: int) -> tuple[torch.Tensor, torch.Tensor | None]:
-        return torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(1, -1), None
+    def _actor_rows(self, x: torch.Tensor, tasks: np.ndarray) -> torch.Tensor:
+        """The actor's pre-tanh output for rows `x` [B, obs], row i on task `tasks[i]`: one net ignores the task."""
+        return self.actor(x)
 
     def _layout(self, x: np.ndarray, groups: torch.Tensor | None) -> torch.Tensor:
         """A batch field as a float tensor on the device, one row per transition (a copy: batches
@@ -159,14 +161,22 @@ class TD3:
         return (a - self.low) / (self.high - self.low) * 2.0 - 1.0
 
     def act(self, obs: np.ndarray, task: int, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        return self.act_batch(np.asarray(obs)[None], np.array([task]), explore, rng)[0]
+
+    def act_batch(self, obs: np.ndarray, tasks: np.ndarray, explore: bool, rng: np.random.Generator) -> np.ndarray:
+        """Actions for the rows of `obs` (row i on task `tasks[i]`), one actor forward pass for all;
+        with `explore`, each row's own clipped Gaussian noise (uniform actions during the random warm-up)."""
         c = self.cfg
+        shape = (len(obs), *self.act_shape)
         if explore and c.random_warmup and self.env_steps < c.warmup_steps:
-            return self._to_env(rng.uniform(-1.0, 1.0, self.act_shape).astype(np.float32))
-        with torch.no_grad():
-            a = torch.tanh(self.actor(*self._policy_input(obs, task)))
-        a = a.cpu().numpy().reshape(self.act_shape)
+            return self._to_env(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
+        with torch.no_grad(), acting_precision(self.device, self.inference_dtype):
+            a = torch.tanh(self._actor_rows(torch.as_tensor(np.asarray(obs), dtype=torch.float32,
+                                                            device=self.device).reshape(len(obs), -1),
+                                            np.asarray(tasks)))
+        a = a.float().cpu().numpy().reshape(shape)
         if explore:
-            noise = np.clip(rng.normal(0.0, c.exploration_noise, self.act_shape), -c.noise_clip, c.noise_clip)
+            noise = np.clip(rng.normal(0.0, c.exploration_noise, shape), -c.noise_clip, c.noise_clip)
             a = np.clip(a + noise, -1.0, 1.0)
         return self._to_env(a.astype(np.float32))
 

@@ -6,6 +6,7 @@ optimizer state, so a checkpoint is a plain .npz: nothing is pickled.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 
 import numpy as np
@@ -63,3 +64,14 @@ def torch_device(device: str) -> torch.device:
                            f"(CUDA_VISIBLE_DEVICES={os.environ.get('CUDA_VISIBLE_DEVICES', 'unset')}, "
                            f"torch {torch.__version__})")
     return dev
+
+
+INFERENCE_DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+def acting_precision(device: torch.device, dtype: str):
+    """The context acting forward passes run in: plain float32, or autocast to `dtype`
+    (runtime.inference_dtype: bfloat16 on a CPU, bfloat16 or float16 on CUDA). Learning never uses it."""
+    if dtype == "float32":
+        return contextlib.nullcontext()
+    return torch.autocast(device.type, dtype=INFERENCE_DTYPES[dtype])

@@ -118,12 +118,13 @@ def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0,
 
 
 def check_gpus(rc: RuntimeConfig, n_learners: int) -> None:
-    """Refuse learner and collector GPU requests the cluster cannot meet, naming what is missing.
+    """Refuse learner, evaluator and collector GPU requests the cluster cannot meet, naming what is missing.
 
     Ray would otherwise leave the actors pending forever. An actor asking
     for whole GPUs needs them on one node.
     """
     asks = [("learner_gpus", "learners", n_learners, rc.learner_gpus),
+            ("evaluator_gpus", "evaluators", rc.evaluators, rc.evaluator_gpus),
             ("collector_gpus", "collectors", n_learners * rc.collectors, rc.collector_gpus)]
     asks = [a for a in asks if a[2] and a[3] > 0]
     if not asks:

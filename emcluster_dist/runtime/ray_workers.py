@@ -1,7 +1,6 @@
 """The workers as Ray actors: one learner per policy, a pool of evaluators."""
 from __future__ import annotations
 
-import math
 import re
 import sys
 from itertools import groupby
@@ -23,8 +22,9 @@ from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
+from emcluster_dist.rollout import batch_groups, pairs_per_batch
 from emcluster_dist.runtime.replay_client import RemoteFrameReplay, RemoteReplay
-from emcluster_dist.tasks import make_task_set
+from emcluster_dist.tasks import envs_per_actor, make_task_set
 from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
 
 
@@ -192,7 +192,7 @@ class RayWorkers:
         # SPREAD: evaluators go to as many nodes as possible, not packed onto the first that fits.
         index = sum(ask.role == "evaluator" for ask, _ in self._spawned)
         return self._spawn(EvaluatorActor, "evaluator", index, self.cfg, num_cpus=self.evaluator_cpus,
-                           scheduling_strategy="SPREAD")
+                           num_gpus=self.cfg.runtime.evaluator_gpus, scheduling_strategy="SPREAD")
 
     def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
         """A new learner (and replay actor and collectors, where needed) for `policy`, restored to
@@ -229,14 +229,12 @@ class RayWorkers:
         return self._state_refs
 
     def work_items(self, pairs: list[tuple[int, int]]) -> list[tuple[int, list[int]]]:
-        """(policy, tasks) chunks: about two per evaluator, never mixing policies."""
-        by_policy = [(p, [t for _, t in g]) for p, g in groupby(pairs, key=lambda pair: pair[0])]
-        per_policy = max(1, math.ceil(2 * len(self.pool.actors) / max(1, len(by_policy))))
-        items = []
-        for policy, tasks in by_policy:
-            for chunk in np.array_split(np.asarray(tasks), min(per_policy, len(tasks))):
-                items.append((policy, [int(t) for t in chunk]))
-        return items
+        """(policy, tasks) items: one per batch an evaluator plays (rollout.batch_groups), never mixing policies;
+        fixed by the config, so the scores do not depend on the number of evaluators."""
+        cfg = self.cfg
+        per_batch = pairs_per_batch(envs_per_actor(cfg), None if cfg.em.eval_steps is not None else cfg.em.eval_episodes)
+        return [(policy, group) for policy, g in groupby(pairs, key=lambda pair: pair[0])
+                for group in batch_groups([t for _, t in g], per_batch)]
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]:
         states = self._states()

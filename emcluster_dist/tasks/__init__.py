@@ -1,7 +1,7 @@
 """Task sets: a registry from `tasks.kind` to the class that builds the tasks."""
 from __future__ import annotations
 
-from emcluster_dist.config import TaskConfig
+from emcluster_dist.config import Config, TaskConfig
 from emcluster_dist.tasks.atari import AtariTaskSet
 from emcluster_dist.tasks.base import Mode, TaskSet
 from emcluster_dist.tasks.bipedal import BipedalLegsTaskSet, BipedalTrackTaskSet
@@ -18,4 +18,10 @@ def make_task_set(cfg: TaskConfig) -> TaskSet:
     return TASK_SETS[cfg.kind](cfg)
 
 
-__all__ = ["TASK_SETS", "Mode", "TaskSet", "make_task_set"]
+def envs_per_actor(cfg: Config) -> int:
+    """Environments an evaluator (or a playing learner or collector) steps at once: runtime.envs_per_actor,
+    or the task set's own default."""
+    return cfg.runtime.envs_per_actor or TASK_SETS[cfg.tasks.kind].envs_per_actor
+
+
+__all__ = ["TASK_SETS", "Mode", "TaskSet", "envs_per_actor", "make_task_set"]

@@ -13,6 +13,8 @@ keeps its minimal action set; `action_counts[task]` is its size.
 """
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -101,10 +103,64 @@ class AtariEnv(gym.Env):
         self.ale_env.close()
 
 
+def rom_id(game: str) -> str:
+    """ale-py's ROM id of a gymnasium game name: "MsPacman" -> "ms_pacman"."""
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", game).lower()
+
+
+class AtariBatchEnv:
+    """`n` slots of any of the games through ale-py's vector environment (C++: frame skip, max-pool,
+    grayscale, area resize, frame stack, sticky actions), with the Machado settings of AtariEnv: no
+    noop starts, no fire reset, no life-loss terminal, raw rewards, the same episode cap.
+
+    Each slot holds one single-environment AtariVectorEnv per game it has played, each with its own
+    worker thread: `step` sends every live slot's action before it waits for any, so the slots'
+    emulators run in parallel on the node's cores. Explicit resets only (a slot is reset before it is
+    stepped again), so the vector env's autoreset never fires.
+    """
+
+    def __init__(self, games: tuple[str, ...], cfg: AtariTasks, n: int):
+        _ale()
+        self.games, self.cfg, self.n = games, cfg, n
+        self._envs: dict[tuple[int, int], object] = {}
+        self._task = [-1] * n
+
+    def _env(self, slot: int, task: int):
+        env = self._envs.get((slot, task))
+        if env is None:
+            from ale_py.vector_env import AtariVectorEnv
+
+            c = self.cfg
+            env = self._envs[slot, task] = AtariVectorEnv(
+                rom_id(self.games[task]), 1, num_threads=1, repeat_action_probability=c.sticky_actions,
+                max_num_frames_per_episode=c.max_episode_steps * c.frame_skip, frameskip=c.frame_skip,
+                stack_num=c.frame_stack, img_height=c.screen_size, img_width=c.screen_size, grayscale=True,
+                maxpool=True, noop_max=0, use_fire_reset=False, episodic_life=False, reward_clipping=False)
+        return env
+
+    def reset(self, slot: int, task: int, seed: int | None) -> np.ndarray:
+        self._task[slot] = task
+        obs, _ = self._env(slot, task).reset(seed=None if seed is None else np.array([seed]))
+        return obs[0]
+
+    def step(self, slots: np.ndarray, actions: np.ndarray):
+        envs = [self._envs[int(s), self._task[int(s)]] for s in slots]
+        for env, a in zip(envs, np.asarray(actions, np.int64)):
+            env.send(np.array([a]))
+        out = [env.recv() for env in envs]
+        return (np.stack([o[0][0] for o in out]), np.array([float(o[1][0]) for o in out]),
+                np.array([bool(o[2][0]) for o in out]), np.array([bool(o[3][0]) for o in out]))
+
+    def close(self) -> None:
+        for env in self._envs.values():
+            env.close()
+
+
 class AtariTaskSet:
     """One task per game, in config order."""
 
     kind = "atari"
+    envs_per_actor = 8         # runtime.envs_per_actor's default
 
     def __init__(self, cfg: AtariTasks):
         self.cfg = cfg
@@ -125,6 +181,9 @@ class AtariTaskSet:
 
     def make_env(self, task: int, mode: Mode, render_mode: str | None = None) -> AtariEnv:
         return AtariEnv(self.cfg.games[task], self.cfg, render_mode)
+
+    def make_batch_env(self, mode: Mode, n: int) -> AtariBatchEnv:
+        return AtariBatchEnv(self.names, self.cfg, n)
 
     def describe(self, task: int) -> str:
         return (f"{self.cfg.games[task]}: {self.action_counts[task]} actions, sticky {self.cfg.sticky_actions:g}, "

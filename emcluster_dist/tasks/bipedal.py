@@ -173,6 +173,7 @@ class BipedalTrackTaskSet:
     """Track and field (paper A.3): high jump, long jump, three runs and hurdles, one body (leg length 45)."""
 
     kind = "bipedal_track"
+    envs_per_actor = 8         # runtime.envs_per_actor's default
 
     def __init__(self, cfg: BipedalTrackTasks):
         self.cfg = cfg
@@ -215,6 +216,7 @@ class BipedalLegsTaskSet:
     """Leg length x obstacles (paper A.3): for each leg length, no obstacles and obstacles at each spacing."""
 
     kind = "bipedal_legs"
+    envs_per_actor = 8         # runtime.envs_per_actor's default
 
     def __init__(self, cfg: BipedalLegsTasks):
         self.cfg = cfg

@@ -15,6 +15,7 @@ negates it on the wrong side, which makes left and right tasks asymmetric
 from __future__ import annotations
 
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 
 from emcluster_dist.config import ChainTasks
@@ -58,10 +59,43 @@ class ChainEnv(gym.Env):
         return self._pos, reward, terminated, (not terminated) and self._t >= self.max_steps, {}
 
 
+class ChainBatchEnv:
+    """`n` chain slots in numpy (tasks/batch.py), equal step by step to ChainEnv."""
+
+    def __init__(self, length: int, start: int, tasks: list[tuple[bool, int]], step_cost: float,
+                 goal_reward: float, max_steps: int, n: int):
+        self.n, self.length, self.start = n, length, start
+        self.step_cost, self.goal_reward, self.max_steps = step_cost, goal_reward, max_steps
+        self._goals = np.array([length - 1 if right else 0 for right, _ in tasks])
+        self._periods = np.array([k for _, k in tasks])
+        self.pos = np.full(n, start)
+        self.t = np.zeros(n, np.int64)
+        self.task = np.zeros(n, np.int64)
+
+    def reset(self, slot: int, task: int, seed: int | None) -> int:
+        self.pos[slot], self.t[slot], self.task[slot] = self.start, 0, task
+        return self.start
+
+    def step(self, slots: np.ndarray, actions: np.ndarray):
+        goal, period = self._goals[self.task[slots]], self._periods[self.task[slots]]
+        pos = np.clip(self.pos[slots] + np.where(np.asarray(actions) == 1, 1, -1), 0, self.length - 1)
+        at_goal = pos == goal
+        lattice = (period > 0) & (pos % np.maximum(period, 1) == 0) & ~at_goal
+        wrong_side = np.where(goal > self.start, pos < self.start, pos > self.start)
+        distance = np.maximum(np.abs(goal - pos), 1)
+        reward = np.where(at_goal, -self.step_cost + self.goal_reward,
+                          np.where(lattice, -self.step_cost + np.where(wrong_side, -1.0, 1.0) / distance,
+                                   -self.step_cost))
+        self.pos[slots] = pos
+        self.t[slots] += 1
+        return pos, reward, at_goal, ~at_goal & (self.t[slots] >= self.max_steps)
+
+
 class ChainTaskSet:
     """Tasks in reference order: for each reward period, the right goal then the left goal."""
 
     kind = "chain"
+    envs_per_actor = 16        # runtime.envs_per_actor's default
 
     def __init__(self, cfg: ChainTasks):
         self.cfg = cfg
@@ -80,6 +114,11 @@ class ChainTaskSet:
         c = self.cfg
         return ChainEnv(c.length, self.start, right, k, c.step_cost, c.goal_reward,
                         c.train_max_steps if mode == "train" else c.eval_max_steps)
+
+    def make_batch_env(self, mode: Mode, n: int) -> ChainBatchEnv:
+        c = self.cfg
+        return ChainBatchEnv(c.length, self.start, self.tasks, c.step_cost, c.goal_reward,
+                             c.train_max_steps if mode == "train" else c.eval_max_steps, n)
 
     def describe(self, task: int) -> str:
         right, k = self.tasks[task]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 
 from emcluster_dist.config import CornerGridTasks
@@ -58,10 +59,41 @@ class CornerGridEnv(gym.Env):
         return self._obs(), reward, terminated, (not terminated) and self._t >= self.max_steps, {}
 
 
+class CornerGridBatchEnv:
+    """`n` grid slots in numpy (tasks/batch.py), equal step by step to CornerGridEnv."""
+
+    def __init__(self, size: int, start: tuple[int, int], goals: list[tuple[int, int]], goal_reward: float,
+                 max_steps: int, n: int):
+        self.n, self.size, self.start = n, size, start
+        self.goal_reward, self.max_steps = goal_reward, max_steps
+        self._goals = np.array(goals, np.int64).reshape(-1, 2)
+        self._moves = np.array(MOVES, np.int64)
+        self.pos = np.tile(np.array(start, np.int64), (n, 1))
+        self.t = np.zeros(n, np.int64)
+        self.task = np.zeros(n, np.int64)
+
+    def reset(self, slot: int, task: int, seed: int | None) -> int:
+        self.pos[slot], self.t[slot], self.task[slot] = self.start, 0, task
+        return self.start[0] + self.size * self.start[1]
+
+    def step(self, slots: np.ndarray, actions: np.ndarray):
+        goal = self._goals[self.task[slots]]
+        pos = np.clip(self.pos[slots] + self._moves[np.asarray(actions, np.int64)], 0, self.size - 1)
+        at_goal = (pos == goal).all(axis=1)
+        with np.errstate(divide="ignore"):
+            shaping = 1.0 / np.hypot(pos[:, 0] - goal[:, 0], pos[:, 1] - goal[:, 1])
+        reward = np.where(at_goal, self.goal_reward, shaping)
+        self.pos[slots] = pos
+        self.t[slots] += 1
+        return (pos[:, 0] + self.size * pos[:, 1], reward, at_goal,
+                ~at_goal & (self.t[slots] >= self.max_steps))
+
+
 class CornerGridTaskSet:
     """One task per goal cell, in the configured order."""
 
     kind = "corner_grid"
+    envs_per_actor = 16        # runtime.envs_per_actor's default
 
     def __init__(self, cfg: CornerGridTasks):
         self.cfg = cfg
@@ -75,6 +107,11 @@ class CornerGridTaskSet:
         c = self.cfg
         return CornerGridEnv(c.size, self.start, self.goals[task], c.goal_reward,
                              c.train_max_steps if mode == "train" else c.eval_max_steps)
+
+    def make_batch_env(self, mode: Mode, n: int) -> CornerGridBatchEnv:
+        c = self.cfg
+        return CornerGridBatchEnv(c.size, self.start, self.goals, c.goal_reward,
+                                  c.train_max_steps if mode == "train" else c.eval_max_steps, n)
 
     def describe(self, task: int) -> str:
         x, y = self.goals[task]

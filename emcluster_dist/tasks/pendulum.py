@@ -9,14 +9,39 @@ The pendulum never terminates; the time limit truncates (500 training steps,
 """
 from __future__ import annotations
 
-from gymnasium.envs.classic_control.pendulum import PendulumEnv
+import numpy as np
+from gymnasium.envs.classic_control.pendulum import DEFAULT_X, DEFAULT_Y, PendulumEnv
 
 from emcluster_dist.config import PendulumTasks
 from emcluster_dist.tasks.base import Mode
 
 
+MASS, DT, MAX_SPEED, MAX_TORQUE = 1.0, 0.05, 8.0, 2.0
+
+
+def dynamics(th: np.ndarray, thdot: np.ndarray, u: np.ndarray, length: np.ndarray, g: float):
+    """One step of gymnasium's pendulum for arrays of states: (new theta, new theta dot, cost).
+
+    Written once for the single and the batched environment, so the two are equal bit for bit.
+    Gymnasium's own step computes on numpy scalars, whose float32 square is libm's powf (off by one
+    unit in the last place now and then); on arrays it rounds exactly. The two drift apart by about
+    1e-10 in a reward over a 200-step episode (tested against gymnasium's step)."""
+    u = np.clip(np.asarray(u, np.float32), -MAX_TORQUE, MAX_TORQUE)
+    normalized = ((th + np.pi) % (2 * np.pi)) - np.pi
+    costs = normalized ** 2 + 0.1 * thdot ** 2 + np.float32(0.001) * (u * u)
+    # 3 / (m l^2) is a Python float in gymnasium's step, so its product with the float32 torque is float32
+    torque = np.asarray(3.0 / (MASS * length ** 2)).astype(np.float32) * u
+    newthdot = np.clip(thdot + (3 * g / (2 * length) * np.sin(th) + torque) * DT, -MAX_SPEED, MAX_SPEED)
+    return th + newthdot * DT, newthdot, costs
+
+
+def observation(th: np.ndarray, thdot: np.ndarray) -> np.ndarray:
+    return np.stack([np.cos(th), np.sin(th), thdot], axis=-1).astype(np.float32)
+
+
 class LengthPendulumEnv(PendulumEnv):
-    """Pendulum with pole length `length` and a built-in time limit of `max_steps`."""
+    """Pendulum with pole length `length` and a built-in time limit of `max_steps`; its step is
+    `dynamics`, shared with PendulumBatchEnv."""
 
     def __init__(self, length: float, gravity: float, max_steps: int):
         super().__init__(g=gravity)
@@ -29,15 +54,48 @@ class LengthPendulumEnv(PendulumEnv):
         return super().reset(seed=seed, options=options)
 
     def step(self, action):
-        obs, reward, terminated, _, info = super().step(action)
+        th, thdot = self.state
+        u = np.asarray(action, np.float32).reshape(-1)[:1]
+        self.last_u = float(np.clip(u[0], -MAX_TORQUE, MAX_TORQUE))     # for rendering
+        newth, newthdot, costs = dynamics(np.array([th]), np.array([thdot]), u, np.array([self.l]), self.g)
+        self.state = np.array([newth[0], newthdot[0]])
         self._t += 1
-        return obs, float(reward), terminated, self._t >= self.max_steps, info
+        return observation(newth[0], newthdot[0]), -float(costs[0]), False, self._t >= self.max_steps, {}
+
+
+class PendulumBatchEnv:
+    """`n` pendulum slots in numpy (tasks/batch.py), equal step by step to LengthPendulumEnv: the same
+    `dynamics`, and the same start draw from gymnasium's seeding of `seed`."""
+
+    def __init__(self, lengths: list[float], gravity: float, max_steps: int, n: int):
+        self.n, self.g, self.max_steps = n, gravity, max_steps
+        self._lengths = np.asarray(lengths, np.float64)
+        self.th = np.zeros(n)
+        self.thdot = np.zeros(n)
+        self.t = np.zeros(n, np.int64)
+        self.task = np.zeros(n, np.int64)
+
+    def reset(self, slot: int, task: int, seed: int | None) -> np.ndarray:
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))    # gymnasium's np_random(seed)
+        high = np.array([DEFAULT_X, DEFAULT_Y])
+        self.th[slot], self.thdot[slot] = rng.uniform(low=-high, high=high)
+        self.t[slot], self.task[slot] = 0, task
+        return observation(self.th[slot], self.thdot[slot])
+
+    def step(self, slots: np.ndarray, actions: np.ndarray):
+        u = np.asarray(actions, np.float32).reshape(len(slots), -1)[:, 0]
+        newth, newthdot, costs = dynamics(self.th[slots], self.thdot[slots], u,
+                                          self._lengths[self.task[slots]], self.g)
+        self.th[slots], self.thdot[slots] = newth, newthdot
+        self.t[slots] += 1
+        return observation(newth, newthdot), -costs, np.zeros(len(slots), bool), self.t[slots] >= self.max_steps
 
 
 class PendulumTaskSet:
     """One task per pole length, in the configured order."""
 
     kind = "pendulum"
+    envs_per_actor = 140       # runtime.envs_per_actor's default: the paper's 7 lengths x 20 evaluation episodes
 
     def __init__(self, cfg: PendulumTasks):
         self.cfg = cfg
@@ -51,6 +109,10 @@ class PendulumTaskSet:
         c = self.cfg
         return LengthPendulumEnv(c.lengths[task], c.gravity,
                                  c.train_max_steps if mode == "train" else c.eval_max_steps)
+
+    def make_batch_env(self, mode: Mode, n: int) -> PendulumBatchEnv:
+        c = self.cfg
+        return PendulumBatchEnv(c.lengths, c.gravity, c.train_max_steps if mode == "train" else c.eval_max_steps, n)
 
     def describe(self, task: int) -> str:
         return f"swing up and balance a pole of length {self.cfg.lengths[task]:g} (g = {self.cfg.gravity:g})"

@@ -1,0 +1,152 @@
+"""Batched play: the numpy batch environments, the batched E-step and its common random numbers."""
+import numpy as np
+import pytest
+
+from emcluster_dist import config as C
+from emcluster_dist.algorithms import make_algorithm
+from emcluster_dist.evaluator import Evaluator, start_seed
+from emcluster_dist.rollout import batch_groups, pairs_per_batch, play_greedy
+from emcluster_dist.tasks import make_task_set
+from emcluster_dist.tasks.batch import SerialBatchEnv, make_batch_env
+
+from conftest import CONFIGS
+
+PENDULUM_SMALL = ["tasks.lengths=[0.6,1.0,1.4]", "em.eval_episodes=4", "tasks.eval_max_steps=60"]
+
+
+def _random_actions(task_set, rng, n):
+    if task_set.kind == "pendulum":
+        return rng.uniform(-2.5, 2.5, (n, 1)).astype(np.float32)      # out of range too: the clip is part of it
+    return rng.integers(task_set.action_space.n, size=n)
+
+
+@pytest.mark.parametrize("name", ["chain.yaml", "corner_grid.yaml", "pendulum.yaml"])
+def test_a_batch_env_equals_its_single_environments_step_by_step(name):
+    """Slots on different tasks, restarted at different times, against one single env per episode."""
+    task_set = make_task_set(C.load(CONFIGS / name).tasks)
+    n_tasks, n = len(task_set.names), 5
+    batch = make_batch_env(task_set, "train", n)
+    rng = np.random.default_rng(0)
+    singles, seeds, episodes, compared = [None] * n, iter(range(1000, 10_000)), 0, 0
+    for slot in range(n):
+        task, seed = int(rng.integers(n_tasks)), next(seeds)
+        singles[slot] = (task_set.make_env(task, "train"), task)
+        first = batch.reset(slot, task, seed)
+        np.testing.assert_array_equal(first, singles[slot][0].reset(seed=seed)[0])
+    while episodes < 3 * n:
+        live = np.flatnonzero(rng.random(n) < 0.8)      # an idle slot is not stepped
+        if not live.size:
+            continue
+        actions = _random_actions(task_set, rng, live.size)
+        obs, reward, terminated, truncated = batch.step(live, actions)
+        for row, slot in enumerate(live):
+            o, r, term, trunc, _ = singles[slot][0].step(actions[row])
+            np.testing.assert_array_equal(obs[row], o)
+            assert (reward[row], terminated[row], truncated[row]) == (r, term, trunc)
+            compared += 1
+            if term or trunc:
+                episodes += 1
+                task, seed = int(rng.integers(n_tasks)), next(seeds)
+                singles[slot] = (task_set.make_env(task, "train"), task)
+                np.testing.assert_array_equal(batch.reset(slot, task, seed), singles[slot][0].reset(seed=seed)[0])
+    assert compared > 100
+
+
+def test_the_pendulum_follows_gymnasiums_own_step():
+    from gymnasium.envs.classic_control.pendulum import PendulumEnv
+
+    task_set = make_task_set(C.load(CONFIGS / "pendulum.yaml").tasks)
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for task, length in enumerate(task_set.cfg.lengths):
+        ours, theirs = task_set.make_env(task, "eval"), PendulumEnv(g=task_set.cfg.gravity)
+        theirs.l = length
+        np.testing.assert_array_equal(ours.reset(seed=task)[0], theirs.reset(seed=task)[0])
+        for _ in range(200):
+            a = rng.uniform(-2.5, 2.5, 1).astype(np.float32)
+            (o1, r1, *_), (o2, r2, *_) = ours.step(a), theirs.step(a)
+            worst = max(worst, abs(r1 - r2), float(np.abs(o1 - o2).max()))
+    assert worst < 1e-8
+
+
+def test_pairs_per_batch_and_groups():
+    assert pairs_per_batch(140, 20) == 7 and pairs_per_batch(140, 5) == 28 and pairs_per_batch(16, 3) == 5
+    assert pairs_per_batch(8, None) == 8 and pairs_per_batch(1, 20) == 1 and pairs_per_batch(4, 20) == 1
+    assert batch_groups(range(12), 5) == [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9], [10, 11]]
+    assert batch_groups([3, 7], 8) == [[3, 7]]
+
+
+class RecordingStarts(SerialBatchEnv):
+    """A serial batch env that records each episode's (task, seed)."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.starts = []
+
+    def reset(self, slot, task, seed):
+        self.starts.append((task, seed))
+        return super().reset(slot, task, seed)
+
+
+def test_every_policy_faces_the_same_start_states_in_an_e_step():
+    cfg = C.load(CONFIGS / "pendulum.yaml", PENDULUM_SMALL)
+    ev = Evaluator(cfg)
+    seen = {}
+    for policy in (0, 1, 2):
+        ev.env = RecordingStarts(ev.task_set, "eval", ev.n_envs)
+        state = make_algorithm(cfg.algorithm, ev.task_set, seed=policy).get_state()
+        ev.evaluate(5, policy, state, [0, 1, 2])
+        seen[policy] = sorted(ev.env.starts)
+    assert seen[0] == seen[1] == seen[2]
+    assert len(seen[0]) == 3 * 4 and len({s for _, s in seen[0]}) == 12
+    assert (0, start_seed(cfg.seed, 5, 0, 0)) in seen[0]
+    assert start_seed(cfg.seed, 6, 0, 0) != start_seed(cfg.seed, 5, 0, 0)     # a new draw every E-step
+
+
+def _scores(cfg, policy_seed, tasks, iteration=0):
+    ev = Evaluator(cfg)
+    state = make_algorithm(cfg.algorithm, ev.task_set, seed=policy_seed).get_state()
+    return ev.evaluate(iteration, 0, state, tasks)
+
+
+def test_batched_play_scores_what_one_environment_at_a_time_scores():
+    """TD3 acts deterministically, so the batch changes nothing but the float order of the forward pass."""
+    cfg_b = C.load(CONFIGS / "pendulum.yaml", PENDULUM_SMALL)
+    cfg_1 = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM_SMALL, "runtime.envs_per_actor=1"])
+    batched, single = _scores(cfg_b, 3, [0, 1, 2]), _scores(cfg_1, 3, [0, 1, 2])
+    assert Evaluator(cfg_b).n_envs == 140 and Evaluator(cfg_1).n_envs == 1
+    for b, s in zip(batched, single, strict=True):
+        assert (b.task, b.episodes, b.steps) == (s.task, s.episodes, s.steps) == (b.task, 4, 240)
+        assert b.mean_return == pytest.approx(s.mean_return, rel=1e-5)
+
+
+def test_a_step_budget_plays_each_tasks_episodes_one_after_another():
+    over = [*PENDULUM_SMALL, "em.eval_steps=130", "runtime.envs_per_actor=8"]
+    batched = _scores(C.load(CONFIGS / "pendulum.yaml", over), 3, [0, 1, 2])
+    single = _scores(C.load(CONFIGS / "pendulum.yaml", [*over, "runtime.envs_per_actor=1"]), 3, [0, 1, 2])
+    for b, s in zip(batched, single, strict=True):
+        # 60-step episodes until 130 steps: three, as one environment plays them
+        assert (b.episodes, b.steps) == (s.episodes, s.steps) == (3, 180)
+        assert b.mean_return == pytest.approx(s.mean_return, rel=1e-5)
+
+
+def test_same_config_same_scores_and_groups_do_not_depend_on_the_call():
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["runtime.envs_per_actor=4"])
+    whole = _scores(cfg, 0, list(range(12)), iteration=3)
+    again = _scores(cfg, 0, list(range(12)), iteration=3)
+    assert whole == again
+    # an evaluator handed the groups one by one (as the Ray pool hands out items) scores the same
+    per_batch = pairs_per_batch(4, cfg.em.eval_episodes)
+    pieces = [r for g in batch_groups(range(12), per_batch) for r in _scores(cfg, 0, g, iteration=3)]
+    assert pieces == whole
+
+
+def test_play_greedy_counts_episodes_and_steps_per_task():
+    cfg = C.load(CONFIGS / "chain.yaml")
+    task_set = make_task_set(cfg.tasks)
+    algo = make_algorithm(cfg.algorithm, task_set)
+    env = make_batch_env(task_set, "eval", 3)
+    plays = play_greedy(algo, env, [0, 1], lambda t, j: 0, np.random.default_rng(0), episodes=5)
+    for play in plays:
+        assert play.episodes == 5 == len(play.returns) and play.skipped == 0
+        assert play.steps >= 5 * 25        # the goal is 25 cells away from the start
