@@ -59,7 +59,7 @@ def estep(args) -> int:
     try:
         workers = RayWorkers.start(cfg, n)
         try:
-            trained = cfg.em.steps_per_m_step * n <= 200_000
+            trained = cfg.em.steps_per_m_step * n <= 50_000
             if trained:     # one M-step first, so that the policies are not all the same untrained one
                 workers.train(0, np.arange(len(task_set.names)) % n)
             inline = InlineWorkers(cfg, n)

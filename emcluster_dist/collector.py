@@ -5,9 +5,10 @@ A plain class: the runtime wraps it in a Ray actor, several per policy, each
 with its own replay client (a stream of its own for a frame replay, see
 FrameReplayServer). The learner drives them in rounds: each `collect` call
 carries the learner's newest acting weights (`acting_state`, a ref in the
-object store) and plays `steps` env steps, so the weights a collector acts
-with are at most one round old. An episode in progress carries over to the
-next round; the M-step's last round (`finish`) plays it to its end, so every
+object store) and plays `steps` env steps (rollout.TrainPlay, on
+runtime.train_envs_per_actor environments), so the weights a collector acts
+with are at most one round old. Episodes in progress carry over to the next
+round; the M-step's last round (`finish`) plays them to their end, so every
 stored episode is whole, as when the learner plays them itself.
 
 Each collector draws its episodes from its own stream, derived from (seed,
@@ -23,8 +24,9 @@ from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
-from emcluster_dist.rollout import nonfinite
+from emcluster_dist.rollout import TrainPlay
 from emcluster_dist.tasks import make_task_set
+from emcluster_dist.tasks.batch import make_batch_env
 from emcluster_dist.types import Collected, NonFinite, PolicyState, Transition
 
 
@@ -37,72 +39,41 @@ def add_transition(replay, t: Transition, frames: bool) -> None:
 
 
 class Collector:
-    """Collector `index` of `policy`: its environments, a policy shell for acting, its replay client."""
+    """Collector `index` of `policy`: its environments (runtime.train_envs_per_actor), a policy shell
+    for acting, its replay client."""
 
     def __init__(self, cfg: Config, policy: int, index: int, replay):
         self.cfg, self.policy, self.index, self.replay = cfg, policy, index, replay
         self.task_set = make_task_set(cfg.tasks)
         device = "cuda" if cfg.runtime.collector_gpus > 0 else "cpu"
-        self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device)
+        self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, cfg.runtime.inference_dtype)
         self.frames = getattr(self.algo, "frame_replay", False)
-        self.stop_on_nonfinite = cfg.faults.on_nonfinite == "stop"
-        self.envs: dict = {}
+        self.player = TrainPlay(self.algo, make_batch_env(self.task_set, "train", cfg.runtime.train_envs_per_actor),
+                                cfg.faults.on_nonfinite == "stop")
         self._iteration: int | None = None
-        self._episode: list | None = None          # [task, env, obs, return, steps] of the episode in progress
 
     def _begin(self, iteration: int, assignment) -> None:
         self._iteration = iteration
-        self.rng = seeding.rng(self.cfg.seed, "collect", self.policy, iteration, self.index)
-        self.sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), self.rng)
-        self.seeded: set[int] = set()
-        self._episode = None
+        rng = seeding.rng(self.cfg.seed, "collect", self.policy, iteration, self.index)
+        self.player.begin(make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng), rng)
 
-    def _new_episode(self) -> list:
-        task = self.sampler.next_task()
-        env = self.envs.get(task)
-        if env is None:
-            env = self.envs[task] = self.task_set.make_env(task, "train")
-        obs, _ = env.reset(seed=int(self.rng.integers(2**31)) if task not in self.seeded else None)
-        self.seeded.add(task)
-        return [task, env, obs, 0.0, 0]
+    def _store(self, t: Transition) -> list:
+        add_transition(self.replay, t, self.frames)
+        return []
 
     def collect(self, iteration: int, assignment, state: PolicyState, steps: int,
                 finish: bool = False) -> Collected:
         """Play `steps` env steps on tasks drawn from the policy's assigned set with `state`'s weights,
-        or, with `finish`, only the episode in progress to its end."""
+        or, with `finish`, only the episodes in progress to their end."""
         start = time.perf_counter()
         if iteration != self._iteration:
             self._begin(iteration, assignment)
         self.algo.load_acting_state(state)
-        played, runs, returns, skipped = 0, [], [], 0
-        while (self._episode is not None) if finish else (played < steps):
-            if self._episode is None:
-                self._episode = self._new_episode()
-            ep = self._episode
-            task, env, obs = ep[0], ep[1], ep[2]
-            action = self.algo.act(obs, task, True, self.rng)
-            next_obs, reward, terminated, truncated, _ = env.step(action)
-            played += 1
-            if runs and runs[-1][0] == task:
-                runs[-1][1] += 1
-            else:
-                runs.append([task, 1])
-            bad = nonfinite(reward, next_obs)
-            if bad:
-                if self.stop_on_nonfinite:
-                    raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, collector "
-                                    f"{self.index}, task {task}, step {ep[4] + 1} of the episode: non-finite "
-                                    f"{bad} (faults.on_nonfinite=stop)")
-                self.replay.abandon_episode(task)       # the bad step is counted, not stored
-                self._episode, skipped = None, skipped + 1
-                continue
-            add_transition(self.replay, Transition(obs, action, reward, next_obs, terminated, truncated, task),
-                           self.frames)
-            ep[2], ep[3], ep[4] = next_obs, ep[3] + reward, ep[4] + 1
-            if terminated or truncated:
-                self.sampler.record(task, ep[4])
-                returns.append(ep[3])
-                self._episode = None
+        try:
+            got = (self.player.play(0, None, self._store, self.replay.abandon_episode) if finish
+                   else self.player.play(steps, steps, self._store, self.replay.abandon_episode))
+        except NonFinite as e:
+            raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, collector {self.index}, {e}") from None
         self.replay.flush()
-        return Collected(played, [(t, n) for t, n in runs], returns, skipped, time.perf_counter() - start,
-                         self._episode is None)
+        return Collected(got.steps, got.task_steps, got.returns, got.skipped, time.perf_counter() - start,
+                         not self.player.in_progress)

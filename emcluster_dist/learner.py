@@ -24,8 +24,9 @@ from emcluster_dist.config import Config
 from emcluster_dist.em import make_sampler, tasks_of
 from emcluster_dist.frame_replay import FrameReplay, frame_ring_bytes
 from emcluster_dist.replay import LocalReplay, bytes_per_transition
-from emcluster_dist.rollout import MetricMeans, run_episode
+from emcluster_dist.rollout import MetricMeans, TrainPlay
 from emcluster_dist.tasks import make_task_set
+from emcluster_dist.tasks.batch import make_batch_env
 from emcluster_dist.types import NonFinite, PolicyState, TrainResult, Transition
 
 
@@ -63,14 +64,17 @@ class Learner:
         # A learner given GPUs by Ray (runtime.learner_gpus) trains on CUDA; Ray sets CUDA_VISIBLE_DEVICES.
         device = "cuda" if cfg.runtime.learner_gpus > 0 else "cpu"
         self.algo = make_algorithm(cfg.algorithm, self.task_set,
-                                   seeding.rng(cfg.seed, "init", policy).integers(2**31), device)
-        self.envs: dict = {}
+                                   seeding.rng(cfg.seed, "init", policy).integers(2**31), device,
+                                   cfg.runtime.inference_dtype)
         self.replay = replay
         self.frames = getattr(self.algo, "frame_replay", False)
         if self.algo.uses_replay and replay is None:
             # stacked frames (IQN): a ring per game; otherwise one ring (or one per task)
             self.replay = (FrameReplay(*frame_replay_args(cfg, self.task_set)) if self.frames
                            else LocalReplay(*replay_args(cfg, self.task_set)))
+        self.player = None if collectors else TrainPlay(
+            self.algo, make_batch_env(self.task_set, "train", cfg.runtime.train_envs_per_actor),
+            cfg.faults.on_nonfinite == "stop")
 
     def _online_step(self, t: Transition) -> list[dict[str, float]]:
         return [self.algo.update(t)]
@@ -98,7 +102,8 @@ class Learner:
         return out
 
     def train(self, iteration: int, assignment: np.ndarray, budget: int | None = None) -> TrainResult:
-        """Whole episodes on tasks drawn from this policy's assigned set until T_M steps are reached.
+        """Whole episodes on tasks drawn from this policy's assigned set until T_M steps are reached
+        (runtime.train_envs_per_actor environments at once; episodes start while fewer are played).
 
         `budget` replaces T_M (em.steps_per_m_step) for this call (benchmarks).
         The stream is derived from (seed, policy, iteration), so an M-step redone
@@ -109,34 +114,16 @@ class Learner:
         budget = self.cfg.em.steps_per_m_step if budget is None else budget
         if self.collectors:
             return self._train_from_collectors(iteration, assignment, budget, rng, start)
-        sampler = make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng)
+        self.player.begin(make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
-        stop = self.cfg.faults.on_nonfinite == "stop"
-        steps, returns, seeded, metrics, skipped = 0, [], set(), MetricMeans(), 0
-        while steps < budget:
-            task = sampler.next_task()
-            env = self.envs.get(task)
-            if env is None:
-                env = self.envs[task] = self.task_set.make_env(task, "train")
-            try:
-                episode = run_episode(self.algo, env, task, rng, explore=True, reseed=task not in seeded,
-                                      on_step=on_step, stop_on_nonfinite=stop)
-            except NonFinite as e:
-                raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, {e}") from None
-            seeded.add(task)
-            sampler.record(task, episode.steps)
-            steps += episode.steps
-            metrics.merge(episode.metrics)
-            if episode.nonfinite is not None:     # skip mode: the bad step counts against T_M, not as data
-                if self.replay is not None:
-                    self.replay.abandon_episode(task)
-                skipped += 1
-                steps += 1
-                continue
-            returns.append(episode.ret)
+        on_cut = self.replay.abandon_episode if self.replay is not None else None
+        try:
+            got = self.player.play(budget, None, on_step, on_cut)
+        except NonFinite as e:
+            raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, {e}") from None
         if self.replay is not None:
             self.replay.drain()
-        return self._result(steps, returns, metrics, skipped, start)
+        return self._result(got.steps, got.returns, got.metrics, got.skipped, start)
 
     def _result(self, steps: int, returns: list[float], metrics: MetricMeans, skipped: int, start: float,
                 **extra: float) -> TrainResult:

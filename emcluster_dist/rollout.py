@@ -1,19 +1,19 @@
-"""Run episodes: one policy on one task (`run_episode`), or greedily on many environments at once
-(`play_greedy`, the E-step's batched play)."""
+"""Play a policy on a batch of environments with one forward pass per step: training episodes
+(`TrainPlay`, the M-step's play in learners and collectors) and greedy evaluation (`play_greedy`,
+the E-step)."""
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
-import gymnasium as gym
 import numpy as np
 
 from emcluster_dist.algorithms import Algorithm
 from emcluster_dist.tasks.batch import BatchEnv
 from emcluster_dist.types import NonFinite, Transition
 
-# Called with every transition of a training episode; returns the metrics of each update it made.
+# Called with every transition of training play; returns the metrics of each update it made.
 StepHook = Callable[[Transition], list[dict[str, float]]]
 
 
@@ -41,19 +41,6 @@ class MetricMeans:
         return {key: self.sums[key] / self.counts[key] for key in self.sums}
 
 
-@dataclass
-class Episode:
-    """The outcome of one episode: undiscounted return, length, and the learning done in it.
-
-    `nonfinite` names what was not finite if the episode was cut there (skip mode)."""
-
-    ret: float
-    steps: int
-    terminated: bool
-    metrics: MetricMeans
-    nonfinite: str | None = None
-
-
 def nonfinite(reward: float, obs) -> str | None:
     """What is NaN or inf in a step's reward or (float) observation, or None."""
     if not math.isfinite(reward):
@@ -63,42 +50,122 @@ def nonfinite(reward: float, obs) -> str | None:
     return None
 
 
-def run_episode(algo: Algorithm, env: gym.Env, task: int, rng: np.random.Generator,
-                *, explore: bool, reseed: bool, on_step: StepHook | None = None,
-                stop_on_nonfinite: bool = True) -> Episode:
-    """One episode from reset to termination or truncation.
+def _bad_rows(obs: np.ndarray, reward: np.ndarray) -> np.ndarray:
+    """Which rows of a batch step have a NaN or inf reward or (float) observation."""
+    bad = ~np.isfinite(reward)
+    if obs.dtype.kind == "f":
+        bad |= ~np.isfinite(obs.reshape(len(obs), -1)).all(axis=1)
+    return bad
 
-    With `reseed`, the environment's own generator is reseeded from `rng`
-    (callers do this on an environment's first episode in a unit of work, so
-    that the unit is fixed by the caller's stream; later resets continue the
-    environment's generator). `on_step` sees every transition as it happens:
-    the learner's hook updates an online algorithm, or fills replay and runs
-    the updates that are due.
 
-    A NaN or inf reward or observation raises NonFinite (naming the task and
-    step) or, without `stop_on_nonfinite`, ends the episode before that step,
-    which is then neither counted nor learned from.
+# ---------------------------------------------------------------- training play (the M-step)
+
+
+@dataclass
+class Played:
+    """What one `TrainPlay.play` call played: env steps (a cut episode's bad step included), the
+    (task, steps) runs in the order played, the returns of the episodes it finished, the episodes
+    cut by a non-finite value, and the metrics of the updates made on the way."""
+
+    steps: int
+    task_steps: list[tuple[int, int]]
+    returns: list[float]
+    skipped: int
+    metrics: MetricMeans
+
+
+class TrainPlay:
+    """`env.n` training environments of one policy, stepped together with one `act_batch` per step.
+
+    Used as (a learner's M-step; a collector's rounds):
+        play = TrainPlay(algo, make_batch_env(task_set, "train", n), stop_on_nonfinite)
+        play.begin(sampler, rng)                                  # a new M-step
+        got = play.play(budget, None, on_step, on_cut)            # whole episodes until `budget` steps
+        got = play.play(1000, 1000, on_step, on_cut)              # a round: episodes in progress carry over
+        got = play.play(0, None, on_step, on_cut)                 # finish them
+
+    A free slot starts an episode on the sampler's next task; a slot's first episode on a task in an
+    M-step is reseeded from the M-step's stream, later ones continue that environment's generator.
+    `on_step` sees every transition in the order played (row by row within a step) and returns the
+    metrics of the updates it made, so the algorithm's own schedule of updates per env step holds
+    whatever the number of environments. A NaN or inf reward or observation raises NonFinite
+    (naming task and step) or, without `stop_on_nonfinite`, cuts the episode: `on_cut(task)` drops
+    what the replay holds of it, and the bad step counts as played but is not learned from.
     """
-    obs, _ = env.reset(seed=int(rng.integers(2**31)) if reseed else None)
-    total, steps = 0.0, 0
-    metrics = MetricMeans()
-    while True:
-        action = algo.act(obs, task, explore, rng)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        bad = nonfinite(reward, next_obs)
-        if bad:
-            if stop_on_nonfinite:
-                raise NonFinite(f"task {task}, step {steps + 1} of the episode: non-finite {bad} "
-                                "(faults.on_nonfinite=stop)")
-            return Episode(total, steps, False, metrics, bad)
-        total += reward
-        steps += 1
-        if on_step is not None:
-            for m in on_step(Transition(obs, action, reward, next_obs, terminated, truncated, task)):
-                metrics.add(m)
-        if terminated or truncated:
-            return Episode(total, steps, bool(terminated), metrics)
-        obs = next_obs
+
+    def __init__(self, algo: Algorithm, env: BatchEnv, stop_on_nonfinite: bool):
+        self.algo, self.env, self.stop_on_nonfinite = algo, env, stop_on_nonfinite
+        self.task = np.full(env.n, -1)          # -1: no episode in the slot
+        self.ret = np.zeros(env.n)
+        self.length = np.zeros(env.n, np.int64)
+        self.obs: np.ndarray | None = None
+
+    def begin(self, sampler, rng: np.random.Generator) -> None:
+        """A new M-step: episodes in progress are dropped."""
+        self.sampler, self.rng = sampler, rng
+        self.seeded: set[tuple[int, int]] = set()
+        self.task[:] = -1
+
+    @property
+    def in_progress(self) -> bool:
+        return bool((self.task >= 0).any())
+
+    def _start(self, slot: int) -> None:
+        task = self.sampler.next_task()
+        seed = int(self.rng.integers(2**31)) if (slot, task) not in self.seeded else None
+        self.seeded.add((slot, task))
+        first = np.asarray(self.env.reset(slot, task, seed))
+        if self.obs is None:
+            self.obs = np.zeros((self.env.n, *first.shape), first.dtype)
+        self.obs[slot] = first
+        self.task[slot], self.ret[slot], self.length[slot] = task, 0.0, 0
+
+    def play(self, new_until: int, stop_at: int | None, on_step: StepHook,
+             on_cut: Callable[[int], None] | None = None) -> Played:
+        """Step the slots; free slots start episodes while fewer than `new_until` steps are played in
+        this call; return once `stop_at` steps are played (None: once no episode is in progress)."""
+        played, runs, returns, skipped, metrics = 0, [], [], 0, MetricMeans()
+        while True:
+            if played < new_until:
+                for slot in np.flatnonzero(self.task < 0):
+                    self._start(int(slot))
+            live = np.flatnonzero(self.task >= 0)
+            if not live.size or (stop_at is not None and played >= stop_at):
+                return Played(played, [(t, n) for t, n in runs], returns, skipped, metrics)
+            tasks = self.task[live]
+            actions = self.algo.act_batch(self.obs[live], tasks, True, self.rng)
+            obs, reward, terminated, truncated = self.env.step(live, actions)
+            obs, reward = np.asarray(obs), np.asarray(reward, np.float64)
+            bad = _bad_rows(obs, reward)
+            played += live.size
+            scalar = self.obs.ndim == 1       # discrete observations: Python ints in the transitions
+            for row, slot in enumerate(live):
+                task = int(tasks[row])
+                if runs and runs[-1][0] == task:
+                    runs[-1][1] += 1
+                else:
+                    runs.append([task, 1])
+                if bad[row]:
+                    if self.stop_on_nonfinite:
+                        raise NonFinite(f"task {task}, step {int(self.length[slot]) + 1} of the episode: non-finite "
+                                        f"{nonfinite(float(reward[row]), obs[row])} (faults.on_nonfinite=stop)")
+                    if on_cut is not None:
+                        on_cut(task)
+                    self.task[slot] = -1
+                    skipped += 1
+                    continue
+                before, after = (self.obs[slot].item(), obs[row].item()) if scalar else (self.obs[slot].copy(), obs[row])
+                action = actions[row].item() if actions.ndim == 1 else actions[row]
+                for m in on_step(Transition(before, action, float(reward[row]), after, bool(terminated[row]),
+                                            bool(truncated[row]), task)):
+                    metrics.add(m)
+                self.ret[slot] += reward[row]
+                self.length[slot] += 1
+                self.obs[slot] = obs[row]
+                if terminated[row] or truncated[row]:
+                    self.sampler.record(task, int(self.length[slot]))
+                    returns.append(float(self.ret[slot]))
+                    self.task[slot] = -1
 
 
 # ---------------------------------------------------------------- batched greedy play (the E-step)
@@ -188,9 +255,7 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
         actions = algo.act_batch(buf[live], live_tasks, False, rng)
         obs, reward, terminated, truncated = env.step(live, actions)
         obs, reward = np.asarray(obs), np.asarray(reward, np.float64)
-        bad = ~np.isfinite(reward)
-        if obs.dtype.kind == "f":
-            bad |= ~np.isfinite(obs.reshape(len(live), -1)).all(axis=1)
+        bad = _bad_rows(obs, reward)
         steps += per_pair
         ret[live] += np.where(bad, 0.0, reward)
         length[live] += 1

@@ -136,6 +136,20 @@ class NaNAfter:
         return obs, r, term, trunc, info
 
 
+def nan_envs(worker, at, what="reward"):
+    """Every environment of `worker` (an Evaluator, Learner or Collector) turns NaN at step `at` of each
+    episode: its task set's environments wrapped in NaNAfter, played through a SerialBatchEnv."""
+    from emcluster_dist.tasks.batch import SerialBatchEnv
+
+    make = worker.task_set.make_env
+    worker.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), at, what)
+    if hasattr(worker, "player"):
+        worker.player.env = SerialBatchEnv(worker.task_set, "train", worker.player.env.n)
+    else:
+        worker.env = SerialBatchEnv(worker.task_set, "eval", worker.env.n)
+    return worker
+
+
 def exported_names() -> set[str]:
     """The series names RayMetrics exports, as scraped: Ray's `ray_` prefix, `_total` on counters."""
     import re

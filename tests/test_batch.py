@@ -150,3 +150,43 @@ def test_play_greedy_counts_episodes_and_steps_per_task():
     for play in plays:
         assert play.episodes == 5 == len(play.returns) and play.skipped == 0
         assert play.steps >= 5 * 25        # the goal is 25 cells away from the start
+
+
+def test_a_learner_on_several_environments_keeps_the_update_schedule_and_whole_episodes():
+    from emcluster_dist.learner import Learner
+
+    over = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.steps_per_m_step=450",
+            "algorithm.warmup_steps=200", "algorithm.batch_size=32", "runtime.train_envs_per_actor=4"]
+    learner = Learner(C.load(CONFIGS / "pendulum.yaml", over), 0)
+    result = learner.train(0, np.array([0, 0]))
+    # four environments start episodes while fewer than 450 steps are played: 8 whole 100-step episodes
+    assert (result.env_steps, result.episodes) == (800, 8)
+    assert result.metrics["updates"] == 800 - 200 == learner.algo.updates      # update_rate 1 after warm-up
+    assert len(learner.replay) == 800
+    again = Learner(C.load(CONFIGS / "pendulum.yaml", over), 0).train(0, np.array([0, 0]))
+    assert again.mean_episode_return == result.mean_episode_return
+
+
+def test_a_collector_on_several_environments_carries_its_episodes_over_rounds():
+    from emcluster_dist.collector import Collector
+    from emcluster_dist.replay import LocalReplay
+
+    over = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=30", "runtime.train_envs_per_actor=3"]
+    cfg = C.load(CONFIGS / "pendulum.yaml", over)
+    replay = LocalReplay(1000, (3,), (1,))
+    c = Collector(cfg, 0, 0, replay)
+    state = c.algo.acting_state()
+    first = c.collect(0, np.array([0, 0]), state, 40)
+    assert first.steps == 42 and not first.finished and first.returns == []   # 14 steps of 3 environments
+    last = c.collect(0, np.array([0, 0]), state, 40, finish=True)
+    assert last.finished and len(last.returns) == 3 and first.steps + last.steps == 3 * 30
+    assert sum(n for _, n in first.task_steps + last.task_steps) == 90
+
+
+def test_iqn_frame_replays_take_one_environment_per_writer():
+    with pytest.raises(C.ConfigError, match="runtime.train_envs_per_actor: iqn's frame replay"):
+        C.load(CONFIGS / "atari_smoke.yaml", ["runtime.train_envs_per_actor=2"])
+    with pytest.raises(C.ConfigError, match="runtime.inference_dtype: float16 acting needs CUDA"):
+        C.load(CONFIGS / "atari_smoke.yaml", ["runtime.inference_dtype=float16"])
+    with pytest.raises(C.ConfigError, match="runtime.inference_dtype: tabular_q has no precision"):
+        C.load(CONFIGS / "corner_grid.yaml", ["runtime.inference_dtype=bfloat16"])

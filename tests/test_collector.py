@@ -10,7 +10,7 @@ from emcluster_dist.replay import LocalReplay
 from emcluster_dist.types import NonFinite
 
 import conftest
-from conftest import CONFIGS, NaNAfter, RecordingObserver
+from conftest import CONFIGS, RecordingObserver, nan_envs
 
 PENDULUM = [*conftest.PENDULUM, "runtime.collectors=1"]
 ASSIGNMENT = np.array([0, 0])
@@ -58,13 +58,12 @@ def test_each_collector_plays_its_own_derived_stream_with_the_weights_it_is_give
 
 def test_a_non_finite_step_in_a_collector_stops_naming_it_or_is_skipped_and_counted():
     _, c = collector()
-    make = c.task_set.make_env
-    c.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5)
+    nan_envs(c, 5)
     with pytest.raises(NonFinite, match=r"policy 0, M-step of iteration 2, collector 0, task \d, step 5 of the "
                                         r"episode: non-finite reward nan"):
         c.collect(2, ASSIGNMENT, c.algo.acting_state(), 50)
     _, c = collector("faults.on_nonfinite=skip")
-    c.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5)
+    nan_envs(c, 5)
     got = c.collect(0, ASSIGNMENT, c.algo.acting_state(), 50)
     assert got.steps == 50 and got.skipped == 10 and got.returns == []
     assert len(c.replay.store) == 40 and np.isfinite(c.replay.store.rings[0].reward[:40]).all()

@@ -13,10 +13,9 @@ import pytest
 from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.tasks.batch import SerialBatchEnv
 from emcluster_dist.types import NonFinite
 
-from conftest import CONFIGS, PENDULUM, ROOT, NaNAfter, RecordingObserver, dying, ray_workers
+from conftest import CONFIGS, PENDULUM, ROOT, RecordingObserver, dying, nan_envs, ray_workers
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -438,10 +437,7 @@ def nan_learner(what, mode):
     from emcluster_dist.learner import Learner
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, f"faults.on_nonfinite={mode}"])
-    learner = Learner(cfg, 0)
-    make = learner.task_set.make_env
-    learner.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5, what)
-    return learner
+    return nan_envs(Learner(cfg, 0), 5, what)
 
 
 @pytest.mark.parametrize("what,shown", [("reward", "reward nan"), ("observation", "observation [inf")])
@@ -466,10 +462,7 @@ def test_an_evaluation_episode_cut_by_nan_scores_minus_inf_in_skip_mode_and_stop
 
     for mode in ("stop", "skip"):
         cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, f"faults.on_nonfinite={mode}"])
-        ev = Evaluator(cfg)
-        make = ev.task_set.make_env
-        ev.task_set.make_env = lambda task, kind: NaNAfter(make(task, kind), 5)
-        ev.env = SerialBatchEnv(ev.task_set, "eval", ev.n_envs)      # the batched play over the wrapped envs
+        ev = nan_envs(Evaluator(cfg), 5)
         state = ev.algo.get_state()
         if mode == "stop":
             with pytest.raises(NonFinite, match=r"E-step of iteration 2, policy 1, task 0, step 5"):

@@ -19,8 +19,7 @@ def make_task_set(cfg: TaskConfig) -> TaskSet:
 
 
 def envs_per_actor(cfg: Config) -> int:
-    """Environments an evaluator (or a playing learner or collector) steps at once: runtime.envs_per_actor,
-    or the task set's own default."""
+    """Environments an evaluator steps at once: runtime.envs_per_actor, or the task set's own default."""
     return cfg.runtime.envs_per_actor or TASK_SETS[cfg.tasks.kind].envs_per_actor
 
 

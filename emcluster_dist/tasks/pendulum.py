@@ -74,9 +74,14 @@ class PendulumBatchEnv:
         self.thdot = np.zeros(n)
         self.t = np.zeros(n, np.int64)
         self.task = np.zeros(n, np.int64)
+        self._rngs: dict[tuple[int, int], np.random.Generator] = {}
 
     def reset(self, slot: int, task: int, seed: int | None) -> np.ndarray:
-        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))    # gymnasium's np_random(seed)
+        """As gymnasium's reset: a seed starts the (slot, task) environment's generator afresh (gymnasium's
+        np_random(seed)); None continues it."""
+        rng = self._rngs.get((slot, task))
+        if seed is not None or rng is None:
+            rng = self._rngs[slot, task] = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
         high = np.array([DEFAULT_X, DEFAULT_Y])
         self.th[slot], self.thdot[slot] = rng.uniform(low=-high, high=high)
         self.t[slot], self.task[slot] = 0, task
