@@ -11,9 +11,11 @@ seeds: whole runs on Ray over several seeds and strategies: clustering found,
        per-task return against the optimum, env steps, wall time.
 envs:  env steps/s of each custom BipedalWalker task against stock
        BipedalWalker-v3, interleaved; the lowest ratio.
-atari: evaluator frames/s of an evaluator actor, the same Evaluator in-process,
-       and raw ALE stepping with the same preprocessing; a collector actor feeding
-       a frame replay actor; IQN updates/s (CPU, GPU).
+atari: frames/s of a batched evaluator actor (several games at once, IQN acting
+       in bfloat16 and in float32), the same Evaluator in-process, and raw
+       single-environment ALE with the same preprocessing; a collector actor
+       feeding a frame replay actor; bf16/float32 action agreement; IQN
+       updates/s (CPU, GPU).
 """
 from __future__ import annotations
 
@@ -256,42 +258,70 @@ def learner(args) -> int:
     return 0
 
 
+def _greedy_agreement(cfg, task_set, states: list[tuple[int, np.ndarray]]) -> tuple[float, int]:
+    """Share of `states` (task, frame stack) on which bfloat16 and float32 acting choose the same
+    greedy action (the same weights and quantile fractions), and how many states."""
+    from emcluster_dist.algorithms import make_algorithm
+
+    a32 = make_algorithm(cfg.algorithm, task_set, seed=0)
+    a16 = make_algorithm(cfg.algorithm, task_set, seed=0, inference_dtype="bfloat16")
+    tasks = np.array([t for t, _ in states])
+    obs = np.stack([o for _, o in states])
+    same = 0
+    for lo in range(0, len(states), 64):
+        rows = slice(lo, lo + 64)
+        same += int((a32.act_batch(obs[rows], tasks[rows], False, np.random.default_rng(lo))
+                     == a16.act_batch(obs[rows], tasks[rows], False, np.random.default_rng(lo))).sum())
+    return same / len(states), len(states)
+
+
 def atari(args) -> int:
-    """Evaluator frames/s: (a) an evaluator actor on Ray, (b) the same Evaluator in-process, (c) raw ALE
-    stepping with the same preprocessing and random actions in one process; and IQN updates/s."""
+    """Evaluator frames/s: (a) a batched evaluator actor acting in bfloat16, (a32) the same in float32,
+    (b) the bfloat16 Evaluator in-process, (c) raw single-environment ALE with the same preprocessing and
+    random actions; (d) a collector actor feeding a frame replay actor; bf16/float32 action agreement on
+    the frames (c) played; IQN updates/s (CPU, GPU)."""
     import ray
     import torch
 
     from emcluster_dist.algorithms import make_algorithm
     from emcluster_dist.evaluator import Evaluator
     from emcluster_dist.frame_replay import FrameRing
-    from emcluster_dist.runtime import cluster
     from emcluster_dist.learner import frame_replay_args
+    from emcluster_dist.runtime import cluster
     from emcluster_dist.runtime.actors import Ask, kill_and_release, start_timeout_s, wait_started
     from emcluster_dist.runtime.ray_workers import CollectorActor, EvaluatorActor, FrameReplayActor
     from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+    from emcluster_dist.tasks import envs_per_actor
+    from emcluster_dist.tasks.batch import make_batch_env
     from emcluster_dist.types import PolicyState
 
     if args.repeats < 1 or args.steps < 1:
         raise UsageError("--repeats and --steps: must be >= 1")
     path = args.config or "atari12"
-    cfg, task_set = load_config(path, [*args.set, f"em.eval_steps={args.steps}"])
+    # each pair plays `steps` agent steps: one episode cut there, or more if the first ends sooner
+    over = [*args.set, f"em.eval_steps={args.steps}", f"tasks.max_episode_steps={args.steps}"]
+    cfg, task_set = load_config(path, [*over, "runtime.inference_dtype=bfloat16"])
+    cfg32 = config_mod.load(path, [*over, "runtime.inference_dtype=float32"])
     if cfg.algorithm.kind != "iqn":
         raise UsageError(f"bench atari: needs algorithm.kind iqn, got {cfg.algorithm.kind}")
-    game, skip = task_set.names[0], cfg.tasks.frame_skip
+    skip, n_envs = cfg.tasks.frame_skip, envs_per_actor(cfg)
+    games = list(range(min(n_envs, len(task_set.names))))
     state = make_algorithm(cfg.algorithm, task_set, seed=0).get_state()
-    print(f"Atari benchmark: {game}, {args.steps:,} agent steps ({skip} frames each) per measurement, "
+    print(f"Atari benchmark: {len(games)} games ({', '.join(task_set.names[g] for g in games)}) played together, "
+          f"{n_envs} environments per evaluator, {args.steps:,} agent steps ({skip} frames each) per game, "
           f"IQN K={cfg.algorithm.num_quantile_samples}, width {cfg.algorithm.width:g}, torch threads "
           f"{cfg.algorithm.torch_threads}, median of {args.repeats}")
-    rates: dict[str, list[float]] = {"a": [], "b": [], "c": [], "d": []}
+    rates: dict[str, list[float]] = {k: [] for k in ("a", "a32", "b", "c", "d")}
+    frames: list[tuple[int, np.ndarray]] = []
     cluster.connect(cfg.runtime)
     try:
         actor = EvaluatorActor.options(num_cpus=1).remote(cfg)
+        actor32 = EvaluatorActor.options(num_cpus=0).remote(cfg32)
         replay = FrameReplayActor.options(num_cpus=0).remote(*frame_replay_args(cfg, task_set))
-        collector = CollectorActor.options(num_cpus=1).remote(
+        collector = CollectorActor.options(num_cpus=0).remote(
             cfg, 0, 0, RemoteFrameReplay(replay, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
-        started = [(Ask("evaluator", "0", {"CPU": 1}), actor), (Ask("replay", "0"), replay),
-                   (Ask("collector", "0", {"CPU": 1}), collector)]
+        started = [(Ask("evaluator", "bfloat16", {"CPU": 1}), actor), (Ask("evaluator", "float32"), actor32),
+                   (Ask("replay", "0"), replay), (Ask("collector", "0"), collector)]
         wait_started(started, start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
         state_ref = ray.put(state)
         # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
@@ -301,47 +331,62 @@ def atari(args) -> int:
                                                          "updates": 0}))
         only_game_0 = np.array([0] + [1] * (len(task_set.names) - 1))
         local = Evaluator(cfg)
-        env = task_set.make_env(0, "eval")
+        raw = make_batch_env(task_set, "eval", 1)
         rng = np.random.default_rng(0)
-        for repeat in range(args.repeats):
+
+        def timed_eval(evaluate) -> float:
             start = time.perf_counter()
-            (r,) = ray.get(actor.evaluate.remote(repeat, 0, state_ref, [0]))
-            rates["a"].append(r.steps * skip / (time.perf_counter() - start))
+            results = evaluate()
+            return sum(r.steps for r in results) * skip / (time.perf_counter() - start)
+
+        for repeat in range(args.repeats + 1):            # the first round warms up (envs built, code paths hot)
+            got = {"a": timed_eval(lambda: ray.get(actor.evaluate.remote(repeat, 0, state_ref, games))),
+                   "a32": timed_eval(lambda: ray.get(actor32.evaluate.remote(repeat, 0, state_ref, games))),
+                   "b": timed_eval(lambda: local.evaluate(repeat, 0, state, games))}
+            start, played = time.perf_counter(), 0
+            for game in games:
+                obs = raw.reset(0, game, repeat)
+                for _ in range(args.steps):
+                    if repeat == 0 and len(frames) < 256 * (game + 1) and rng.random() < 0.25:
+                        frames.append((game, obs))
+                    obs, _, term, trunc = raw.step(np.array([0]), rng.integers(task_set.action_counts[game], size=1))
+                    obs = obs[0]
+                    played += 1
+                    if term[0] or trunc[0]:
+                        obs = raw.reset(0, game, None)
+            got["c"] = played * skip / (time.perf_counter() - start)
             start = time.perf_counter()
-            (r,) = local.evaluate(repeat, 0, state, [0])
-            rates["b"].append(r.steps * skip / (time.perf_counter() - start))
-            env.reset(seed=repeat)
-            start = time.perf_counter()
-            for _ in range(args.steps):
-                _, _, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
-                if term or trunc:
-                    env.reset()
-            rates["c"].append(args.steps * skip / (time.perf_counter() - start))
-            start = time.perf_counter()
-            got = ray.get(collector.collect.remote(repeat, only_game_0, acting_ref, args.steps))
+            collected = ray.get(collector.collect.remote(repeat, only_game_0, acting_ref, args.steps))
             ray.get(replay.size.remote())                 # its chunks are in the replay
-            rates["d"].append(got.steps * skip / (time.perf_counter() - start))
-            print(f"  repeat {repeat}: a {rates['a'][-1]:.0f}  b {rates['b'][-1]:.0f}  c {rates['c'][-1]:.0f}  "
-                  f"d {rates['d'][-1]:.0f} frames/s", flush=True)
+            got["d"] = collected.steps * skip / (time.perf_counter() - start)
+            print(f"  {'warm-up' if repeat == 0 else f'repeat {repeat}'}: " + "  ".join(
+                f"{k} {v:.0f}" for k, v in got.items()) + " frames/s", flush=True)
+            if repeat:
+                for k, v in got.items():
+                    rates[k].append(v)
         kill_and_release(started)
     finally:
         cluster.shutdown()
     med = {k: statistics.median(v) for k, v in rates.items()}
-    print(f"(a) evaluator actor on Ray (IQN acting):   {med['a']:8.0f} frames/s")
-    print(f"(b) same Evaluator in-process:             {med['b']:8.0f} frames/s")
-    print(f"(c) raw ALE + preprocessing, random acts:  {med['c']:8.0f} frames/s")
-    print(f"(d) collector actor -> frame replay actor: {med['d']:8.0f} frames/s  (epsilon "
+    print(f"(a)   batched evaluator actor, IQN acting in bfloat16: {med['a']:8.0f} frames/s")
+    print(f"(a32) batched evaluator actor, IQN acting in float32:  {med['a32']:8.0f} frames/s")
+    print(f"(b)   the bfloat16 Evaluator in-process:               {med['b']:8.0f} frames/s")
+    print(f"(c)   raw single-env ALE + preprocessing, random acts: {med['c']:8.0f} frames/s")
+    print(f"(d)   collector actor -> frame replay actor:           {med['d']:8.0f} frames/s  (epsilon "
           f"{cfg.algorithm.epsilon_end:g}; d/c = {med['d'] / med['c']:.2f})")
-    print(f"a/b = {med['a'] / med['b']:.2f}   a/c = {med['a'] / med['c']:.2f}   (target a/c >= 0.85)")
+    print(f"a/c = {med['a'] / med['c']:.2f}   a32/c = {med['a32'] / med['c']:.2f}   a/a32 = {med['a'] / med['a32']:.2f}"
+          f"   a/b = {med['a'] / med['b']:.2f}   (target a/c >= 0.75)")
+    share, n = _greedy_agreement(cfg, task_set, frames)
+    print(f"bfloat16 and float32 choose the same greedy action on {share:.1%} of {n:,} frames of (c)'s play "
+          f"(untrained weights, seed 0; target >= 99%)")
 
     # learner updates per second on batches sampled from a filled frame ring
-    algo = make_algorithm(cfg.algorithm, task_set, seed=0)
     ring = FrameRing(4096, task_set.observation_space.shape[1:], task_set.observation_space.shape[0])
-    obs, _ = env.reset(seed=0)
+    obs = raw.reset(0, 0, 0)
     for t in range(3000):
-        nxt, reward, term, trunc, _ = env.step(int(rng.integers(env.action_space.n)))
-        ring.add(obs, 0, reward, nxt, term, trunc)
-        obs = env.reset()[0] if term or trunc else nxt
+        nxt, reward, term, trunc = raw.step(np.array([0]), rng.integers(task_set.action_counts[0], size=1))
+        ring.add(obs, 0, float(reward[0]), nxt[0], bool(term[0]), bool(trunc[0]))
+        obs = raw.reset(0, 0, None) if term[0] or trunc[0] else nxt[0]
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     for device in devices:
         algo = make_algorithm(cfg.algorithm, task_set, seed=0, device=device)

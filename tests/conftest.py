@@ -6,6 +6,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+# One OpenBLAS thread in the test process, as Ray gives its actors (OMP_NUM_THREADS): the numpy
+# Atari pipeline's small matmuls gain nothing from threads, and spinning BLAS threads on a loaded
+# 2-core machine made them 10-400x slower (measured).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import numpy as np
 import pytest
 

@@ -55,9 +55,11 @@ def connect(rc: RuntimeConfig) -> None:
         else:
             ray.init(address="local", num_cpus=rc.num_cpus or os.cpu_count() or 1,
                      include_dashboard=rc.include_dashboard, dashboard_host="127.0.0.1", **common)
-    except (ConnectionError, ValueError, RuntimeError) as e:
-        where = f"the cluster at {rc.address}" if rc.address else "a local Ray instance"
-        raise ClusterError(f"runtime.address: could not start or join {where}: {str(e).splitlines()[0]}") from None
+    except Exception as e:       # Ray raises a bare Exception when its node does not start in time
+        first = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
+        if rc.address:
+            raise ClusterError(f"runtime.address: could not join the cluster at {rc.address}: {first}") from None
+        raise ClusterError(f"runtime: could not start a local Ray instance: {first}") from None
 
 
 def shutdown() -> None:
