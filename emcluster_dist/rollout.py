@@ -212,6 +212,8 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     Each step runs one forward pass (`algo.act_batch`) for every live slot. A slot whose episode ends
     starts the next episode of the first task (in `tasks` order) that still needs one; episode j of
     `task` starts from `start_seed(task, j)`, the same for every policy (common random numbers).
+    An environment that steps in threads of its own (`send`/`recv`, Atari) is played in two lanes
+    (even and odd slots): one lane's environments step while the other lane's forward pass runs.
     A NaN or inf reward or observation raises NonFinite (naming task and step) or, without
     `stop_on_nonfinite`, cuts that episode: its bad step is counted, its return is not.
     """
@@ -227,36 +229,34 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     length = np.zeros(env.n, np.int64)
     slot_task = np.zeros(env.n, np.int64)
     buf: np.ndarray | None = None
+    threaded = hasattr(env, "send") and env.n > 1
+    lanes = [np.arange(0, env.n, 2), np.arange(1, env.n, 2)] if threaded else [np.arange(env.n)]
 
     def needs(p: int) -> bool:
         if step_budget is None:
             return started[p] < episodes
         return running[p] == 0 and steps[p] < step_budget
 
-    changed = True          # a slot ended: refill idle slots and recompute the live ones
-    while True:
-        if changed:
-            for slot in np.flatnonzero(pair < 0):
-                p = next((p for p in range(n) if needs(p)), None)
-                if p is None:
-                    break
-                first = env.reset(int(slot), tasks[p], start_seed(tasks[p], started[p]))
-                if buf is None:
-                    first = np.asarray(first)
-                    buf = np.zeros((env.n, *first.shape), first.dtype)
-                buf[slot] = first
-                pair[slot], episode[slot], ret[slot], length[slot], slot_task[slot] = p, started[p], 0.0, 0, tasks[p]
-                started[p] += 1
-                running[p] += 1
-            live = np.flatnonzero(pair >= 0)
-            if live.size == 0:
-                break
-            live_tasks, per_pair, changed = slot_task[live], np.bincount(pair[live], minlength=n), False
-        actions = algo.act_batch(buf[live], live_tasks, False, rng)
-        obs, reward, terminated, truncated = env.step(live, actions)
+    def refill(lane: np.ndarray) -> None:
+        nonlocal buf
+        for slot in lane[pair[lane] < 0]:
+            p = next((p for p in range(n) if needs(p)), None)
+            if p is None:
+                return
+            first = env.reset(int(slot), tasks[p], start_seed(tasks[p], started[p]))
+            if buf is None:
+                first = np.asarray(first)
+                buf = np.zeros((env.n, *first.shape), first.dtype)
+            buf[slot] = first
+            pair[slot], episode[slot], ret[slot], length[slot], slot_task[slot] = p, started[p], 0.0, 0, tasks[p]
+            started[p] += 1
+            running[p] += 1
+
+    def finish(live: np.ndarray, out) -> None:
+        obs, reward, terminated, truncated = out
         obs, reward = np.asarray(obs), np.asarray(reward, np.float64)
         bad = _bad_rows(obs, reward)
-        steps += per_pair
+        steps[:] += np.bincount(pair[live], minlength=n)
         ret[live] += np.where(bad, 0.0, reward)
         length[live] += 1
         buf[live] = obs
@@ -273,7 +273,25 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
                 done[p][int(episode[slot])] = float(ret[slot])
             pair[slot] = -1
             running[p] -= 1
-            changed = True
+
+    pending: list[tuple[np.ndarray, tuple | None] | None] = [None] * len(lanes)
+    while True:
+        for k, lane in enumerate(lanes):
+            if pending[k] is not None:
+                live, out = pending[k]
+                finish(live, env.recv(live) if out is None else out)
+                pending[k] = None
+            refill(lane)
+            live = lane[pair[lane] >= 0]
+            if live.size:
+                actions = algo.act_batch(buf[live], slot_task[live], False, rng)
+                if threaded:
+                    env.send(live, actions)
+                    pending[k] = (live, None)
+                else:
+                    pending[k] = (live, env.step(live, actions))
+        if all(p is None for p in pending):
+            break
     for p, play in enumerate(plays):
         ordered = [done[p][j] for j in sorted(done[p])]
         play.returns = [r for r in ordered if r is not None]

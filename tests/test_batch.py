@@ -190,3 +190,16 @@ def test_iqn_frame_replays_take_one_environment_per_writer():
         C.load(CONFIGS / "atari_smoke.yaml", ["runtime.inference_dtype=float16"])
     with pytest.raises(C.ConfigError, match="runtime.inference_dtype: tabular_q has no precision"):
         C.load(CONFIGS / "corner_grid.yaml", ["runtime.inference_dtype=bfloat16"])
+
+
+def test_atari_plays_in_two_lanes_deterministically_within_the_step_budget():
+    """Two games on four slots: even and odd slots step in ale-py's threads in turn (`send`/`recv`)."""
+    cfg = C.load(CONFIGS / "atari_smoke.yaml", ["em.eval_steps=60", "tasks.max_episode_steps=50",
+                                                 "runtime.envs_per_actor=4"])
+    ev = Evaluator(cfg)
+    assert hasattr(ev.env, "send") and ev.per_batch == 4
+    state = make_algorithm(cfg.algorithm, ev.task_set, seed=0).get_state()
+    first, again = ev.evaluate(1, 0, state, [0, 1]), ev.evaluate(1, 0, state, [0, 1])
+    assert first == again
+    for r in first:      # 50-step episodes one after another until 60 steps: two of them
+        assert (r.episodes, r.steps) == (2, 100)

@@ -115,7 +115,8 @@ class AtariBatchEnv:
 
     Each slot holds one single-environment AtariVectorEnv per game it has played, each with its own
     worker thread: `step` sends every live slot's action before it waits for any, so the slots'
-    emulators run in parallel on the node's cores. Explicit resets only (a slot is reset before it is
+    emulators run in parallel on the node's cores; `send` and `recv` apart let the caller compute
+    while they run (rollout.play_greedy's two lanes). Explicit resets only (a slot is reset before it is
     stepped again), so the vector env's autoreset never fires.
     """
 
@@ -143,13 +144,20 @@ class AtariBatchEnv:
         obs, _ = self._env(slot, task).reset(seed=None if seed is None else np.array([seed]))
         return obs[0]
 
-    def step(self, slots: np.ndarray, actions: np.ndarray):
-        envs = [self._envs[int(s), self._task[int(s)]] for s in slots]
-        for env, a in zip(envs, np.asarray(actions, np.int64)):
-            env.send(np.array([a]))
-        out = [env.recv() for env in envs]
+    def send(self, slots: np.ndarray, actions: np.ndarray) -> None:
+        """Start a step of each of `slots`; their emulators run in their threads until `recv`."""
+        for s, a in zip(slots, np.asarray(actions, np.int64)):
+            self._envs[int(s), self._task[int(s)]].send(np.array([a]))
+
+    def recv(self, slots: np.ndarray):
+        """Wait for the steps `send` started: (observations, rewards, terminated, truncated), rows aligned."""
+        out = [self._envs[int(s), self._task[int(s)]].recv() for s in slots]
         return (np.stack([o[0][0] for o in out]), np.array([float(o[1][0]) for o in out]),
                 np.array([bool(o[2][0]) for o in out]), np.array([bool(o[3][0]) for o in out]))
+
+    def step(self, slots: np.ndarray, actions: np.ndarray):
+        self.send(slots, actions)
+        return self.recv(slots)
 
     def close(self) -> None:
         for env in self._envs.values():
