@@ -10,7 +10,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from emcluster_dist.algorithms import Algorithm
-from emcluster_dist.tasks.batch import BatchEnv
+from emcluster_dist.tasks.batch import BatchEnv, SerialBatchEnv
 from emcluster_dist.types import NonFinite, Transition
 
 # Called with every transition of training play; returns the metrics of each update it made.
@@ -110,62 +110,102 @@ class TrainPlay:
     def in_progress(self) -> bool:
         return bool((self.task >= 0).any())
 
+    @property
+    def scalar(self) -> bool:
+        """One slot of Python environments (the chain and the grid, `SerialBatchEnv`): stepped without
+        numpy in between, which is most of a tabular step's cost."""
+        return self.env.n == 1 and isinstance(self.env, SerialBatchEnv)
+
     def _start(self, slot: int) -> None:
         task = self.sampler.next_task()
         seed = int(self.rng.integers(2**31)) if (slot, task) not in self.seeded else None
         self.seeded.add((slot, task))
-        first = np.asarray(self.env.reset(slot, task, seed))
-        if self.obs is None:
-            self.obs = np.zeros((self.env.n, *first.shape), first.dtype)
-        self.obs[slot] = first
+        first = self.env.reset(slot, task, seed)
+        if self.scalar:
+            self.obs = first
+        else:
+            first = np.asarray(first)
+            if self.obs is None:
+                self.obs = np.zeros((self.env.n, *first.shape), first.dtype)
+            self.obs[slot] = first
         self.task[slot], self.ret[slot], self.length[slot] = task, 0.0, 0
 
     def play(self, new_until: int, stop_at: int | None, on_step: StepHook,
              on_cut: Callable[[int], None] | None = None) -> Played:
         """Step the slots; free slots start episodes while fewer than `new_until` steps are played in
         this call; return once `stop_at` steps are played (None: once no episode is in progress)."""
-        played, runs, returns, skipped, metrics = 0, [], [], 0, MetricMeans()
+        got = Played(0, [], [], 0, MetricMeans())
+        (self._play_scalar if self.scalar else self._play_batch)(got, new_until, stop_at, on_step, on_cut)
+        got.task_steps = [(task, n) for task, n in got.task_steps]
+        return got
+
+    def _play_batch(self, got: Played, new_until: int, stop_at: int | None, on_step: StepHook,
+                    on_cut: Callable[[int], None] | None) -> None:
         while True:
-            if played < new_until:
+            if got.steps < new_until:
                 for slot in np.flatnonzero(self.task < 0):
                     self._start(int(slot))
             live = np.flatnonzero(self.task >= 0)
-            if not live.size or (stop_at is not None and played >= stop_at):
-                return Played(played, [(t, n) for t, n in runs], returns, skipped, metrics)
+            if not live.size or (stop_at is not None and got.steps >= stop_at):
+                return
             tasks = self.task[live]
             actions = self.algo.act_batch(self.obs[live], tasks, True, self.rng)
             obs, reward, terminated, truncated = self.env.step(live, actions)
             obs, reward = np.asarray(obs), np.asarray(reward, np.float64)
             bad = _bad_rows(obs, reward)
-            played += live.size
             scalar = self.obs.ndim == 1       # discrete observations: Python ints in the transitions
             for row, slot in enumerate(live):
-                task = int(tasks[row])
-                if runs and runs[-1][0] == task:
-                    runs[-1][1] += 1
-                else:
-                    runs.append([task, 1])
-                if bad[row]:
-                    if self.stop_on_nonfinite:
-                        raise NonFinite(f"task {task}, step {int(self.length[slot]) + 1} of the episode: non-finite "
-                                        f"{nonfinite(float(reward[row]), obs[row])} (faults.on_nonfinite=stop)")
-                    if on_cut is not None:
-                        on_cut(task)
-                    self.task[slot] = -1
-                    skipped += 1
-                    continue
                 before, after = (self.obs[slot].item(), obs[row].item()) if scalar else (self.obs[slot].copy(), obs[row])
-                action = actions[row].item() if actions.ndim == 1 else actions[row]
-                for m in on_step(Transition(before, action, float(reward[row]), after, bool(terminated[row]),
-                                            bool(truncated[row]), task)):
-                    metrics.add(m)
-                self.ret[slot] += reward[row]
-                self.length[slot] += 1
-                self.obs[slot] = obs[row]
-                if terminated[row] or truncated[row]:
-                    self.sampler.record(task, int(self.length[slot]))
-                    returns.append(float(self.ret[slot]))
-                    self.task[slot] = -1
+                self._record(got, int(slot), int(tasks[row]), before, actions[row].item() if actions.ndim == 1
+                             else actions[row], float(reward[row]), after, bool(terminated[row]),
+                             bool(truncated[row]), bool(bad[row]), on_step, on_cut)
+                if self.task[slot] >= 0:
+                    self.obs[slot] = obs[row]
+
+    def _play_scalar(self, got: Played, new_until: int, stop_at: int | None, on_step: StepHook,
+                     on_cut: Callable[[int], None] | None) -> None:
+        """`play` for one slot of a Python environment: `act` is `act_batch` of one row (the same
+        random draws), the environment's own step returns Python values."""
+        while True:
+            if got.steps < new_until and self.task[0] < 0:
+                self._start(0)
+            if self.task[0] < 0 or (stop_at is not None and got.steps >= stop_at):
+                return
+            task = int(self.task[0])
+            action = self.algo.act(self.obs, task, True, self.rng)
+            obs, reward, terminated, truncated, _ = self.env.env(0, task).step(action)
+            reward = float(reward)
+            self._record(got, 0, task, self.obs, action, reward, obs, bool(terminated), bool(truncated),
+                         nonfinite(reward, obs) is not None, on_step, on_cut)
+            self.obs = obs
+
+    def _record(self, got: Played, slot: int, task: int, before, action, reward: float, after,
+                terminated: bool, truncated: bool, bad: bool, on_step: StepHook,
+                on_cut: Callable[[int], None] | None) -> None:
+        """One slot's step into `got`: learned from (`on_step`) unless non-finite; an episode that
+        ends (or is cut) frees its slot."""
+        got.steps += 1
+        if got.task_steps and got.task_steps[-1][0] == task:
+            got.task_steps[-1][1] += 1
+        else:
+            got.task_steps.append([task, 1])
+        if bad:
+            if self.stop_on_nonfinite:
+                raise NonFinite(f"task {task}, step {int(self.length[slot]) + 1} of the episode: non-finite "
+                                f"{nonfinite(reward, np.asarray(after))} (faults.on_nonfinite=stop)")
+            if on_cut is not None:
+                on_cut(task)
+            self.task[slot] = -1
+            got.skipped += 1
+            return
+        for m in on_step(Transition(before, action, reward, after, terminated, truncated, task)):
+            got.metrics.add(m)
+        self.ret[slot] += reward
+        self.length[slot] += 1
+        if terminated or truncated:
+            self.sampler.record(task, int(self.length[slot]))
+            got.returns.append(float(self.ret[slot]))
+            self.task[slot] = -1
 
 
 # ---------------------------------------------------------------- batched greedy play (the E-step)

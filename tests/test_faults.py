@@ -433,22 +433,26 @@ def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_loca
 
 
 
-def nan_learner(what, mode):
+def nan_learner(what, mode, envs=1):
     from emcluster_dist.learner import Learner
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, f"faults.on_nonfinite={mode}"])
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, f"faults.on_nonfinite={mode}",
+                                              f"runtime.train_envs_per_actor={envs}"])
     return nan_envs(Learner(cfg, 0), 5, what)
 
 
+# One environment is played without arrays (rollout.TrainPlay's scalar path), several as a batch.
+@pytest.mark.parametrize("envs", [1, 2])
 @pytest.mark.parametrize("what,shown", [("reward", "reward nan"), ("observation", "observation [inf")])
-def test_a_non_finite_reward_or_observation_stops_naming_policy_task_and_step(what, shown):
+def test_a_non_finite_reward_or_observation_stops_naming_policy_task_and_step(what, shown, envs):
     with pytest.raises(NonFinite, match=rf"policy 0, M-step of iteration 3, task \d, step 5 of the episode: "
                                         rf"non-finite {re.escape(shown)}"):
-        nan_learner(what, "stop").train(3, np.array([0, 0]))
+        nan_learner(what, "stop", envs).train(3, np.array([0, 0]))
 
 
-def test_skip_mode_cuts_the_episode_learns_nothing_from_it_and_counts_it():
-    learner = nan_learner("reward", "skip")
+@pytest.mark.parametrize("envs", [1, 2])
+def test_skip_mode_cuts_the_episode_learns_nothing_from_it_and_counts_it(envs):
+    learner = nan_learner("reward", "skip", envs)
     result = learner.train(0, np.array([0, 0]))
     cut = int(result.metrics["nonfinite_skipped"])
     assert cut > 0 and result.episodes == 0                   # every episode was cut at its 5th step

@@ -71,6 +71,12 @@ class SerialBatchEnv:
 
 
 def make_batch_env(task_set, mode: Mode, n: int) -> BatchEnv:
-    """`n` slots of `task_set`: its own batched dynamics where it has them, else `SerialBatchEnv`."""
+    """`n` slots of `task_set`: its own batched dynamics where it has them, else `SerialBatchEnv`.
+
+    A task set whose single environments are plain Python (`scalar_envs`: the chain, the grid) gets
+    them for one slot: numpy's per-call cost is most of such a step at one row, and TrainPlay steps a
+    one-slot `SerialBatchEnv` without arrays (about 4x faster for tabular training, docs/results.md)."""
     make = getattr(task_set, "make_batch_env", None)
-    return make(mode, n) if make is not None else SerialBatchEnv(task_set, mode, n)
+    if make is None or (n == 1 and getattr(task_set, "scalar_envs", False)):
+        return SerialBatchEnv(task_set, mode, n)
+    return make(mode, n)

@@ -96,6 +96,7 @@ class ChainTaskSet:
 
     kind = "chain"
     envs_per_actor = 16        # runtime.envs_per_actor's default
+    scalar_envs = True         # one slot plays the Python env (tasks/batch.make_batch_env)
 
     def __init__(self, cfg: ChainTasks):
         self.cfg = cfg

@@ -94,6 +94,7 @@ class CornerGridTaskSet:
 
     kind = "corner_grid"
     envs_per_actor = 16        # runtime.envs_per_actor's default
+    scalar_envs = True         # one slot plays the Python env (tasks/batch.make_batch_env)
 
     def __init__(self, cfg: CornerGridTasks):
         self.cfg = cfg
