@@ -5,6 +5,9 @@ use it in-process.
 """
 from __future__ import annotations
 
+import math
+from itertools import groupby
+
 from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
@@ -18,6 +21,29 @@ def start_seed(root: int, iteration: int, task: int, episode: int) -> int:
     """The seed of episode `episode` of `task` in the E-step of `iteration`: the same for every policy,
     so the E-step's argmax compares policies on the same start states (common random numbers)."""
     return int(seeding.rng(root, "eval_start", iteration, task, episode).integers(2**31))
+
+
+def eval_batch_size(cfg: Config) -> int:
+    """How many tasks of a policy one batch of the E-step plays together (`rollout.pairs_per_batch`)."""
+    return pairs_per_batch(envs_per_actor(cfg), None if cfg.em.eval_steps is not None else cfg.em.eval_episodes)
+
+
+def work_items(pairs: list[tuple[int, int]], per_batch: int, evaluators: int) -> list[tuple[int, list[int]]]:
+    """The E-step's (policy, tasks) work items for `evaluators` actors: each policy's tasks in its fixed
+    batches (`rollout.batch_groups`), consecutive whole batches bundled so that there are about two
+    items per evaluator (fewer Ray calls; a lost evaluator's item is rerun elsewhere), never mixing
+    policies. An item's batches are the ones `Evaluator.evaluate` cuts its tasks into, so how the
+    batches are bundled changes no score."""
+    by_policy = [(policy, batch_groups([t for _, t in g], per_batch))
+                 for policy, g in groupby(pairs, key=lambda pair: pair[0])]
+    per_policy = max(1, math.ceil(2 * evaluators / max(1, len(by_policy))))
+    items = []
+    for policy, groups in by_policy:
+        bundles = min(per_policy, len(groups))
+        for b in range(bundles):            # contiguous runs of whole groups, as even as they go
+            chunk = groups[b * len(groups) // bundles:(b + 1) * len(groups) // bundles]
+            items.append((policy, [t for group in chunk for t in group]))
+    return items
 
 
 class Evaluator:
@@ -39,7 +65,7 @@ class Evaluator:
         device = "cuda" if cfg.runtime.evaluator_gpus > 0 else "cpu"
         self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, cfg.runtime.inference_dtype)
         self.n_envs = envs_per_actor(cfg)
-        self.per_batch = pairs_per_batch(self.n_envs, None if self.step_budget is not None else self.episodes)
+        self.per_batch = eval_batch_size(cfg)
         self.env = make_batch_env(self.task_set, "eval", self.n_envs)
 
     def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int]) -> list[EvalResult]:

@@ -76,6 +76,22 @@ def test_pairs_per_batch_and_groups():
     assert batch_groups([3, 7], 8) == [[3, 7]]
 
 
+def test_work_items_bundle_whole_batches_about_two_per_evaluator():
+    from emcluster_dist.evaluator import work_items
+
+    pairs = [(p, t) for p in range(2) for t in range(12)]
+    # batches of 5: [0-4] [5-9] [10, 11]; 4 evaluators want 4 items per policy, and there are 3 batches
+    assert work_items(pairs, 5, 4) == [(0, [0, 1, 2, 3, 4]), (0, [5, 6, 7, 8, 9]), (0, [10, 11]),
+                                       (1, [0, 1, 2, 3, 4]), (1, [5, 6, 7, 8, 9]), (1, [10, 11])]
+    assert work_items(pairs, 5, 2) == [(0, [0, 1, 2, 3, 4]), (0, [5, 6, 7, 8, 9, 10, 11]),
+                                       (1, [0, 1, 2, 3, 4]), (1, [5, 6, 7, 8, 9, 10, 11])]
+    assert work_items(pairs, 2, 2) == [(0, list(range(6))), (0, list(range(6, 12))),
+                                       (1, list(range(6))), (1, list(range(6, 12)))]
+    assert work_items(pairs, 5, 1) == [(0, list(range(12))), (1, list(range(12)))]
+    # a subset of a policy's tasks (the baselines' diagonal) is batched as given
+    assert work_items([(0, 0), (1, 1), (1, 5)], 5, 8) == [(0, [0]), (1, [1, 5])]
+
+
 class RecordingStarts(SerialBatchEnv):
     """A serial batch env that records each episode's (task, seed)."""
 

@@ -40,7 +40,7 @@ def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
         pairs = [(p, t) for p in range(4) for t in range(12)]
         items = workers.work_items(pairs)
         assert sorted((p, t) for p, tasks in items for t in tasks) == pairs
-        assert len(items) >= 4
+        assert items == [(p, list(range(12))) for p in range(4)]     # 3 batches of 5, 5, 2 per policy, bundled
         diag = workers.work_items([(t, t) for t in range(4)])
         assert diag == [(0, [0]), (1, [1]), (2, [2]), (3, [3])]
     finally:

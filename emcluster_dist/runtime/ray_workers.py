@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import re
 import sys
-from itertools import groupby
 from typing import Any, Callable
 
 import numpy as np
@@ -13,7 +12,7 @@ from ray.exceptions import RayError, RayTaskError
 from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.collector import Collector
 from emcluster_dist.config import Config
-from emcluster_dist.evaluator import Evaluator
+from emcluster_dist.evaluator import Evaluator, eval_batch_size, work_items
 from emcluster_dist.frame_replay import FrameReplayServer
 from emcluster_dist.learner import Learner, frame_replay_args, replay_args
 from emcluster_dist.replay import ReplayServer
@@ -22,9 +21,8 @@ from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
 from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
-from emcluster_dist.rollout import batch_groups, pairs_per_batch
 from emcluster_dist.runtime.replay_client import RemoteFrameReplay, RemoteReplay
-from emcluster_dist.tasks import envs_per_actor, make_task_set
+from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
 
 
@@ -229,12 +227,8 @@ class RayWorkers:
         return self._state_refs
 
     def work_items(self, pairs: list[tuple[int, int]]) -> list[tuple[int, list[int]]]:
-        """(policy, tasks) items: one per batch an evaluator plays (rollout.batch_groups), never mixing policies;
-        fixed by the config, so the scores do not depend on the number of evaluators."""
-        cfg = self.cfg
-        per_batch = pairs_per_batch(envs_per_actor(cfg), None if cfg.em.eval_steps is not None else cfg.em.eval_episodes)
-        return [(policy, group) for policy, g in groupby(pairs, key=lambda pair: pair[0])
-                for group in batch_groups([t for _, t in g], per_batch)]
+        """(policy, tasks) items (evaluator.work_items): whole fixed batches, about two items per evaluator."""
+        return work_items(pairs, eval_batch_size(self.cfg), len(self.pool.actors))
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]:
         states = self._states()
