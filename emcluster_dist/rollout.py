@@ -173,7 +173,7 @@ class TrainPlay:
                 return
             task = int(self.task[0])
             action = self.algo.act(self.obs, task, True, self.rng)
-            obs, reward, terminated, truncated, _ = self.env.env(0, task).step(action)
+            obs, reward, terminated, truncated, _ = self.env.current(0).step(action)
             reward = float(reward)
             self._record(got, 0, task, self.obs, action, reward, obs, bool(terminated), bool(truncated),
                          nonfinite(reward, obs) is not None, on_step, on_cut)

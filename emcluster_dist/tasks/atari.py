@@ -21,6 +21,7 @@ from gymnasium import spaces
 
 from emcluster_dist.config import AtariTasks, ConfigError
 from emcluster_dist.tasks.base import Mode
+from emcluster_dist.tasks.batch import SlotEnvs
 
 
 def area_weights(n_in: int, n_out: int) -> np.ndarray:
@@ -108,7 +109,7 @@ def rom_id(game: str) -> str:
     return re.sub(r"(?<!^)(?=[A-Z])", "_", game).lower()
 
 
-class AtariBatchEnv:
+class AtariBatchEnv(SlotEnvs):
     """`n` slots of any of the games through ale-py's vector environment (C++: frame skip, max-pool,
     grayscale, area resize, frame stack, sticky actions), with the Machado settings of AtariEnv: no
     noop starts, no fire reset, no life-loss terminal, raw rewards, the same episode cap.
@@ -122,46 +123,37 @@ class AtariBatchEnv:
 
     def __init__(self, games: tuple[str, ...], cfg: AtariTasks, n: int):
         _ale()
-        self.games, self.cfg, self.n = games, cfg, n
-        self._envs: dict[tuple[int, int], object] = {}
-        self._task = [-1] * n
+        super().__init__(n, self._make)
+        self.games, self.cfg = games, cfg
 
-    def _env(self, slot: int, task: int):
-        env = self._envs.get((slot, task))
-        if env is None:
-            from ale_py.vector_env import AtariVectorEnv
+    def _make(self, task: int):
+        from ale_py.vector_env import AtariVectorEnv
 
-            c = self.cfg
-            env = self._envs[slot, task] = AtariVectorEnv(
-                rom_id(self.games[task]), 1, num_threads=1, repeat_action_probability=c.sticky_actions,
-                max_num_frames_per_episode=c.max_episode_steps * c.frame_skip, frameskip=c.frame_skip,
-                stack_num=c.frame_stack, img_height=c.screen_size, img_width=c.screen_size, grayscale=True,
-                maxpool=True, noop_max=0, use_fire_reset=False, episodic_life=False, reward_clipping=False)
-        return env
+        c = self.cfg
+        return AtariVectorEnv(
+            rom_id(self.games[task]), 1, num_threads=1, repeat_action_probability=c.sticky_actions,
+            max_num_frames_per_episode=c.max_episode_steps * c.frame_skip, frameskip=c.frame_skip,
+            stack_num=c.frame_stack, img_height=c.screen_size, img_width=c.screen_size, grayscale=True,
+            maxpool=True, noop_max=0, use_fire_reset=False, episodic_life=False, reward_clipping=False)
 
     def reset(self, slot: int, task: int, seed: int | None) -> np.ndarray:
-        self._task[slot] = task
-        obs, _ = self._env(slot, task).reset(seed=None if seed is None else np.array([seed]))
+        obs, _ = self.start(slot, task).reset(seed=None if seed is None else np.array([seed]))
         return obs[0]
 
     def send(self, slots: np.ndarray, actions: np.ndarray) -> None:
         """Start a step of each of `slots`; their emulators run in their threads until `recv`."""
         for s, a in zip(slots, np.asarray(actions, np.int64)):
-            self._envs[int(s), self._task[int(s)]].send(np.array([a]))
+            self.current(int(s)).send(np.array([a]))
 
     def recv(self, slots: np.ndarray):
         """Wait for the steps `send` started: (observations, rewards, terminated, truncated), rows aligned."""
-        out = [self._envs[int(s), self._task[int(s)]].recv() for s in slots]
+        out = [self.current(int(s)).recv() for s in slots]
         return (np.stack([o[0][0] for o in out]), np.array([float(o[1][0]) for o in out]),
                 np.array([bool(o[2][0]) for o in out]), np.array([bool(o[3][0]) for o in out]))
 
     def step(self, slots: np.ndarray, actions: np.ndarray):
         self.send(slots, actions)
         return self.recv(slots)
-
-    def close(self) -> None:
-        for env in self._envs.values():
-            env.close()
 
 
 class AtariTaskSet:

@@ -19,7 +19,7 @@ subset of its environments or reseed one of them alone).
 """
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
@@ -40,34 +40,50 @@ class BatchEnv(Protocol):
         ...
 
 
-class SerialBatchEnv:
-    """Any task set's environments, one per (slot, task), stepped one after another."""
+class SlotEnvs:
+    """One environment per (slot, task), made by `make(task)` when the slot first plays the task and
+    kept for its later episodes; `current(slot)` is the one of the slot's last `start`."""
 
-    def __init__(self, task_set, mode: Mode, n: int):
-        self.task_set, self.mode, self.n = task_set, mode, n
+    def __init__(self, n: int, make: Callable[[int], Any]):
+        self.n, self._make = n, make
         self._envs: dict[tuple[int, int], Any] = {}
         self._task = [-1] * n
 
     def env(self, slot: int, task: int):
         env = self._envs.get((slot, task))
         if env is None:
-            env = self._envs[slot, task] = self.task_set.make_env(task, self.mode)
+            env = self._envs[slot, task] = self._make(task)
         return env
 
-    def reset(self, slot: int, task: int, seed: int | None):
+    def start(self, slot: int, task: int):
+        """`slot`'s environment for `task`, which its next steps go to."""
         self._task[slot] = task
-        obs, _ = self.env(slot, task).reset(seed=seed)
-        return obs
+        return self.env(slot, task)
 
-    def step(self, slots: np.ndarray, actions: np.ndarray):
-        out = [self._envs[int(s), self._task[int(s)]].step(a) for s, a in zip(slots, actions)]
-        obs = np.stack([np.asarray(o[0]) for o in out])
-        return (obs, np.array([float(o[1]) for o in out]), np.array([bool(o[2]) for o in out]),
-                np.array([bool(o[3]) for o in out]))
+    def current(self, slot: int):
+        return self._envs[slot, self._task[slot]]
 
     def close(self) -> None:
         for env in self._envs.values():
             env.close()
+
+
+class SerialBatchEnv(SlotEnvs):
+    """Any task set's environments, one per (slot, task), stepped one after another."""
+
+    def __init__(self, task_set, mode: Mode, n: int):
+        super().__init__(n, lambda task: task_set.make_env(task, mode))
+        self.task_set, self.mode = task_set, mode
+
+    def reset(self, slot: int, task: int, seed: int | None):
+        obs, _ = self.start(slot, task).reset(seed=seed)
+        return obs
+
+    def step(self, slots: np.ndarray, actions: np.ndarray):
+        out = [self.current(int(s)).step(a) for s, a in zip(slots, actions)]
+        obs = np.stack([np.asarray(o[0]) for o in out])
+        return (obs, np.array([float(o[1]) for o in out]), np.array([bool(o[2]) for o in out]),
+                np.array([bool(o[3]) for o in out]))
 
 
 def make_batch_env(task_set, mode: Mode, n: int) -> BatchEnv:
