@@ -33,7 +33,7 @@ from emcluster_dist.types import Collected, NonFinite, PolicyState, Transition
 def add_transition(replay, t: Transition, frames: bool) -> None:
     """Store one transition: a frame replay takes the step's fields, a transition replay one row."""
     if frames:
-        replay.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, t.task)
+        replay.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, t.task, t.slot)
     else:
         replay.add(t.as_batch())
 

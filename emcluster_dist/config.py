@@ -400,9 +400,9 @@ class RuntimeConfig:
     envs_per_actor: int | None = _bounded(None, ge=1)
     """Environments an evaluator steps at once, with one forward pass per step for all of them; null: the task set's default (chain and corner grid 16, pendulum 140, Atari and the walkers 8). 1 plays one environment at a time."""
     train_envs_per_actor: int = _bounded(1, ge=1)
-    """Environments a learner that plays its own episodes, or a collector, steps at once (one forward pass per step for all); the updates per env step stay the algorithm's. 1, the default, plays the paper's one environment at a time; not above 1 for iqn's frame replay yet (it takes one episode at a time per writer)."""
+    """Environments a learner that plays its own episodes, or a collector, steps at once (one forward pass per step for all); the updates per env step stay the algorithm's. 1, the default, plays the paper's one environment at a time. With several, a frame replay (iqn) holds each environment's episode back until it ends, then stores it whole."""
     inference_dtype: Literal["float32", "bfloat16", "float16"] = "float32"
-    """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: bfloat16 autocasts on a CPU (fast with AMX or AVX-512 BF16; slower without), float16 needs the acting actors on CUDA. torch algorithms only."""
+    """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: bfloat16 on a CPU (fast with AMX or AVX-512 BF16; slower without; iqn acts with a copy of its network cast once per weight change, td3 autocasts), float16 needs the acting actors on CUDA. torch algorithms only."""
     collectors: int = _bounded(0, ge=0)
     """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
     collector_cpus: float | None = _bounded(None, gt=0.0)
@@ -652,9 +652,6 @@ def _check_combinations(cfg: Config) -> None:
         if r.inference_dtype != "float32":
             raise ConfigError(f"runtime.inference_dtype: tabular_q has no precision to choose; {r.inference_dtype} "
                               "is for torch algorithms")
-    if r.train_envs_per_actor > 1 and isinstance(a, IQNConfig):
-        raise ConfigError("runtime.train_envs_per_actor: iqn's frame replay takes one episode at a time per writer; "
-                          "above 1 is not available for iqn yet (use runtime.collectors to play in parallel)")
     if r.inference_dtype == "float16":
         players = [("evaluator_gpus", r.evaluator_gpus),
                    ("collector_gpus", r.collector_gpus) if r.collectors else ("learner_gpus", r.learner_gpus)]

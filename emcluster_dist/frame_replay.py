@@ -158,15 +158,31 @@ class FrameReplay:
         self.capacity, self.frame_shape, self.stack = capacity, frame_shape, stack
         self.n_step, self.gamma, self.reward_clip = n_step, gamma, reward_clip
         self.rings: list[FrameRing | None] = [None] * n_tasks
+        self._held: dict[object, list[tuple]] = {}       # stream -> the rows of its episode in progress
 
     def __len__(self) -> int:
         return sum(len(r) for r in self.rings if r is not None)
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated, task: int) -> None:
+    def _ring(self, task: int) -> FrameRing:
         ring = self.rings[task]
         if ring is None:
             ring = self.rings[task] = FrameRing(self.capacity, self.frame_shape, self.stack, task)
-        ring.add(obs, action, reward, next_obs, terminated, truncated)
+        return ring
+
+    def add(self, obs, action, reward, next_obs, terminated, truncated, task: int, stream=None) -> None:
+        """One step. A ring rebuilds stacks and n-step returns from neighbouring rows, so each episode
+        must be one unbroken run of rows: a single writer (`stream` None) writes as it plays; steps of
+        several writers (collectors, or the environments of one batched player) each come under their
+        own `stream` and are held back until that stream's episode ends, then written at once."""
+        if stream is None:
+            self._ring(task).add(obs, action, reward, next_obs, terminated, truncated)
+            return
+        held = self._held.setdefault(stream, [])
+        held.append((obs[-1][None], action, reward, next_obs[-1][None], terminated, truncated, task))
+        if terminated or truncated:
+            for row in held:
+                self._ring(row[6]).add(*row[:6])
+            del self._held[stream]
 
     def sample(self, batch_size: int, rng: np.random.Generator, task: int) -> StackedBatch | None:
         """A batch for `task`'s head, or None if no ring has a usable transition yet."""
@@ -182,9 +198,23 @@ class FrameReplay:
                 continue
         return None
 
-    def abandon_episode(self, task: int) -> None:
-        if self.rings[task] is not None:
+    def abandon_episode(self, task: int, stream=None) -> None:
+        """The writer's episode in progress on `task` was cut: a single writer's rows end there
+        (FrameRing.cut); a stream's held rows are dropped."""
+        if stream is not None:
+            self._held.pop(stream, None)
+        elif self.rings[task] is not None:
             self.rings[task].cut()
+
+    def reset_stream(self, stream) -> None:
+        """Drop what `stream` holds of an unfinished episode, and what its environments' streams
+        `(stream, slot)` hold (a writer that starts over)."""
+        for key in [k for k in self._held if k == stream or (isinstance(k, tuple) and k[0] == stream)]:
+            del self._held[key]
+
+    def held_steps(self) -> int:
+        """Steps held back for unfinished episodes, over all streams."""
+        return sum(len(rows) for rows in self._held.values())
 
     def flush(self) -> None:
         pass
@@ -222,54 +252,34 @@ class FrameReplayServer:
 
     A ring rebuilds stacks and n-step returns from neighbouring rows, so each
     episode must be written as one unbroken run of rows. With one writer (the
-    learner playing its own episodes) steps are written as they come. Several
-    writers (collector actors, runtime.collectors) each add under their own
-    `stream`: a stream's steps are held back until its episode ends, and the
-    whole episode is then written at once.
+    learner playing its own episodes on one environment) steps are written as
+    they come. Several writers (collector actors, runtime.collectors; the
+    environments of a batched player, runtime.train_envs_per_actor) each add
+    under their own `stream`: a stream's steps are held back until its episode
+    ends, and the whole episode is then written at once (FrameReplay.add).
     """
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
                  gamma: float, reward_clip: float | None):
         self.replay = FrameReplay(capacity, frame_shape, stack, n_tasks, n_step, gamma, reward_clip)
-        self._held: dict[int, list[FrameSteps]] = {}     # stream -> the steps of its episode in progress
 
-    def _write(self, steps: FrameSteps) -> None:
+    def add(self, steps: FrameSteps, stream=None) -> int:
         for i in range(len(steps)):
             self.replay.add(steps.frame[i][None], int(steps.action[i]), float(steps.reward[i]),
                             steps.next_frame[i][None], bool(steps.terminated[i]), bool(steps.truncated[i]),
-                            int(steps.task[i]))
-
-    def add(self, steps: FrameSteps, stream: int | None = None) -> int:
-        if stream is None:
-            self._write(steps)
-            return len(self.replay)
-        held = self._held.setdefault(stream, [])
-        ends = np.flatnonzero(steps.terminated | steps.truncated)
-        if len(ends):
-            last = int(ends[-1]) + 1
-            for piece in [*held, steps.take(slice(0, last))]:
-                self._write(piece)
-            held.clear()
-            steps = steps.take(slice(last, None))
-        if len(steps):
-            held.append(steps)
+                            int(steps.task[i]), stream)
         return len(self.replay)
 
-    def abandon(self, task: int, stream: int | None = None) -> None:
-        """The writer's episode in progress on `task` was cut: a single writer's rows end there
-        (FrameRing.cut); a stream's held rows are dropped."""
-        if stream is None:
-            self.replay.abandon_episode(task)
-        else:
-            self.reset_stream(stream)
+    def abandon(self, task: int, stream=None) -> None:
+        """The writer's episode in progress on `task` was cut (FrameReplay.abandon_episode)."""
+        self.replay.abandon_episode(task, stream)
 
-    def reset_stream(self, stream: int) -> None:
-        """Drop what `stream` holds of an unfinished episode (a writer that starts over or abandons one)."""
-        self._held.pop(stream, None)
+    def reset_stream(self, stream) -> None:
+        """Drop what `stream` (and its environments' streams) holds of an unfinished episode."""
+        self.replay.reset_stream(stream)
 
     def held_steps(self) -> int:
-        """Steps held back for unfinished episodes, over all streams."""
-        return sum(len(piece) for pieces in self._held.values() for piece in pieces)
+        return self.replay.held_steps()
 
     def sample(self, n_batches: int, batch_size: int, task: int, seed: int) -> list[StackedBatch] | None:
         rng = np.random.default_rng(seed)

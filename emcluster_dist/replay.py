@@ -207,7 +207,7 @@ class LocalReplay:
     def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
         return self.store.sample(1, batch_size, rng)
 
-    def abandon_episode(self, task: int) -> None:
+    def abandon_episode(self, task: int, slot: int | None = None) -> None:
         """Transitions stand alone here: a cut episode needs nothing."""
 
     def flush(self) -> None:

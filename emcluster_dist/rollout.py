@@ -88,8 +88,9 @@ class TrainPlay:
     M-step is reseeded from the M-step's stream, later ones continue that environment's generator.
     `on_step` sees every transition in the order played (row by row within a step) and returns the
     metrics of the updates it made, so the algorithm's own schedule of updates per env step holds
-    whatever the number of environments. A NaN or inf reward or observation raises NonFinite
-    (naming task and step) or, without `stop_on_nonfinite`, cuts the episode: `on_cut(task)` drops
+    whatever the number of environments; with several, each transition carries its environment
+    (`slot`), a frame replay's stream. A NaN or inf reward or observation raises NonFinite (naming
+    task and step) or, without `stop_on_nonfinite`, cuts the episode: `on_cut(task, slot)` drops
     what the replay holds of it, and the bad step counts as played but is not learned from.
     """
 
@@ -131,7 +132,7 @@ class TrainPlay:
         self.task[slot], self.ret[slot], self.length[slot] = task, 0.0, 0
 
     def play(self, new_until: int, stop_at: int | None, on_step: StepHook,
-             on_cut: Callable[[int], None] | None = None) -> Played:
+             on_cut: Callable[[int, int | None], None] | None = None) -> Played:
         """Step the slots; free slots start episodes while fewer than `new_until` steps are played in
         this call; return once `stop_at` steps are played (None: once no episode is in progress)."""
         got = Played(0, [], [], 0, MetricMeans())
@@ -140,7 +141,7 @@ class TrainPlay:
         return got
 
     def _play_batch(self, got: Played, new_until: int, stop_at: int | None, on_step: StepHook,
-                    on_cut: Callable[[int], None] | None) -> None:
+                    on_cut: Callable[[int, int | None], None] | None) -> None:
         while True:
             if got.steps < new_until:
                 for slot in np.flatnonzero(self.task < 0):
@@ -163,7 +164,7 @@ class TrainPlay:
                     self.obs[slot] = obs[row]
 
     def _play_scalar(self, got: Played, new_until: int, stop_at: int | None, on_step: StepHook,
-                     on_cut: Callable[[int], None] | None) -> None:
+                     on_cut: Callable[[int, int | None], None] | None) -> None:
         """`play` for one slot of a Python environment: `act` is `act_batch` of one row (the same
         random draws), the environment's own step returns Python values."""
         while True:
@@ -181,7 +182,7 @@ class TrainPlay:
 
     def _record(self, got: Played, slot: int, task: int, before, action, reward: float, after,
                 terminated: bool, truncated: bool, bad: bool, on_step: StepHook,
-                on_cut: Callable[[int], None] | None) -> None:
+                on_cut: Callable[[int, int | None], None] | None) -> None:
         """One slot's step into `got`: learned from (`on_step`) unless non-finite; an episode that
         ends (or is cut) frees its slot."""
         got.steps += 1
@@ -189,16 +190,17 @@ class TrainPlay:
             got.task_steps[-1][1] += 1
         else:
             got.task_steps.append([task, 1])
+        writer = slot if self.env.n > 1 else None      # a frame replay's stream per environment (frame_replay.py)
         if bad:
             if self.stop_on_nonfinite:
                 raise NonFinite(f"task {task}, step {int(self.length[slot]) + 1} of the episode: non-finite "
                                 f"{nonfinite(reward, np.asarray(after))} (faults.on_nonfinite=stop)")
             if on_cut is not None:
-                on_cut(task)
+                on_cut(task, writer)
             self.task[slot] = -1
             got.skipped += 1
             return
-        for m in on_step(Transition(before, action, reward, after, terminated, truncated, task)):
+        for m in on_step(Transition(before, action, reward, after, terminated, truncated, task, writer)):
             got.metrics.add(m)
         self.ret[slot] += reward
         self.length[slot] += 1

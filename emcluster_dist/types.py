@@ -35,6 +35,7 @@ class Transition:
     terminated: bool
     truncated: bool
     task: int
+    slot: int | None = None      # the environment of a batched player (TrainPlay with several); None: one
 
     def as_batch(self) -> "TransitionBatch":
         """This step as a one-row TransitionBatch (what a transition replay stores)."""

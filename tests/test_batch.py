@@ -199,9 +199,67 @@ def test_a_collector_on_several_environments_carries_its_episodes_over_rounds():
     assert sum(n for _, n in first.task_steps + last.task_steps) == 90
 
 
-def test_iqn_frame_replays_take_one_environment_per_writer():
-    with pytest.raises(C.ConfigError, match="runtime.train_envs_per_actor: iqn's frame replay"):
-        C.load(CONFIGS / "atari_smoke.yaml", ["runtime.train_envs_per_actor=2"])
+def test_a_batched_iqn_learner_stores_each_environments_episodes_whole():
+    """Three environments' episodes interleave step by step; each ring still holds unbroken episodes."""
+    from emcluster_dist.learner import Learner
+
+    def played(envs):
+        cfg = C.load(CONFIGS / "atari_smoke.yaml", ["tasks.max_episode_steps=20", f"runtime.train_envs_per_actor={envs}"])
+        learner = Learner(cfg, 0)
+        got = learner.train(0, np.array([0, 0]), budget=100)      # under min_replay: no updates
+        return got, learner.replay
+
+    got, replay = played(3)
+    assert replay.held_steps() == 0 and got.episodes == 6 and got.env_steps == 120    # 3 x 2 episodes of 20
+    rows = 0
+    for ring in replay.rings:
+        if ring is None:
+            continue
+        n = len(ring)
+        rows += n
+        # each episode: positions 0..20 in one run, transitions from rows 0..19, the last frame starts none
+        assert ring.pos[:n].tolist() == list(range(21)) * (n // 21)
+        assert ring.starts[:n].tolist() == ([True] * 20 + [False]) * (n // 21)
+    assert rows == got.env_steps + got.episodes
+    again, replay_again = played(3)
+    assert (again.env_steps, again.episodes, again.mean_episode_return) == (got.env_steps, got.episodes, got.mean_episode_return)
+    for a, b in zip(replay.rings, replay_again.rings):
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_array_equal(a.frames[:len(a)], b.frames[:len(b)])
+            np.testing.assert_array_equal(a.action[:len(a)], b.action[:len(b)])
+
+
+def test_a_batched_writer_sends_each_environment_under_its_own_stream():
+    from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+
+    class Method:
+        def __init__(self, calls, name):
+            self.calls, self.name = calls, name
+
+        def remote(self, *args, **kwargs):
+            self.calls.append((self.name, args, kwargs))
+
+    class Actor:
+        def __init__(self):
+            self.calls = []
+            for name in ("add", "abandon", "reset_stream", "sample"):
+                setattr(self, name, Method(self.calls, name))
+
+    actor = Actor()
+    client = RemoteFrameReplay(actor, chunk=100, prefetch=1, stream=4)
+    frame = np.zeros((4, 2, 2), np.uint8)
+    for step, slot in enumerate([0, 1, 0, 2, 1]):
+        client.add(frame + step, step, 1.0, frame, False, False, 0, slot)
+    client.flush()
+    client.abandon_episode(0, 2)
+    adds = [(kw["stream"], args[0].action.tolist()) for name, args, kw in actor.calls if name == "add"]
+    assert actor.calls[0] == ("reset_stream", (4,), {})
+    assert adds == [((4, 0), [0, 2]), ((4, 1), [1, 4]), ((4, 2), [3])]
+    assert actor.calls[-1] == ("abandon", (0, (4, 2)), {})
+
+
+def test_refused_inference_precisions():
     with pytest.raises(C.ConfigError, match="runtime.inference_dtype: float16 acting needs CUDA"):
         C.load(CONFIGS / "atari_smoke.yaml", ["runtime.inference_dtype=float16"])
     with pytest.raises(C.ConfigError, match="runtime.inference_dtype: tabular_q has no precision"):

@@ -134,5 +134,10 @@ def test_writers_on_their_own_streams_store_each_episode_as_one_unbroken_run():
         np.testing.assert_array_equal(getattr(a, field)[:8], getattr(b, field)[:8])
     mixed.reset_stream(2)                                                # a collector starting over
     assert mixed.held_steps() == 0
+    mixed.add(steps_of([30]), stream=(5, 0))                             # collector 5's environments 0 and 1
+    mixed.add(steps_of([31, 32]), stream=(5, 1))
+    mixed.add(steps_of([40]), stream=6)
+    mixed.reset_stream(5)                                                # ... starting over: both go
+    assert mixed.held_steps() == 1
     mixed.abandon(0, stream=1)                                           # nothing held: nothing changes
     assert len(mixed.replay) == 8

@@ -128,3 +128,27 @@ def test_an_iqn_update_on_cuda_matches_the_cpu_update():
     assert loss_gpu == pytest.approx(loss_cpu, rel=1e-3)
     for obs in b.obs[:4]:
         assert cpu.act(obs, 1, False, np.random.default_rng(1)) == gpu.act(obs, 1, False, np.random.default_rng(1))
+
+
+def test_bfloat16_acting_runs_a_cast_copy_that_follows_every_change_of_the_weights():
+    algo = iqn(counts=(3, 7), min_replay=0)
+    algo.inference_dtype = "bfloat16"
+    obs = np.random.default_rng(0).integers(0, 255, (6, 4, 84, 84), dtype=np.uint8)
+    tasks = np.array([0, 1, 0, 1, 1, 0])
+    algo.act_batch(obs, tasks, False, np.random.default_rng(1))
+    twin = algo._acting
+    assert twin.fc.weight.dtype == torch.bfloat16 and twin.freqs.dtype == torch.float32   # tau * 64 pi in float32
+    assert algo.online.fc.weight.dtype == torch.float32                                   # learning stays float32
+
+    def in_sync():
+        return all(torch.equal(a, b.to(torch.bfloat16)) for a, b in zip(twin.parameters(), algo.online.parameters()))
+
+    assert in_sync()
+    algo.learn(batch(), np.random.default_rng(2))
+    assert not in_sync()                              # stale until the next action ...
+    algo.act_batch(obs, tasks, False, np.random.default_rng(1))
+    assert algo._acting is twin and in_sync()         # ... then cast in place
+    other = iqn(counts=(3, 7))
+    algo.set_state(other.get_state())
+    algo.act_batch(obs, tasks, False, np.random.default_rng(1))
+    assert in_sync() and torch.equal(algo.online.fc.weight, other.online.fc.weight)

@@ -22,6 +22,7 @@ scaling, 1/sqrt(3), uniform, fan in).
 """
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -31,7 +32,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (acting_precision, acting_record, load_acting_record, load_module,
+from emcluster_dist.algorithms.torch_state import (INFERENCE_DTYPES, acting_record, load_acting_record, load_module,
                                                    load_optimizer, module_arrays, optimizer_arrays, torch_device)
 from emcluster_dist.config import IQNConfig
 from emcluster_dist.frame_replay import StackedBatch
@@ -60,10 +61,25 @@ class IQNNetwork(nn.Module):
         self.register_buffer("freqs", torch.arange(1, embed + 1, dtype=torch.float32) * math.pi, persistent=False)
 
     def body(self, obs: torch.Tensor, taus: torch.Tensor) -> torch.Tensor:
-        """The shared body's output [batch, taus, hidden] for uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
-        x = self.torso(obs.float() / 255.0)                                   # [B, D]
-        phi = F.relu(self.phi(torch.cos(taus.unsqueeze(-1) * self.freqs)))    # [B, n, D]
-        return F.relu(self.fc(x.unsqueeze(1) * phi))                          # [B, n, hidden]
+        """The shared body's output [batch, taus, hidden] for uint8 frame stacks `obs` at fractions `taus` [batch, n],
+        computed in the weights' dtype (float32; an acting copy's bfloat16 or float16). The cosine embedding's
+        arguments reach 64 pi, so they stay float32 (`freqs` is a float32 buffer in every copy)."""
+        dtype = self.fc.weight.dtype
+        x = self.torso(obs.to(dtype) / 255.0)                                                  # [B, D]
+        phi = F.relu(self.phi(torch.cos(taus.unsqueeze(-1) * self.freqs.float()).to(dtype)))   # [B, n, D]
+        return F.relu(self.fc(x.unsqueeze(1) * phi))                                           # [B, n, hidden]
+
+    def acting_copy(self, dtype: torch.dtype) -> "IQNNetwork":
+        """A copy of this network in `dtype` for acting (runtime.inference_dtype), `freqs` kept float32;
+        `refresh` copies later weights in."""
+        twin = copy.deepcopy(self).to(dtype).requires_grad_(False)
+        twin.freqs = self.freqs.clone()
+        return twin
+
+    @torch.no_grad()
+    def refresh(self, source: "IQNNetwork") -> None:
+        for mine, theirs in zip(self.parameters(), source.parameters(), strict=True):
+            mine.copy_(theirs)
 
     def forward(self, obs: torch.Tensor, taus: torch.Tensor, task: int) -> torch.Tensor:
         """Quantile values [batch, taus, actions of `task`] of uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
@@ -108,6 +124,8 @@ class IQN:
         self.target.to(self.device)
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.inference_dtype = "float32"     # runtime.inference_dtype, set by make_algorithm (acting only)
+        self._acting: IQNNetwork | None = None          # the online network in inference_dtype
+        self._acting_stale = True
         self.env_steps = 0
         self.updates = 0
 
@@ -144,13 +162,27 @@ class IQN:
         greedy = np.flatnonzero(~explores)
         if greedy.size:
             taus = torch.from_numpy(rng.random((greedy.size, self.cfg.num_quantile_samples), np.float32)).to(self.device)
-            with torch.no_grad(), acting_precision(self.device, self.inference_dtype):
-                h = self.online.body(torch.as_tensor(np.asarray(obs)[greedy], device=self.device), taus)
+            net = self._acting_net()
+            with torch.no_grad():
+                h = net.body(torch.as_tensor(np.asarray(obs)[greedy], device=self.device), taus)
                 for task in np.unique(tasks[greedy]):
                     rows = np.flatnonzero(tasks[greedy] == task)
-                    q = self.online.heads[task](h[torch.as_tensor(rows, device=self.device)]).float().mean(1)
+                    q = net.heads[task](h[torch.as_tensor(rows, device=self.device)]).float().mean(1)
                     actions[greedy[rows]] = q.argmax(1).cpu().numpy()
         return actions
+
+    def _acting_net(self) -> IQNNetwork:
+        """The network acting runs: the online one in float32, else a copy of it in inference_dtype, its weights
+        cast once per change of the online ones (not once per forward pass, as autocast does: 1.4x faster
+        for a CPU batch of 8 in bfloat16, docs/results.md)."""
+        if self.inference_dtype == "float32":
+            return self.online
+        if self._acting is None:
+            self._acting = self.online.acting_copy(INFERENCE_DTYPES[self.inference_dtype])
+        elif self._acting_stale:
+            self._acting.refresh(self.online)
+        self._acting_stale = False
+        return self._acting
 
     # ---------------------------------------------------------------- learning
 
@@ -190,6 +222,7 @@ class IQN:
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
+        self._acting_stale = True
         self.updates += 1
         return {"quantile_loss": loss.item()}
 
@@ -206,11 +239,13 @@ class IQN:
 
     def load_acting_state(self, state: PolicyState) -> None:
         load_acting_record("online", self.online, self, state)
+        self._acting_stale = True
 
     def set_state(self, state: PolicyState) -> None:
         a = state.arrays
         load_module("online", self.online, a)
         load_module("target", self.target, a)
         load_optimizer("opt", self.opt, a)
+        self._acting_stale = True
         self.env_steps = int(state.counters["env_steps"])
         self.updates = int(state.counters["updates"])

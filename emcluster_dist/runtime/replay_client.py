@@ -41,7 +41,7 @@ class RemoteReplay:
             self.actor.add.remote(concat(self._pending))
             self._pending = []
 
-    def abandon_episode(self, task: int) -> None:
+    def abandon_episode(self, task: int, slot: int | None = None) -> None:
         """Transitions stand alone in this replay: a cut episode needs nothing."""
 
     def drain(self) -> None:
@@ -92,24 +92,33 @@ class RemoteFrameReplay:
             # its stream held of an unfinished episode goes. Calls from one process run in order.
             actor.reset_stream.remote(stream)
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated, task: int) -> None:
-        self._pending.append((obs[-1], action, reward, next_obs[-1], terminated, truncated, task))
+    def _stream_of(self, slot: int | None):
+        """The replay's stream for a step: this writer's, or per environment (slot) of a batched player."""
+        return self.stream if slot is None else (self.stream, slot)
+
+    def add(self, obs, action, reward, next_obs, terminated, truncated, task: int, slot: int | None = None) -> None:
+        self._pending.append((obs[-1], action, reward, next_obs[-1], terminated, truncated, task, self._stream_of(slot)))
         if len(self._pending) >= self.chunk:
             self.flush()
 
     def flush(self) -> None:
-        if self._pending:
-            cols = list(zip(*self._pending))
+        """Send the pending steps: one call per stream, each stream's steps in the order played."""
+        by_key: dict = {}
+        for row in self._pending:
+            by_key.setdefault(row[7], []).append(row)
+        for key, rows in by_key.items():
+            cols = list(zip(*rows))
             self.actor.add.remote(FrameSteps(np.stack(cols[0]), np.array(cols[1], np.int64),
                                              np.array(cols[2], np.float32), np.stack(cols[3]),
                                              np.array(cols[4], np.bool_), np.array(cols[5], np.bool_),
-                                             np.array(cols[6], np.int64)), stream=self.stream)
-            self._pending = []
+                                             np.array(cols[6], np.int64)), stream=key)
+        self._pending = []
 
-    def abandon_episode(self, task: int) -> None:
-        """The episode in progress on `task` was cut (a skipped non-finite step); see FrameReplayServer.abandon."""
+    def abandon_episode(self, task: int, slot: int | None = None) -> None:
+        """The episode in progress on `task` (in environment `slot`) was cut (a skipped non-finite step);
+        see FrameReplayServer.abandon."""
         self.flush()
-        self.actor.abandon.remote(task, self.stream)
+        self.actor.abandon.remote(task, self._stream_of(slot))
 
     def drain(self) -> None:
         """End of an M-step: send what is pending, drop what was prefetched (see RemoteReplay.drain)."""
