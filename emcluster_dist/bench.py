@@ -20,6 +20,7 @@ atari: frames/s of a batched evaluator actor (several games at once, IQN acting
 from __future__ import annotations
 
 import io
+import math
 import statistics
 import time
 from pathlib import Path
@@ -312,6 +313,7 @@ def atari(args) -> int:
           f"IQN K={cfg.algorithm.num_quantile_samples}, width {cfg.algorithm.width:g}, torch threads "
           f"{cfg.algorithm.torch_threads}, median of {args.repeats}")
     rates: dict[str, list[float]] = {k: [] for k in ("a", "a32", "b", "c", "d")}
+    sample_s: list[float] = []
     frames: list[tuple[int, np.ndarray]] = []
     cluster.connect(cfg.runtime)
     try:
@@ -359,6 +361,10 @@ def atari(args) -> int:
             collected = ray.get(collector.collect.remote(repeat, only_game_0, acting_ref, args.steps))
             ray.get(replay.size.remote())                 # its chunks are in the replay
             got["d"] = collected.steps * skip / (time.perf_counter() - start)
+            # a learner's batches from the frame replay actor: stacks rebuilt there, shipped here
+            start = time.perf_counter()
+            fetched = ray.get(replay.sample.remote(cfg.replay.prefetch, cfg.algorithm.batch_size, 0, repeat))
+            sample_s.append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
             print(f"  {'warm-up' if repeat == 0 else f'repeat {repeat}'}: " + "  ".join(
                 f"{k} {v:.0f}" for k, v in got.items()) + " frames/s", flush=True)
             if repeat:
@@ -374,6 +380,9 @@ def atari(args) -> int:
     print(f"(c)   raw single-env ALE + preprocessing, random acts: {med['c']:8.0f} frames/s")
     print(f"(d)   collector actor -> frame replay actor:           {med['d']:8.0f} frames/s  (epsilon "
           f"{cfg.algorithm.epsilon_end:g}; d/c = {med['d'] / med['c']:.2f})")
+    batch_s = statistics.median(sample_s[1:])
+    print(f"a batch of {cfg.algorithm.batch_size} from the frame replay actor (stacks rebuilt, shipped): "
+          f"{batch_s * 1e3:.1f} ms ({cfg.replay.prefetch} per call)")
     print(f"a/c = {med['a'] / med['c']:.2f}   a32/c = {med['a32'] / med['c']:.2f}   a/a32 = {med['a'] / med['a32']:.2f}"
           f"   a/b = {med['a'] / med['b']:.2f}   (target a/c >= 0.75)")
     share, n = _greedy_agreement(cfg, task_set, frames)
@@ -388,6 +397,7 @@ def atari(args) -> int:
         ring.add(obs, 0, float(reward[0]), nxt[0], bool(term[0]), bool(trunc[0]))
         obs = raw.reset(0, 0, None) if term[0] or trunc[0] else nxt[0]
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    updates: dict[str, float] = {}
     for device in devices:
         algo = make_algorithm(cfg.algorithm, task_set, seed=0, device=device)
         batches = [ring.sample(cfg.algorithm.batch_size, cfg.algorithm.n_step, cfg.algorithm.gamma, rng)
@@ -398,9 +408,51 @@ def atari(args) -> int:
             algo.learn(b, rng)
         if device == "cuda":
             torch.cuda.synchronize()
-        per_s = (len(batches) - 1) / (time.perf_counter() - start)
+        per_s = updates[device] = (len(batches) - 1) / (time.perf_counter() - start)
         print(f"IQN updates/s on {device}: {per_s:.2f} (batch {cfg.algorithm.batch_size}, "
               f"N = N' = {cfg.algorithm.num_tau_samples}/{cfg.algorithm.num_tau_prime_samples})")
+    if args.rates:
+        from emcluster_dist.costmodel import Rates
+
+        Rates(str(path), med["a"] / skip, med["c"] / skip, med["d"] / skip, updates["cpu"], batch_s,
+              updates.get("cuda")).save(args.rates)
+        print(f"rates written to {args.rates} (emcluster bench plan CONFIG --rates {args.rates})")
+    return 0
+
+
+def plan(args) -> int:
+    """The cost model (costmodel.py) of a config's iterations from the rates `bench atari --rates` wrote."""
+    from emcluster_dist.costmodel import Layout, Rates, predict
+
+    if not args.rates:
+        raise UsageError("bench plan: --rates FILE is needed (written by emcluster bench atari --rates FILE)")
+    try:
+        rates = Rates.load(args.rates)
+    except (OSError, ValueError, TypeError) as e:
+        raise UsageError(f"bench plan: --rates {args.rates}: {e}") from None
+    cfg, _ = load_config(args.config or "atari12", args.set)
+    if cfg.em.eval_steps is None or cfg.algorithm.kind != "iqn":
+        raise UsageError("bench plan: covers iqn configs with a step-budget E-step (em.eval_steps)")
+    r = cfg.runtime
+    cpus = args.cpus if args.cpus is not None else r.num_cpus
+    if not cpus:
+        raise UsageError("bench plan: --cpus N (the cluster's CPUs) is needed when runtime.num_cpus is not set")
+    gpu = r.learner_gpus > 0
+    if gpu and rates.cuda_updates_per_s is None and args.updates_per_s is None:
+        raise UsageError("bench plan: the learners are on GPUs (runtime.learner_gpus) but the rates hold no CUDA "
+                         "updates/s; give --updates-per-s")
+    ups = args.updates_per_s or (rates.cuda_updates_per_s if gpu else rates.updates_per_s)
+    got = predict(cfg, rates, Layout(cpus, r.evaluators, r.collectors, ups))
+    print(f"cost model of {cfg.name}: {cfg.em.n_policies} policies, {cpus:g} CPUs, {r.evaluators} evaluators, "
+          f"{r.collectors} collectors per policy, {ups:g} updates/s per learner; rates from {args.rates} "
+          f"({rates.config}: evaluator {rates.eval_steps_per_s:.0f}, collector {rates.collect_steps_per_s:.0f} "
+          f"agent steps/s)")
+    print(f"E-step: {got.eval_steps:,} greedy steps, {got.e_step_s:.1f} s (bound by {got.e_bound})")
+    for i, (m, u, bound) in enumerate(zip(got.m_step_s, got.updates, got.m_bound)):
+        if i < 3 or i == len(got.m_step_s) - 1:
+            print(f"M-step of iteration {i}: {m:.1f} s, {u:,} updates (bound by {bound})")
+    print(f"predicted loop: {got.loop_s():.1f} s for {len(got.m_step_s)} iterations "
+          f"({got.loop_s() / len(got.m_step_s) / 3600:.2f} h per iteration)")
     return 0
 
 

@@ -189,7 +189,7 @@ def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
     return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
-            "envs": bench.envs}[args.what](args)
+            "envs": bench.envs, "plan": bench.plan}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -253,19 +253,24 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
-    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs"],
+    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan"],
                    help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
                         "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
-                        "against stock BipedalWalker-v3")
+                        "against stock BipedalWalker-v3; plan: the cost model's loop time from bench atari's "
+                        "--rates (docs/scaling.md)")
     b.add_argument("config", nargs="?", help="config (default: corner_grid; learner: pendulum; atari: atari12; "
-                                            "envs: both bipedal configs)")
+                                            "envs: both bipedal configs; plan: atari12)")
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
     b.add_argument("--steps", type=int, default=3000, help="learner, atari, envs: timed env steps per measurement")
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
     b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
     b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")
+    b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
+    b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
+    b.add_argument("--updates-per-s", type=float, help="plan: each learner's IQN updates/s (default: the rates' "
+                                                        "CPU figure, or CUDA's with runtime.learner_gpus)")
     b.set_defaults(func=cmd_bench)
     return p
 

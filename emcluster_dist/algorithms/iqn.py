@@ -162,12 +162,14 @@ class IQN:
         greedy = np.flatnonzero(~explores)
         if greedy.size:
             taus = torch.from_numpy(rng.random((greedy.size, self.cfg.num_quantile_samples), np.float32)).to(self.device)
-            net = self._acting_net()
             with torch.no_grad():
-                h = net.body(torch.as_tensor(np.asarray(obs)[greedy], device=self.device), taus)
+                # the body in inference_dtype; the heads (512 x actions) and the mean over the quantile
+                # samples in float32: rounding the action values to bfloat16 flips near-ties (97.7%
+                # agreement with float32 acting against 99.7%, docs/results.md)
+                h = self._acting_net().body(torch.as_tensor(np.asarray(obs)[greedy], device=self.device), taus).float()
                 for task in np.unique(tasks[greedy]):
                     rows = np.flatnonzero(tasks[greedy] == task)
-                    q = net.heads[task](h[torch.as_tensor(rows, device=self.device)]).float().mean(1)
+                    q = self.online.heads[task](h[torch.as_tensor(rows, device=self.device)]).mean(1)
                     actions[greedy[rows]] = q.argmax(1).cpu().numpy()
         return actions
 

@@ -1,0 +1,134 @@
+"""A cost model of one E/M iteration, built from the rates `emcluster bench atari --rates FILE` measures.
+
+docs/scaling.md explains it and gives its predictions for the paper's Atari job. It counts the work an
+iteration has to do, as the code does it, and divides by measured rates:
+
+- E-step: n x |T| pairs of `eval_steps` greedy steps (whole episodes: a pair whose episodes reach
+  their cap plays ceil(eval_steps / cap) of them), cut into the work items the runtime makes
+  (evaluator.work_items), each played by one evaluator at `eval_steps_per_s`; the E-step lasts as
+  long as the busiest evaluator (items go to the least loaded one, longest first), and no less than
+  all items' CPU time over the CPUs the evaluators have.
+- M-step: each policy's T_M steps, played by its collectors at `collect_steps_per_s` each (or by the
+  learner between its updates), and its updates (one every `update_period` steps after `min_replay`,
+  counted exactly per iteration) at `updates_per_s`, each batch rebuilt and shipped by the replay
+  actor in `sample_s` (prefetched while the learner trains: CPU time, not a wait); a policy's
+  collectors and learner run side by side, so a policy takes the longer of the two, and the
+  M-step the slowest policy, and no less than all actors' CPU time over the cluster's CPUs.
+- Memory: a frame ring per (policy, game) at `frame_ring_bytes` per row, the rows each step ships
+  (two frames) and the policies' states.
+
+Pure arithmetic: no Ray, no torch.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from emcluster_dist.config import Config
+
+
+@dataclass
+class Rates:
+    """What `emcluster bench atari` measured, per actor (agent steps, not frames)."""
+
+    config: str                    # the config the bench ran (its network size, batch, games)
+    eval_steps_per_s: float        # (a) one batched evaluator actor
+    raw_steps_per_s: float         # (c) one environment on one core, random actions
+    collect_steps_per_s: float     # (d) one collector actor feeding a frame replay actor
+    updates_per_s: float           # one IQN update on one CPU core, its batch at hand
+    sample_s: float                # one batch from the frame replay actor: stacks rebuilt there, shipped
+    cuda_updates_per_s: float | None = None
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(asdict(self), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Rates":
+        return cls(**json.loads(Path(path).read_text()))
+
+
+@dataclass
+class Layout:
+    """Where the actors run: `cpus` in the cluster, the evaluator, learner and collector actors."""
+
+    cpus: float
+    evaluators: int
+    collectors_per_policy: int
+    learner_updates_per_s: float     # per learner, on its device
+
+
+@dataclass
+class Prediction:
+    e_step_s: float
+    m_step_s: list[float]            # per iteration
+    eval_steps: int                  # per E-step
+    updates: list[int]               # per iteration, all policies
+    e_bound: str                     # what limits the E-step
+    m_bound: list[str]
+
+    def loop_s(self) -> float:
+        """E-steps (one more than M-steps: the final one) and M-steps."""
+        return self.e_step_s * (len(self.m_step_s) + 1) + sum(self.m_step_s)
+
+
+def pair_steps(cfg: Config) -> int:
+    """Greedy steps one (policy, task) pair plays, if its episodes reach their cap (untrained Atari)."""
+    budget = cfg.em.eval_steps
+    cap = getattr(cfg.tasks, "max_episode_steps", None)
+    if budget is None:
+        raise ValueError("the cost model covers step-budget E-steps (em.eval_steps)")
+    return budget if not cap else math.ceil(budget / cap) * cap
+
+
+def updates_in(cfg: Config, iteration: int) -> int:
+    """Updates one policy makes in the M-step of `iteration` (IQN.on_env_step: one every update_period
+    steps once the policy has played more than min_replay)."""
+    a, t_m = cfg.algorithm, cfg.em.steps_per_m_step
+    first, last = iteration * t_m + 1, (iteration + 1) * t_m     # the policy's cumulative env steps
+    start = max(first, a.min_replay + 1)
+    if start > last:
+        return 0
+    return last // a.update_period - (start - 1) // a.update_period
+
+
+def _makespan(jobs: list[float], workers: int) -> float:
+    """Longest first onto the least loaded of `workers` (what a pool with work left over does)."""
+    loads = [0.0] * max(1, workers)
+    for job in sorted(jobs, reverse=True):
+        loads[loads.index(min(loads))] += job
+    return max(loads)
+
+
+def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
+    from emcluster_dist.evaluator import eval_batch_size, work_items
+    from emcluster_dist.tasks import make_task_set
+
+    n, tasks = cfg.em.n_policies, len(make_task_set(cfg.tasks).names)
+    steps = pair_steps(cfg)
+    items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg), layout.evaluators)
+    jobs = [len(item_tasks) * steps / rates.eval_steps_per_s for _, item_tasks in items]
+    by_evaluator = _makespan(jobs, layout.evaluators)
+    by_cpus = sum(jobs) / layout.cpus
+    e_step = max(by_evaluator, by_cpus)
+    e_bound = "the busiest evaluator" if by_evaluator >= by_cpus else "CPUs"
+
+    t_m, k = cfg.em.steps_per_m_step, layout.collectors_per_policy
+    m_steps, updates, bounds = [], [], []
+    for iteration in range(cfg.em.iterations):
+        u = updates_in(cfg, iteration)
+        learn_s = u / layout.learner_updates_per_s
+        sample_s = u * rates.sample_s
+        if k:
+            play_s = t_m / (k * rates.collect_steps_per_s)
+            policy_s = max(play_s, learn_s)
+        else:                                          # the learner plays between its updates
+            play_s = t_m / rates.collect_steps_per_s
+            policy_s = play_s + learn_s
+        cpu_s = n * (t_m / rates.collect_steps_per_s + learn_s + sample_s)
+        by_cpus = cpu_s / layout.cpus
+        m_steps.append(max(policy_s, by_cpus))
+        updates.append(n * u)
+        bounds.append("CPUs" if by_cpus > policy_s else ("updates" if learn_s >= play_s else "play"))
+    return Prediction(e_step, m_steps, n * tasks * steps, updates, e_bound, bounds)
