@@ -442,17 +442,19 @@ def plan(args) -> int:
         raise UsageError("bench plan: the learners are on GPUs (runtime.learner_gpus) but the rates hold no CUDA "
                          "updates/s; give --updates-per-s")
     ups = args.updates_per_s or (rates.cuda_updates_per_s if gpu else rates.updates_per_s)
-    got = predict(cfg, rates, Layout(cpus, r.evaluators, r.collectors, ups))
+    got = predict(cfg, rates, Layout(cpus, r.evaluators, r.collectors, ups, args.episode_steps))
     print(f"cost model of {cfg.name}: {cfg.em.n_policies} policies, {cpus:g} CPUs, {r.evaluators} evaluators, "
           f"{r.collectors} collectors per policy, {ups:g} updates/s per learner; rates from {args.rates} "
           f"({rates.config}: evaluator {rates.eval_steps_per_s:.0f}, collector {rates.collect_steps_per_s:.0f} "
           f"agent steps/s)")
-    print(f"E-step: {got.eval_steps:,} greedy steps, {got.e_step_s:.1f} s (bound by {got.e_bound})")
+    print(f"E-step: {got.eval_steps:,} greedy steps, {got.e_step_s:.1f} s (bound by {got.e_bound}); M-steps: "
+          f"{got.played:,} env steps per policy (episodes of {args.episode_steps or 'the cap'})")
     for i, (m, u, bound) in enumerate(zip(got.m_step_s, got.updates, got.m_bound)):
         if i < 3 or i == len(got.m_step_s) - 1:
             print(f"M-step of iteration {i}: {m:.1f} s, {u:,} updates (bound by {bound})")
-    print(f"predicted loop: {got.loop_s():.1f} s for {len(got.m_step_s)} iterations "
-          f"({got.loop_s() / len(got.m_step_s) / 3600:.2f} h per iteration)")
+    per = got.loop_s() / len(got.m_step_s)
+    print(f"predicted loop: {got.loop_s():.1f} s for {len(got.m_step_s)} iterations ("
+          + (f"{per / 3600:.2f} h" if per >= 3600 else f"{per:.1f} s") + " per iteration)")
     return 0
 
 

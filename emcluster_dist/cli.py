@@ -269,6 +269,7 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")
     b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
     b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
+    b.add_argument("--episode-steps", type=int, help="plan: the episode length assumed (default: the task set's cap)")
     b.add_argument("--updates-per-s", type=float, help="plan: each learner's IQN updates/s (default: the rates' "
                                                         "CPU figure, or CUDA's with runtime.learner_gpus)")
     b.set_defaults(func=cmd_bench)

@@ -3,12 +3,14 @@
 docs/scaling.md explains it and gives its predictions for the paper's Atari job. It counts the work an
 iteration has to do, as the code does it, and divides by measured rates:
 
-- E-step: n x |T| pairs of `eval_steps` greedy steps (whole episodes: a pair whose episodes reach
-  their cap plays ceil(eval_steps / cap) of them), cut into the work items the runtime makes
+- Episodes are played whole, so budgets overrun: the model assumes episodes of the task set's cap
+  (untrained Atari agents often reach it) unless given a length (`Layout.episode_steps`).
+- E-step: n x |T| pairs of `eval_steps` greedy steps (a pair plays ceil(eval_steps / length)
+  episodes), cut into the work items the runtime makes
   (evaluator.work_items), each played by one evaluator at `eval_steps_per_s`; the E-step lasts as
   long as the busiest evaluator (items go to the least loaded one, longest first), and no less than
   all items' CPU time over the CPUs the evaluators have.
-- M-step: each policy's T_M steps, played by its collectors at `collect_steps_per_s` each (or by the
+- M-step: each policy's T_M steps (each collector finishing its episode), played by its collectors at `collect_steps_per_s` each (or by the
   learner between its updates), and its updates (one every `update_period` steps after `min_replay`,
   counted exactly per iteration) at `updates_per_s`, each batch rebuilt and shipped by the replay
   actor in `sample_s` (prefetched while the learner trains: CPU time, not a wait); a policy's
@@ -57,6 +59,7 @@ class Layout:
     evaluators: int
     collectors_per_policy: int
     learner_updates_per_s: float     # per learner, on its device
+    episode_steps: int | None = None     # the episode length assumed (None: the cap, costmodel.episode_steps)
 
 
 @dataclass
@@ -64,6 +67,7 @@ class Prediction:
     e_step_s: float
     m_step_s: list[float]            # per iteration
     eval_steps: int                  # per E-step
+    played: int                      # env steps per policy per M-step
     updates: list[int]               # per iteration, all policies
     e_bound: str                     # what limits the E-step
     m_bound: list[str]
@@ -73,19 +77,32 @@ class Prediction:
         return self.e_step_s * (len(self.m_step_s) + 1) + sum(self.m_step_s)
 
 
-def pair_steps(cfg: Config) -> int:
-    """Greedy steps one (policy, task) pair plays, if its episodes reach their cap (untrained Atari)."""
-    budget = cfg.em.eval_steps
-    cap = getattr(cfg.tasks, "max_episode_steps", None)
-    if budget is None:
+def whole_episodes(budget: int, episode: int | None, writers: int = 1) -> int:
+    """Steps `writers` environments play between them to cover `budget` in whole episodes of `episode`
+    steps each (None: exactly the budget): each plays whole episodes until the budget is covered."""
+    if not episode:
+        return budget
+    return writers * math.ceil(budget / (writers * episode)) * episode
+
+
+def episode_steps(cfg: Config, episode: int | None = None) -> int | None:
+    """The episode length the model assumes: `episode`, else the task set's cap (untrained Atari agents
+    often reach it; trained ones end sooner, so this is the costly case)."""
+    return episode or getattr(cfg.tasks, "max_episode_steps", None)
+
+
+def pair_steps(cfg: Config, episode: int | None = None) -> int:
+    """Greedy steps one (policy, task) pair plays: whole episodes until `eval_steps`."""
+    if cfg.em.eval_steps is None:
         raise ValueError("the cost model covers step-budget E-steps (em.eval_steps)")
-    return budget if not cap else math.ceil(budget / cap) * cap
+    return whole_episodes(cfg.em.eval_steps, episode_steps(cfg, episode))
 
 
-def updates_in(cfg: Config, iteration: int) -> int:
-    """Updates one policy makes in the M-step of `iteration` (IQN.on_env_step: one every update_period
-    steps once the policy has played more than min_replay)."""
-    a, t_m = cfg.algorithm, cfg.em.steps_per_m_step
+def updates_in(cfg: Config, iteration: int, played: int | None = None) -> int:
+    """Updates one policy makes in the M-step of `iteration` when it plays `played` steps in each
+    (default T_M): IQN.on_env_step makes one every update_period steps once the policy has played
+    more than min_replay."""
+    a, t_m = cfg.algorithm, played or cfg.em.steps_per_m_step
     first, last = iteration * t_m + 1, (iteration + 1) * t_m     # the policy's cumulative env steps
     start = max(first, a.min_replay + 1)
     if start > last:
@@ -106,7 +123,7 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     from emcluster_dist.tasks import make_task_set
 
     n, tasks = cfg.em.n_policies, len(make_task_set(cfg.tasks).names)
-    steps = pair_steps(cfg)
+    steps = pair_steps(cfg, layout.episode_steps)
     items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg), layout.evaluators)
     jobs = [len(item_tasks) * steps / rates.eval_steps_per_s for _, item_tasks in items]
     by_evaluator = _makespan(jobs, layout.evaluators)
@@ -114,10 +131,13 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     e_step = max(by_evaluator, by_cpus)
     e_bound = "the busiest evaluator" if by_evaluator >= by_cpus else "CPUs"
 
-    t_m, k = cfg.em.steps_per_m_step, layout.collectors_per_policy
+    k = layout.collectors_per_policy
+    # each collector (or the learner) and each of its environments finishes the episode it is in
+    writers = max(k, 1) * cfg.runtime.train_envs_per_actor
+    t_m = whole_episodes(cfg.em.steps_per_m_step, episode_steps(cfg, layout.episode_steps), writers)
     m_steps, updates, bounds = [], [], []
     for iteration in range(cfg.em.iterations):
-        u = updates_in(cfg, iteration)
+        u = updates_in(cfg, iteration, t_m)
         learn_s = u / layout.learner_updates_per_s
         sample_s = u * rates.sample_s
         if k:
@@ -131,4 +151,4 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
         m_steps.append(max(policy_s, by_cpus))
         updates.append(n * u)
         bounds.append("CPUs" if by_cpus > policy_s else ("updates" if learn_s >= play_s else "play"))
-    return Prediction(e_step, m_steps, n * tasks * steps, updates, e_bound, bounds)
+    return Prediction(e_step, m_steps, n * tasks * steps, t_m, updates, e_bound, bounds)

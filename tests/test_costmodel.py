@@ -4,7 +4,7 @@ import json
 import pytest
 
 from emcluster_dist import config as C
-from emcluster_dist.costmodel import Layout, Rates, _makespan, pair_steps, predict, updates_in
+from emcluster_dist.costmodel import Layout, Rates, _makespan, pair_steps, predict, updates_in, whole_episodes
 
 from conftest import CONFIGS
 
@@ -12,13 +12,17 @@ from conftest import CONFIGS
 def test_updates_start_after_min_replay_one_every_update_period():
     smoke = C.load(CONFIGS / "atari_smoke.yaml")          # T_M 1,000, min_replay 500, period 4
     assert [updates_in(smoke, i) for i in range(3)] == [125, 250, 250]
+    assert [updates_in(smoke, i, played=1200) for i in range(2)] == [175, 300]     # 501-1200, 1201-2400
     paper = C.load(CONFIGS / "atari12.yaml")              # T_M 250,000, min_replay 20,000
     assert [updates_in(paper, i) for i in range(2)] == [57_500, 62_500]
     assert updates_in(C.load(CONFIGS / "atari_smoke.yaml", ["algorithm.min_replay=5000"]), 3) == 0
 
 
-def test_pairs_play_whole_capped_episodes_and_items_go_longest_first_to_the_least_loaded():
+def test_budgets_are_played_in_whole_episodes_and_items_go_longest_first_to_the_least_loaded():
+    assert whole_episodes(1000, 300) == 1200 and whole_episodes(1000, None) == 1000
+    assert whole_episodes(250_000, 27_000, writers=4) == 4 * 3 * 27_000      # each collector ends its episode
     assert pair_steps(C.load(CONFIGS / "atari_smoke.yaml")) == 300          # budget 200, episodes cut at 300
+    assert pair_steps(C.load(CONFIGS / "atari_smoke.yaml"), episode=150) == 300
     assert pair_steps(C.load(CONFIGS / "atari12.yaml")) == 27_000
     assert _makespan([3.0, 2.0, 2.0, 1.0], 2) == 4.0
     assert _makespan([5.0, 1.0], 4) == 5.0
@@ -30,15 +34,22 @@ def test_a_prediction_by_hand(tmp_path):
                   updates_per_s=2.0, sample_s=0.1)
     rates.save(tmp_path / "r.json")
     assert Rates.load(tmp_path / "r.json") == rates and json.loads((tmp_path / "r.json").read_text())["config"]
-    got = predict(cfg, rates, Layout(cpus=2, evaluators=1, collectors_per_policy=1, learner_updates_per_s=2.0))
-    # E-step: 2 items (one per policy) of 2 games x 300 steps at 100 steps/s, one evaluator
-    assert got.eval_steps == 1200 and got.e_step_s == pytest.approx(12.0) and got.e_bound == "the busiest evaluator"
+    # episodes of 250 steps: a pair plays 200 -> 250 steps, a policy's collector 1,000 -> 1,000
+    got = predict(cfg, rates, Layout(cpus=2, evaluators=1, collectors_per_policy=1, learner_updates_per_s=2.0,
+                                     episode_steps=250))
+    # E-step: 2 items (one per policy) of 2 games x 250 steps at 100 steps/s, one evaluator
+    assert got.eval_steps == 1000 and got.e_step_s == pytest.approx(10.0) and got.e_bound == "the busiest evaluator"
     # M-step 0: per policy play 1,000 / 50 = 20 s beside 125 updates / 2 = 62.5 s, whose batches cost the
     # replay actor 125 x 0.1 = 12.5 s; both policies' CPU time 2 x (20 + 62.5 + 12.5) over 2 CPUs = 95 s.
     # M-step 1: 250 updates: 2 x (20 + 125 + 25) / 2 = 170 s
+    assert got.played == 1000 and got.updates == [250, 500]
     assert got.m_step_s == pytest.approx([95.0, 170.0]) and got.m_bound == ["CPUs", "CPUs"]
-    assert got.updates == [250, 500]
-    assert got.loop_s() == pytest.approx(3 * 12.0 + 95.0 + 170.0)
-    wide = predict(cfg, rates, Layout(cpus=64, evaluators=4, collectors_per_policy=1, learner_updates_per_s=2.0))
-    assert wide.e_step_s == pytest.approx(6.0) and wide.m_step_s == pytest.approx([62.5, 125.0])
+    assert got.loop_s() == pytest.approx(3 * 10.0 + 95.0 + 170.0)
+    wide = predict(cfg, rates, Layout(cpus=64, evaluators=4, collectors_per_policy=1, learner_updates_per_s=2.0,
+                                      episode_steps=250))
+    assert wide.e_step_s == pytest.approx(5.0) and wide.m_step_s == pytest.approx([62.5, 125.0])
     assert wide.m_bound == ["updates", "updates"]
+    # at the cap (300): pairs play 300 steps, a collector 1,200, so 175 and 300 updates
+    capped = predict(cfg, rates, Layout(cpus=2, evaluators=1, collectors_per_policy=1, learner_updates_per_s=2.0))
+    assert capped.played == 1200 and capped.updates == [350, 600] and capped.e_step_s == pytest.approx(12.0)
+    assert capped.m_step_s == pytest.approx([2 * (24 + 87.5 + 17.5) / 2, 2 * (24 + 150 + 30) / 2])
