@@ -277,3 +277,23 @@ def test_atari_plays_in_two_lanes_deterministically_within_the_step_budget():
     assert first == again
     for r in first:      # 50-step episodes one after another until 60 steps: two of them
         assert (r.episodes, r.steps) == (2, 100)
+
+
+@pytest.mark.gpu
+def test_evaluators_on_cuda_score_what_the_cpu_scores_and_act_in_bfloat16_there():
+    """runtime.evaluator_gpus puts the acting network on CUDA; TD3 acts deterministically, so the
+    scores match the CPU's up to float order, and IQN's bfloat16 copy lives on the device."""
+    import torch
+
+    over = [*PENDULUM_SMALL, "runtime.evaluator_gpus=1"]
+    cpu, gpu = _scores(C.load(CONFIGS / "pendulum.yaml", PENDULUM_SMALL), 2, [0, 1]), \
+        _scores(C.load(CONFIGS / "pendulum.yaml", over), 2, [0, 1])
+    for a, b in zip(cpu, gpu, strict=True):
+        assert (a.episodes, a.steps) == (b.episodes, b.steps)
+        assert b.mean_return == pytest.approx(a.mean_return, rel=1e-3)
+    cfg = C.load(CONFIGS / "atari_smoke.yaml", ["runtime.evaluator_gpus=1", "runtime.inference_dtype=bfloat16"])
+    ev = Evaluator(cfg)
+    obs = np.random.default_rng(0).integers(0, 255, (4, *ev.task_set.observation_space.shape), dtype=np.uint8)
+    actions = ev.algo.act_batch(obs, np.array([0, 1, 0, 1]), False, np.random.default_rng(0))
+    assert ev.algo._acting.fc.weight.is_cuda and ev.algo._acting.fc.weight.dtype == torch.bfloat16
+    assert ((actions >= 0) & (actions < np.array(ev.task_set.action_counts)[[0, 1, 0, 1]])).all()

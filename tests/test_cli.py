@@ -25,6 +25,9 @@ GRID = CONFIGS / "corner_grid.yaml"
     (["train", GRID, "--resume"], "--resume needs --run-dir"),
     (["train", GRID, "--address", "auto", "--set", "runtime.num_cpus=2"], "runtime.num_cpus"),
     (["eval", "/nonexistent/run"], "not a run directory"),
+    (["bench", "plan", "atari_smoke"], "bench plan: --rates FILE is needed"),
+    (["bench", "plan", "atari_smoke", "--rates", "/nonexistent.json"], "bench plan: --rates /nonexistent.json:"),
+    (["bench", "plan", GRID, "--rates", CONFIGS / "chain.yaml"], "bench plan: --rates"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
     assert message in one_error_line(emcluster(*args))
@@ -39,6 +42,18 @@ def test_bad_input_is_one_line_and_exit_2(args, message):
 ])
 def test_usage_errors_are_one_line_and_exit_2(args, message):
     assert message in one_error_line(emcluster(*args))
+
+
+def test_bench_plan_prints_the_cost_models_loop_from_a_rates_file(tmp_path):
+    from emcluster_dist.costmodel import Rates
+
+    Rates("atari_smoke", 100.0, 1000.0, 50.0, 2.0, 0.1).save(tmp_path / "rates.json")
+    out = emcluster("bench", "plan", "atari_smoke", "--rates", tmp_path / "rates.json", "--cpus", "2",
+                    "--episode-steps", "250")
+    assert out.returncode == 0, out.stderr
+    # the hand-computed case of tests/test_costmodel.py
+    assert "E-step: 1,000 greedy steps, 10.0 s" in out.stdout and "M-step of iteration 1: 170.0 s" in out.stdout
+    assert "predicted loop: 295.0 s for 2 iterations" in out.stdout
 
 
 def test_help_is_still_argparse_help():
