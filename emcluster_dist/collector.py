@@ -23,7 +23,7 @@ import time
 from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
-from emcluster_dist.em import make_sampler, tasks_of
+from emcluster_dist.em import policy_sampler
 from emcluster_dist.rollout import TrainPlay
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.batch import make_batch_env
@@ -55,7 +55,7 @@ class Collector:
     def _begin(self, iteration: int, assignment) -> None:
         self._iteration = iteration
         rng = seeding.rng(self.cfg.seed, "collect", self.policy, iteration, self.index)
-        self.player.begin(make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng), rng)
+        self.player.begin(policy_sampler(self.cfg.em.task_sampling, assignment, self.policy, rng), rng)
 
     def _store(self, t: Transition) -> list:
         add_transition(self.replay, t, self.frames)

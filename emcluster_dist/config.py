@@ -361,6 +361,10 @@ class EMConfig:
     """Number of E/M iterations; a final E-step follows the last M-step."""
     task_sampling: Literal["uniform", "least_transitions"] = "uniform"
     """M-step task choice per episode: uniform over the assigned tasks, or the assigned task with the fewest steps so far in this M-step."""
+    assignment: Literal["hard", "soft"] = "hard"
+    """hard: each policy trains on the tasks it wins (the paper); soft: each policy samples every task in proportion to the task's weight on it, a softmax over policies of the task's normalised E-step returns (em/soft.py); the argmax stays the reported assignment. em only, with task_sampling uniform."""
+    soft_temperature: float = _bounded(0.1, gt=0.0)
+    """The soft weights' temperature on returns normalised to [0, 1] per task: small approaches the hard argmax, large an even spread."""
 
 
 @dataclass
@@ -627,6 +631,10 @@ def _check_combinations(cfg: Config) -> None:
     if isinstance(t, BipedalLegsTasks):
         if not t.leg_lengths or not t.obstacle_spacings:
             raise ConfigError("tasks.leg_lengths, tasks.obstacle_spacings: each needs at least one value")
+    if cfg.em.assignment == "soft" and cfg.em.strategy != "em":
+        raise ConfigError(f"em.assignment: soft assignments are for strategy em, not {cfg.em.strategy}")
+    if cfg.em.assignment == "soft" and cfg.em.task_sampling != "uniform":
+        raise ConfigError("em.assignment: soft samples each episode's task by its weights; set em.task_sampling: uniform")
     a = cfg.algorithm
     if isinstance(a, MultiHeadTD3Config) and len(a.hidden) < 2:
         raise ConfigError(f"algorithm.hidden: multihead_td3 needs at least two hidden layers (a per-task one and a shared one), got {a.hidden}")

@@ -14,6 +14,7 @@ import numpy as np
 from emcluster_dist import seeding
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_strategy
+from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import Strategy
 from emcluster_dist.types import EvalResult, LoopState, PolicyState, TrainResult
 
@@ -22,13 +23,14 @@ class Workers(Protocol):
     """The driver's view of the evaluators and learners, wherever they run.
 
         results = w.evaluate(it, pairs)          # E-step on the current policies
-        trained = w.train(it, assignment)        # M-step: every policy, concurrently
+        trained = w.train(it, plan)              # M-step: every policy, concurrently (plan: the assignment,
+                                                 # or soft task probabilities, em.assignment)
         states  = w.get_states()                 # for checkpoints
     """
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]: ...
 
-    def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]: ...
+    def train(self, iteration: int, plan: np.ndarray) -> list[TrainResult]: ...
 
     def get_states(self) -> list[PolicyState]: ...
 
@@ -40,6 +42,8 @@ class Observer(Protocol):
 
     def e_step(self, iteration: int, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
                wall_s: float) -> None: ...
+
+    def soft_weights(self, iteration: int, loop: LoopState, weights: np.ndarray) -> None: ...
 
     def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None: ...
 
@@ -77,7 +81,9 @@ class Driver:
     def n_policies(self) -> int:
         return self.strategy.n_policies
 
-    def _e_step(self, iteration: int, loop: LoopState) -> tuple[np.ndarray, np.ndarray]:
+    def _e_step(self, iteration: int, loop: LoopState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Score, assign, report; returns (returns, assignment, the M-step's plan): the plan is the
+        assignment, or with soft assignments each policy's task probabilities (em/soft.py)."""
         start = time.perf_counter()
         results = self.workers.evaluate(iteration, self.strategy.pairs())
         returns = returns_matrix(results, self.n_policies, len(self.task_names))
@@ -86,7 +92,11 @@ class Driver:
         loop.returns.append(returns)
         loop.assignments.append(assignment)
         self.observer.e_step(iteration, loop, returns, assignment, time.perf_counter() - start)
-        return returns, assignment
+        if self.cfg.em.assignment != "soft":
+            return returns, assignment, assignment
+        weights = soft_weights(returns, self.cfg.em.soft_temperature)
+        self.observer.soft_weights(iteration, loop, weights)
+        return returns, assignment, policy_task_probs(weights)
 
     def run(self, loop: LoopState | None = None) -> dict:
         """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
@@ -97,16 +107,16 @@ class Driver:
         every = self.cfg.observe.checkpoint_every
         while loop.iteration < iterations:
             it = loop.iteration
-            _, assignment = self._e_step(it, loop)
+            _, _, plan = self._e_step(it, loop)
             start = time.perf_counter()
-            trained = self.workers.train(it, assignment)
+            trained = self.workers.train(it, plan)
             loop.env_steps += sum(r.env_steps for r in trained)
             loop.iteration = it + 1
             loop.wall_time_s = wall_before + time.perf_counter() - session_start
             self.observer.m_step(it, loop, trained, time.perf_counter() - start)
             if loop.iteration % every == 0 or loop.iteration == iterations:
                 self.observer.checkpoint(loop, self.workers.get_states())
-        returns, assignment = self._e_step(iterations, loop)
+        returns, assignment, _ = self._e_step(iterations, loop)
         loop.wall_time_s = wall_before + time.perf_counter() - session_start
         summary = self.summary(loop, returns, assignment)
         self.observer.finish(summary)

@@ -21,7 +21,7 @@ from emcluster_dist import seeding
 from emcluster_dist.algorithms import algorithm_class, make_algorithm
 from emcluster_dist.collector import add_transition
 from emcluster_dist.config import Config
-from emcluster_dist.em import make_sampler, tasks_of
+from emcluster_dist.em import policy_sampler
 from emcluster_dist.frame_replay import FrameReplay, frame_ring_bytes
 from emcluster_dist.replay import LocalReplay, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, TrainPlay
@@ -114,7 +114,7 @@ class Learner:
         budget = self.cfg.em.steps_per_m_step if budget is None else budget
         if self.collectors:
             return self._train_from_collectors(iteration, assignment, budget, rng, start)
-        self.player.begin(make_sampler(self.cfg.em.task_sampling, tasks_of(assignment, self.policy), rng), rng)
+        self.player.begin(policy_sampler(self.cfg.em.task_sampling, assignment, self.policy, rng), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
         on_cut = self.replay.abandon_episode if self.replay is not None else None
         try:

@@ -29,9 +29,13 @@ class RecordingObserver:
     def __init__(self):
         self.e_steps, self.m_steps, self.checkpoints, self.summary = [], [], [], None
         self.saved = {}
+        self.weights = []
 
     def e_step(self, iteration, loop, returns, assignment, wall_s):
         self.e_steps.append((iteration, loop.env_steps, returns.copy(), assignment.copy()))
+
+    def soft_weights(self, iteration, loop, weights):
+        self.weights.append((iteration, weights.copy()))
 
     def m_step(self, iteration, loop, results, wall_s):
         self.m_steps.append((iteration, results))

@@ -94,3 +94,31 @@ def test_idle_policies_train_on_every_task():
     obs = RecordingObserver()
     Driver(cfg, ts.names, InlineWorkers(cfg, 13), obs).run()
     assert len(obs.m_steps[0][1]) == 13 and all(r.episodes > 0 for r in obs.m_steps[0][1])
+
+
+def test_soft_assignments_train_each_policy_on_its_weighted_tasks_and_report_the_argmax():
+    from emcluster_dist.em.soft import policy_task_probs, soft_weights
+
+    plans = []
+    real = InlineWorkers.train
+
+    def spy(self, iteration, plan):
+        plans.append(np.array(plan))
+        return real(self, iteration, plan)
+
+    InlineWorkers.train = spy
+    try:
+        summary, obs, _, _ = run_inline(GRID, "em.assignment=soft", "em.iterations=4")
+        again = run_inline(GRID, "em.assignment=soft", "em.iterations=4")[1]
+    finally:
+        InlineWorkers.train = real
+    assert [i for i, _ in obs.weights] == [0, 1, 2, 3, 4]          # every E-step, the final one too
+    for (i, w), (_, _, returns, assignment) in zip(obs.weights, obs.e_steps, strict=True):
+        np.testing.assert_allclose(w, soft_weights(returns, 0.1))
+        np.testing.assert_array_equal(assignment, np.argmax(returns, axis=0))     # the reported one is hard
+    for plan, (_, w) in zip(plans[:4], obs.weights):
+        assert plan.shape == (4, 12)
+        np.testing.assert_allclose(plan, policy_task_probs(w))
+    assert all((w > 0).sum() > 12 for _, w in obs.weights)          # tasks weigh on more than their argmax
+    for (_, a), (_, b) in zip(obs.weights, again.weights):
+        np.testing.assert_array_equal(a, b)

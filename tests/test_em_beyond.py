@@ -78,3 +78,32 @@ def test_soft_weights_are_a_softmax_of_per_task_normalised_returns():
     assert soft_weights(returns, 0.01)[:, 0].round(6).tolist() == [1.0, 0.0, 0.0]      # nearly the argmax
     with pytest.raises(ValueError, match="temperature must be > 0"):
         soft_weights(returns, 0.0)
+
+
+def test_a_weighted_sampler_draws_tasks_in_proportion_and_never_a_zero_weight_one():
+    from emcluster_dist.em.m_step import policy_sampler
+
+    draws = [policy_sampler("uniform", np.array([[0.0, 0.5, 0.25, 0.25], [1.0, 0.0, 0.0, 0.0]]), 0,
+                            np.random.default_rng(3)) for _ in range(2)]
+    got = [[s.next_task() for _ in range(4000)] for s in draws]
+    assert got[0] == got[1]                                          # a seed fixes the draws
+    counts = np.bincount(got[0], minlength=4) / 4000
+    assert counts[0] == 0 and abs(counts[1] - 0.5) < 0.03 and abs(counts[2] - 0.25) < 0.03
+    # a hard assignment: the configured sampler over tasks_of (a policy that wins nothing: all tasks)
+    hard = policy_sampler("uniform", np.array([1, 1, 0]), 2, np.random.default_rng(0))
+    assert {hard.next_task() for _ in range(100)} == {0, 1, 2}
+
+
+def test_soft_assignment_config_is_for_em_with_uniform_sampling():
+    from emcluster_dist import config as C
+
+    from conftest import CONFIGS
+
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.assignment=soft", "em.soft_temperature=0.2"])
+    assert cfg.em.assignment == "soft" and cfg.em.soft_temperature == 0.2
+    with pytest.raises(C.ConfigError, match="em.assignment: soft assignments are for strategy em, not single"):
+        C.load(CONFIGS / "corner_grid.yaml", ["em.assignment=soft", "em.strategy=single"])
+    with pytest.raises(C.ConfigError, match="em.assignment: soft samples each episode's task by its weights"):
+        C.load(CONFIGS / "atari_smoke.yaml", ["em.assignment=soft"])
+    with pytest.raises(C.ConfigError, match="em.soft_temperature"):
+        C.load(CONFIGS / "corner_grid.yaml", ["em.soft_temperature=0"])

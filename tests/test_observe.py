@@ -109,6 +109,32 @@ def test_tables_rows_and_resume_truncation(tmp_path):
     assert again["iteration"] == [0] * 3 + [1] * 3 + [2] * 3 and again["policy"][-3:] == [0, 0, 0]
 
 
+def test_soft_weights_table_and_tensorboard_tags(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from emcluster_dist import config as C
+    from emcluster_dist.observe.observer import RunObserver
+
+    from conftest import CONFIGS
+
+    cfg = C.load(CONFIGS / "chain.yaml", ["em.assignment=soft", "observe.progress_interval_s=1000"])
+    names = ("a", "b", "c")
+    observer = RunObserver(cfg, tmp_path, names, 2, None)
+    w = np.array([[0.7, 0.5, 0.1], [0.3, 0.5, 0.9]])
+    for it in range(2):
+        observer.soft_weights(it, LoopState(env_steps=10 * it), w)
+    observer.close()
+    table = pq.read_table(tmp_path / "metrics" / "soft_weights.parquet").to_pydict()
+    assert table["iteration"] == [0] * 6 + [1] * 6 and table["task"][:3] == ["a", "b", "c"]
+    assert table["policy"][:6] == [0, 0, 0, 1, 1, 1] and table["weight"][:6] == [0.7, 0.5, 0.1, 0.3, 0.5, 0.9]
+    tb = EventAccumulator(str(tmp_path / "tb"))
+    tb.Reload()
+    assert [e.value for e in tb.Scalars("em/weight/policy_1/c")] == pytest.approx([0.9, 0.9])
+    resumed = MetricsTables(tmp_path / "metrics", names, resume_iteration=1)
+    resumed.add_soft_weights(1, 10, w)
+    assert pq.read_table(tmp_path / "metrics" / "soft_weights.parquet").to_pydict()["iteration"] == [0] * 6 + [1] * 6
+
+
 def test_assignment_image_marks_the_assigned_cells():
     img = assignment_image(np.array([[1.0, 0.0], [0.0, 2.0]]), np.array([0, 1]), cell=2)
     assert img.shape == (4, 4, 3) and img.dtype == np.uint8

@@ -239,3 +239,23 @@ def test_prometheus_metrics_take_the_driver_reports_and_count_failures_by_actor(
     assert seen == [("evaluator", True), ("learner", False)]
     with pytest.raises(ValueError, match="not a valid Prometheus metric name"):
         M._checked("emcluster-env-steps")
+
+
+def test_soft_assignments_on_ray_equal_the_in_process_run(ray_local):
+    """The soft plan (a matrix of task probabilities) travels to the learner actors as the assignment does."""
+    over = ["em.iterations=3", "em.assignment=soft"]
+    cfg = C.load(GRID, over)
+    names = make_task_set(cfg.tasks).names
+    inline = RecordingObserver()
+    Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
+    workers = ray_workers(cfg, 4)
+    try:
+        on_ray = RecordingObserver()
+        Driver(cfg, names, workers, on_ray).run()
+    finally:
+        workers.close()
+    for (ia, sa, ra, _), (ib, sb, rb, _) in zip(inline.e_steps, on_ray.e_steps, strict=True):
+        assert (ia, sa) == (ib, sb)
+        np.testing.assert_array_equal(ra, rb)
+    for (_, a), (_, b) in zip(inline.weights, on_ray.weights, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -60,7 +60,38 @@ class LeastTransitionsSampler:
         self.steps[np.flatnonzero(self.tasks == task)[0]] += steps
 
 
+class WeightedSampler:
+    """Each episode's task drawn i.i.d. with the given probabilities (soft assignments, em/soft.py)."""
+
+    def __init__(self, probs: Sequence[float], rng: np.random.Generator):
+        probs = np.asarray(probs, dtype=float)
+        self.tasks = np.flatnonzero(probs > 0)
+        if self.tasks.size == 0:
+            raise ValueError("a sampler needs at least one task")
+        self.cdf = np.cumsum(probs[self.tasks] / probs[self.tasks].sum())
+        self.rng = rng
+
+    def next_task(self) -> int:
+        i = int(np.searchsorted(self.cdf, self.rng.random(), side="right"))
+        return int(self.tasks[min(i, self.tasks.size - 1)])
+
+    def record(self, task: int, steps: int) -> None:
+        pass
+
+
 SAMPLERS = {"uniform": UniformSampler, "least_transitions": LeastTransitionsSampler}
+
+
+def policy_sampler(kind: Literal["uniform", "least_transitions"], plan: np.ndarray, policy: int,
+                   rng: np.random.Generator) -> TaskSampler:
+    """The M-step sampler of `policy` for the driver's `plan`: a hard assignment (a policy index per
+    task; `kind` over `tasks_of`) or soft task probabilities (n_policies, n_tasks; row `policy`)."""
+    from emcluster_dist.em.e_step import tasks_of
+
+    plan = np.asarray(plan)
+    if plan.ndim == 2:
+        return WeightedSampler(plan[policy], rng)
+    return make_sampler(kind, tasks_of(plan, policy), rng)
 
 
 def make_sampler(kind: Literal["uniform", "least_transitions"], tasks: Sequence[int],

@@ -62,6 +62,11 @@ class RunObserver:
         self.progress.update(iteration, loop.env_steps, mean, assignment,
                              force=iteration in (0, self.progress.total))
 
+    def soft_weights(self, iteration: int, loop: LoopState, weights: np.ndarray) -> None:
+        self.tables.add_soft_weights(iteration, loop.env_steps, weights)
+        if self.tb:
+            self.tb.soft_weights(loop.env_steps, weights)
+
     def _pictures(self, step: int) -> None:
         """`emcluster plot`'s two pictures of this run so far, as TensorBoard images."""
         from emcluster_dist.observe import plots

@@ -1,4 +1,4 @@
-"""Columnar metrics: metrics/returns.parquet and metrics/assignments.parquet.
+"""Columnar metrics: metrics/returns.parquet, metrics/assignments.parquet (and soft_weights.parquet).
 
 Rows are held in memory and each table is rewritten atomically after every
 E-step (a Parquet file has its metadata in a footer, so appending in place
@@ -20,6 +20,8 @@ RETURNS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64())
                             ("policy", pa.int32()), ("return", pa.float64())])
 ASSIGNMENTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                                 ("policy", pa.int32())])
+SOFT_WEIGHTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
+                                 ("policy", pa.int32()), ("weight", pa.float64())])
 
 
 class Table:
@@ -50,6 +52,20 @@ class MetricsTables:
         self.task_names = task_names
         self.returns = Table(root / "returns.parquet", RETURNS_SCHEMA, resume_iteration)
         self.assignments = Table(root / "assignments.parquet", ASSIGNMENTS_SCHEMA, resume_iteration)
+        self.root, self.resume_iteration = root, resume_iteration
+        self.soft: Table | None = None         # metrics/soft_weights.parquet, with em.assignment: soft
+
+    def add_soft_weights(self, iteration: int, env_steps: int, weights: np.ndarray) -> None:
+        """Each (policy, task) weight of a soft assignment (a task's weights sum to 1 over the policies)."""
+        if self.soft is None:
+            self.soft = Table(self.root / "soft_weights.parquet", SOFT_WEIGHTS_SCHEMA, self.resume_iteration)
+        policies, tasks = np.indices(weights.shape)
+        policies, tasks = policies.ravel(), tasks.ravel()
+        n = len(tasks)
+        self.soft.add(iteration=[iteration] * n, env_steps=[env_steps] * n,
+                      task=[self.task_names[t] for t in tasks], policy=policies.tolist(),
+                      weight=weights[policies, tasks].tolist())
+        self.soft.flush()
 
     def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray) -> None:
         policies, tasks = np.nonzero(~np.isnan(returns))

@@ -45,6 +45,11 @@ class TensorBoardSink:
         self._eval_steps = eval_steps
         self.writer = SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
 
+    def soft_weights(self, step: int, weights: np.ndarray) -> None:
+        for p in range(weights.shape[0]):
+            for t, name in enumerate(self.task_names):
+                self.writer.add_scalar(f"em/weight/policy_{p}/{name}", float(weights[p, t]), step)
+
     def e_step(self, step: int, eval_steps: int, returns: np.ndarray, assignment: np.ndarray,
                changed: int, wall_s: float) -> None:
         w = self.writer
