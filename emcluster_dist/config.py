@@ -349,8 +349,16 @@ class EMConfig:
 
     strategy: Strategy = "em"
     """em: reassign every E-step; single (SP): one policy, all tasks; per_task (PPT): one policy per task; random_fixed: one random partition drawn at start."""
-    n_policies: int = _bounded(4, ge=1)
-    """Number of policies for em and random_fixed (single uses 1, per_task one per task)."""
+    n_policies: int | Literal["auto"] = _bounded(4, ge=1)
+    """Number of policies for em and random_fixed (single uses 1, per_task one per task); auto (em only, beyond the paper): start with max_policies and let the loop retire the ones it does not need (em/auto_n.py)."""
+    max_policies: int = _bounded(8, ge=1)
+    """With n_policies auto: the policies the run starts with."""
+    auto_tolerance: float = _bounded(0.05, ge=0.0)
+    """With n_policies auto: a task's candidates are the live policies within this fraction of |best return| of its best; it goes to the candidate the plain argmax gives the most tasks."""
+    retire_after: int = _bounded(5, ge=1)
+    """With n_policies auto: a live policy that holds no task at this many consecutive E-steps retires (no more M-steps or evaluation)."""
+    retire_warmup: int = _bounded(10, ge=0)
+    """With n_policies auto: no policy retires during the first this many E-steps (untrained policies' scores are noise)."""
     steps_per_m_step: int = _bounded(500, ge=1)
     """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
     eval_episodes: int = _bounded(3, ge=1)
@@ -471,6 +479,11 @@ SECTIONS: dict[str, type] = {"em": EMConfig, "replay": ReplayConfig, "runtime": 
 KINDED: dict[str, dict[str, type]] = {"tasks": TASK_CONFIGS, "algorithm": ALGORITHM_CONFIGS}
 DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
 
+def policies_of(cfg: "Config") -> int:
+    """The policies (learners) a config's em and random_fixed runs hold: n_policies, or with auto max_policies."""
+    return cfg.em.max_policies if cfg.em.n_policies == "auto" else cfg.em.n_policies
+
+
 # ---------------------------------------------------------------- building and checking
 
 
@@ -544,6 +557,8 @@ def _check_bounds(value: Any, meta: Any, path: str) -> None:
         return
     values = value if isinstance(value, list) else [value]
     for v in values:
+        if isinstance(v, str):         # a literal beside a number (em.n_policies: auto)
+            continue
         if "ge" in meta and v < meta["ge"]:
             raise ConfigError(f"{path}: must be >= {meta['ge']}, got {value!r}")
         if "gt" in meta and v <= meta["gt"]:
@@ -631,6 +646,8 @@ def _check_combinations(cfg: Config) -> None:
     if isinstance(t, BipedalLegsTasks):
         if not t.leg_lengths or not t.obstacle_spacings:
             raise ConfigError("tasks.leg_lengths, tasks.obstacle_spacings: each needs at least one value")
+    if cfg.em.n_policies == "auto" and cfg.em.strategy != "em":
+        raise ConfigError(f"em.n_policies: auto is for strategy em, not {cfg.em.strategy}")
     if cfg.em.assignment == "soft" and cfg.em.strategy != "em":
         raise ConfigError(f"em.assignment: soft assignments are for strategy em, not {cfg.em.strategy}")
     if cfg.em.assignment == "soft" and cfg.em.task_sampling != "uniform":

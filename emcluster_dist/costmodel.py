@@ -122,7 +122,9 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     from emcluster_dist.evaluator import eval_batch_size, work_items
     from emcluster_dist.tasks import make_task_set
 
-    n, tasks = cfg.em.n_policies, len(make_task_set(cfg.tasks).names)
+    from emcluster_dist.config import policies_of
+
+    n, tasks = policies_of(cfg), len(make_task_set(cfg.tasks).names)
     steps = pair_steps(cfg, layout.episode_steps)
     items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg), layout.evaluators)
     jobs = [len(item_tasks) * steps / rates.eval_steps_per_s for _, item_tasks in items]

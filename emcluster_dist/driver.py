@@ -14,8 +14,9 @@ import numpy as np
 from emcluster_dist import seeding
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_strategy
+from emcluster_dist.em.e_step import live_policies
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
-from emcluster_dist.em.strategies import Strategy
+from emcluster_dist.em.strategies import AutoEMStrategy, Strategy
 from emcluster_dist.types import EvalResult, LoopState, PolicyState, TrainResult
 
 
@@ -30,7 +31,7 @@ class Workers(Protocol):
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]: ...
 
-    def train(self, iteration: int, plan: np.ndarray) -> list[TrainResult]: ...
+    def train(self, iteration: int, plan: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]: ...
 
     def get_states(self) -> list[PolicyState]: ...
 
@@ -61,7 +62,10 @@ def returns_matrix(results: list[EvalResult], n_policies: int, n_tasks: int) -> 
 
 
 def build_strategy(cfg: Config, n_tasks: int) -> Strategy:
-    return make_strategy(cfg.em.strategy, cfg.em.n_policies, n_tasks, seeding.rng(cfg.seed, "strategy"))
+    e = cfg.em
+    if e.n_policies == "auto":
+        return AutoEMStrategy(e.max_policies, n_tasks, e.auto_tolerance, e.retire_after, e.retire_warmup)
+    return make_strategy(e.strategy, e.n_policies, n_tasks, seeding.rng(cfg.seed, "strategy"))
 
 
 class Driver:
@@ -101,6 +105,8 @@ class Driver:
     def run(self, loop: LoopState | None = None) -> dict:
         """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
         loop = loop or LoopState()
+        if hasattr(self.strategy, "restore"):       # em.n_policies auto: the live set after the E-steps done
+            self.strategy.restore(loop.assignments)
         session_start = time.perf_counter()
         wall_before = loop.wall_time_s
         iterations = self.cfg.em.iterations
@@ -109,7 +115,9 @@ class Driver:
             it = loop.iteration
             _, _, plan = self._e_step(it, loop)
             start = time.perf_counter()
-            trained = self.workers.train(it, plan)
+            # retired policies (em.n_policies auto) get no M-step
+            live = self.strategy.live_policies() if hasattr(self.strategy, "live_policies") else None
+            trained = self.workers.train(it, plan, live)
             loop.env_steps += sum(r.env_steps for r in trained)
             loop.iteration = it + 1
             loop.wall_time_s = wall_before + time.perf_counter() - session_start
@@ -135,6 +143,7 @@ class Driver:
             "clusters": clusters,
             "strategy": self.cfg.em.strategy,
             "n_policies": self.n_policies,
+            "live_policies": live_policies(returns),
             "iterations": self.cfg.em.iterations,
             "env_steps": int(loop.env_steps),
             "eval_steps": int(loop.eval_steps),

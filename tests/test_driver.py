@@ -102,9 +102,9 @@ def test_soft_assignments_train_each_policy_on_its_weighted_tasks_and_report_the
     plans = []
     real = InlineWorkers.train
 
-    def spy(self, iteration, plan):
+    def spy(self, iteration, plan, policies=None):
         plans.append(np.array(plan))
-        return real(self, iteration, plan)
+        return real(self, iteration, plan, policies)
 
     InlineWorkers.train = spy
     try:
@@ -122,3 +122,27 @@ def test_soft_assignments_train_each_policy_on_its_weighted_tasks_and_report_the
     assert all((w > 0).sum() > 12 for _, w in obs.weights)          # tasks weigh on more than their argmax
     for (_, a), (_, b) in zip(obs.weights, again.weights):
         np.testing.assert_array_equal(a, b)
+
+
+def test_auto_n_retires_idle_policies_which_are_then_neither_scored_nor_trained_and_resumes_exactly():
+    over = ["em.n_policies=auto", "em.max_policies=6", "em.retire_warmup=2", "em.retire_after=2", "em.iterations=12"]
+    cfg = C.load(GRID, over)
+    ts = make_task_set(cfg.tasks)
+    full = RecordingObserver()
+    summary = Driver(cfg, ts.names, InlineWorkers(cfg, 6), full).run()
+    scored = [set(np.flatnonzero(~np.isnan(r).all(axis=1))) for _, _, r, _ in full.e_steps]
+    trained = [{r.policy for r in results} for _, results in full.m_steps]
+    assert scored[0] == set(range(6)) and len(scored[-1]) < 6            # some retired ...
+    assert all(later <= earlier for earlier, later in zip(scored, scored[1:]))   # ... for good
+    for i, policies in enumerate(trained):                                # trained: the live after E-step i
+        assert policies <= scored[i] and (i + 1 >= len(scored) or scored[i + 1] <= policies)
+    assert summary["live_policies"] == len(scored[-1]) and summary["n_policies"] == 6
+    loop, states = full.saved[6]
+    resumed = InlineWorkers(cfg, 6)
+    resumed.set_states(states)
+    part = RecordingObserver()
+    Driver(cfg, ts.names, resumed, part).run(loop)
+    for (_, sa, ra, aa), (_, sb, rb, ab) in zip(full.e_steps[6:], part.e_steps, strict=True):
+        assert sa == sb
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(aa, ab)

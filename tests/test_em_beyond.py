@@ -107,3 +107,35 @@ def test_soft_assignment_config_is_for_em_with_uniform_sampling():
         C.load(CONFIGS / "atari_smoke.yaml", ["em.assignment=soft"])
     with pytest.raises(C.ConfigError, match="em.soft_temperature"):
         C.load(CONFIGS / "corner_grid.yaml", ["em.soft_temperature=0"])
+
+
+def test_the_auto_strategy_stops_scoring_retired_policies_and_rebuilds_its_live_set():
+    from emcluster_dist.em.strategies import AutoEMStrategy
+
+    s = AutoEMStrategy(3, 4, tolerance=0.05, retire_after=2, warmup=1)
+    scripted = [np.array([[10.0, 10.0, 5.0, 9.8], [9.9, 2.0, 8.0, 10.0], [1.0, 1.0, 9.0, 1.0]])] * 2
+    assert len(s.pairs()) == 12
+    got = [s.assign(r) for r in scripted]
+    assert [a.tolist() for a in got] == [[0, 0, 2, 0]] * 2             # policy 1 idle twice: retired
+    assert s.live_policies() == [0, 2] and {p for p, _ in s.pairs()} == {0, 2}
+    third = np.array([[10.0, 10.0, 5.0, 9.8], [np.nan] * 4, [1.0, 1.0, 9.0, 1.0]])
+    assert s.assign(third).tolist() == [0, 0, 2, 0]
+    again = AutoEMStrategy(3, 4, tolerance=0.05, retire_after=2, warmup=1)
+    again.restore([*got, np.array([0, 0, 2, 0])])
+    assert again.live_policies() == s.live_policies() and again.state.idle.tolist() == s.state.idle.tolist()
+
+
+def test_auto_n_config():
+    from emcluster_dist import config as C
+
+    from conftest import CONFIGS
+
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.max_policies=6"])
+    assert cfg.em.n_policies == "auto" and C.policies_of(cfg) == 6
+    assert C.policies_of(C.load(CONFIGS / "corner_grid.yaml")) == 4
+    with pytest.raises(C.ConfigError, match="em.n_policies: auto is for strategy em, not random_fixed"):
+        C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.strategy=random_fixed"])
+    with pytest.raises(C.ConfigError, match="em.n_policies"):
+        C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=many"])
+    with pytest.raises(C.ConfigError, match="em.n_policies: must be >= 1"):
+        C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=0"])

@@ -259,3 +259,24 @@ def test_soft_assignments_on_ray_equal_the_in_process_run(ray_local):
         np.testing.assert_array_equal(ra, rb)
     for (_, a), (_, b) in zip(inline.weights, on_ray.weights, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(ray_local):
+    over = ["em.n_policies=auto", "em.max_policies=5", "em.retire_warmup=1", "em.retire_after=1", "em.iterations=5"]
+    cfg = C.load(GRID, over)
+    names = make_task_set(cfg.tasks).names
+    inline = RecordingObserver()
+    Driver(cfg, names, InlineWorkers(cfg, 5), inline).run()
+    workers = ray_workers(cfg, 5)
+    try:
+        on_ray = RecordingObserver()
+        summary = Driver(cfg, names, workers, on_ray).run()
+    finally:
+        workers.close()
+    for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(inline.e_steps, on_ray.e_steps, strict=True):
+        assert (ia, sa) == (ib, sb)
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(aa, ab)
+    trained = [sorted(r.policy for r in results) for _, results in on_ray.m_steps]
+    assert trained == [sorted(r.policy for r in results) for _, results in inline.m_steps]
+    assert len(trained[-1]) < 5 and summary["live_policies"] == len(trained[-1])

@@ -42,3 +42,8 @@ def tasks_of(assignment: np.ndarray, policy: int) -> np.ndarray:
     assignment = np.asarray(assignment)
     mine = np.flatnonzero(assignment == policy)
     return mine if mine.size else np.arange(assignment.size)
+
+
+def live_policies(returns: np.ndarray) -> int:
+    """Policies scored in an E-step: with em.n_policies auto, the ones not retired (PPT scores each once)."""
+    return int((~np.isnan(np.asarray(returns, dtype=float))).any(axis=1).sum())

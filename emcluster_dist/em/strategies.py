@@ -9,6 +9,7 @@ from typing import Protocol
 
 import numpy as np
 
+from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.e_step import assign
 
 
@@ -43,6 +44,37 @@ class EMStrategy:
 
     def assign(self, returns: np.ndarray) -> np.ndarray:
         return assign(returns)
+
+
+class AutoEMStrategy:
+    """EM with an automatic number of policies (em/auto_n.py): it starts with `max_policies`; near-ties
+    join the largest cluster, and a policy idle for `retire_after` E-steps in a row retires, after which
+    it is neither scored nor trained. The live set follows from the assignments alone, so a resumed
+    run rebuilds it from its checkpoint's (`restore`)."""
+
+    name = "em"
+
+    def __init__(self, max_policies: int, n_tasks: int, tolerance: float, retire_after: int, warmup: int):
+        self.n_policies, self.n_tasks, self.tolerance = max_policies, n_tasks, tolerance
+        self.retire_after, self.warmup = retire_after, warmup
+        self.state = LivePolicies(max_policies, retire_after, warmup)
+
+    def live_policies(self) -> list[int]:
+        return [int(p) for p in np.flatnonzero(self.state.live)]
+
+    def pairs(self) -> list[tuple[int, int]]:
+        return [(p, t) for p in self.live_policies() for t in range(self.n_tasks)]
+
+    def assign(self, returns: np.ndarray) -> np.ndarray:
+        assignment = assign_auto(returns, self.state.live, self.tolerance)
+        self.state.update(assignment)
+        return assignment
+
+    def restore(self, assignments: list[np.ndarray]) -> None:
+        """The live set after the E-steps whose assignments these are."""
+        self.state = LivePolicies(self.n_policies, self.retire_after, self.warmup)
+        for assignment in assignments:
+            self.state.update(assignment)
 
 
 class SinglePolicy:

@@ -50,7 +50,7 @@ class RunObserver:
         self._step = loop.env_steps
         changed = 0 if self._previous is None else int(np.sum(self._previous != assignment))
         self._previous = assignment
-        self.tables.add_e_step(iteration, loop.env_steps, returns, assignment)
+        self.tables.add_e_step(iteration, loop.env_steps, returns, assignment, loop.eval_steps)
         if self.tb:
             self.tb.e_step(loop.env_steps, loop.eval_steps, returns, assignment, changed, wall_s)
         for sink in self.sinks:

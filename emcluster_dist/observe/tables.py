@@ -1,4 +1,4 @@
-"""Columnar metrics: metrics/returns.parquet, metrics/assignments.parquet (and soft_weights.parquet).
+"""Columnar metrics: metrics/returns.parquet, assignments.parquet, e_steps.parquet (and soft_weights.parquet).
 
 Rows are held in memory and each table is rewritten atomically after every
 E-step (a Parquet file has its metadata in a footer, so appending in place
@@ -14,12 +14,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from emcluster_dist.em.e_step import live_policies
 from emcluster_dist.observe.files import write_bytes_atomic
 
 RETURNS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                             ("policy", pa.int32()), ("return", pa.float64())])
 ASSIGNMENTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                                 ("policy", pa.int32())])
+E_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("eval_steps", pa.int64()),
+                            ("live_policies", pa.int32())])
 SOFT_WEIGHTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                                  ("policy", pa.int32()), ("weight", pa.float64())])
 
@@ -52,6 +55,7 @@ class MetricsTables:
         self.task_names = task_names
         self.returns = Table(root / "returns.parquet", RETURNS_SCHEMA, resume_iteration)
         self.assignments = Table(root / "assignments.parquet", ASSIGNMENTS_SCHEMA, resume_iteration)
+        self.e_steps = Table(root / "e_steps.parquet", E_STEPS_SCHEMA, resume_iteration)
         self.root, self.resume_iteration = root, resume_iteration
         self.soft: Table | None = None         # metrics/soft_weights.parquet, with em.assignment: soft
 
@@ -67,7 +71,8 @@ class MetricsTables:
                       weight=weights[policies, tasks].tolist())
         self.soft.flush()
 
-    def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray) -> None:
+    def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray,
+                   eval_steps: int = 0) -> None:
         policies, tasks = np.nonzero(~np.isnan(returns))
         n = len(tasks)
         self.returns.add(iteration=[iteration] * n, env_steps=[env_steps] * n,
@@ -76,5 +81,8 @@ class MetricsTables:
         m = len(assignment)
         self.assignments.add(iteration=[iteration] * m, env_steps=[env_steps] * m,
                              task=list(self.task_names), policy=[int(p) for p in assignment])
+        self.e_steps.add(iteration=[iteration], env_steps=[env_steps], eval_steps=[eval_steps],
+                         live_policies=[live_policies(returns)])
         self.returns.flush()
         self.assignments.flush()
+        self.e_steps.flush()

@@ -12,6 +12,8 @@ from typing import Callable
 
 import numpy as np
 
+from emcluster_dist.em.e_step import live_policies
+
 from emcluster_dist.types import TrainResult
 
 
@@ -63,6 +65,7 @@ class TensorBoardSink:
                     w.add_scalar(f"eval/policy_{p}/{name}", float(returns[p, t]), step)
         w.add_image("em/assignment", assignment_image(returns, assignment), step, dataformats="HWC")
         w.add_scalar("em/clusters", len(set(assignment.tolist())), step)
+        w.add_scalar("em/live_policies", live_policies(returns), step)
         w.add_scalar("em/reassigned_tasks", changed, step)
         w.add_scalar("train/eval_steps", eval_steps, step)
         w.add_scalar("perf/e_step_s", wall_s, step)

@@ -24,8 +24,10 @@ class InlineWorkers:
             out += self.evaluator.evaluate(iteration, policy, state, [t for _, t in group])
         return out
 
-    def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]:
-        return [learner.train(iteration, assignment) for learner in self.learners]
+    def train(self, iteration: int, plan: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
+        """The M-steps of `policies` (default all), one after another."""
+        chosen = range(len(self.learners)) if policies is None else policies
+        return [self.learners[p].train(iteration, plan) for p in chosen]
 
     def get_states(self) -> list[PolicyState]:
         return [learner.get_state() for learner in self.learners]

@@ -12,6 +12,8 @@ from __future__ import annotations
 import re
 
 import numpy as np
+
+from emcluster_dist.em.e_step import live_policies
 from ray.util import metrics
 
 from emcluster_dist.types import TrainResult
@@ -57,6 +59,7 @@ class RayMetrics:
         self.task_policy = gauge("emcluster_task_policy", "the policy a task is assigned to, at the last E-step",
                                  "task")
         self.clusters = gauge("emcluster_clusters", "policies holding at least one task, at the last E-step")
+        self.live = gauge("emcluster_live_policies", "policies scored at the last E-step (em.n_policies auto: not retired)")
         self.failures = counter("emcluster_actor_failures", "actor failures (deaths, hangs)", "actor")
         self.restarts = counter("emcluster_actor_restarts", "actors replaced after a failure", "actor")
 
@@ -69,6 +72,7 @@ class RayMetrics:
                 self.task_return.set(float(assigned[t]), tags={"task": name})
             self.task_policy.set(int(assignment[t]), tags={"task": name})
         self.clusters.set(len(set(assignment.tolist())))
+        self.live.set(live_policies(returns))
 
     def m_step(self, iteration: int, loop, results: list[TrainResult], wall_s: float) -> None:
         self.m_step_s.set(wall_s)

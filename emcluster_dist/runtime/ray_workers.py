@@ -245,8 +245,9 @@ class RayWorkers:
 
     # ---------------------------------------------------------------- M-step
 
-    def train(self, iteration: int, assignment: np.ndarray) -> list[TrainResult]:
-        """Every learner's M-step, concurrently; a learner or replay that dies is restarted and its M-step redone."""
+    def train(self, iteration: int, assignment: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
+        """The M-steps of `policies` (default every learner), concurrently; a learner or replay that dies is
+        restarted and its M-step redone. Policies left out (retired, em.n_policies auto) keep their state."""
         assignment_ref = ray.put(np.asarray(assignment))
         replay_rows = self._persist() if self.cfg.replay.persist else [None] * self.n_policies
         start_states = self.states
@@ -255,9 +256,10 @@ class RayWorkers:
             learner = self.learners[policy]
             return learner.train.remote(iteration, assignment_ref), learner.get_state.remote()
 
-        running = {policy: submit(policy) for policy in range(self.n_policies)}
+        chosen = list(range(self.n_policies)) if policies is None else list(policies)
+        running = {policy: submit(policy) for policy in chosen}
         results: list[TrainResult | None] = [None] * self.n_policies
-        states: list[PolicyState | None] = [None] * self.n_policies
+        states: list[PolicyState | None] = list(self.states)
         while running:
             done, _ = ray.wait([refs[1] for refs in running.values()], num_returns=1)
             policy = next(p for p, refs in running.items() if refs[1] == done[0])
@@ -274,11 +276,11 @@ class RayWorkers:
                 self._restart_policy(policy, start_states[policy], replay_rows[policy])
                 running[policy] = submit(policy)
         if self.replays:
-            for result, size in zip(results, ray.get([r.size.remote() for r in self.replays])):
-                result.metrics["replay_size"] = float(size)
+            for policy, size in zip(chosen, ray.get([self.replays[p].size.remote() for p in chosen])):
+                results[policy].metrics["replay_size"] = float(size)
         self.states = states
         self._state_refs = None
-        return results
+        return [results[policy] for policy in chosen]
 
     # ---------------------------------------------------------------- states
 
