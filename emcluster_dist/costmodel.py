@@ -16,10 +16,11 @@ iteration has to do, as the code does it, and divides by measured rates:
   actor in `sample_s` (prefetched while the learner trains: CPU time, not a wait); a policy's
   collectors and learner run side by side, so a policy takes the longer of the two, and the
   M-step the slowest policy, and no less than all actors' CPU time over the cluster's CPUs.
-- Memory: a frame ring per (policy, game) at `frame_ring_bytes` per row, the rows each step ships
-  (two frames) and the policies' states.
+Memory and object-store traffic are not modelled here; docs/scaling.md counts them from
+`frame_replay.frame_ring_bytes` and the shapes shipped.
 
-Pure arithmetic: no Ray, no torch.
+Arithmetic only (no Ray calls, nothing played); the work items come from the runtime's own
+`evaluator.work_items`.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from emcluster_dist.config import Config
+from emcluster_dist.config import Config, policies_of
 
 
 @dataclass
@@ -121,8 +122,6 @@ def _makespan(jobs: list[float], workers: int) -> float:
 def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     from emcluster_dist.evaluator import eval_batch_size, work_items
     from emcluster_dist.tasks import make_task_set
-
-    from emcluster_dist.config import policies_of
 
     n, tasks = policies_of(cfg), len(make_task_set(cfg.tasks).names)
     steps = pair_steps(cfg, layout.episode_steps)

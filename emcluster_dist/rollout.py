@@ -154,9 +154,9 @@ class TrainPlay:
             obs, reward, terminated, truncated = self.env.step(live, actions)
             obs, reward = np.asarray(obs), np.asarray(reward, np.float64)
             bad = _bad_rows(obs, reward)
-            scalar = self.obs.ndim == 1       # discrete observations: Python ints in the transitions
+            discrete = self.obs.ndim == 1     # discrete observations: Python ints in the transitions
             for row, slot in enumerate(live):
-                before, after = (self.obs[slot].item(), obs[row].item()) if scalar else (self.obs[slot].copy(), obs[row])
+                before, after = (self.obs[slot].item(), obs[row].item()) if discrete else (self.obs[slot].copy(), obs[row])
                 self._record(got, int(slot), int(tasks[row]), before, actions[row].item() if actions.ndim == 1
                              else actions[row], float(reward[row]), after, bool(terminated[row]),
                              bool(truncated[row]), bool(bad[row]), on_step, on_cut)

@@ -110,6 +110,26 @@ def ray_workers(cfg, n_policies, run_dir=None):
     return RayWorkers.start(cfg, n_policies, replay_segments=segment_files_in(run_dir) if run_dir else None)
 
 
+def run_on_ray(cfg, n_policies):
+    """A whole run on the connected Ray cluster: (summary, observer)."""
+    workers = ray_workers(cfg, n_policies)
+    try:
+        observer = RecordingObserver()
+        summary = Driver(cfg, make_task_set(cfg.tasks).names, workers, observer).run()
+    finally:
+        workers.close()
+    return summary, observer
+
+
+def assert_same_e_steps(a, b, assignments=True):
+    """Two RecordingObservers saw the same E-steps: iterations, env steps, returns (and assignments)."""
+    for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(a.e_steps, b.e_steps, strict=True):
+        assert (ia, sa) == (ib, sb)
+        np.testing.assert_array_equal(ra, rb)
+        if assignments:
+            np.testing.assert_array_equal(aa, ab)
+
+
 # A pendulum TD3 run small enough for a test: two lengths, short episodes and M-steps.
 PENDULUM = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=100", "em.n_policies=2", "em.steps_per_m_step=300",
             "algorithm.warmup_steps=200", "algorithm.batch_size=32", "em.eval_episodes=1",

@@ -4,9 +4,14 @@ import math
 import numpy as np
 import pytest
 
+from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
+from emcluster_dist.em.m_step import policy_sampler
 from emcluster_dist.em.racing import eliminate, leader, played_by_all
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
+from emcluster_dist.em.strategies import AutoEMStrategy
+
+from conftest import CONFIGS
 
 NAN = math.nan
 
@@ -81,8 +86,6 @@ def test_soft_weights_are_a_softmax_of_per_task_normalised_returns():
 
 
 def test_a_weighted_sampler_draws_tasks_in_proportion_and_never_a_zero_weight_one():
-    from emcluster_dist.em.m_step import policy_sampler
-
     draws = [policy_sampler("uniform", np.array([[0.0, 0.5, 0.25, 0.25], [1.0, 0.0, 0.0, 0.0]]), 0,
                             np.random.default_rng(3)) for _ in range(2)]
     got = [[s.next_task() for _ in range(4000)] for s in draws]
@@ -95,10 +98,6 @@ def test_a_weighted_sampler_draws_tasks_in_proportion_and_never_a_zero_weight_on
 
 
 def test_soft_assignment_config_is_for_em_with_uniform_sampling():
-    from emcluster_dist import config as C
-
-    from conftest import CONFIGS
-
     cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.assignment=soft", "em.soft_temperature=0.2"])
     assert cfg.em.assignment == "soft" and cfg.em.soft_temperature == 0.2
     with pytest.raises(C.ConfigError, match="em.assignment: soft assignments are for strategy em, not single"):
@@ -110,8 +109,6 @@ def test_soft_assignment_config_is_for_em_with_uniform_sampling():
 
 
 def test_the_auto_strategy_stops_scoring_retired_policies_and_rebuilds_its_live_set():
-    from emcluster_dist.em.strategies import AutoEMStrategy
-
     s = AutoEMStrategy(3, 4, tolerance=0.05, retire_after=2, warmup=1)
     scripted = [np.array([[10.0, 10.0, 5.0, 9.8], [9.9, 2.0, 8.0, 10.0], [1.0, 1.0, 9.0, 1.0]])] * 2
     assert len(s.pairs()) == 12
@@ -126,10 +123,6 @@ def test_the_auto_strategy_stops_scoring_retired_policies_and_rebuilds_its_live_
 
 
 def test_auto_n_config():
-    from emcluster_dist import config as C
-
-    from conftest import CONFIGS
-
     cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.max_policies=6"])
     assert cfg.em.n_policies == "auto" and C.policies_of(cfg) == 6
     assert C.policies_of(C.load(CONFIGS / "corner_grid.yaml")) == 4

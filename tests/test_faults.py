@@ -15,7 +15,7 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import NonFinite
 
-from conftest import CONFIGS, PENDULUM, ROOT, RecordingObserver, dying, nan_envs, ray_workers
+from conftest import CONFIGS, PENDULUM, ROOT, RecordingObserver, dying, nan_envs, ray_workers, run_on_ray
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -338,13 +338,7 @@ def test_a_non_finite_loss_stops_the_run_naming_policy_and_task(ray_local):
 def test_skip_mode_drops_non_finite_losses_and_counts_them(ray_local):
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1",
                                              "faults.on_nonfinite=skip", "em.iterations=1"])
-    names = make_task_set(cfg.tasks).names
-    workers = ray_workers(cfg, 1)
-    try:
-        obs = RecordingObserver()
-        Driver(cfg, names, workers, obs).run()
-    finally:
-        workers.close()
+    obs = run_on_ray(cfg, 1)[1]
     metrics = obs.m_steps[0][1][0].metrics
     assert metrics["nonfinite_skipped"] > 0 and metrics["nonfinite_loss"] == 1.0
 

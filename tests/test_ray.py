@@ -8,7 +8,7 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, PENDULUM, RecordingObserver, ray_workers
+from conftest import CONFIGS, PENDULUM, RecordingObserver, assert_same_e_steps, ray_workers, run_on_ray
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -21,16 +21,7 @@ def test_ray_run_equals_in_process_run_for_any_evaluator_count(ray_local):
     Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
     for evaluators in (1, 2, 3):
         cfg_n = C.load(GRID, ["em.iterations=6", f"runtime.evaluators={evaluators}"])
-        workers = ray_workers(cfg_n, 4)
-        try:
-            on_ray = RecordingObserver()
-            Driver(cfg_n, names, workers, on_ray).run()
-        finally:
-            workers.close()
-        for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(inline.e_steps, on_ray.e_steps, strict=True):
-            assert (ia, sa) == (ib, sb)
-            np.testing.assert_array_equal(ra, rb)
-            np.testing.assert_array_equal(aa, ab)
+        assert_same_e_steps(inline, run_on_ray(cfg_n, 4)[1])
 
 
 def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
@@ -248,15 +239,8 @@ def test_soft_assignments_on_ray_equal_the_in_process_run(ray_local):
     names = make_task_set(cfg.tasks).names
     inline = RecordingObserver()
     Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
-    workers = ray_workers(cfg, 4)
-    try:
-        on_ray = RecordingObserver()
-        Driver(cfg, names, workers, on_ray).run()
-    finally:
-        workers.close()
-    for (ia, sa, ra, _), (ib, sb, rb, _) in zip(inline.e_steps, on_ray.e_steps, strict=True):
-        assert (ia, sa) == (ib, sb)
-        np.testing.assert_array_equal(ra, rb)
+    on_ray = run_on_ray(cfg, 4)[1]
+    assert_same_e_steps(inline, on_ray, assignments=False)
     for (_, a), (_, b) in zip(inline.weights, on_ray.weights, strict=True):
         np.testing.assert_array_equal(a, b)
 
@@ -267,16 +251,8 @@ def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(r
     names = make_task_set(cfg.tasks).names
     inline = RecordingObserver()
     Driver(cfg, names, InlineWorkers(cfg, 5), inline).run()
-    workers = ray_workers(cfg, 5)
-    try:
-        on_ray = RecordingObserver()
-        summary = Driver(cfg, names, workers, on_ray).run()
-    finally:
-        workers.close()
-    for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(inline.e_steps, on_ray.e_steps, strict=True):
-        assert (ia, sa) == (ib, sb)
-        np.testing.assert_array_equal(ra, rb)
-        np.testing.assert_array_equal(aa, ab)
+    summary, on_ray = run_on_ray(cfg, 5)
+    assert_same_e_steps(inline, on_ray)
     trained = [sorted(r.policy for r in results) for _, results in on_ray.m_steps]
     assert trained == [sorted(r.policy for r in results) for _, results in inline.m_steps]
     assert len(trained[-1]) < 5 and summary["live_policies"] == len(trained[-1])

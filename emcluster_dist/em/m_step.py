@@ -10,6 +10,8 @@ from typing import Literal, Protocol, Sequence
 
 import numpy as np
 
+from emcluster_dist.em.e_step import tasks_of
+
 
 class TaskSampler(Protocol):
     """Used as:  task = s.next_task(); steps = run_episode(task); s.record(task, steps)."""
@@ -86,8 +88,6 @@ def policy_sampler(kind: Literal["uniform", "least_transitions"], plan: np.ndarr
                    rng: np.random.Generator) -> TaskSampler:
     """The M-step sampler of `policy` for the driver's `plan`: a hard assignment (a policy index per
     task; `kind` over `tasks_of`) or soft task probabilities (n_policies, n_tasks; row `policy`)."""
-    from emcluster_dist.em.e_step import tasks_of
-
     plan = np.asarray(plan)
     if plan.ndim == 2:
         return WeightedSampler(plan[policy], rng)
