@@ -70,16 +70,21 @@ class IQNNetwork(nn.Module):
         return F.relu(self.fc(x.unsqueeze(1) * phi))                                           # [B, n, hidden]
 
     def acting_copy(self, dtype: torch.dtype) -> "IQNNetwork":
-        """A copy of this network in `dtype` for acting (runtime.inference_dtype), `freqs` kept float32;
-        `refresh` copies later weights in."""
-        twin = copy.deepcopy(self).to(dtype).requires_grad_(False)
+        """A copy of this network's body in `dtype` for acting (runtime.inference_dtype), `freqs` kept
+        float32; no heads (acting runs the float32 ones); `refresh` copies later weights in."""
+        heads, self.heads = self.heads, nn.ModuleList()
+        try:
+            twin = copy.deepcopy(self).to(dtype).requires_grad_(False)
+        finally:
+            self.heads = heads
         twin.freqs = self.freqs.clone()
         return twin
 
     @torch.no_grad()
     def refresh(self, source: "IQNNetwork") -> None:
-        for mine, theirs in zip(self.parameters(), source.parameters(), strict=True):
-            mine.copy_(theirs)
+        theirs = dict(source.named_parameters())
+        for name, mine in self.named_parameters():
+            mine.copy_(theirs[name])
 
     def forward(self, obs: torch.Tensor, taus: torch.Tensor, task: int) -> torch.Tensor:
         """Quantile values [batch, taus, actions of `task`] of uint8 frame stacks `obs` at fractions `taus` [batch, n]."""
