@@ -373,6 +373,14 @@ class EMConfig:
     """hard: each policy trains on the tasks it wins (the paper); soft: each policy samples every task in proportion to the task's weight on it, a softmax over policies of the task's normalised E-step returns (em/soft.py); the argmax stays the reported assignment. em only, with task_sampling uniform."""
     soft_temperature: float = _bounded(0.1, gt=0.0)
     """The soft weights' temperature on returns normalised to [0, 1] per task: small approaches the hard argmax, large an even spread."""
+    e_step: Literal["full", "racing"] = "full"
+    """full: every pair plays the whole budget (the paper); racing: per task the candidates play rounds and a policy confidently below the task's leader leaves its race (em/racing.py); em only."""
+    racing_confidence: float = _bounded(0.95, gt=0.5, lt=1.0)
+    """With e_step racing: the one-sided confidence of the paired t-test that drops a policy from a task's race."""
+    racing_round: int = _bounded(2, ge=1)
+    """With e_step racing and eval_episodes: episodes per pair per round (a policy can leave once 2 paired episodes are in)."""
+    racing_share: float = _bounded(0.125, gt=0.0, le=1.0)
+    """With e_step racing and eval_steps: the share of the step budget each round adds per pair."""
 
 
 @dataclass
@@ -650,6 +658,9 @@ def _check_combinations(cfg: Config) -> None:
         raise ConfigError(f"em.n_policies: auto is for strategy em, not {cfg.em.strategy}")
     if cfg.em.assignment == "soft" and cfg.em.strategy != "em":
         raise ConfigError(f"em.assignment: soft assignments are for strategy em, not {cfg.em.strategy}")
+    if cfg.em.e_step == "racing" and cfg.em.strategy != "em":
+        raise ConfigError(f"em.e_step: racing decides assignments, and strategy {cfg.em.strategy} does not use them; "
+                          "use it with strategy em")
     if cfg.em.assignment == "soft" and cfg.em.task_sampling != "uniform":
         raise ConfigError("em.assignment: soft samples each episode's task by its weights; set em.task_sampling: uniform")
     a = cfg.algorithm

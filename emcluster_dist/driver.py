@@ -15,21 +15,24 @@ from emcluster_dist import seeding
 from emcluster_dist.config import Config
 from emcluster_dist.em import make_strategy
 from emcluster_dist.em.e_step import live_policies
+from emcluster_dist.em.racing import Race
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy, Strategy
-from emcluster_dist.types import EvalResult, LoopState, PolicyState, TrainResult
+from emcluster_dist.types import EvalCost, EvalResult, EvalRound, LoopState, PolicyState, TrainResult
 
 
 class Workers(Protocol):
     """The driver's view of the evaluators and learners, wherever they run.
 
-        results = w.evaluate(it, pairs)          # E-step on the current policies
+        results = w.evaluate(it, pairs)          # E-step on the current policies (with a racing
+                                                 # round, EvalRound, that round's episodes only)
         trained = w.train(it, plan)              # M-step: every policy, concurrently (plan: the assignment,
                                                  # or soft task probabilities, em.assignment)
         states  = w.get_states()                 # for checkpoints
     """
 
-    def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]: ...
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]],
+                 race: EvalRound | None = None) -> list[EvalResult]: ...
 
     def train(self, iteration: int, plan: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]: ...
 
@@ -42,7 +45,7 @@ class Observer(Protocol):
     """Where the loop reports; the observation layer writes it to disk and the console."""
 
     def e_step(self, iteration: int, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
-               wall_s: float) -> None: ...
+               wall_s: float, cost: EvalCost) -> None: ...
 
     def soft_weights(self, iteration: int, loop: LoopState, weights: np.ndarray) -> None: ...
 
@@ -89,18 +92,37 @@ class Driver:
         """Score, assign, report; returns (returns, assignment, the M-step's plan): the plan is the
         assignment, or with soft assignments each policy's task probabilities (em/soft.py)."""
         start = time.perf_counter()
-        results = self.workers.evaluate(iteration, self.strategy.pairs())
-        returns = returns_matrix(results, self.n_policies, len(self.task_names))
-        assignment = self.strategy.assign(returns)
-        loop.eval_steps += sum(r.steps for r in results)
+        returns, candidates, cost = self._score(iteration, self.strategy.pairs())
+        assignment = self.strategy.assign(candidates)
+        loop.eval_steps += cost.spent
+        loop.eval_steps_full += cost.full
         loop.returns.append(returns)
         loop.assignments.append(assignment)
-        self.observer.e_step(iteration, loop, returns, assignment, time.perf_counter() - start)
+        self.observer.e_step(iteration, loop, returns, assignment, time.perf_counter() - start, cost)
         if self.cfg.em.assignment != "soft":
             return returns, assignment, assignment
         weights = soft_weights(returns, self.cfg.em.soft_temperature)
         self.observer.soft_weights(iteration, loop, weights)
         return returns, assignment, policy_task_probs(weights)
+
+    def _score(self, iteration: int, pairs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray, EvalCost]:
+        """(the scores, the scores the assignment chooses among, the evaluation steps): with em.e_step
+        racing, policies that left a task's race keep the score of the episodes they played but are
+        not candidates for it (NaN in the second matrix)."""
+        shape = (self.n_policies, len(self.task_names))
+        e = self.cfg.em
+        if e.e_step != "racing":
+            results = self.workers.evaluate(iteration, pairs)
+            returns = returns_matrix(results, *shape)
+            spent = sum(r.steps for r in results)
+            return returns, returns, EvalCost(spent, spent)
+        race = Race(pairs, *shape, episodes=None if e.eval_steps is not None else e.eval_episodes,
+                    step_budget=e.eval_steps, round_episodes=e.racing_round, round_share=e.racing_share,
+                    confidence=e.racing_confidence)
+        while (request := race.next_round()) is not None:
+            race.add(self.workers.evaluate(iteration, *request))
+        returns = returns_matrix(race.results(), *shape)
+        return returns, np.where(race.alive, returns, np.nan), EvalCost(race.spent, race.full_steps())
 
     def run(self, loop: LoopState | None = None) -> dict:
         """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
@@ -147,5 +169,6 @@ class Driver:
             "iterations": self.cfg.em.iterations,
             "env_steps": int(loop.env_steps),
             "eval_steps": int(loop.eval_steps),
+            "eval_saved_share": EvalCost(loop.eval_steps, loop.eval_steps_full).saved,
             "wall_time_s": float(loop.wall_time_s),
         }

@@ -14,7 +14,7 @@ from emcluster_dist.config import Config
 from emcluster_dist.rollout import batch_groups, pairs_per_batch, play_greedy
 from emcluster_dist.tasks import envs_per_actor, make_task_set
 from emcluster_dist.tasks.batch import make_batch_env
-from emcluster_dist.types import EvalResult, NonFinite, PolicyState
+from emcluster_dist.types import EvalResult, EvalRound, NonFinite, PolicyState
 
 
 def start_seed(root: int, iteration: int, task: int, episode: int) -> int:
@@ -23,9 +23,12 @@ def start_seed(root: int, iteration: int, task: int, episode: int) -> int:
     return int(seeding.rng(root, "eval_start", iteration, task, episode).integers(2**31))
 
 
-def eval_batch_size(cfg: Config) -> int:
-    """How many tasks of a policy one batch of the E-step plays together (`rollout.pairs_per_batch`)."""
-    return pairs_per_batch(envs_per_actor(cfg), None if cfg.em.eval_steps is not None else cfg.em.eval_episodes)
+def eval_batch_size(cfg: Config, race: EvalRound | None = None) -> int:
+    """How many tasks of a policy one batch of the E-step (or of a racing round) plays together
+    (`rollout.pairs_per_batch`)."""
+    if cfg.em.eval_steps is not None:
+        return pairs_per_batch(envs_per_actor(cfg), None)
+    return pairs_per_batch(envs_per_actor(cfg), cfg.em.eval_episodes if race is None else race.episodes)
 
 
 def work_items(pairs: list[tuple[int, int]], per_batch: int, evaluators: int) -> list[tuple[int, list[int]]]:
@@ -56,6 +59,7 @@ class Evaluator:
     """
 
     def __init__(self, cfg: Config):
+        self.cfg = cfg
         self.seed = cfg.seed
         self.episodes = cfg.em.eval_episodes
         self.step_budget = cfg.em.eval_steps
@@ -65,22 +69,32 @@ class Evaluator:
         device = "cuda" if cfg.runtime.evaluator_gpus > 0 else "cpu"
         self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, cfg.runtime.inference_dtype)
         self.n_envs = envs_per_actor(cfg)
-        self.per_batch = eval_batch_size(cfg)
         self.env = make_batch_env(self.task_set, "eval", self.n_envs)
 
-    def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int]) -> list[EvalResult]:
-        """Mean greedy return of `state` on each of `tasks`, over `eval_episodes` episodes each (or `eval_steps`)."""
+    def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int],
+                 race: EvalRound | None = None) -> list[EvalResult]:
+        """Mean greedy return of `state` on each of `tasks`, over `eval_episodes` episodes each (or
+        `eval_steps`); with `race`, over that racing round's episodes (or steps) only, episodes numbered
+        on from the round's first, each group's action draws from a stream of the round's own."""
         self.algo.set_state(state)
+        first = (lambda task: 0) if race is None else (lambda task: race.first[(policy, task)])
         results = []
-        for group in batch_groups(tasks, self.per_batch):
-            rng = seeding.rng(self.seed, "eval", iteration, policy, group[0])
+        for group in batch_groups(tasks, eval_batch_size(self.cfg, race)):
+            if race is None:
+                rng = seeding.rng(self.seed, "eval", iteration, policy, group[0])
+                episodes, budget = self.episodes, self.step_budget
+            else:
+                rng = seeding.rng(self.seed, "eval_race", iteration, policy, group[0], race.index)
+                episodes = race.episodes
+                budget = None if race.steps is None else [race.steps[(policy, t)] for t in group]
             try:
                 plays = play_greedy(self.algo, self.env, group,
-                                    lambda task, episode: start_seed(self.seed, iteration, task, episode), rng,
-                                    episodes=self.episodes, step_budget=self.step_budget,
+                                    lambda task, j: start_seed(self.seed, iteration, task, first(task) + j), rng,
+                                    episodes=episodes, step_budget=budget,
                                     stop_on_nonfinite=self.stop_on_nonfinite)
             except NonFinite as e:
                 raise NonFinite(f"E-step of iteration {iteration}, policy {policy}, {e}") from None
-            results += [EvalResult(policy, task, play.mean, play.episodes, play.steps, play.skipped)
+            results += [EvalResult(policy, task, play.mean, play.episodes, play.steps, play.skipped,
+                                   tuple(play.by_episode))
                         for task, play in zip(group, plays)]
         return results

@@ -4,7 +4,7 @@ the E-step)."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
@@ -216,12 +216,14 @@ class TrainPlay:
 @dataclass
 class PairPlay:
     """What greedy play gave on one task: complete episodes' returns (in episode order), all episodes
-    played, steps (a cut episode's bad step included) and episodes cut by a non-finite value."""
+    played, steps (a cut episode's bad step included), episodes cut by a non-finite value, and every
+    episode's return in order with NaN for a cut one (`by_episode`, what a racing E-step pairs)."""
 
     returns: list[float]
     episodes: int
     steps: int
     skipped: int
+    by_episode: list[float] = field(default_factory=list)
 
     @property
     def mean(self) -> float:
@@ -246,10 +248,11 @@ def batch_groups(tasks: Sequence[int], per_batch: int) -> list[list[int]]:
 
 
 def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed: Callable[[int, int], int],
-                rng: np.random.Generator, *, episodes: int | None, step_budget: int | None = None,
+                rng: np.random.Generator, *, episodes: int | None, step_budget: int | Sequence[int] | None = None,
                 stop_on_nonfinite: bool = True) -> list[PairPlay]:
     """Greedy episodes of `algo` on each of `tasks`, all on `env`'s slots at once: `episodes` per task,
-    or (with `step_budget`) whole episodes, one at a time per task, until that many steps.
+    or (with `step_budget`, one for all or one per task) whole episodes, one at a time per task, until
+    that many steps.
 
     Each step runs one forward pass (`algo.act_batch`) for every live slot. A slot whose episode ends
     starts the next episode of the first task (in `tasks` order) that still needs one; episode j of
@@ -261,6 +264,8 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     """
     n = len(tasks)
     plays = [PairPlay([], 0, 0, 0) for _ in range(n)]
+    budgets = None if step_budget is None else \
+        np.broadcast_to(np.asarray(step_budget, np.int64), (n,))
     started = [0] * n
     running = [0] * n
     steps = np.zeros(n, np.int64)
@@ -277,7 +282,7 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     def needs(p: int) -> bool:
         if step_budget is None:
             return started[p] < episodes
-        return running[p] == 0 and steps[p] < step_budget
+        return running[p] == 0 and steps[p] < budgets[p]
 
     def refill(lane: np.ndarray) -> None:
         nonlocal buf
@@ -338,4 +343,5 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
         ordered = [done[p][j] for j in sorted(done[p])]
         play.returns = [r for r in ordered if r is not None]
         play.episodes, play.steps, play.skipped = len(ordered), int(steps[p]), ordered.count(None)
+        play.by_episode = [math.nan if r is None else r for r in ordered]
     return plays

@@ -53,6 +53,33 @@ class EvalResult:
     episodes: int
     steps: int
     skipped: int = 0          # episodes cut by a non-finite reward or observation (faults.on_nonfinite=skip)
+    episode_returns: tuple[float, ...] = ()     # per episode in order, NaN for a cut one (em.e_step racing pairs them)
+
+
+@dataclass(frozen=True)
+class EvalCost:
+    """An E-step's evaluation steps: `spent`, and `full`, what the full E-step takes (a racing E-step's
+    estimate, em/racing.py; equal to `spent` for a full one)."""
+
+    spent: int
+    full: int
+
+    @property
+    def saved(self) -> float:
+        """The share of the full E-step's evaluation steps not played."""
+        return 1.0 - self.spent / self.full if self.full > 0 else 0.0
+
+
+@dataclass(frozen=True)
+class EvalRound:
+    """One round of a racing E-step (em/racing.py) for the evaluators: round `index` (its own action
+    streams), `episodes` per pair, or with a step budget (None) `steps[pair]` more steps for each pair;
+    a pair's episodes are numbered on from `first[pair]`, so their start states are the full E-step's."""
+
+    index: int
+    episodes: int | None
+    first: dict[tuple[int, int], int]
+    steps: dict[tuple[int, int], int] | None = None
 
 
 @dataclass(frozen=True)
@@ -122,6 +149,7 @@ class LoopState:
     iteration: int = 0
     env_steps: int = 0
     eval_steps: int = 0
+    eval_steps_full: int = 0       # what full E-steps would have played (EvalCost.full): eval_steps without racing
     wall_time_s: float = 0.0
     returns: list[np.ndarray] = field(default_factory=list)
     assignments: list[np.ndarray] = field(default_factory=list)

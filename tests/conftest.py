@@ -30,9 +30,11 @@ class RecordingObserver:
         self.e_steps, self.m_steps, self.checkpoints, self.summary = [], [], [], None
         self.saved = {}
         self.weights = []
+        self.costs = []
 
-    def e_step(self, iteration, loop, returns, assignment, wall_s):
+    def e_step(self, iteration, loop, returns, assignment, wall_s, cost):
         self.e_steps.append((iteration, loop.env_steps, returns.copy(), assignment.copy()))
+        self.costs.append(cost)
 
     def soft_weights(self, iteration, loop, weights):
         self.weights.append((iteration, weights.copy()))

@@ -4,7 +4,7 @@ import pytest
 
 from emcluster_dist import config as C
 from emcluster_dist.algorithms import make_algorithm
-from emcluster_dist.evaluator import Evaluator, start_seed
+from emcluster_dist.evaluator import Evaluator, eval_batch_size, start_seed
 from emcluster_dist.rollout import batch_groups, pairs_per_batch, play_greedy
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.batch import SerialBatchEnv, make_batch_env
@@ -271,7 +271,7 @@ def test_atari_plays_in_two_lanes_deterministically_within_the_step_budget():
     cfg = C.load(CONFIGS / "atari_smoke.yaml", ["em.eval_steps=60", "tasks.max_episode_steps=50",
                                                  "runtime.envs_per_actor=4"])
     ev = Evaluator(cfg)
-    assert hasattr(ev.env, "send") and ev.per_batch == 4
+    assert hasattr(ev.env, "send") and eval_batch_size(cfg) == 4
     state = make_algorithm(cfg.algorithm, ev.task_set, seed=0).get_state()
     first, again = ev.evaluate(1, 0, state, [0, 1]), ev.evaluate(1, 0, state, [0, 1])
     assert first == again

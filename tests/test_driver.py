@@ -8,7 +8,7 @@ from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, RecordingObserver, optimal, run_inline, run_inline_many
+from conftest import CONFIGS, RecordingObserver, assert_same_e_steps, optimal, run_inline, run_inline_many
 
 GRID = CONFIGS / "corner_grid.yaml"
 CHAIN = CONFIGS / "chain.yaml"
@@ -146,3 +146,32 @@ def test_auto_n_retires_idle_policies_which_are_then_neither_scored_nor_trained_
         assert sa == sb
         np.testing.assert_array_equal(ra, rb)
         np.testing.assert_array_equal(aa, ab)
+
+
+def test_a_racing_e_step_spends_fewer_evaluation_steps_finds_the_corners_and_resumes_exactly():
+    over = ["em.e_step=racing", "em.eval_episodes=20", "em.iterations=40"]
+    cfg = C.load(GRID, over)
+    ts = make_task_set(cfg.tasks)
+    full = RecordingObserver()
+    summary = Driver(cfg, ts.names, InlineWorkers(cfg, 4), full).run()
+    assert is_exact(summary["assignment"], ts.true_clusters())
+    spent = [c.spent for c in full.costs]
+    assert sum(spent) == summary["eval_steps"]
+    assert all(0 < c.spent <= c.full for c in full.costs)
+    # 4 x 12 pairs x 20 episodes of at most 7 steps; once the corners are learnt most pairs leave after 2
+    assert full.costs[-1].full >= 4 * 12 * 20 * 3 and full.costs[-1].saved > 0.5
+    # the same config and seed: the same race
+    again = RecordingObserver()
+    Driver(cfg, ts.names, InlineWorkers(cfg, 4), again).run()
+    assert_same_e_steps(full, again)
+    assert [c.spent for c in again.costs] == spent
+    loop, states = full.saved[30]
+    resumed = InlineWorkers(cfg, 4)
+    resumed.set_states(states)
+    part = RecordingObserver()
+    Driver(cfg, ts.names, resumed, part).run(loop)
+    for (_, sa, ra, aa), (_, sb, rb, ab) in zip(full.e_steps[30:], part.e_steps, strict=True):
+        assert sa == sb
+        np.testing.assert_array_equal(ra, rb)
+        np.testing.assert_array_equal(aa, ab)
+    assert [c.spent for c in part.costs] == spent[30:]

@@ -7,38 +7,120 @@ import pytest
 from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.m_step import policy_sampler
-from emcluster_dist.em.racing import eliminate, leader, played_by_all
+from emcluster_dist.em.e_step import assign
+from emcluster_dist.em.racing import Race, eliminate, leader, paired, t_quantile
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy
+from emcluster_dist.types import EvalCost, EvalResult
 
 from conftest import CONFIGS
 
 NAN = math.nan
 
 
-def test_racing_drops_a_policy_paired_differences_put_confidently_below_the_leader():
+def test_racing_drops_a_policy_a_one_sided_paired_t_test_puts_below_the_leader():
     returns = np.array([[10, 12, 11, 13],      # mean 11.5, the leader (ties to the lowest index)
                         [9, 11, 10, 12],       # always 1 below: sd 0, mean 1 > 0 -> out
                         [12, 10, 13, 11],      # mean 11.5 too: d = -2, 2, -2, 2, mean 0 -> stays
-                        [9, 9, 10, 10]], float)  # d = 1, 3, 1, 3: mean 2, se 0.577; 2 - 1.645 x 0.577 > 0 -> out
+                        [9, 9, 10, 10]], float)  # d = 1, 3, 1, 3: mean 2, se 0.577; 2 - 2.353 x 0.577 = 0.64 > 0 -> out
     alive = np.ones(4, bool)
     assert leader(returns, alive) == 0
     assert eliminate(returns, alive, 0.95).tolist() == [True, False, True, False]
-    # d = 0, 3, 0, 3: mean 1.5, se sqrt(3)/2 = 0.866: out at 0.95 (1.5 - 1.645 x 0.866 = 0.08 > 0), in at 0.99
+    # d = 0, 3, 0, 3: mean 1.5, se sqrt(3)/2 = 0.866: in at 0.95 (1.5 - 2.353 x 0.866 < 0), out at 0.8 (t 0.978)
     close = np.array([[10, 13, 10, 13], [10, 10, 10, 10]], float)
-    assert eliminate(close, np.ones(2, bool), 0.95).tolist() == [True, False]
-    assert eliminate(close, np.ones(2, bool), 0.99).tolist() == [True, True]
+    assert eliminate(close, np.ones(2, bool), 0.95).tolist() == [True, True]
+    assert eliminate(close, np.ones(2, bool), 0.8).tolist() == [True, False]
+
+
+def test_the_t_quantiles_are_the_tables():
+    table = {(0.95, 1): 6.314, (0.95, 2): 2.920, (0.95, 3): 2.353, (0.975, 9): 2.262, (0.95, 19): 1.729,
+             (0.99, 30): 2.457, (0.9, 4): 1.533}
+    for (p, dof), t in table.items():
+        assert t_quantile(p, dof) == pytest.approx(t, abs=5e-4)
+    with pytest.raises(ValueError):
+        t_quantile(0.4, 3)
 
 
 def test_racing_compares_only_episodes_every_candidate_played_and_waits_for_two():
     returns = np.array([[10, 10, 10, NAN], [1, 1, NAN, NAN], [5, 5, 5, 5]])
-    assert played_by_all(returns, np.ones(3, bool)) == 2
-    assert played_by_all(returns, np.array([True, False, True])) == 3
+    assert paired(returns, np.ones(3, bool)).tolist() == [True, True, False, False]
+    assert paired(returns, np.array([True, False, True])).tolist() == [True, True, True, False]
     assert eliminate(returns, np.ones(3, bool), 0.95).tolist() == [True, False, False]
     assert eliminate(returns[:, :1], np.ones(3, bool), 0.95).tolist() == [True, True, True]      # one episode
     assert eliminate(returns, np.array([False, False, True]), 0.95).tolist() == [False, False, True]
     # a dropped policy stays dropped, and the leader is chosen among the alive ones only
     assert leader(returns, np.array([False, True, True])) == 2
+    # a cut episode (NaN) of one policy leaves that episode out of every comparison
+    cut = np.array([[10, NAN, 10], [1, 1, 1]])
+    assert paired(cut, np.ones(2, bool)).tolist() == [True, False, True]
+    assert eliminate(cut, np.ones(2, bool), 0.95).tolist() == [True, False]
+
+
+def _scripted(table, lengths):
+    """An evaluator for Race from fixed per-episode returns table[p][t][j] and episode lengths
+    lengths[p][t]: plays what each EvalRound asks, as Evaluator does."""
+    asked = []
+
+    def evaluate(pairs, rnd):
+        asked.append((sorted(pairs), rnd))
+        out = []
+        for p, t in pairs:
+            j, steps, rets = rnd.first[(p, t)], 0, []
+            while (len(rets) < rnd.episodes) if rnd.steps is None else (steps < rnd.steps[(p, t)]):
+                rets.append(float(table[p][t][j]))
+                steps += lengths[p][t]
+                j += 1
+            out.append(EvalResult(p, t, float(np.mean(rets)), len(rets), steps, 0, tuple(rets)))
+        return out
+    return evaluate, asked
+
+
+def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved():
+    table = [[[10, 10, 10, 10, 10], [1, 2, 3, 4, 5]],
+             [[5, 5, 5, 5, 5], [3, 4, 5, 6, 7]],          # task 0: 5 below every time -> out after round 0
+             [[10, 9, 11, 10, 10], [3, 4, 5, 6, 8]]]      # task 1: policy 0 2 below -> out; 1 and 2 race on
+    evaluate, asked = _scripted(table, [[10, 10]] * 3)
+    pairs = [(p, t) for p in range(3) for t in range(2)]
+    race = Race(pairs, 3, 2, episodes=5, step_budget=None, round_episodes=2, round_share=0.5, confidence=0.95)
+    assert race.rounds == 3
+    while (request := race.next_round()) is not None:
+        race.add(evaluate(*request))
+    assert [a[0] for a in asked] == [pairs, [(0, 0), (1, 1), (2, 0), (2, 1)], [(0, 0), (1, 1), (2, 0), (2, 1)]]
+    assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 2, {0}), (1, 2, {2}), (2, 1, {4})]
+    assert race.alive.tolist() == [[True, False], [False, True], [True, True]]
+    got = {(r.policy, r.task): (r.mean_return, r.episodes, r.steps) for r in race.results()}
+    assert got[(1, 0)] == (5.0, 2, 20) and got[(0, 1)] == (1.5, 2, 20) and got[(2, 1)] == (5.2, 5, 50)
+    returns = np.full((3, 2), NAN)
+    for (p, t), (mean, _, _) in got.items():
+        returns[p, t] = mean
+    assert assign(np.where(race.alive, returns, NAN)).tolist() == [0, 2]      # 1 and 2 tie to the end: 5.0 < 5.2
+    assert race.spent == 120 + 80 + 40 and race.full_steps() == 300
+    assert EvalCost(race.spent, race.full_steps()).saved == pytest.approx(0.2)
+
+
+def test_a_race_on_a_step_budget_plays_on_to_each_rounds_share_and_to_the_full_budget():
+    # budget 100 in rounds of a quarter: each pair plays whole episodes until it has spent 25, 50, 75, 100
+    table = [[[1] * 10], [[0] * 10]]
+    evaluate, asked = _scripted(table, [[30], [20]])
+    race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
+                confidence=0.95)
+    assert race.rounds == 4
+    while (request := race.next_round()) is not None:
+        race.add(evaluate(*request))
+    # round 0: 1 episode (30) and 2 (40); only episode 0 is paired. Round 1: 20 and 10 more steps,
+    # one episode each from episodes 1 and 2; the 2 paired differences are 1, 1 -> policy 1 out.
+    assert [(r.first, r.steps) for _, r in asked] == [({(0, 0): 0, (1, 0): 0}, {(0, 0): 25, (1, 0): 25}),
+                                                      ({(0, 0): 1, (1, 0): 2}, {(0, 0): 20, (1, 0): 10})]
+    assert race.alive[:, 0].tolist() == [True, False] and race.spent == 120 and race.full_steps() == 200
+    # two policies nobody can tell apart race to the end and play what the full budget plays: 4 x 30 steps
+    evaluate, asked = _scripted([[[1] * 10], [[1] * 10]], [[30], [30]])
+    race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
+                confidence=0.95)
+    while (request := race.next_round()) is not None:
+        race.add(evaluate(*request))
+    assert [r.episodes for r in race.results()] == [4, 4] and race.spent == 240 == race.full_steps()
+    with pytest.raises(ValueError, match="not both"):
+        Race([(0, 0)], 1, 1, episodes=3, step_budget=100, round_episodes=2, round_share=0.25, confidence=0.95)
 
 
 def test_near_ties_join_the_policy_with_the_most_argmax_wins():
@@ -132,3 +214,34 @@ def test_auto_n_config():
         C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=many"])
     with pytest.raises(C.ConfigError, match="em.n_policies: must be >= 1"):
         C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=0"])
+
+
+def test_racing_config_is_for_em():
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.e_step=racing", "em.racing_confidence=0.99", "em.racing_round=3"])
+    assert (cfg.em.e_step, cfg.em.racing_confidence, cfg.em.racing_round, cfg.em.racing_share) == ("racing", 0.99, 3, 0.125)
+    with pytest.raises(C.ConfigError, match="em.e_step: racing decides assignments, and strategy per_task"):
+        C.load(CONFIGS / "corner_grid.yaml", ["em.e_step=racing", "em.strategy=per_task"])
+    for bad in ["em.racing_confidence=1", "em.racing_confidence=0.5", "em.racing_round=0", "em.racing_share=0",
+                "em.racing_share=1.5", "em.e_step=fast"]:
+        with pytest.raises(C.ConfigError, match=bad.split("=")[0]):
+            C.load(CONFIGS / "corner_grid.yaml", [bad])
+
+
+def test_racing_rounds_on_a_step_budget_play_the_full_budgets_episodes_from_its_start_states():
+    """A real evaluator on pendulum: TD3 acts deterministically, so one pair scored in two racing rounds
+    (episodes numbered on from the first round's) plays the same episodes as the full step budget."""
+    from emcluster_dist.evaluator import Evaluator
+    from emcluster_dist.types import EvalRound
+    from conftest import PENDULUM
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.eval_steps=240"])
+    ev = Evaluator(cfg)
+    state = ev.algo.get_state()
+    full = ev.evaluate(3, 1, state, [0, 1])
+    assert [r.episodes for r in full] == [5, 5] and [r.steps for r in full] == [250, 250]    # 50-step episodes
+    first = ev.evaluate(3, 1, state, [0, 1], EvalRound(0, None, {(1, 0): 0, (1, 1): 0}, {(1, 0): 120, (1, 1): 80}))
+    assert [r.episodes for r in first] == [3, 2]
+    second = ev.evaluate(3, 1, state, [0, 1], EvalRound(1, None, {(1, 0): 3, (1, 1): 2}, {(1, 0): 90, (1, 1): 140}))
+    for whole, a, b in zip(full, first, second):
+        np.testing.assert_allclose(a.episode_returns + b.episode_returns, whole.episode_returns, rtol=1e-5)
+        assert a.steps + b.steps == whole.steps

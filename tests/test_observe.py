@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -13,7 +14,8 @@ from emcluster_dist.types import PolicyState
 
 def loop_at(iteration, n_policies=2, n_tasks=3):
     rng = np.random.default_rng(iteration)
-    return LoopState(iteration=iteration, env_steps=100 * iteration, eval_steps=7 * iteration, wall_time_s=1.5,
+    return LoopState(iteration=iteration, env_steps=100 * iteration, eval_steps=7 * iteration,
+                     eval_steps_full=9 * iteration, wall_time_s=1.5,
                      returns=[rng.random((n_policies, n_tasks)) for _ in range(iteration)],
                      assignments=[rng.integers(0, n_policies, n_tasks) for _ in range(iteration)])
 
@@ -29,6 +31,7 @@ def test_checkpoint_round_trip(tmp_path):
     assert path.name == "iter_000003" and (path / "MANIFEST.json").exists()
     ck = store.latest()
     assert ck.loop.iteration == 3 and ck.loop.env_steps == 300 and ck.loop.eval_steps == 21
+    assert ck.loop.eval_steps_full == 27
     np.testing.assert_array_equal(np.stack(ck.loop.returns), np.stack(loop.returns))
     np.testing.assert_array_equal(np.stack(ck.loop.assignments), np.stack(loop.assignments))
     assert ck.states[1].counters == {"steps": 10} and (ck.states[1].arrays["q"] == 2.0).all()
@@ -133,6 +136,38 @@ def test_soft_weights_table_and_tensorboard_tags(tmp_path):
     resumed = MetricsTables(tmp_path / "metrics", names, resume_iteration=1)
     resumed.add_soft_weights(1, 10, w)
     assert pq.read_table(tmp_path / "metrics" / "soft_weights.parquet").to_pydict()["iteration"] == [0] * 6 + [1] * 6
+
+
+def test_e_steps_table_and_tensorboard_count_the_evaluation_steps_spent_and_saved(tmp_path):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from emcluster_dist import config as C
+    from emcluster_dist.observe.observer import RunObserver
+    from emcluster_dist.types import EvalCost
+
+    from conftest import CONFIGS
+
+    cfg = C.load(CONFIGS / "chain.yaml", ["em.e_step=racing", "observe.progress_interval_s=1000"])
+    names = ("a", "b")
+    observer = RunObserver(cfg, tmp_path, names, 2, None)
+    returns = np.array([[1.0, 0.0], [0.0, 2.0]])
+    for it, cost in enumerate([EvalCost(40, 40), EvalCost(10, 40)]):
+        observer.e_step(it, LoopState(env_steps=10 * it, eval_steps=40 + 10 * it), returns, np.array([0, 1]), 0.1, cost)
+    observer.close()
+    table = pq.read_table(tmp_path / "metrics" / "e_steps.parquet").to_pydict()
+    assert table["eval_steps"] == [40, 50] and table["eval_steps_spent"] == [40, 10]
+    assert table["eval_steps_full"] == [40, 40] and table["eval_saved_share"] == [0.0, 0.75]
+    tb = EventAccumulator(str(tmp_path / "tb"))
+    tb.Reload()
+    assert [e.value for e in tb.Scalars("em/eval_saved_share")] == pytest.approx([0.0, 0.75])
+    assert [e.value for e in tb.Scalars("em/eval_steps_spent")] == [40, 10]
+    # an older table without the new columns resumes with nulls in them
+    pq.write_table(pa.table({"iteration": [0, 1], "env_steps": [0, 10], "eval_steps": [40, 80],
+                             "live_policies": [2, 2]}), tmp_path / "metrics" / "e_steps.parquet")
+    resumed = MetricsTables(tmp_path / "metrics", names, resume_iteration=1)
+    resumed.add_e_step(1, 10, returns, np.array([0, 1]), 50, EvalCost(10, 40))
+    table = pq.read_table(tmp_path / "metrics" / "e_steps.parquet").to_pydict()
+    assert table["eval_steps"] == [40, 50] and table["eval_saved_share"] == [None, 0.75]
 
 
 def test_assignment_image_marks_the_assigned_cells():

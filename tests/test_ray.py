@@ -214,10 +214,10 @@ def test_a_frame_replay_actor_takes_chunks_of_frames_and_serves_stacked_batches(
 def test_prometheus_metrics_take_the_driver_reports_and_count_failures_by_actor(ray_local):
     from emcluster_dist.runtime import metrics as M
     from emcluster_dist.runtime.faults import FailureBudget, TooManyFailures
-    from emcluster_dist.types import TrainResult
+    from emcluster_dist.types import EvalCost, TrainResult
 
     sink = M.RayMetrics("grid", ("a", "b"))
-    sink.e_step(0, None, np.array([[1.0, -np.inf], [0.5, 2.0]]), np.array([0, 1]), 0.5)
+    sink.e_step(0, None, np.array([[1.0, -np.inf], [0.5, 2.0]]), np.array([0, 1]), 0.5, EvalCost(30, 120))
     sink.m_step(0, None, [TrainResult(0, 100, 2, 1.0, 0.5, {"updates": 10.0, "replay_size": 100.0}),
                           TrainResult(1, 50, 1, 1.0, 0.0, {})], 0.6)
     assert sink._steps == {0: 100, 1: 50}
@@ -256,3 +256,16 @@ def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(r
     trained = [sorted(r.policy for r in results) for _, results in on_ray.m_steps]
     assert trained == [sorted(r.policy for r in results) for _, results in inline.m_steps]
     assert len(trained[-1]) < 5 and summary["live_policies"] == len(trained[-1])
+
+
+def test_a_racing_e_step_on_ray_equals_the_in_process_run(ray_local):
+    """Each round's pairs go to the evaluator pool with the round (EvalRound); the scores, the steps spent
+    and the assignments do not depend on which evaluator plays which round."""
+    cfg = C.load(GRID, ["em.iterations=12", "em.e_step=racing", "em.eval_episodes=6"])
+    names = make_task_set(cfg.tasks).names
+    inline = RecordingObserver()
+    Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
+    summary, on_ray = run_on_ray(cfg, 4)
+    assert_same_e_steps(inline, on_ray)
+    assert on_ray.costs == inline.costs and on_ray.costs[-1].saved > 0
+    assert summary["eval_steps"] == sum(c.spent for c in inline.costs)

@@ -1,36 +1,82 @@
-"""A racing E-step's elimination rule (numpy only): stop scoring a policy on a task once it is
-confidently worse there than the task's leader.
+"""A racing E-step (numpy only): stop scoring a policy on a task once it is confidently worse there
+than the task's leader (em.e_step: racing; beyond the paper).
 
-Per task, the candidate policies play rounds of episodes; episode j starts from the same state for
-every policy (common random numbers, evaluator.start_seed), so episode j's returns form a pair
-between any two policies. After a round:
+Per task, the candidate policies play rounds of episodes (`em.racing_round` episodes per pair, or
+with a step budget `em.racing_share` of `em.eval_steps` per round). Episode j of a task starts from
+the same state for every policy (common random numbers, evaluator.start_seed), so episode j's
+returns form a pair between any two policies. After each round:
 
-- the leader is the alive policy with the highest mean return over the episodes every alive
-  policy has played (ties to the lowest index, as `assign`);
+- the paired episodes are the ones every alive candidate has a (complete) return for;
+- the leader is the alive policy with the highest mean over the paired episodes (ties to the
+  lowest index, as `assign`);
 - an alive policy p leaves the race when the paired differences d_j = R_leader,j - R_p,j over
-  those m episodes give a one-sided lower confidence bound above zero:
-  mean(d) - z * sd(d) / sqrt(m) > 0, z the standard normal quantile of `confidence`, sd with
-  ddof 1, once m >= `min_episodes` (with sd = 0, when mean(d) > 0);
-- the race ends when one policy is left or the budget is spent; the task goes to the leader.
+  those m episodes pass a one-sided paired t-test: mean(d) - t * sd(d) / sqrt(m) > 0, t the
+  Student t quantile of `confidence` with m - 1 degrees of freedom, sd with ddof 1, once
+  m >= `min_episodes` (with sd = 0: when mean(d) > 0, every pair one-signed and equal);
+- a task's race ends when one policy is left or the whole budget is spent.
+
+The assignment is then the argmax over each task's remaining policies of their mean return, the
+full E-step's score: where no policy left a task's race, the race scored exactly what the full
+E-step scores, episode for episode. A policy that left keeps the mean of the episodes it played
+(reported, never assigned).
 """
 from __future__ import annotations
 
-from statistics import NormalDist
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
+from emcluster_dist.types import EvalResult, EvalRound
+
+
+def t_quantile(p: float, dof: int) -> float:
+    """The `p` quantile (p > 0.5) of Student's t with `dof` >= 1 degrees of freedom: bisection on the
+    exact closed-form distribution function for integer degrees of freedom."""
+    if not 0.5 < p < 1.0 or dof < 1:
+        raise ValueError(f"t_quantile needs 0.5 < p < 1 and dof >= 1, got p={p}, dof={dof}")
+    lo, hi = 0.0, 1.0
+    while _t_cdf(hi, dof) < p:
+        hi *= 2.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _t_cdf(mid, dof) < p else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _t_cdf(t: float, dof: int) -> float:
+    """P(T <= t) for t >= 0: the finite series for P(|T| < t) with theta = atan(t / sqrt(dof))."""
+    theta = math.atan(t / math.sqrt(dof))
+    c2 = math.cos(theta) ** 2
+    if dof % 2:                        # odd: (2/pi)(theta + sin cos (1 + 2/3 c2 + 2*4/(3*5) c2^2 + ...))
+        term, total = 1.0, 1.0 if dof > 1 else 0.0
+        for k in range(1, (dof - 1) // 2):
+            term *= c2 * (2 * k) / (2 * k + 1)
+            total += term
+        inside = 2.0 / math.pi * (theta + math.sin(theta) * math.cos(theta) * total)
+    else:                              # even: sin (1 + 1/2 c2 + 1*3/(2*4) c2^2 + ...)
+        term, total = 1.0, 1.0
+        for k in range(1, dof // 2):
+            term *= c2 * (2 * k - 1) / (2 * k)
+            total += term
+        inside = math.sin(theta) * total
+    return 0.5 * (1.0 + inside)
+
+
+def paired(returns: np.ndarray, alive: np.ndarray) -> np.ndarray:
+    """The episodes (columns) every alive policy has a complete return for (NaN: not played or cut)."""
+    returns = np.asarray(returns, dtype=float)
+    done = ~np.isnan(returns[np.asarray(alive, dtype=bool)])
+    return done.all(axis=0) if done.size else np.zeros(returns.shape[1], bool)
+
 
 def leader(returns: np.ndarray, alive: np.ndarray) -> int:
-    """The alive policy with the highest mean over the episodes all alive policies have played."""
-    m = played_by_all(returns, alive)
-    means = np.where(alive, returns[:, :m].mean(axis=1) if m else 0.0, -np.inf)
-    return int(np.argmax(means))
-
-
-def played_by_all(returns: np.ndarray, alive: np.ndarray) -> int:
-    """How many leading episodes every alive policy has a return for (NaN: not played)."""
-    done = ~np.isnan(returns[alive])
-    return int(done.all(axis=0).cumprod().sum()) if done.size else 0
+    """The alive policy with the highest mean over the paired episodes (ties to the lowest index)."""
+    returns = np.asarray(returns, dtype=float)
+    alive = np.asarray(alive, dtype=bool)
+    cols = paired(returns, alive)
+    means = returns[:, cols].mean(axis=1) if cols.any() else np.zeros(len(alive))
+    return int(np.argmax(np.where(alive, means, -np.inf)))
 
 
 def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_episodes: int = 2) -> np.ndarray:
@@ -40,17 +86,139 @@ def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_epi
     alive = np.asarray(alive, dtype=bool).copy()
     if alive.sum() <= 1:
         return alive
-    m = played_by_all(returns, alive)
-    if m < min_episodes:
+    cols = paired(returns, alive)
+    m = int(cols.sum())
+    if m < max(2, min_episodes):
         return alive
     best = leader(returns, alive)
-    z = NormalDist().inv_cdf(confidence)
+    t = t_quantile(confidence, m - 1)
     for p in np.flatnonzero(alive):
         if p == best:
             continue
-        d = returns[best, :m] - returns[p, :m]
+        d = returns[best, cols] - returns[p, cols]
         sd = float(d.std(ddof=1))
         mean = float(d.mean())
-        if (sd == 0.0 and mean > 0.0) or (sd > 0.0 and mean - z * sd / np.sqrt(m) > 0.0):
+        if (sd == 0.0 and mean > 0.0) or (sd > 0.0 and mean - t * sd / math.sqrt(m) > 0.0):
             alive[p] = False
     return alive
+
+
+@dataclass
+class _PairScore:
+    returns: list[float]         # per episode, NaN for a cut one
+    steps: int = 0
+    skipped: int = 0
+
+
+class Race:
+    """One racing E-step's rounds and eliminations; the driver plays each round on its workers:
+
+        race = Race(pairs, n_policies, n_tasks, episodes=3, step_budget=None, round_episodes=2,
+                    round_share=0.125, confidence=0.95)
+        while (request := race.next_round()) is not None:
+            pairs, rnd = request
+            race.add(workers.evaluate(iteration, pairs, rnd))
+        results, alive = race.results(), race.alive        # alive: (n_policies, n_tasks), still racing
+
+    With `episodes` per pair, round r plays episodes [r * round_episodes, (r + 1) * round_episodes) of
+    every pair still racing; with `step_budget`, round r plays each pair on until it has spent
+    ceil((r + 1) * round_share * step_budget) steps (whole episodes, as the full budget counts them:
+    a pair that races to the end plays exactly the full E-step's episodes).
+    """
+
+    def __init__(self, pairs: list[tuple[int, int]], n_policies: int, n_tasks: int, *, episodes: int | None,
+                 step_budget: int | None, round_episodes: int, round_share: float, confidence: float,
+                 min_episodes: int = 2):
+        if (episodes is None) == (step_budget is None):
+            raise ValueError("a race has episodes per pair or a step budget, not both")
+        self.pairs = [(int(p), int(t)) for p, t in pairs]
+        self.episodes, self.step_budget = episodes, step_budget
+        self.round_episodes, self.round_share = round_episodes, round_share
+        self.confidence, self.min_episodes = confidence, min_episodes
+        self.n_policies, self.n_tasks = n_policies, n_tasks
+        self.alive = np.zeros((n_policies, n_tasks), bool)
+        for p, t in self.pairs:
+            self.alive[p, t] = True
+        self.scores = {pair: _PairScore([]) for pair in self.pairs}
+        self.round = 0
+
+    @property
+    def rounds(self) -> int:
+        """How many rounds the whole budget takes."""
+        if self.episodes is not None:
+            return math.ceil(self.episodes / self.round_episodes)
+        return math.ceil(1.0 / self.round_share - 1e-9)
+
+    def _racing(self, t: int) -> bool:
+        """A task's race goes on while two candidates are left (round 0 scores every pair)."""
+        return self.round == 0 or self.alive[:, t].sum() > 1
+
+    def next_round(self) -> tuple[list[tuple[int, int]], EvalRound] | None:
+        """The pairs to play next and how, or None when every race is over."""
+        while self.round < self.rounds:
+            r = self.round
+            racing = [(p, t) for p, t in self.pairs if self.alive[p, t] and self._racing(t)]
+            if self.episodes is not None:
+                lo = r * self.round_episodes
+                n = min(self.episodes, lo + self.round_episodes) - lo
+                todo = racing
+                rnd = EvalRound(r, n, {pair: lo for pair in todo}, None)
+            else:
+                target = self.step_budget if r == self.rounds - 1 else \
+                    min(self.step_budget, math.ceil((r + 1) * self.round_share * self.step_budget))
+                todo = [pair for pair in racing if self.scores[pair].steps < target]
+                rnd = EvalRound(r, None, {pair: len(self.scores[pair].returns) for pair in todo},
+                                {pair: target - self.scores[pair].steps for pair in todo})
+            if todo:
+                return todo, rnd
+            self.round += 1           # nothing to play in this round (every racing pair is past its target)
+        return None
+
+    def add(self, results: list[EvalResult]) -> None:
+        """The round's results (every pair `next_round` named); then the eliminations."""
+        for res in results:
+            score = self.scores[(res.policy, res.task)]
+            score.returns += list(res.episode_returns)
+            score.steps += res.steps
+            score.skipped += res.skipped
+        for t in range(self.n_tasks):
+            if self.alive[:, t].sum() > 1:
+                self.alive[:, t] = eliminate(self._table(t), self.alive[:, t], self.confidence, self.min_episodes)
+        self.round += 1
+
+    def _table(self, t: int) -> np.ndarray:
+        """(n_policies, episodes) returns on task t, NaN where not played or cut."""
+        width = max((len(s.returns) for (p, tt), s in self.scores.items() if tt == t), default=0)
+        table = np.full((self.n_policies, width), np.nan)
+        for (p, tt), s in self.scores.items():
+            if tt == t:
+                table[p, :len(s.returns)] = s.returns
+        return table
+
+    def results(self) -> list[EvalResult]:
+        """Each pair's score over the episodes it played (a complete episode's mean; -inf if none)."""
+        out = []
+        for (p, t), s in self.scores.items():
+            done = [r for r in s.returns if not math.isnan(r)]
+            mean = sum(done) / len(done) if done else -math.inf
+            out.append(EvalResult(p, t, mean, len(s.returns), s.steps, s.skipped, tuple(s.returns)))
+        return out
+
+    @property
+    def spent(self) -> int:
+        """Evaluation steps played so far."""
+        return sum(s.steps for s in self.scores.values())
+
+    def full_steps(self) -> int:
+        """The full E-step's evaluation steps, estimated: a pair that left the race is counted at the
+        mean length of the episodes it played times `episodes` (at least what it played), or at the
+        step budget."""
+        total = 0
+        for pair, s in self.scores.items():
+            played = len(s.returns)
+            if self.episodes is not None:
+                total += s.steps if played >= self.episodes or not played else \
+                    max(s.steps, round(s.steps * self.episodes / played))
+            else:
+                total += max(s.steps, self.step_budget)
+        return total

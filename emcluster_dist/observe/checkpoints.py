@@ -71,7 +71,7 @@ class CheckpointStore:
         })
         files["loop.json"] = json.dumps({
             "format": FORMAT, "iteration": loop.iteration, "env_steps": loop.env_steps,
-            "eval_steps": loop.eval_steps, "wall_time_s": loop.wall_time_s,
+            "eval_steps": loop.eval_steps, "eval_steps_full": loop.eval_steps_full, "wall_time_s": loop.wall_time_s,
             "policy_counters": [s.counters for s in states],
         }, indent=2).encode()
         manifest = json.dumps({"format": FORMAT, "files": {n: _sha256(b) for n, b in files.items()}},
@@ -132,7 +132,10 @@ class CheckpointStore:
         except (OSError, KeyError, ValueError, json.JSONDecodeError) as e:
             raise CheckpointError(f"{path.name}: unreadable ({type(e).__name__}: {e})") from None
         loop = LoopState(iteration=int(meta["iteration"]), env_steps=int(meta["env_steps"]),
-                         eval_steps=int(meta["eval_steps"]), wall_time_s=float(meta["wall_time_s"]),
+                         eval_steps=int(meta["eval_steps"]),
+                         # a checkpoint from before racing E-steps: every E-step was full
+                         eval_steps_full=int(meta.get("eval_steps_full", meta["eval_steps"])),
+                         wall_time_s=float(meta["wall_time_s"]),
                          returns=list(returns), assignments=list(assignments))
         return Checkpoint(path, loop, states)
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from emcluster_dist.config import Config
-from emcluster_dist.types import LoopState
+from emcluster_dist.types import EvalCost, LoopState
 from emcluster_dist.observe.checkpoints import CheckpointStore
 from emcluster_dist.observe.progress import Progress
 from emcluster_dist.observe.run_dir import write_summary
@@ -46,15 +46,15 @@ class RunObserver:
         self._previous = resume_from.assignments[-1] if resume_from and resume_from.assignments else None
 
     def e_step(self, iteration: int, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
-               wall_s: float) -> None:
+               wall_s: float, cost: EvalCost) -> None:
         self._step = loop.env_steps
         changed = 0 if self._previous is None else int(np.sum(self._previous != assignment))
         self._previous = assignment
-        self.tables.add_e_step(iteration, loop.env_steps, returns, assignment, loop.eval_steps)
+        self.tables.add_e_step(iteration, loop.env_steps, returns, assignment, loop.eval_steps, cost)
         if self.tb:
-            self.tb.e_step(loop.env_steps, loop.eval_steps, returns, assignment, changed, wall_s)
+            self.tb.e_step(loop.env_steps, loop.eval_steps, returns, assignment, changed, wall_s, cost)
         for sink in self.sinks:
-            sink.e_step(iteration, loop, returns, assignment, wall_s)
+            sink.e_step(iteration, loop, returns, assignment, wall_s, cost)
         every = self.cfg.observe.plot_every
         if self.tb and every and iteration > 0 and (iteration % every == 0 or iteration == self.cfg.em.iterations):
             self._pictures(loop.env_steps)

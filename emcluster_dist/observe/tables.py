@@ -16,13 +16,15 @@ import pyarrow.parquet as pq
 
 from emcluster_dist.em.e_step import live_policies
 from emcluster_dist.observe.files import write_bytes_atomic
+from emcluster_dist.types import EvalCost
 
 RETURNS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                             ("policy", pa.int32()), ("return", pa.float64())])
 ASSIGNMENTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                                 ("policy", pa.int32())])
 E_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("eval_steps", pa.int64()),
-                            ("live_policies", pa.int32())])
+                            ("live_policies", pa.int32()), ("eval_steps_spent", pa.int64()),
+                            ("eval_steps_full", pa.int64()), ("eval_saved_share", pa.float64())])
 SOFT_WEIGHTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                                  ("policy", pa.int32()), ("weight", pa.float64())])
 
@@ -36,8 +38,8 @@ class Table:
         if keep_before_iteration is not None and self.path.exists():
             old = pq.read_table(self.path).to_pydict()
             keep = [i for i, it in enumerate(old["iteration"]) if it < keep_before_iteration]
-            for name in schema.names:
-                self.columns[name] = [old[name][i] for i in keep]
+            for name in schema.names:      # a column an older version did not write: null in its rows
+                self.columns[name] = [old[name][i] for i in keep] if name in old else [None] * len(keep)
 
     def add(self, **columns: list) -> None:
         for name in self.schema.names:
@@ -72,7 +74,7 @@ class MetricsTables:
         self.soft.flush()
 
     def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray,
-                   eval_steps: int = 0) -> None:
+                   eval_steps: int = 0, cost: EvalCost | None = None) -> None:
         policies, tasks = np.nonzero(~np.isnan(returns))
         n = len(tasks)
         self.returns.add(iteration=[iteration] * n, env_steps=[env_steps] * n,
@@ -81,8 +83,10 @@ class MetricsTables:
         m = len(assignment)
         self.assignments.add(iteration=[iteration] * m, env_steps=[env_steps] * m,
                              task=list(self.task_names), policy=[int(p) for p in assignment])
+        cost = cost or EvalCost(0, 0)
         self.e_steps.add(iteration=[iteration], env_steps=[env_steps], eval_steps=[eval_steps],
-                         live_policies=[live_policies(returns)])
+                         live_policies=[live_policies(returns)], eval_steps_spent=[cost.spent],
+                         eval_steps_full=[cost.full], eval_saved_share=[cost.saved])
         self.returns.flush()
         self.assignments.flush()
         self.e_steps.flush()

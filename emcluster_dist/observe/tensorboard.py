@@ -14,7 +14,7 @@ import numpy as np
 
 from emcluster_dist.em.e_step import live_policies
 
-from emcluster_dist.types import TrainResult
+from emcluster_dist.types import EvalCost, TrainResult
 
 
 def assignment_image(returns: np.ndarray, assignment: np.ndarray, cell: int = 12) -> np.ndarray:
@@ -53,7 +53,7 @@ class TensorBoardSink:
                 self.writer.add_scalar(f"em/weight/policy_{p}/{name}", float(weights[p, t]), step)
 
     def e_step(self, step: int, eval_steps: int, returns: np.ndarray, assignment: np.ndarray,
-               changed: int, wall_s: float) -> None:
+               changed: int, wall_s: float, cost: EvalCost) -> None:
         w = self.writer
         assigned = returns[assignment, np.arange(len(assignment))]
         w.add_scalar("eval/mean_return", float(np.mean(assigned)), step)
@@ -68,6 +68,8 @@ class TensorBoardSink:
         w.add_scalar("em/live_policies", live_policies(returns), step)
         w.add_scalar("em/reassigned_tasks", changed, step)
         w.add_scalar("train/eval_steps", eval_steps, step)
+        w.add_scalar("em/eval_steps_spent", cost.spent, step)
+        w.add_scalar("em/eval_saved_share", cost.saved, step)
         w.add_scalar("perf/e_step_s", wall_s, step)
         w.add_scalar("perf/eval_steps_per_s", (eval_steps - self._eval_steps) / wall_s if wall_s > 0 else 0.0, step)
         self._eval_steps = eval_steps

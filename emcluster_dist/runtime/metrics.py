@@ -16,7 +16,7 @@ import numpy as np
 from emcluster_dist.em.e_step import live_policies
 from ray.util import metrics
 
-from emcluster_dist.types import TrainResult
+from emcluster_dist.types import EvalCost, TrainResult
 
 _NAME = re.compile(r"^[a-zA-Z_:][a-zA-Z0-9_:]*$")    # what Prometheus accepts (Ray drops others)
 
@@ -59,13 +59,17 @@ class RayMetrics:
         self.task_policy = gauge("emcluster_task_policy", "the policy a task is assigned to, at the last E-step",
                                  "task")
         self.clusters = gauge("emcluster_clusters", "policies holding at least one task, at the last E-step")
+        self.eval_saved = gauge("emcluster_eval_saved_share",
+                                "share of the full E-step's evaluation steps the last E-step did not play (em.e_step racing)")
         self.live = gauge("emcluster_live_policies", "policies scored at the last E-step (em.n_policies auto: not retired)")
         self.failures = counter("emcluster_actor_failures", "actor failures (deaths, hangs)", "actor")
         self.restarts = counter("emcluster_actor_restarts", "actors replaced after a failure", "actor")
 
-    def e_step(self, iteration: int, loop, returns: np.ndarray, assignment: np.ndarray, wall_s: float) -> None:
+    def e_step(self, iteration: int, loop, returns: np.ndarray, assignment: np.ndarray, wall_s: float,
+               cost: EvalCost) -> None:
         self.iteration.set(iteration)
         self.e_step_s.set(wall_s)
+        self.eval_saved.set(cost.saved)
         assigned = returns[assignment, np.arange(len(assignment))]
         for t, name in enumerate(self.task_names):
             if np.isfinite(assigned[t]):

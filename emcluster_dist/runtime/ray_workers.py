@@ -23,7 +23,7 @@ from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteFrameReplay, RemoteReplay
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.types import EvalResult, PolicyState, RunError, TrainResult
+from emcluster_dist.types import EvalResult, EvalRound, PolicyState, RunError, TrainResult
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -226,16 +226,17 @@ class RayWorkers:
             self._state_refs = [ray.put(s) for s in self.states]
         return self._state_refs
 
-    def work_items(self, pairs: list[tuple[int, int]]) -> list[tuple[int, list[int]]]:
+    def work_items(self, pairs: list[tuple[int, int]], race: EvalRound | None = None) -> list[tuple[int, list[int]]]:
         """(policy, tasks) items (evaluator.work_items): whole fixed batches, about two items per evaluator."""
-        return work_items(pairs, eval_batch_size(self.cfg), len(self.pool.actors))
+        return work_items(pairs, eval_batch_size(self.cfg, race), len(self.pool.actors))
 
-    def evaluate(self, iteration: int, pairs: list[tuple[int, int]]) -> list[EvalResult]:
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]], race: EvalRound | None = None) -> list[EvalResult]:
+        """The pairs' scores (with `race`, one racing round's), the work spread over the evaluator pool."""
         states = self._states()
         try:
             chunks = self.pool.map(
-                lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1]),
-                self.work_items(pairs))
+                lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1], race),
+                self.work_items(pairs, race))
         except RayError as e:
             inner = _run_error_inside(e)
             if inner is not None:
