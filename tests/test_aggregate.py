@@ -93,6 +93,37 @@ def test_plot_writes_the_learning_curves_and_an_assignment_picture_per_run(tmp_p
         plot([tmp_path / "png"], tmp_path / "x")
 
 
+def test_plot_draws_live_policies_and_evaluation_steps_where_runs_raced(tmp_path):
+    import pyarrow.parquet as pq
+    from PIL import Image
+
+    from emcluster_dist.observe.aggregate import e_step_curves
+    from emcluster_dist.observe.plots import plot
+    from emcluster_dist.runner import train
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.tasks import make_task_set
+
+    for e_step in ("full", "racing"):
+        for seed in (0, 1):
+            cfg = C.load(CONFIGS / "corner_grid.yaml", [f"em.e_step={e_step}", f"seed={seed}", "em.iterations=12",
+                                                        "em.eval_episodes=6", "observe.tensorboard=false"])
+            train(cfg, make_task_set(cfg.tasks), tmp_path / "sweep" / f"em-{e_step}-seed{seed}", resume=False,
+                  stream=io.StringIO(), workers=InlineWorkers(cfg, 4))
+    groups = e_step_curves(sorted((tmp_path / "sweep").iterdir()))
+    assert set(groups) == {"em e_step=full", "em e_step=racing"}
+    full, racing = groups["em e_step=full"], groups["em e_step=racing"]
+    assert full["saved"] == 0.0 and 0.0 < racing["saved"] < 1.0 and (full["live_policies"] == 4).all()
+    tables = [pq.read_table(tmp_path / "sweep" / f"em-racing-seed{s}" / "metrics" / "e_steps.parquet").to_pydict()
+              for s in (0, 1)]
+    assert racing["eval_steps_spent"].tolist() == pytest.approx(np.mean([t["eval_steps_spent"] for t in tables], axis=0))
+    spent, full_steps = (sum(sum(t[k]) for t in tables) for k in ("eval_steps_spent", "eval_steps_full"))
+    assert racing["saved"] == pytest.approx(1 - spent / full_steps)
+    written = plot([tmp_path / "sweep"], tmp_path / "png", assignments=[])
+    assert sorted(p.name for p in written) == ["e_steps.png", "learning_curves.png", "learning_curves_em.png"]
+    with Image.open(tmp_path / "png" / "e_steps.png") as img:
+        assert img.size[0] >= 800 and len(np.unique(np.asarray(img.convert("RGB")).reshape(-1, 3), axis=0)) > 20
+
+
 def test_welch_interval_of_a_difference_on_hand_computed_data():
     from emcluster_dist.observe.aggregate import diff_ci95
 

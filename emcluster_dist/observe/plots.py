@@ -9,6 +9,9 @@ and the summary table of the runs (observe.aggregate.summary_text).
 - `return_gap.png`, where em and random_fixed ran two or more variants each: the gap between their
   mean returns over training, per variant, and its mean over the last 10% of E-steps against the
   variant with a 95% interval (Fig. 12).
+- `e_steps.png`, where a run used `em.n_policies: auto` or `em.e_step: racing`: per group, the live
+  policies and the evaluation steps spent at each E-step against training env steps, with the
+  share of evaluation steps saved (observe.aggregate.e_step_curves).
 - `assignments_<run>.png`: per run, a panel per policy; at each E-step a dot per task the policy
   holds, at that task's row, coloured by the policy's return on it.
 
@@ -22,8 +25,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from emcluster_dist.observe.aggregate import (collect_curves, mean_return_curves, return_gaps, run_stats,
-                                              summary_text)
+from emcluster_dist.observe.aggregate import (collect_curves, e_step_curves, mean_return_curves, return_gaps,
+                                              run_stats, summary_text)
 
 X_LABEL = "training env steps (summed over the run's policies; evaluation steps not counted)"
 
@@ -140,6 +143,39 @@ def assignment_picture(curves: pa.Table, run: str, path):
     return path
 
 
+def e_step_costs(groups: dict[str, dict], path):
+    """Live policies and evaluation steps spent per E-step against training env steps, per group
+    (observe.aggregate.e_step_curves): what em.n_policies auto and em.e_step racing change."""
+    plt = _pyplot()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100)
+    for name, c in groups.items():
+        left.plot(c["env_steps"], c["live_policies"], label=f"{name} ({c['seeds']} seeds)")
+        right.plot(c["env_steps"], c["eval_steps_spent"], label=f"{name}: {100 * c['saved']:.0f}% saved")
+    left.set_ylabel("live policies (mean over seeds)")
+    left.set_title("policies scored per E-step")
+    right.set_ylabel("evaluation steps per E-step (mean over seeds)")
+    right.set_title("evaluation steps spent per E-step")
+    right.set_ylim(bottom=0)
+    left.set_ylim(0, max(c["live_policies"].max() for c in groups.values()) + 1)
+    left.yaxis.get_major_locator().set_params(integer=True)
+    for ax in (left, right):
+        ax.set_xlabel(X_LABEL, fontsize=7)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def _beyond_the_paper(run_dir: Path) -> bool:
+    """Whether a run used em.n_policies auto or em.e_step racing (its config.yaml)."""
+    import yaml
+
+    em = (yaml.safe_load((run_dir / "config.yaml").read_text()) or {}).get("em", {})
+    return em.get("n_policies") == "auto" or em.get("e_step") == "racing"
+
+
 def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) -> list[Path]:
     """Every picture of the runs in `paths` into `out`, the assignment pictures of every run or of those
     named in `assignments` (directory names); the paths written. With `stream`, the summary table of
@@ -165,6 +201,10 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
             written.append(learning_curves(curves, out / f"learning_curves_{strategy}.png", strategy=strategy))
     if len(return_gaps(run_stats(curves))) >= 2:
         written.append(return_gap(curves, out / "return_gap.png"))
+    if any(_beyond_the_paper(d) for d in dirs):
+        groups = e_step_curves(dirs)
+        if groups:
+            written.append(e_step_costs(groups, out / "e_steps.png"))
     for d in dirs:
         if assignments is None or d.name in assignments:
             written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png"))
