@@ -12,7 +12,8 @@ from conftest import CONFIGS
 
 
 def test_t_critical_values_match_the_tables():
-    assert t_critical_95(1) == 12.706 and t_critical_95(9) == 2.262 and t_critical_95(30) == 2.042
+    for df, t in {1: 12.706, 9: 2.262, 30: 2.042}.items():
+        assert t_critical_95(df) == pytest.approx(t, abs=5e-4)
     assert t_critical_95(40) == pytest.approx(2.0211, abs=1e-3)
     assert t_critical_95(120) == pytest.approx(1.9799, abs=1e-3)
     with pytest.raises(ValueError):
@@ -22,10 +23,10 @@ def test_t_critical_values_match_the_tables():
 def test_mean_and_ci95_on_hand_computed_data():
     mean, half = mean_ci95([1, 2, 3, 4, 5])
     # sd = sqrt(2.5), se = sd / sqrt(5) = 0.70711, t(4) = 2.776
-    assert mean == 3.0 and half == pytest.approx(2.776 * math.sqrt(2.5) / math.sqrt(5))
+    assert mean == 3.0 and half == pytest.approx(2.776 * math.sqrt(2.5) / math.sqrt(5), rel=2e-4)
     assert mean_ci95([2.0, 2.0, 2.0]) == (2.0, 0.0)
     assert mean_ci95([7.0]) == (7.0, math.inf)
-    assert mean_ci95([1.0, float("nan"), 3.0]) == (2.0, pytest.approx(12.706 * math.sqrt(2) / math.sqrt(2)))
+    assert mean_ci95([1.0, float("nan"), 3.0]) == (2.0, pytest.approx(12.706 * math.sqrt(2) / math.sqrt(2), rel=2e-4))
     assert all(math.isnan(v) for v in mean_ci95([]))
 
 
@@ -56,7 +57,7 @@ def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_pat
     assert len(em["mean"]) == 4 and (em["seeds"] == 2).all()
     finals = [summaries["em", s]["mean_return"] for s in (0, 1)]
     assert em["mean"][-1] == pytest.approx(np.mean(finals))
-    assert em["ci95"][-1] == pytest.approx(12.706 * np.std(finals, ddof=1) / math.sqrt(2))
+    assert em["ci95"][-1] == pytest.approx(12.706 * np.std(finals, ddof=1) / math.sqrt(2), rel=2e-4)
     assert em["env_steps"][-1] == pytest.approx(np.mean([summaries["em", s]["env_steps"] for s in (0, 1)]))
     with pytest.raises(FileNotFoundError, match="not a run directory"):
         collect_curves([tmp_path / "nothing"])
@@ -130,7 +131,7 @@ def test_welch_interval_of_a_difference_on_hand_computed_data():
     # a: mean 2, var 1, n 3; b: mean 5, var 20/3, n 4. se^2 = 1/3 + 5/3 = 2;
     # df = 4 / ((1/3)^2/2 + (5/3)^2/3) = 4.08 -> t(4) = 2.776
     diff, half = diff_ci95([1, 2, 3], [2, 4, 6, 8])
-    assert diff == -3.0 and half == pytest.approx(2.776 * math.sqrt(2))
+    assert diff == -3.0 and half == pytest.approx(2.776 * math.sqrt(2), rel=2e-4)
     assert diff_ci95([1.0, 1.0], [0.0, 0.0]) == (1.0, 0.0)
     assert diff_ci95([3.0], [1.0, 2.0]) == (1.5, math.inf)
     assert all(math.isnan(v) for v in diff_ci95([], [1.0]))
@@ -172,7 +173,7 @@ def test_steps_to_95_percent_of_optimal_the_tail_mean_and_the_return_gap():
     gap, half, na, nb = gaps["n_policies=2"]
     se = math.sqrt(np.var([9.8, 8.5], ddof=1) / 2 + np.var([3.5, 2.0], ddof=1) / 2)
     assert gap == pytest.approx(6.4) and na == nb == 2
-    assert half == pytest.approx(12.706 * se)                   # rounded down to 1 degree of freedom
+    assert half == pytest.approx(12.706 * se, rel=2e-4)         # rounded down to 1 degree of freedom
     curves = mean_return_curves(table)
     assert list(curves) == ["em n_policies=2", "random_fixed n_policies=2"]
     assert curves["em n_policies=2"]["variant"] == "n_policies=2"

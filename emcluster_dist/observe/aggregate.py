@@ -22,26 +22,19 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from emcluster_dist.em.racing import t_quantile
+
 CURVES_SCHEMA = pa.schema([("strategy", pa.string()), ("variant", pa.string()), ("seed", pa.int64()),
                            ("run", pa.string()),
                            ("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
                            ("policy", pa.int32()), ("return", pa.float64())])
 
-# Two-sided 95% critical values of Student's t for 1 ... 30 degrees of freedom.
-_T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
-         2.045, 2.042]
-
-
 def t_critical_95(df: int) -> float:
-    """Two-sided 95% critical value of Student's t with `df` degrees of freedom (a table to 30, then the
-    Cornish-Fisher expansion around 1.96, within 1e-3 of the exact value)."""
+    """Two-sided 95% critical value of Student's t with `df` degrees of freedom (em.racing.t_quantile:
+    exact for integer degrees of freedom)."""
     if df < 1:
         raise ValueError(f"a t interval needs at least 1 degree of freedom, got {df}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z = 1.959964
-    return z + (z**3 + z) / (4 * df) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * df**2)
+    return t_quantile(0.975, df)
 
 
 def mean_ci95(values) -> tuple[float, float]:
