@@ -127,8 +127,7 @@ class Driver:
     def run(self, loop: LoopState | None = None) -> dict:
         """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
         loop = loop or LoopState()
-        if hasattr(self.strategy, "restore"):       # em.n_policies auto: the live set after the E-steps done
-            self.strategy.restore(loop.assignments)
+        self.strategy.restore(loop.assignments)     # em.n_policies auto: the live set after the E-steps done
         session_start = time.perf_counter()
         wall_before = loop.wall_time_s
         iterations = self.cfg.em.iterations
@@ -138,8 +137,7 @@ class Driver:
             _, _, plan = self._e_step(it, loop)
             start = time.perf_counter()
             # retired policies (em.n_policies auto) get no M-step
-            live = self.strategy.live_policies() if hasattr(self.strategy, "live_policies") else None
-            trained = self.workers.train(it, plan, live)
+            trained = self.workers.train(it, plan, self.strategy.live_policies())
             loop.env_steps += sum(r.env_steps for r in trained)
             loop.iteration = it + 1
             loop.wall_time_s = wall_before + time.perf_counter() - session_start

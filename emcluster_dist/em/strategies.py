@@ -16,6 +16,8 @@ from emcluster_dist.em.e_step import assign
 class Strategy(Protocol):
     """Used by the driver each iteration:
         pairs = s.pairs();  returns = evaluate(pairs);  assignment = s.assign(returns)
+        trained = train(plan, s.live_policies())          # None: every policy
+    and once, before a resumed run goes on: s.restore(the assignments of the E-steps done).
     """
 
     name: str
@@ -26,12 +28,26 @@ class Strategy(Protocol):
 
     def assign(self, returns: np.ndarray) -> np.ndarray: ...
 
+    def live_policies(self) -> list[int] | None: ...
+
+    def restore(self, assignments: list[np.ndarray]) -> None: ...
+
+
+class _EveryPolicy:
+    """A strategy whose policies all train at every M-step and that keeps no state between E-steps."""
+
+    def live_policies(self) -> list[int] | None:
+        return None
+
+    def restore(self, assignments: list[np.ndarray]) -> None:
+        pass
+
 
 def _all_pairs(n_policies: int, n_tasks: int) -> list[tuple[int, int]]:
     return [(p, t) for p in range(n_policies) for t in range(n_tasks)]
 
 
-class EMStrategy:
+class EMStrategy(_EveryPolicy):
     """The paper's method: every task goes to its best policy at every E-step."""
 
     name = "em"
@@ -77,7 +93,7 @@ class AutoEMStrategy:
             self.state.update(assignment)
 
 
-class SinglePolicy:
+class SinglePolicy(_EveryPolicy):
     """SP: one policy trained on all tasks."""
 
     name = "single"
@@ -92,7 +108,7 @@ class SinglePolicy:
         return np.zeros(self.n_tasks, dtype=np.int64)
 
 
-class PolicyPerTask:
+class PolicyPerTask(_EveryPolicy):
     """PPT: policy i trains on task i only.
 
     Scores only the diagonal pairs: the baseline evaluates each policy on the
@@ -131,7 +147,7 @@ def random_partition(n_policies: int, n_tasks: int, rng: np.random.Generator) ->
     return assignment
 
 
-class RandomFixed:
+class RandomFixed(_EveryPolicy):
     """The ablation: one random partition drawn at the start and kept."""
 
     name = "random_fixed"
