@@ -8,7 +8,7 @@ from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.m_step import policy_sampler
 from emcluster_dist.em.e_step import assign
-from emcluster_dist.em.racing import Race, eliminate, leader, paired, t_quantile
+from emcluster_dist.em.racing import Race, eliminate, leader, paired, sign_p_value, t_quantile
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy
 from emcluster_dist.types import EvalCost, EvalResult
@@ -18,18 +18,30 @@ from conftest import CONFIGS
 NAN = math.nan
 
 
-def test_racing_drops_a_policy_a_one_sided_paired_t_test_puts_below_the_leader():
+def test_racing_drops_a_policy_a_one_sided_paired_t_test_and_a_sign_test_put_below_the_leader():
     returns = np.array([[10, 12, 11, 13],      # mean 11.5, the leader (ties to the lowest index)
-                        [9, 11, 10, 12],       # always 1 below: sd 0, mean 1 > 0 -> out
+                        [9, 11, 10, 12],       # always 1 below: sd 0, mean 1 > 0, 4 of 4 signs -> out
                         [12, 10, 13, 11],      # mean 11.5 too: d = -2, 2, -2, 2, mean 0 -> stays
-                        [9, 9, 10, 10]], float)  # d = 1, 3, 1, 3: mean 2, se 0.577; 2 - 2.353 x 0.577 = 0.64 > 0 -> out
+                        [9, 9, 10, 10]], float)  # d = 1, 3, 1, 3: mean 2, se 0.577; 2 - 1.638 x 0.577 > 0 -> out
     alive = np.ones(4, bool)
     assert leader(returns, alive) == 0
-    assert eliminate(returns, alive, 0.95).tolist() == [True, False, True, False]
-    # d = 0, 3, 0, 3: mean 1.5, se sqrt(3)/2 = 0.866: in at 0.95 (1.5 - 2.353 x 0.866 < 0), out at 0.8 (t 0.978)
+    # 4 of 4 signs: p = 1/16 = 0.0625, below 0.1, above 0.05
+    assert eliminate(returns, alive, 0.9).tolist() == [True, False, True, False]
+    assert eliminate(returns, alive, 0.95).tolist() == [True, True, True, True]
+    # d = 0, 3, 0, 3: the t-test drops it at 0.8 (1.5 - 0.978 x 0.866 > 0), the sign test does not
+    # (2 of 2 nonzero: p = 0.25 > 0.2); at 0.75 both do
     close = np.array([[10, 13, 10, 13], [10, 10, 10, 10]], float)
+    assert eliminate(close, np.ones(2, bool), 0.8).tolist() == [True, True]
+    assert eliminate(close, np.ones(2, bool), 0.75).tolist() == [True, False]
     assert eliminate(close, np.ones(2, bool), 0.95).tolist() == [True, True]
-    assert eliminate(close, np.ones(2, bool), 0.8).tolist() == [True, False]
+    # 6 one-signed episodes: p = 1/64, gone at 0.95 (t-test: sd 0)
+    assert eliminate(np.array([[5.0] * 6, [4.0] * 6]), np.ones(2, bool), 0.95).tolist() == [True, False]
+
+
+def test_the_sign_test_counts_the_nonzero_differences():
+    assert sign_p_value(np.array([1.0, 2.0, 3.0])) == 1 / 8
+    assert sign_p_value(np.array([1.0, 0.0, 2.0, -1.0])) == 4 / 8          # 2 of 3 nonzero: (3 + 1) / 8
+    assert sign_p_value(np.zeros(4)) == 1.0
 
 
 def test_the_t_quantiles_are_the_tables():
@@ -45,15 +57,17 @@ def test_racing_compares_only_episodes_every_candidate_played_and_waits_for_two(
     returns = np.array([[10, 10, 10, NAN], [1, 1, NAN, NAN], [5, 5, 5, 5]])
     assert paired(returns, np.ones(3, bool)).tolist() == [True, True, False, False]
     assert paired(returns, np.array([True, False, True])).tolist() == [True, True, True, False]
-    assert eliminate(returns, np.ones(3, bool), 0.95).tolist() == [True, False, False]
-    assert eliminate(returns[:, :1], np.ones(3, bool), 0.95).tolist() == [True, True, True]      # one episode
-    assert eliminate(returns, np.array([False, False, True]), 0.95).tolist() == [False, False, True]
+    # 2 paired episodes: the sign test allows at most 0.75 (1/4)
+    assert eliminate(returns, np.ones(3, bool), 0.7).tolist() == [True, False, False]
+    assert eliminate(returns, np.ones(3, bool), 0.95).tolist() == [True, True, True]
+    assert eliminate(returns[:, :1], np.ones(3, bool), 0.7).tolist() == [True, True, True]      # one episode
+    assert eliminate(returns, np.array([False, False, True]), 0.7).tolist() == [False, False, True]
     # a dropped policy stays dropped, and the leader is chosen among the alive ones only
     assert leader(returns, np.array([False, True, True])) == 2
     # a cut episode (NaN) of one policy leaves that episode out of every comparison
     cut = np.array([[10, NAN, 10], [1, 1, 1]])
     assert paired(cut, np.ones(2, bool)).tolist() == [True, False, True]
-    assert eliminate(cut, np.ones(2, bool), 0.95).tolist() == [True, False]
+    assert eliminate(cut, np.ones(2, bool), 0.7).tolist() == [True, False]
 
 
 def _scripted(table, lengths):
@@ -81,7 +95,8 @@ def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved()
              [[10, 9, 11, 10, 10], [3, 4, 5, 6, 8]]]      # task 1: policy 0 2 below -> out; 1 and 2 race on
     evaluate, asked = _scripted(table, [[10, 10]] * 3)
     pairs = [(p, t) for p in range(3) for t in range(2)]
-    race = Race(pairs, 3, 2, episodes=5, step_budget=None, round_episodes=2, round_share=0.5, confidence=0.95)
+    # at 0.7, 2 one-signed paired episodes are enough (sign test 1/4; t quantile 0.727)
+    race = Race(pairs, 3, 2, episodes=5, step_budget=None, round_episodes=2, round_share=0.5, confidence=0.7)
     assert race.rounds == 3
     while (request := race.next_round()) is not None:
         race.add(evaluate(*request))
@@ -103,7 +118,7 @@ def test_a_race_on_a_step_budget_plays_on_to_each_rounds_share_and_to_the_full_b
     table = [[[1] * 10], [[0] * 10]]
     evaluate, asked = _scripted(table, [[30], [20]])
     race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
-                confidence=0.95)
+                confidence=0.7)
     assert race.rounds == 4
     while (request := race.next_round()) is not None:
         race.add(evaluate(*request))

@@ -261,7 +261,7 @@ def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(r
 def test_a_racing_e_step_on_ray_equals_the_in_process_run(ray_local):
     """Each round's pairs go to the evaluator pool with the round (EvalRound); the scores, the steps spent
     and the assignments do not depend on which evaluator plays which round."""
-    cfg = C.load(GRID, ["em.iterations=12", "em.e_step=racing", "em.eval_episodes=6"])
+    cfg = C.load(GRID, ["em.iterations=12", "em.e_step=racing", "em.eval_episodes=10"])
     names = make_task_set(cfg.tasks).names
     inline = RecordingObserver()
     Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()

@@ -10,9 +10,15 @@ returns form a pair between any two policies. After each round:
 - the leader is the alive policy with the highest mean over the paired episodes (ties to the
   lowest index, as `assign`);
 - an alive policy p leaves the race when the paired differences d_j = R_leader,j - R_p,j over
-  those m episodes pass a one-sided paired t-test: mean(d) - t * sd(d) / sqrt(m) > 0, t the
-  Student t quantile of `confidence` with m - 1 degrees of freedom, sd with ddof 1, once
-  m >= `min_episodes` (with sd = 0: when mean(d) > 0, every pair one-signed and equal);
+  those m episodes pass two one-sided tests at `confidence`:
+  - the paired t-test: mean(d) - t * sd(d) / sqrt(m) > 0, t the Student t quantile of
+    `confidence` with m - 1 degrees of freedom, sd with ddof 1 (with sd = 0: mean(d) > 0);
+  - the sign test: with w of the m' nonzero differences positive, P(Binomial(m', 1/2) >= w)
+    <= 1 - confidence. Returns across start states are far from normal (an easy start state
+    gives every policy nearly the same return), and two or three paired episodes can show a
+    small sd by chance; the sign test assumes nothing about their distribution. So at 0.95 a
+    policy leaves after 5 one-signed paired episodes at the earliest (1/2^5 = 0.031), and with
+    3 episodes per pair never;
 - a task's race ends when one policy is left or the whole budget is spent.
 
 The assignment is then the argmax over each task's remaining policies of their mean return, the
@@ -79,6 +85,14 @@ def leader(returns: np.ndarray, alive: np.ndarray) -> int:
     return int(np.argmax(np.where(alive, means, -np.inf)))
 
 
+def sign_p_value(d: np.ndarray) -> float:
+    """One-sided sign test of paired differences `d`: P(Binomial(m', 1/2) >= w), w of the m' nonzero
+    differences positive (1 if none is nonzero)."""
+    nonzero = d[d != 0]
+    n, w = len(nonzero), int((nonzero > 0).sum())
+    return sum(math.comb(n, k) for k in range(w, n + 1)) / 2 ** n if n else 1.0
+
+
 def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_episodes: int = 2) -> np.ndarray:
     """The policies still in the race after this round: `returns` (n_policies, episodes) of one task,
     episode j paired across policies, NaN where not played; `alive` the candidates before."""
@@ -98,7 +112,8 @@ def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_epi
         d = returns[best, cols] - returns[p, cols]
         sd = float(d.std(ddof=1))
         mean = float(d.mean())
-        if (sd == 0.0 and mean > 0.0) or (sd > 0.0 and mean - t * sd / math.sqrt(m) > 0.0):
+        t_test = (sd == 0.0 and mean > 0.0) or (sd > 0.0 and mean - t * sd / math.sqrt(m) > 0.0)
+        if t_test and sign_p_value(d) <= 1.0 - confidence:
             alive[p] = False
     return alive
 
