@@ -376,9 +376,9 @@ class EMConfig:
     e_step: Literal["full", "racing"] = "full"
     """full: every pair plays the whole budget (the paper); racing: per task the candidates play rounds and a policy confidently below the task's leader leaves its race (em/racing.py); em only."""
     racing_confidence: float = _bounded(0.95, gt=0.5, lt=1.0)
-    """With e_step racing: the one-sided confidence of the paired t-test that drops a policy from a task's race."""
+    """With e_step racing: the one-sided confidence of the paired t-test and the sign test that both must pass to drop a policy from a task's race."""
     racing_round: int = _bounded(2, ge=1)
-    """With e_step racing and eval_episodes: episodes per pair per round (a policy can leave once 2 paired episodes are in)."""
+    """With e_step racing and eval_episodes: episodes per pair per round; the elimination tests run after each (em/racing.py)."""
     racing_share: float = _bounded(0.125, gt=0.0, le=1.0)
     """With e_step racing and eval_steps: the share of the step budget each round adds per pair."""
 

@@ -8,7 +8,8 @@ from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.m_step import policy_sampler
 from emcluster_dist.em.e_step import assign
-from emcluster_dist.em.racing import Race, eliminate, leader, paired, sign_p_value, t_quantile
+from emcluster_dist.em.racing import (Race, can_save, eliminate, episodes_to_leave, leader, paired, sign_p_value,
+                                      t_quantile)
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy
 from emcluster_dist.types import EvalCost, EvalResult
@@ -260,3 +261,31 @@ def test_racing_rounds_on_a_step_budget_play_the_full_budgets_episodes_from_its_
     for whole, a, b in zip(full, first, second):
         np.testing.assert_allclose(a.episode_returns + b.episode_returns, whole.episode_returns, rtol=1e-5)
         assert a.steps + b.steps == whole.steps
+
+
+def test_racing_knows_when_no_policy_can_leave_before_the_last_round():
+    assert [episodes_to_leave(c) for c in (0.75, 0.875, 0.9, 0.95, 0.99)] == [2, 3, 4, 5, 7]
+    assert not can_save(3, 2, 0.95) and not can_save(5, 2, 0.95) and can_save(20, 2, 0.95)
+    assert can_save(3, 2, 0.75) and not can_save(6, 2, 0.95) and can_save(7, 2, 0.95)
+
+
+def test_a_racing_run_that_cannot_save_says_so(tmp_path):
+    import io
+    from contextlib import redirect_stderr
+
+    from emcluster_dist.runner import train
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.tasks import make_task_set
+
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.e_step=racing", "em.iterations=2", "observe.tensorboard=false"])
+    err = io.StringIO()
+    with redirect_stderr(err):
+        summary = train(cfg, make_task_set(cfg.tasks), tmp_path / "run", resume=False, stream=io.StringIO(),
+                        workers=InlineWorkers(cfg, 4))
+    assert "warning: em.e_step racing: with 3 episodes per pair in rounds of 2, no policy can leave" in err.getvalue()
+    # every pair played all 3 episodes (a round draws its own greedy tie-breaks, so the steps are not the
+    # full E-step's to the step): nothing saved
+    assert summary["eval_saved_share"] == 0.0
+    import pyarrow.parquet as pq
+    e_steps = pq.read_table(tmp_path / "run" / "metrics" / "e_steps.parquet").to_pydict()
+    assert e_steps["eval_steps_spent"] == e_steps["eval_steps_full"] and sum(e_steps["eval_steps_spent"]) == summary["eval_steps"]

@@ -22,9 +22,10 @@ returns form a pair between any two policies. After each round:
 - a task's race ends when one policy is left or the whole budget is spent.
 
 The assignment is then the argmax over each task's remaining policies of their mean return, the
-full E-step's score: where no policy left a task's race, the race scored exactly what the full
-E-step scores, episode for episode. A policy that left keeps the mean of the episodes it played
-(reported, never assigned).
+full E-step's score: where no policy left a task's race, every policy played the full E-step's
+episodes from the same start states (the rounds draw their own actions: a deterministic greedy
+policy, TD3's, plays the same episodes; a greedy tie-break or IQN's evaluation epsilon may not).
+A policy that left keeps the mean of the episodes it played (reported, never assigned).
 """
 from __future__ import annotations
 
@@ -91,6 +92,18 @@ def sign_p_value(d: np.ndarray) -> float:
     nonzero = d[d != 0]
     n, w = len(nonzero), int((nonzero > 0).sum())
     return sum(math.comb(n, k) for k in range(w, n + 1)) / 2 ** n if n else 1.0
+
+
+def episodes_to_leave(confidence: float) -> int:
+    """The fewest paired episodes after which the sign test can drop a policy: 1/2^m <= 1 - confidence."""
+    return max(2, math.ceil(math.log2(1.0 / (1.0 - confidence)) - 1e-12))
+
+
+def can_save(episodes: int, round_episodes: int, confidence: float) -> bool:
+    """Whether, with `episodes` per pair in rounds of `round_episodes`, a policy can leave a race
+    before the last round (the tests run after each round, on the episodes played so far)."""
+    need = episodes_to_leave(confidence)
+    return any(m >= need for m in range(round_episodes, episodes, round_episodes))
 
 
 def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_episodes: int = 2) -> np.ndarray:
