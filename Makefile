@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test install bench results lock clean
+.PHONY: run test install bench results results-beyond lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -48,6 +48,27 @@ results: $(STAMP)
 	$(BIN)/emcluster plot $(R)/grid --out docs/figures/grid --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
 	$(BIN)/emcluster plot $(R)/pendulum --out docs/figures/pendulum --assignments em-seed0
+
+# docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 2 hours
+# on 2 cores; finished runs are kept in runs/results/beyond).
+B := $(R)/beyond
+results-beyond: $(STAMP)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.e_step=full,racing \
+		--set em.eval_episodes=20 --out $(B)/grid_race20
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.e_step=full,racing \
+		--set em.racing_confidence=0.75 --out $(B)/grid_race3
+	$(SWEEP) configs/atari_smoke.yaml --seeds 1 --strategies em --vary em.e_step=full,racing \
+		--set em.eval_steps=1000 --out $(B)/atari_race1000
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --vary em.e_step=full,racing \
+		--set em.eval_episodes=20 --out $(B)/pendulum_race20
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.assignment=hard,soft --out $(B)/grid_soft
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto --out $(B)/grid_auto
+	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em --set em.n_policies=auto --set em.max_policies=6 \
+		--out $(B)/chain_auto
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.assignment=soft --out $(B)/pendulum_soft
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
+	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
+	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest

@@ -119,31 +119,33 @@ def e_step_curves(run_dirs) -> dict[str, dict[str, np.ndarray]]:
     """Per (strategy, variant) group of the runs that have metrics/e_steps.parquet, by its label, over
     the E-steps every seed reached: the seeds' means of env steps, live policies and evaluation steps
     spent per E-step, and the group's share of evaluation steps saved over all of them (1 - spent / the
-    full E-steps'; rows without the counts, from older versions, are left out)."""
+    full E-steps'; the counts of rows from older versions, which lack them, are NaN and left out of it)."""
     dirs = [Path(d) for d in run_dirs if (Path(d) / "metrics" / "e_steps.parquet").exists()]
     configs = {d.name: yaml.safe_load((d / "config.yaml").read_text()) for d in dirs}
     var = variants(configs)
     runs = {}
     for d in dirs:
         t = pq.read_table(d / "metrics" / "e_steps.parquet").to_pydict()
-        keep = [i for i, spent in enumerate(t.get("eval_steps_spent", [None] * len(t["iteration"])))
-                if spent is not None]
+        missing = [None] * len(t["iteration"])
+        counts = [(math.nan if a is None else a, math.nan if b is None else b)
+                  for a, b in zip(t.get("eval_steps_spent", missing), t.get("eval_steps_full", missing))]
         runs[d.name] = {"strategy": configs[d.name]["em"]["strategy"], "variant": var[d.name],
                         "seed": configs[d.name]["seed"],
-                        "rows": {t["iteration"][i]: (t["env_steps"][i], t["live_policies"][i], t["eval_steps_spent"][i],
-                                                     t["eval_steps_full"][i]) for i in keep}}
+                        "rows": {it: (es, live, *c) for it, es, live, c in
+                                 zip(t["iteration"], t["env_steps"], t["live_policies"], counts)}}
     out = {}
     for (strategy, variant), members in _groups(runs).items():
         its = sorted(set.intersection(*(set(runs[r]["rows"]) for r in members)))
         if not its:
             continue
         rows = np.array([[runs[r]["rows"][it] for it in its] for r in members], dtype=np.float64)  # run, E-step, 4
-        full = rows[:, :, 3].sum()
+        known = ~np.isnan(rows[:, :, 3])
+        full = rows[:, :, 3][known].sum()
         out[label(strategy, variant)] = {"strategy": strategy, "variant": variant, "seeds": len(members),
                                          "env_steps": rows[:, :, 0].mean(axis=0),
                                          "live_policies": rows[:, :, 1].mean(axis=0),
                                          "eval_steps_spent": rows[:, :, 2].mean(axis=0),
-                                         "saved": 1.0 - rows[:, :, 2].sum() / full if full > 0 else 0.0}
+                                         "saved": 1.0 - rows[:, :, 2][known].sum() / full if full > 0 else 0.0}
     return out
 
 

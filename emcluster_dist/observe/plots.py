@@ -147,19 +147,25 @@ def e_step_costs(groups: dict[str, dict], path):
     """Live policies and evaluation steps spent per E-step against training env steps, per group
     (observe.aggregate.e_step_curves): what em.n_policies auto and em.e_step racing change."""
     plt = _pyplot()
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=100)
+    counted = any(np.isfinite(c["eval_steps_spent"]).any() for c in groups.values())   # older runs: not
+    fig, axes = plt.subplots(1, 2 if counted else 1, figsize=(11 if counted else 6, 4.2), dpi=100, squeeze=False)
+    left = axes[0, 0]
     for name, c in groups.items():
         left.plot(c["env_steps"], c["live_policies"], label=f"{name} ({c['seeds']} seeds)")
-        right.plot(c["env_steps"], c["eval_steps_spent"], label=f"{name}: {100 * c['saved']:.0f}% saved")
     left.set_ylabel("live policies (mean over seeds)")
     left.set_title("policies scored per E-step")
-    right.set_ylabel("evaluation steps per E-step (mean over seeds)")
-    right.set_title("evaluation steps spent per E-step")
-    right.set_ylim(bottom=0)
     left.set_ylim(0, max(c["live_policies"].max() for c in groups.values()) + 1)
     left.yaxis.get_major_locator().set_params(integer=True)
-    for ax in (left, right):
+    if counted:
+        right = axes[0, 1]
+        for name, c in groups.items():
+            right.plot(c["env_steps"], c["eval_steps_spent"], label=f"{name}: {100 * c['saved']:.0f}% saved")
+        right.set_ylabel("evaluation steps per E-step (mean over seeds)")
+        right.set_title("evaluation steps spent per E-step")
+        right.set_ylim(bottom=0)
+    for ax in axes[0]:
         ax.set_xlabel(X_LABEL, fontsize=7)
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     fig.tight_layout()
