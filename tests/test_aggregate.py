@@ -107,7 +107,7 @@ def test_plot_draws_live_policies_and_evaluation_steps_where_runs_raced(tmp_path
     for e_step in ("full", "racing"):
         for seed in (0, 1):
             cfg = C.load(CONFIGS / "corner_grid.yaml", [f"em.e_step={e_step}", f"seed={seed}", "em.iterations=12",
-                                                        "em.eval_episodes=6", "observe.tensorboard=false"])
+                                                        "em.eval_episodes=10", "observe.tensorboard=false"])
             train(cfg, make_task_set(cfg.tasks), tmp_path / "sweep" / f"em-{e_step}-seed{seed}", resume=False,
                   stream=io.StringIO(), workers=InlineWorkers(cfg, 4))
     groups = e_step_curves(sorted((tmp_path / "sweep").iterdir()))
