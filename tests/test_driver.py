@@ -175,3 +175,20 @@ def test_a_racing_e_step_spends_fewer_evaluation_steps_finds_the_corners_and_res
         np.testing.assert_array_equal(ra, rb)
         np.testing.assert_array_equal(aa, ab)
     assert [c.spent for c in part.costs] == spent[30:]
+
+
+def test_a_racing_e_step_on_a_step_budget_saves_steps_and_is_deterministic():
+    cfg = C.load(GRID, ["em.e_step=racing", "em.eval_steps=100", "em.iterations=30"])
+    ts = make_task_set(cfg.tasks)
+    runs = []
+    for _ in range(2):
+        observer = RecordingObserver()
+        summary = Driver(cfg, ts.names, InlineWorkers(cfg, 4), observer).run()
+        runs.append((summary, observer))
+    (summary, observer), (_, again) = runs
+    assert_same_e_steps(observer, again)
+    assert [c.spent for c in observer.costs] == [c.spent for c in again.costs]
+    # the full E-step's estimate: the budget per pair, or what a pair that raced to the end played (a budget
+    # overruns by less than one 7-step episode)
+    assert all(4 * 12 * 100 <= c.full < 4 * 12 * 107 and c.spent <= c.full for c in observer.costs)
+    assert observer.costs[-1].saved > 0.3 and is_exact(summary["assignment"], ts.true_clusters())
