@@ -49,7 +49,7 @@ results: $(STAMP)
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
 	$(BIN)/emcluster plot $(R)/pendulum --out docs/figures/pendulum --assignments em-seed0
 
-# docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 2 hours
+# docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 1.5 hours
 # on 2 cores; finished runs are kept in runs/results/beyond).
 B := $(R)/beyond
 results-beyond: $(STAMP)
@@ -65,8 +65,6 @@ results-beyond: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto --out $(B)/grid_auto
 	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em --set em.n_policies=auto --set em.max_policies=6 \
 		--out $(B)/chain_auto
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.assignment=soft --out $(B)/pendulum_soft
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
