@@ -56,6 +56,28 @@ def test_an_evaluator_that_dies_mid_e_step_is_replaced_and_its_pairs_rescheduled
     assert re.match(r"warning: evaluator \d died .*; recovering \(failure 1 of 3 survivable\)$", line), line
 
 
+def test_a_racing_round_an_evaluator_dies_in_is_rerun_to_the_same_scores(ray_local, tmp_path, monkeypatch):
+    from emcluster_dist.evaluator import Evaluator
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.types import EvalRound
+
+    cfg = C.load(GRID, ["runtime.evaluators=2", "em.e_step=racing", "em.eval_episodes=10"])
+    pairs = [(p, t) for p in range(4) for t in range(12)]
+    rnd = EvalRound(3, 2, {pair: 6 for pair in pairs})        # the fourth round: episodes 6 and 7
+    expected = InlineWorkers(cfg, 4).evaluate(0, pairs, rnd)
+    dying(monkeypatch, "EvaluatorActor", Evaluator, "evaluate", lambda self, calls, args: calls == 2,
+          tmp_path / "died")
+    workers = ray_workers(cfg, 4)
+    try:
+        again = workers.evaluate(0, pairs, rnd)
+        assert (tmp_path / "died").exists() and workers.pool.failures == 1
+        assert [(*row, r.episode_returns) for row, r in zip(rows(again), again)] == \
+               [(*row, r.episode_returns) for row, r in zip(rows(expected), expected)]
+        assert all(r.episodes == 2 for r in again)
+    finally:
+        workers.close()
+
+
 @pytest.mark.slow
 def test_a_hung_evaluator_times_out_is_replaced_and_the_result_is_unchanged(ray_local):
     import ray
