@@ -65,6 +65,8 @@ results-beyond: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto --out $(B)/grid_auto
 	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em --set em.n_policies=auto --set em.max_policies=6 \
 		--out $(B)/chain_auto
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.assignment=soft --out $(B)/pendulum_soft
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
