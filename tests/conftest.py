@@ -50,6 +50,16 @@ class RecordingObserver:
         self.summary = summary
 
 
+def resume_inline(cfg, names, full, iteration, n_policies):
+    """Resume `cfg` in-process from the state `full` (a RecordingObserver) checkpointed at `iteration`:
+    (summary, observer) of the resumed run."""
+    loop, states = full.saved[iteration]
+    workers = InlineWorkers(cfg, n_policies)
+    workers.set_states(states)
+    part = RecordingObserver()
+    return Driver(cfg, names, workers, part).run(loop), part
+
+
 def run_inline(path, *overrides):
     """A whole run in-process: (summary, observer, task_set, workers)."""
     cfg = config_mod.load(path, list(overrides))
@@ -123,9 +133,10 @@ def run_on_ray(cfg, n_policies):
     return summary, observer
 
 
-def assert_same_e_steps(a, b, assignments=True):
-    """Two RecordingObservers saw the same E-steps: iterations, env steps, returns (and assignments)."""
-    for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(a.e_steps, b.e_steps, strict=True):
+def assert_same_e_steps(a, b, assignments=True, first=0):
+    """Two RecordingObservers saw the same E-steps: iterations, env steps, returns (and assignments);
+    with `first`, b's are a's from its E-step `first` on (b resumed there)."""
+    for (ia, sa, ra, aa), (ib, sb, rb, ab) in zip(a.e_steps[first:], b.e_steps, strict=True):
         assert (ia, sa) == (ib, sb)
         np.testing.assert_array_equal(ra, rb)
         if assignments:

@@ -8,7 +8,8 @@ from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, RecordingObserver, assert_same_e_steps, optimal, run_inline, run_inline_many
+from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, optimal, resume_inline, run_inline,
+                      run_inline_many)
 
 GRID = CONFIGS / "corner_grid.yaml"
 CHAIN = CONFIGS / "chain.yaml"
@@ -44,16 +45,9 @@ def test_resume_from_a_checkpointed_state_continues_exactly():
     ts = make_task_set(cfg.tasks)
     full = RecordingObserver()
     Driver(cfg, ts.names, InlineWorkers(cfg, 4), full).run()
-    loop, states = full.saved[3]
-    resumed = InlineWorkers(cfg, 4)
-    resumed.set_states(states)
-    part = RecordingObserver()
-    summary = Driver(cfg, ts.names, resumed, part).run(loop)
+    summary, part = resume_inline(cfg, ts.names, full, 3, 4)
     assert [e[0] for e in part.e_steps] == list(range(3, 9))
-    for (_, sa, ra, aa), (_, sb, rb, ab) in zip(full.e_steps[3:], part.e_steps):
-        assert sa == sb
-        np.testing.assert_array_equal(aa, ab)
-        np.testing.assert_array_equal(ra, rb)
+    assert_same_e_steps(full, part, first=3)
     assert summary["env_steps"] == full.summary["env_steps"]
     assert summary["eval_steps"] == full.summary["eval_steps"]
 
@@ -137,15 +131,8 @@ def test_auto_n_retires_idle_policies_which_are_then_neither_scored_nor_trained_
     for i, policies in enumerate(trained):                                # trained: the live after E-step i
         assert policies <= scored[i] and (i + 1 >= len(scored) or scored[i + 1] <= policies)
     assert summary["live_policies"] == len(scored[-1]) and summary["n_policies"] == 6
-    loop, states = full.saved[6]
-    resumed = InlineWorkers(cfg, 6)
-    resumed.set_states(states)
-    part = RecordingObserver()
-    Driver(cfg, ts.names, resumed, part).run(loop)
-    for (_, sa, ra, aa), (_, sb, rb, ab) in zip(full.e_steps[6:], part.e_steps, strict=True):
-        assert sa == sb
-        np.testing.assert_array_equal(ra, rb)
-        np.testing.assert_array_equal(aa, ab)
+    _, part = resume_inline(cfg, ts.names, full, 6, 6)
+    assert_same_e_steps(full, part, first=6)
 
 
 def test_a_racing_e_step_spends_fewer_evaluation_steps_finds_the_corners_and_resumes_exactly():
@@ -158,22 +145,16 @@ def test_a_racing_e_step_spends_fewer_evaluation_steps_finds_the_corners_and_res
     spent = [c.spent for c in full.costs]
     assert sum(spent) == summary["eval_steps"]
     assert all(0 < c.spent <= c.full for c in full.costs)
-    # 4 x 12 pairs x 20 episodes of at most 7 steps; once the corners are learnt most pairs leave after 2
+    # 4 x 12 pairs x 20 episodes of at most 7 steps; once the corners are learnt a losing pair leaves
+    # after 6 (the sign test needs 5 one-signed paired episodes at 0.95)
     assert full.costs[-1].full >= 4 * 12 * 20 * 3 and full.costs[-1].saved > 0.5
     # the same config and seed: the same race
     again = RecordingObserver()
     Driver(cfg, ts.names, InlineWorkers(cfg, 4), again).run()
     assert_same_e_steps(full, again)
     assert [c.spent for c in again.costs] == spent
-    loop, states = full.saved[30]
-    resumed = InlineWorkers(cfg, 4)
-    resumed.set_states(states)
-    part = RecordingObserver()
-    Driver(cfg, ts.names, resumed, part).run(loop)
-    for (_, sa, ra, aa), (_, sb, rb, ab) in zip(full.e_steps[30:], part.e_steps, strict=True):
-        assert sa == sb
-        np.testing.assert_array_equal(ra, rb)
-        np.testing.assert_array_equal(aa, ab)
+    _, part = resume_inline(cfg, ts.names, full, 30, 4)
+    assert_same_e_steps(full, part, first=30)
     assert [c.spent for c in part.costs] == spent[30:]
 
 
