@@ -99,8 +99,7 @@ def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved()
     # at 0.7, 2 one-signed paired episodes are enough (sign test 1/4; t quantile 0.727)
     race = Race(pairs, 3, 2, episodes=5, step_budget=None, round_episodes=2, round_share=0.5, confidence=0.7)
     assert race.rounds == 3
-    while (request := race.next_round()) is not None:
-        race.add(evaluate(*request))
+    race.run(evaluate)
     assert [a[0] for a in asked] == [pairs, [(0, 0), (1, 1), (2, 0), (2, 1)], [(0, 0), (1, 1), (2, 0), (2, 1)]]
     assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 2, {0}), (1, 2, {2}), (2, 1, {4})]
     assert race.alive.tolist() == [[True, False], [False, True], [True, True]]
@@ -121,8 +120,7 @@ def test_a_race_on_a_step_budget_plays_on_to_each_rounds_share_and_to_the_full_b
     race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
                 confidence=0.7)
     assert race.rounds == 4
-    while (request := race.next_round()) is not None:
-        race.add(evaluate(*request))
+    race.run(evaluate)
     # round 0: 1 episode (30) and 2 (40); only episode 0 is paired. Round 1: 20 and 10 more steps,
     # one episode each from episodes 1 and 2; the 2 paired differences are 1, 1 -> policy 1 out.
     assert [(r.first, r.steps) for _, r in asked] == [({(0, 0): 0, (1, 0): 0}, {(0, 0): 25, (1, 0): 25}),
@@ -132,8 +130,7 @@ def test_a_race_on_a_step_budget_plays_on_to_each_rounds_share_and_to_the_full_b
     evaluate, asked = _scripted([[[1] * 10], [[1] * 10]], [[30], [30]])
     race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
                 confidence=0.95)
-    while (request := race.next_round()) is not None:
-        race.add(evaluate(*request))
+    race.run(evaluate)
     assert [r.episodes for r in race.results()] == [4, 4] and race.spent == 240 == race.full_steps()
     with pytest.raises(ValueError, match="not both"):
         Race([(0, 0)], 1, 1, episodes=3, step_budget=100, round_episodes=2, round_share=0.25, confidence=0.95)

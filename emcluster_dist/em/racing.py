@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -143,9 +144,7 @@ class Race:
 
         race = Race(pairs, n_policies, n_tasks, episodes=3, step_budget=None, round_episodes=2,
                     round_share=0.125, confidence=0.95)
-        while (request := race.next_round()) is not None:
-            pairs, rnd = request
-            race.add(workers.evaluate(iteration, pairs, rnd))
+        race.run(lambda pairs, rnd: workers.evaluate(iteration, pairs, rnd))   # next_round, add, ...
         results, alive = race.results(), race.alive        # alive: (n_policies, n_tasks), still racing
 
     With `episodes` per pair, round r plays episodes [r * round_episodes, (r + 1) * round_episodes) of
@@ -201,6 +200,11 @@ class Race:
                 return todo, rnd
             self.round += 1           # nothing to play in this round (every racing pair is past its target)
         return None
+
+    def run(self, play: Callable[[list[tuple[int, int]], EvalRound], list[EvalResult]]) -> None:
+        """Every round to the end: `play(pairs, round)` scores each round `next_round` names."""
+        while (request := self.next_round()) is not None:
+            self.add(play(*request))
 
     def add(self, results: list[EvalResult]) -> None:
         """The round's results (every pair `next_round` named); then the eliminations."""

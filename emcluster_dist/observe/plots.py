@@ -40,6 +40,15 @@ def _pyplot():
     return plt
 
 
+def _save(fig, path, tight_layout: bool = True):
+    """Write `fig` to `path` and free it; returns `path`."""
+    if tight_layout:
+        fig.tight_layout()
+    fig.savefig(path, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
 def run_dirs_in(paths) -> list[Path]:
     """Run directories named, or found one level inside a named sweep directory."""
     out = []
@@ -70,10 +79,7 @@ def learning_curves(curves: pa.Table, path, title: str | None = None, strategy: 
     ax.set_title(title or (f"{strategy}: learning curves" if strategy else "learning curves"))
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed"):
@@ -104,10 +110,7 @@ def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed"):
     right.set_ylabel(f"{a} - {b}, last 10% of E-steps (95% CI)")
     right.set_title("return gap at the end of training", fontsize=10)
     right.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def assignment_picture(curves: pa.Table, run: str, path):
@@ -138,9 +141,7 @@ def assignment_picture(curves: pa.Table, run: str, path):
     if scatter is not None:
         fig.colorbar(scatter, ax=axes[0, :].tolist(), label="greedy return of the assigned policy")
     fig.suptitle(f"{run}: tasks held by each policy at each E-step", fontsize=10)
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path, tight_layout=False)
 
 
 def e_step_costs(groups: dict[str, dict], path):
@@ -168,10 +169,7 @@ def e_step_costs(groups: dict[str, dict], path):
         ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _beyond_the_paper(run_dir: Path) -> bool:

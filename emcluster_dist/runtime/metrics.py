@@ -12,10 +12,9 @@ from __future__ import annotations
 import re
 
 import numpy as np
-
-from emcluster_dist.em.e_step import live_policies
 from ray.util import metrics
 
+from emcluster_dist.em.e_step import live_policies
 from emcluster_dist.types import EvalCost, TrainResult
 
 _NAME = re.compile(r"^[a-zA-Z_:][a-zA-Z0-9_:]*$")    # what Prometheus accepts (Ray drops others)
