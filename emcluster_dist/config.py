@@ -376,7 +376,9 @@ class EMConfig:
     e_step: Literal["full", "racing"] = "full"
     """full: every pair plays the whole budget (the paper); racing: per task the candidates play rounds and a policy confidently below the task's leader leaves its race (em/racing.py); em only."""
     racing_confidence: float = _bounded(0.95, gt=0.5, lt=1.0)
-    """With e_step racing: the one-sided confidence of the paired t-test and the sign test that both must pass to drop a policy from a task's race."""
+    """With e_step racing: the one-sided confidence of the paired t-test and the sign test that both must pass to drop a policy from a task's race, over all its rounds (each round tests at 1 - (1 - racing_confidence) / (rounds - 1))."""
+    racing_margin: float = _bounded(0.01, ge=0.0, lt=1.0)
+    """With e_step racing: a policy leaves a task's race only when confidently below the leader by more than this share of the leader's |mean return| (near-ties play the whole budget)."""
     racing_round: int = _bounded(2, ge=1)
     """With e_step racing and eval_episodes: episodes per pair per round; the elimination tests run after each (em/racing.py)."""
     racing_share: float = _bounded(0.125, gt=0.0, le=1.0)

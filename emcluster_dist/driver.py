@@ -118,7 +118,7 @@ class Driver:
             return returns, returns, EvalCost(spent, spent)
         race = Race(pairs, *shape, episodes=None if e.eval_steps is not None else e.eval_episodes,
                     step_budget=e.eval_steps, round_episodes=e.racing_round, round_share=e.racing_share,
-                    confidence=e.racing_confidence)
+                    confidence=e.racing_confidence, margin=e.racing_margin)
         race.run(lambda todo, rnd: self.workers.evaluate(iteration, todo, rnd))
         returns = returns_matrix(race.results(), *shape)
         return returns, np.where(race.alive, returns, np.nan), EvalCost(race.spent, race.full_steps())

@@ -8,8 +8,8 @@ from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.m_step import policy_sampler
 from emcluster_dist.em.e_step import assign
-from emcluster_dist.em.racing import (Race, can_save, eliminate, episodes_to_leave, leader, paired, sign_p_value,
-                                      t_quantile)
+from emcluster_dist.em.racing import (Race, can_save, eliminate, episodes_to_leave, leader, paired, round_confidence,
+                                      sign_p_value, t_quantile)
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy
 from emcluster_dist.types import EvalCost, EvalResult
@@ -91,41 +91,63 @@ def _scripted(table, lengths):
 
 
 def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved():
-    table = [[[10, 10, 10, 10, 10], [1, 2, 3, 4, 5]],
-             [[5, 5, 5, 5, 5], [3, 4, 5, 6, 7]],          # task 0: 5 below every time -> out after round 0
-             [[10, 9, 11, 10, 10], [3, 4, 5, 6, 8]]]      # task 1: policy 0 2 below -> out; 1 and 2 race on
+    table = [[[10] * 9, [1, 2, 3, 4, 5, 6, 7, 8, 9]],
+             [[5] * 9, [3, 4, 5, 6, 7, 8, 9, 10, 11]],                 # task 0: 5 below every time -> out after round 0
+             [[10, 9, 11, 10, 10, 10, 10, 10, 10], [3, 4, 5, 6, 8, 8, 9, 10, 12]]]   # task 1: policy 0 2 below -> out
     evaluate, asked = _scripted(table, [[10, 10]] * 3)
     pairs = [(p, t) for p in range(3) for t in range(2)]
-    # at 0.7, 2 one-signed paired episodes are enough (sign test 1/4; t quantile 0.727)
-    race = Race(pairs, 3, 2, episodes=5, step_budget=None, round_episodes=2, round_share=0.5, confidence=0.7)
+    # 3 rounds, 2 of them tested: each at 1 - 0.25 / 2 = 0.875, where 3 one-signed paired episodes are
+    # enough (sign test 1/8)
+    race = Race(pairs, 3, 2, episodes=9, step_budget=None, round_episodes=3, round_share=0.5, confidence=0.75)
     assert race.rounds == 3
     race.run(evaluate)
     assert [a[0] for a in asked] == [pairs, [(0, 0), (1, 1), (2, 0), (2, 1)], [(0, 0), (1, 1), (2, 0), (2, 1)]]
-    assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 2, {0}), (1, 2, {2}), (2, 1, {4})]
+    assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 3, {0}), (1, 3, {3}), (2, 3, {6})]
     assert race.alive.tolist() == [[True, False], [False, True], [True, True]]
     got = {(r.policy, r.task): (r.mean_return, r.episodes, r.steps) for r in race.results()}
-    assert got[(1, 0)] == (5.0, 2, 20) and got[(0, 1)] == (1.5, 2, 20) and got[(2, 1)] == (5.2, 5, 50)
+    assert got[(1, 0)] == (5.0, 3, 30) and got[(0, 1)] == (2.0, 3, 30)
+    assert got[(2, 1)] == (pytest.approx(65 / 9), 9, 90) and got[(1, 1)] == (7.0, 9, 90)
     returns = np.full((3, 2), NAN)
     for (p, t), (mean, _, _) in got.items():
         returns[p, t] = mean
-    assert assign(np.where(race.alive, returns, NAN)).tolist() == [0, 2]      # 1 and 2 tie to the end: 5.0 < 5.2
-    assert race.spent == 120 + 80 + 40 and race.full_steps() == 300
-    assert EvalCost(race.spent, race.full_steps()).saved == pytest.approx(0.2)
+    # task 0: 0 and 2 tie at 10 to the end (to the lowest index); task 1: 7.0 < 7.22
+    assert assign(np.where(race.alive, returns, NAN)).tolist() == [0, 2]
+    assert race.spent == 180 + 120 + 120 and race.full_steps() == 540
+    assert EvalCost(race.spent, race.full_steps()).saved == pytest.approx(120 / 540)
+    # without the correction (one tested round's confidence, 0.75) 2 one-signed episodes would do
+    # (1/4); with it, a race of 4 episodes in rounds of 2 has one tested round and the same cut
+    assert round_confidence(0.75, 3) == 0.875 and round_confidence(0.75, 2) == 0.75 and round_confidence(0.75, 1) == 0.75
+
+
+def test_a_race_keeps_a_policy_within_the_margin_of_the_leader():
+    # policy 1 is 0.5 below the leader's 100 in every episode: out without a margin, in with 1% (1.0)
+    table = [[[100.0] * 8], [[99.5] * 8]]
+    for margin, alive in ((0.0, [True, False]), (0.01, [True, True]), (0.004, [True, False])):
+        evaluate, _ = _scripted(table, [[1], [1]])
+        race = Race([(0, 0), (1, 0)], 2, 1, episodes=8, step_budget=None, round_episodes=4, round_share=0.5,
+                    confidence=0.9, margin=margin)
+        race.run(evaluate)
+        assert race.alive[:, 0].tolist() == alive
+    # the margin scales with the leader's |mean|: below a negative leader too
+    d = np.array([[-100.0] * 6, [-100.5] * 6])
+    assert eliminate(d, np.ones(2, bool), 0.95, margin=0.01).tolist() == [True, True]
+    assert eliminate(d, np.ones(2, bool), 0.95, margin=0.004).tolist() == [True, False]
 
 
 def test_a_race_on_a_step_budget_plays_on_to_each_rounds_share_and_to_the_full_budget():
     # budget 100 in rounds of a quarter: each pair plays whole episodes until it has spent 25, 50, 75, 100
     table = [[[1] * 10], [[0] * 10]]
-    evaluate, asked = _scripted(table, [[30], [20]])
+    evaluate, asked = _scripted(table, [[10], [5]])
     race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
-                confidence=0.7)
+                confidence=0.85)
     assert race.rounds == 4
     race.run(evaluate)
-    # round 0: 1 episode (30) and 2 (40); only episode 0 is paired. Round 1: 20 and 10 more steps,
-    # one episode each from episodes 1 and 2; the 2 paired differences are 1, 1 -> policy 1 out.
+    # 3 tested rounds, each at 1 - 0.15 / 3 = 0.95. Round 0: 3 episodes (30 steps) and 5 (25); 3 are
+    # paired. Round 1: 20 and 25 more steps, from episodes 3 and 5 on; the 5 paired differences are
+    # all 1 (sign test 1/32 <= 0.05) -> policy 1 out.
     assert [(r.first, r.steps) for _, r in asked] == [({(0, 0): 0, (1, 0): 0}, {(0, 0): 25, (1, 0): 25}),
-                                                      ({(0, 0): 1, (1, 0): 2}, {(0, 0): 20, (1, 0): 10})]
-    assert race.alive[:, 0].tolist() == [True, False] and race.spent == 120 and race.full_steps() == 200
+                                                      ({(0, 0): 3, (1, 0): 5}, {(0, 0): 20, (1, 0): 25})]
+    assert race.alive[:, 0].tolist() == [True, False] and race.spent == 100 and race.full_steps() == 200
     # two policies nobody can tell apart race to the end and play what the full budget plays: 4 x 30 steps
     evaluate, asked = _scripted([[[1] * 10], [[1] * 10]], [[30], [30]])
     race = Race([(0, 0), (1, 0)], 2, 1, episodes=None, step_budget=100, round_episodes=2, round_share=0.25,
@@ -264,6 +286,11 @@ def test_racing_knows_when_no_policy_can_leave_before_the_last_round():
     assert [episodes_to_leave(c) for c in (0.75, 0.875, 0.9, 0.95, 0.99)] == [2, 3, 4, 5, 7]
     assert not can_save(3, 2, 0.95) and not can_save(5, 2, 0.95) and can_save(20, 2, 0.95)
     assert can_save(3, 2, 0.75) and not can_save(6, 2, 0.95) and can_save(7, 2, 0.95)
+    # 20 episodes in rounds of 2: 9 tested rounds, each at 1 - 0.05 / 9, so 8 one-signed episodes (1/256)
+    assert episodes_to_leave(round_confidence(0.95, 10)) == 8
+    # 12 in rounds of 4: 2 tested rounds, after 4 and 8 episodes. At 0.99 each tests at 0.995 and
+    # needs 8 (1/256); at 0.999, 11
+    assert can_save(12, 4, 0.99) and not can_save(12, 4, 0.999)
 
 
 def test_a_racing_run_that_cannot_save_says_so(tmp_path):

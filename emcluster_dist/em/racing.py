@@ -10,15 +10,23 @@ returns form a pair between any two policies. After each round:
 - the leader is the alive policy with the highest mean over the paired episodes (ties to the
   lowest index, as `assign`);
 - an alive policy p leaves the race when the paired differences d_j = R_leader,j - R_p,j over
-  those m episodes pass two one-sided tests at `confidence`:
-  - the paired t-test: mean(d) - t * sd(d) / sqrt(m) > 0, t the Student t quantile of
-    `confidence` with m - 1 degrees of freedom, sd with ddof 1 (with sd = 0: mean(d) > 0);
+  those m episodes, less the margin `margin` x |the leader's mean|, pass two one-sided tests at
+  the round's confidence c:
+  - the paired t-test: mean(d) - t * sd(d) / sqrt(m) > 0, t the Student t quantile of c with
+    m - 1 degrees of freedom, sd with ddof 1 (with sd = 0: mean(d) > 0);
   - the sign test: with w of the m' nonzero differences positive, P(Binomial(m', 1/2) >= w)
-    <= 1 - confidence. Returns across start states are far from normal (an easy start state
-    gives every policy nearly the same return), and two or three paired episodes can show a
-    small sd by chance; the sign test assumes nothing about their distribution. So at 0.95 a
-    policy leaves after 5 one-signed paired episodes at the earliest (1/2^5 = 0.031), and with
-    3 episodes per pair never;
+    <= 1 - c. Returns across start states are far from normal (an easy start state gives every
+    policy nearly the same return), and two or three paired episodes can show a small sd by
+    chance; the sign test assumes nothing about their distribution;
+- the tests run after every round but the last, so a pair is tested up to L = rounds - 1 times:
+  each round tests at c = 1 - (1 - `confidence`) / L (Bonferroni over the rounds), and a policy as
+  good as the leader leaves a task's race with probability at most 1 - `confidence`, not at each
+  round. So at 0.95 with 20 episodes in rounds of 2 (L = 9, c = 0.9944) a policy leaves after 8
+  one-signed paired episodes at the earliest (1/2^8 = 0.0039), and with 5 episodes never;
+- the margin: a policy within `margin` of the leader's |mean| stays in the race however sure the
+  tests are, so near-ties are decided as the full E-step decides them, on every episode. On the
+  reduced pendulum, where the full E-step's best two policies on a task are often within 0.5% of
+  each other, these near-ties were most of the assignments the race changed (docs/results.md);
 - a task's race ends when one policy is left or the whole budget is spent.
 
 The assignment is then the argmax over each task's remaining policies of their mean return, the
@@ -100,16 +108,25 @@ def episodes_to_leave(confidence: float) -> int:
     return max(2, math.ceil(math.log2(1.0 / (1.0 - confidence)) - 1e-12))
 
 
+def round_confidence(confidence: float, rounds: int) -> float:
+    """The confidence each round's tests run at: `confidence` Bonferroni-split over the rounds - 1
+    rounds that are tested (the last round's scores are final)."""
+    return 1.0 - (1.0 - confidence) / max(1, rounds - 1)
+
+
 def can_save(episodes: int, round_episodes: int, confidence: float) -> bool:
     """Whether, with `episodes` per pair in rounds of `round_episodes`, a policy can leave a race
     before the last round (the tests run after each round, on the episodes played so far)."""
-    need = episodes_to_leave(confidence)
+    need = episodes_to_leave(round_confidence(confidence, math.ceil(episodes / round_episodes)))
     return any(m >= need for m in range(round_episodes, episodes, round_episodes))
 
 
-def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_episodes: int = 2) -> np.ndarray:
+def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_episodes: int = 2,
+              margin: float = 0.0) -> np.ndarray:
     """The policies still in the race after this round: `returns` (n_policies, episodes) of one task,
-    episode j paired across policies, NaN where not played; `alive` the candidates before."""
+    episode j paired across policies, NaN where not played; `alive` the candidates before;
+    `confidence` this round's (`round_confidence`); `margin` the share of the leader's |mean| a
+    policy must be below it by."""
     returns = np.asarray(returns, dtype=float)
     alive = np.asarray(alive, dtype=bool).copy()
     if alive.sum() <= 1:
@@ -120,10 +137,11 @@ def eliminate(returns: np.ndarray, alive: np.ndarray, confidence: float, min_epi
         return alive
     best = leader(returns, alive)
     t = t_quantile(confidence, m - 1)
+    gap = margin * abs(float(returns[best, cols].mean()))
     for p in np.flatnonzero(alive):
         if p == best:
             continue
-        d = returns[best, cols] - returns[p, cols]
+        d = returns[best, cols] - returns[p, cols] - gap
         sd = float(d.std(ddof=1))
         mean = float(d.mean())
         t_test = (sd == 0.0 and mean > 0.0) or (sd > 0.0 and mean - t * sd / math.sqrt(m) > 0.0)
@@ -143,7 +161,7 @@ class Race:
     """One racing E-step's rounds and eliminations; the driver plays each round on its workers:
 
         race = Race(pairs, n_policies, n_tasks, episodes=3, step_budget=None, round_episodes=2,
-                    round_share=0.125, confidence=0.95)
+                    round_share=0.125, confidence=0.95, margin=0.01)
         race.run(lambda pairs, rnd: workers.evaluate(iteration, pairs, rnd))   # next_round, add, ...
         results, alive = race.results(), race.alive        # alive: (n_policies, n_tasks), still racing
 
@@ -155,13 +173,13 @@ class Race:
 
     def __init__(self, pairs: list[tuple[int, int]], n_policies: int, n_tasks: int, *, episodes: int | None,
                  step_budget: int | None, round_episodes: int, round_share: float, confidence: float,
-                 min_episodes: int = 2):
+                 margin: float = 0.0, min_episodes: int = 2):
         if (episodes is None) == (step_budget is None):
             raise ValueError("a race has episodes per pair or a step budget, not both")
         self.pairs = [(int(p), int(t)) for p, t in pairs]
         self.episodes, self.step_budget = episodes, step_budget
         self.round_episodes, self.round_share = round_episodes, round_share
-        self.confidence, self.min_episodes = confidence, min_episodes
+        self.confidence, self.margin, self.min_episodes = confidence, margin, min_episodes
         self.n_policies, self.n_tasks = n_policies, n_tasks
         self.alive = np.zeros((n_policies, n_tasks), bool)
         for p, t in self.pairs:
@@ -213,9 +231,10 @@ class Race:
             score.returns += list(res.episode_returns)
             score.steps += res.steps
             score.skipped += res.skipped
+        level = round_confidence(self.confidence, self.rounds)
         for t in range(self.n_tasks):
             if self.alive[:, t].sum() > 1:
-                self.alive[:, t] = eliminate(self._table(t), self.alive[:, t], self.confidence, self.min_episodes)
+                self.alive[:, t] = eliminate(self._table(t), self.alive[:, t], level, self.min_episodes, self.margin)
         self.round += 1
 
     def _table(self, t: int) -> np.ndarray:
