@@ -355,10 +355,12 @@ class EMConfig:
     """With n_policies auto: the policies the run starts with."""
     auto_tolerance: float = _bounded(0.05, ge=0.0)
     """With n_policies auto: a task's candidates are the live policies within this fraction of |best return| of its best; it goes to the candidate the plain argmax gives the most tasks."""
-    retire_after: int = _bounded(5, ge=1)
-    """With n_policies auto: a live policy that holds no task at this many consecutive E-steps retires (no more M-steps or evaluation)."""
-    retire_warmup: int = _bounded(10, ge=0)
-    """With n_policies auto: no policy retires during the first this many E-steps (untrained policies' scores are noise)."""
+    retire_after: int | None = _bounded(None, ge=1)
+    """With n_policies auto: a live policy that holds no task at this many consecutive E-steps retires (no more M-steps or evaluation); unset: min(5, max(1, iterations // 20))."""
+    retire_warmup: int | None = _bounded(None, ge=0)
+    """With n_policies auto: no policy retires and no merge trial starts during the first this many E-steps (untrained policies' scores are noise); unset: min(10, iterations // 10)."""
+    merge_trial: int | None = _bounded(None, ge=0)
+    """With n_policies auto: E-steps a merge trial suspends the smallest cluster's policy for, to see whether the other policies can hold its tasks (em/auto_n.py); 0: no trials; unset: min(10, max(1, iterations // 20))."""
     steps_per_m_step: int = _bounded(500, ge=1)
     """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
     eval_episodes: int = _bounded(3, ge=1)
@@ -488,6 +490,16 @@ SECTIONS: dict[str, type] = {"em": EMConfig, "replay": ReplayConfig, "runtime": 
                              "faults": FaultsConfig, "observe": ObserveConfig}
 KINDED: dict[str, dict[str, type]] = {"tasks": TASK_CONFIGS, "algorithm": ALGORITHM_CONFIGS}
 DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
+
+
+def auto_schedule(e: "EMConfig") -> tuple[int, int, int]:
+    """em.n_policies auto's (retire_after, retire_warmup, merge_trial): as set, or scaled to
+    em.iterations (200 iterations: 5, 10, 10; 10 iterations: 1, 1, 1)."""
+    n = e.iterations
+    return (min(5, max(1, n // 20)) if e.retire_after is None else e.retire_after,
+            min(10, n // 10) if e.retire_warmup is None else e.retire_warmup,
+            min(10, max(1, n // 20)) if e.merge_trial is None else e.merge_trial)
+
 
 def policies_of(cfg: "Config") -> int:
     """The policies (learners) a config's em and random_fixed runs hold: n_policies, or with auto max_policies."""

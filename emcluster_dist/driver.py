@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from emcluster_dist import seeding
-from emcluster_dist.config import Config
+from emcluster_dist.config import Config, auto_schedule
 from emcluster_dist.em import make_strategy
 from emcluster_dist.em.e_step import live_policies
 from emcluster_dist.em.racing import Race
@@ -67,7 +67,7 @@ def returns_matrix(results: list[EvalResult], n_policies: int, n_tasks: int) -> 
 def build_strategy(cfg: Config, n_tasks: int) -> Strategy:
     e = cfg.em
     if e.n_policies == "auto":
-        return AutoEMStrategy(e.max_policies, n_tasks, e.auto_tolerance, e.retire_after, e.retire_warmup)
+        return AutoEMStrategy(e.max_policies, n_tasks, e.auto_tolerance, *auto_schedule(e))
     return make_strategy(e.strategy, e.n_policies, n_tasks, seeding.rng(cfg.seed, "strategy"))
 
 
@@ -94,6 +94,7 @@ class Driver:
         start = time.perf_counter()
         returns, candidates, cost = self._score(iteration, self.strategy.pairs())
         assignment = self.strategy.assign(candidates)
+        self.strategy.observe(returns, assignment)
         loop.eval_steps += cost.spent
         loop.eval_steps_full += cost.full
         loop.returns.append(returns)
@@ -126,7 +127,7 @@ class Driver:
     def run(self, loop: LoopState | None = None) -> dict:
         """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
         loop = loop or LoopState()
-        self.strategy.restore(loop.assignments)     # em.n_policies auto: the live set after the E-steps done
+        self.strategy.restore(loop.assignments, loop.returns)     # em.n_policies auto: the state after the E-steps done
         session_start = time.perf_counter()
         wall_before = loop.wall_time_s
         iterations = self.cfg.em.iterations

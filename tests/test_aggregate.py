@@ -193,6 +193,11 @@ def test_a_run_s_variant_is_what_sets_its_config_apart():
              "runtime": {"learner_cpus": 0.2}}
     assert variants({"a": base, "b": other}) == {"a": "n_policies=4", "b": "n_policies=2"}
     assert variants({"a": base, "b": dict(base, seed=3)}) == {"a": "", "b": ""}
+    # a run from before a key existed ran with its default: not a variant of its own
+    old, new = {"em": {"e_step": "full"}}, {"em": {"e_step": "racing", "racing_margin": 0.01}}
+    assert variants({"old": old, "new": new}) == {"old": "e_step=full", "new": "e_step=racing"}
+    assert variants({"old": old, "new": {"em": {"e_step": "full", "racing_margin": 0.0}}}) == \
+        {"old": "racing_margin=0.01", "new": "racing_margin=0.0"}
 
 
 def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp_path):

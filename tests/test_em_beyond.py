@@ -229,20 +229,68 @@ def test_the_auto_strategy_stops_scoring_retired_policies_and_rebuilds_its_live_
     s = AutoEMStrategy(3, 4, tolerance=0.05, retire_after=2, warmup=1)
     scripted = [np.array([[10.0, 10.0, 5.0, 9.8], [9.9, 2.0, 8.0, 10.0], [1.0, 1.0, 9.0, 1.0]])] * 2
     assert len(s.pairs()) == 12
-    got = [s.assign(r) for r in scripted]
+    got = []
+    for r in scripted:
+        got.append(s.assign(r))
+        assert s.assign(r).tolist() == got[-1].tolist()                 # assign keeps no state
+        s.observe(r, got[-1])
     assert [a.tolist() for a in got] == [[0, 0, 2, 0]] * 2             # policy 1 idle twice: retired
     assert s.live_policies() == [0, 2] and {p for p, _ in s.pairs()} == {0, 2}
     third = np.array([[10.0, 10.0, 5.0, 9.8], [np.nan] * 4, [1.0, 1.0, 9.0, 1.0]])
     assert s.assign(third).tolist() == [0, 0, 2, 0]
+    s.observe(third, s.assign(third))
     again = AutoEMStrategy(3, 4, tolerance=0.05, retire_after=2, warmup=1)
-    again.restore([*got, np.array([0, 0, 2, 0])])
+    again.restore([*got, np.array([0, 0, 2, 0])], [*scripted, third])
     assert again.live_policies() == s.live_policies() and again.state.idle.tolist() == s.state.idle.tolist()
+
+
+def _trial(final_score):
+    """Policy 1 holds task 2 alone (9.0) and is put on trial for 2 E-steps after the warm-up; policy 0
+    takes task 2 over and scores `final_score` there at the trial's last E-step."""
+    live = LivePolicies(3, retire_after=9, warmup=1, trial=2, tolerance=0.05)
+    steps = [(np.array([0, 0, 1]), np.array([[10.0, 10.0, 4.0], [3.0, 3.0, 9.0], [1.0, 1.0, 1.0]]))] * 2 + [
+        (np.array([0, 0, 0]), np.array([[10.0, 10.0, 6.0], [NAN] * 3, [1.0, 1.0, 1.0]])),
+        (np.array([0, 0, 0]), np.array([[10.0, 10.0, final_score], [NAN] * 3, [1.0, 1.0, 1.0]]))]
+    seen = []
+    for assignment, returns in steps:
+        retired = live.update(assignment, returns)
+        seen.append((retired.tolist(), live.scored.tolist(), live.trained.tolist()))
+    return live, seen
+
+
+def test_a_merge_trial_retires_a_small_clusters_policy_when_the_others_hold_its_tasks():
+    live, seen = _trial(8.6)                  # within 5% of 9.0 (8.55): merged
+    # E-step 1: warm-up. E-step 2: policy 1 holds 1 task, fewer than policy 0's 2 -> suspended: not
+    # scored from E-step 3 on, but it trains in the M-step after E-step 2 (it held task 2 there).
+    # E-step 3: suspended, not trained. E-step 4: judged (2 E-steps on), retired.
+    assert seen == [([], [True, True, True], [True, True, True]),
+                    ([], [True, False, True], [True, True, True]),
+                    ([], [True, False, True], [True, False, True]),
+                    ([1], [True, False, True], [True, False, True])]
+    assert live.tried.tolist() == [False, True, False] and live.suspended == -1
+
+
+def test_a_failed_merge_trial_brings_the_policy_back_and_never_tries_it_again():
+    live, seen = _trial(8.5)                  # below 8.55: back
+    # E-step 4: scored again at the next E-step, trained from the one after (it holds no task now)
+    assert seen[-1] == ([], [True, True, True], [True, False, True])
+    assert live.live.tolist() == [True, True, True] and live.tried.tolist() == [False, True, False]
+    back = live.update(np.array([0, 0, 1]), np.array([[10.0, 10.0, 8.5], [3.0, 3.0, 9.0], [1.0, 1.0, 1.0]]))
+    assert back.tolist() == [] and live.trained.tolist() == [True, True, True] and live.suspended == -1
+    # clusters of equal size are never put on trial
+    even = LivePolicies(2, retire_after=9, warmup=0, trial=2)
+    even.update(np.array([0, 1]), np.array([[5.0, 1.0], [1.0, 5.0]]))
+    assert even.suspended == -1
 
 
 def test_auto_n_config():
     cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.max_policies=6"])
     assert cfg.em.n_policies == "auto" and C.policies_of(cfg) == 6
     assert C.policies_of(C.load(CONFIGS / "corner_grid.yaml")) == 4
+    # retire_after, retire_warmup, merge_trial: scaled to em.iterations unless set
+    assert C.auto_schedule(cfg.em) == (5, 10, 10)
+    assert C.auto_schedule(C.load(CONFIGS / "pendulum_reduced.yaml", ["em.n_policies=auto"]).em) == (1, 1, 1)
+    assert C.auto_schedule(C.load(CONFIGS / "corner_grid.yaml", ["em.iterations=60", "em.merge_trial=0"]).em) == (3, 6, 0)
     with pytest.raises(C.ConfigError, match="em.n_policies: auto is for strategy em, not random_fixed"):
         C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.strategy=random_fixed"])
     with pytest.raises(C.ConfigError, match="em.n_policies"):

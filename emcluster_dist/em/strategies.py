@@ -16,8 +16,10 @@ from emcluster_dist.em.e_step import assign
 class Strategy(Protocol):
     """Used by the driver each iteration:
         pairs = s.pairs();  returns = evaluate(pairs);  assignment = s.assign(returns)
+        s.observe(returns, assignment)                    # the reported returns (racing: unmasked)
         trained = train(plan, s.live_policies())          # None: every policy
-    and once, before a resumed run goes on: s.restore(the assignments of the E-steps done).
+    and once, before a resumed run goes on: s.restore(the assignments and returns of the E-steps
+    done). `assign` keeps no state; `observe` is where a strategy's state moves on.
     """
 
     name: str
@@ -28,18 +30,23 @@ class Strategy(Protocol):
 
     def assign(self, returns: np.ndarray) -> np.ndarray: ...
 
+    def observe(self, returns: np.ndarray, assignment: np.ndarray) -> None: ...
+
     def live_policies(self) -> list[int] | None: ...
 
-    def restore(self, assignments: list[np.ndarray]) -> None: ...
+    def restore(self, assignments: list[np.ndarray], returns: list[np.ndarray]) -> None: ...
 
 
 class _EveryPolicy:
     """A strategy whose policies all train at every M-step and that keeps no state between E-steps."""
 
+    def observe(self, returns: np.ndarray, assignment: np.ndarray) -> None:
+        pass
+
     def live_policies(self) -> list[int] | None:
         return None
 
-    def restore(self, assignments: list[np.ndarray]) -> None:
+    def restore(self, assignments: list[np.ndarray], returns: list[np.ndarray]) -> None:
         pass
 
 
@@ -64,33 +71,41 @@ class EMStrategy(_EveryPolicy):
 
 class AutoEMStrategy:
     """EM with an automatic number of policies (em/auto_n.py): it starts with `max_policies`; near-ties
-    join the largest cluster, and a policy idle for `retire_after` E-steps in a row retires, after which
-    it is neither scored nor trained. The live set follows from the assignments alone, so a resumed
-    run rebuilds it from its checkpoint's (`restore`)."""
+    join the largest cluster, a policy idle for `retire_after` E-steps in a row retires, and a merge
+    trial suspends the smallest cluster's policy to see whether the others can hold its tasks. A
+    retired or suspended policy is neither scored nor trained. The state follows from the E-steps'
+    assignments and reported returns alone, so a resumed run rebuilds it from its checkpoint's
+    (`restore`)."""
 
     name = "em"
 
-    def __init__(self, max_policies: int, n_tasks: int, tolerance: float, retire_after: int, warmup: int):
+    def __init__(self, max_policies: int, n_tasks: int, tolerance: float, retire_after: int, warmup: int,
+                 trial: int = 0):
         self.n_policies, self.n_tasks, self.tolerance = max_policies, n_tasks, tolerance
-        self.retire_after, self.warmup = retire_after, warmup
-        self.state = LivePolicies(max_policies, retire_after, warmup)
+        self.retire_after, self.warmup, self.trial = retire_after, warmup, trial
+        self.state = self._fresh()
+
+    def _fresh(self) -> LivePolicies:
+        return LivePolicies(self.n_policies, self.retire_after, self.warmup, self.trial, self.tolerance)
 
     def live_policies(self) -> list[int]:
-        return [int(p) for p in np.flatnonzero(self.state.live)]
+        """The policies the next M-step trains."""
+        return [int(p) for p in np.flatnonzero(self.state.trained)]
 
     def pairs(self) -> list[tuple[int, int]]:
-        return [(p, t) for p in self.live_policies() for t in range(self.n_tasks)]
+        return [(int(p), t) for p in np.flatnonzero(self.state.scored) for t in range(self.n_tasks)]
 
     def assign(self, returns: np.ndarray) -> np.ndarray:
-        assignment = assign_auto(returns, self.state.live, self.tolerance)
-        self.state.update(assignment)
-        return assignment
+        return assign_auto(returns, self.state.scored, self.tolerance)
 
-    def restore(self, assignments: list[np.ndarray]) -> None:
-        """The live set after the E-steps whose assignments these are."""
-        self.state = LivePolicies(self.n_policies, self.retire_after, self.warmup)
-        for assignment in assignments:
-            self.state.update(assignment)
+    def observe(self, returns: np.ndarray, assignment: np.ndarray) -> None:
+        self.state.update(assignment, returns)
+
+    def restore(self, assignments: list[np.ndarray], returns: list[np.ndarray]) -> None:
+        """The state after the E-steps whose assignments and returns these are."""
+        self.state = self._fresh()
+        for assignment, scores in zip(assignments, returns):
+            self.state.update(assignment, scores)
 
 
 class SinglePolicy(_EveryPolicy):

@@ -12,6 +12,7 @@ pyarrow only.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import re
@@ -22,6 +23,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import yaml
 
+from emcluster_dist.config import SECTIONS
 from emcluster_dist.em.racing import t_quantile
 
 CURVES_SCHEMA = pa.schema([("strategy", pa.string()), ("variant", pa.string()), ("seed", pa.int64()),
@@ -68,6 +70,18 @@ _NOT_VARIANT = ("seed", "name", "em.strategy")
 _NOT_VARIANT_SECTIONS = ("runtime.", "observe.")
 
 
+_NO_DEFAULT = object()
+
+
+def _section_default(key: str):
+    """The default of a dotted key of a plain config section (em, replay, ...), or _NO_DEFAULT."""
+    section, _, leaf = key.partition(".")
+    fields = {f.name: f for f in dataclasses.fields(SECTIONS[section])} if section in SECTIONS else {}
+    if leaf not in fields or fields[leaf].default is dataclasses.MISSING:
+        return _NO_DEFAULT
+    return fields[leaf].default
+
+
 def variants(configs: dict[str, dict]) -> dict[str, str]:
     """Per run, its variant: `leaf=value` for each config key whose value differs among `configs`
     (run name -> its config mapping), strategy, seed, runtime and observe settings left out."""
@@ -75,6 +89,9 @@ def variants(configs: dict[str, dict]) -> dict[str, str]:
 
     flats = {run: {k: json.dumps(v, sort_keys=True) for k, v in flatten(c).items()} for run, c in configs.items()}
     keys = sorted(set().union(*flats.values())) if flats else []
+    for f in flats.values():              # a run from before a key existed ran with its default
+        f.update({k: json.dumps(d, sort_keys=True) for k in keys if k not in f
+                  and (d := _section_default(k)) is not _NO_DEFAULT})
     differing = [k for k in keys if k not in _NOT_VARIANT and not k.startswith(_NOT_VARIANT_SECTIONS)
                  and len({f.get(k) for f in flats.values()}) > 1]
     return {run: ", ".join(f"{k.rsplit('.', 1)[-1]}={json.loads(f[k]) if k in f else None}" for k in differing)
