@@ -119,6 +119,23 @@ def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved()
     assert round_confidence(0.75, 3) == 0.875 and round_confidence(0.75, 2) == 0.75 and round_confidence(0.75, 1) == 0.75
 
 
+def test_a_race_plays_at_once_the_episodes_before_which_no_test_can_drop_anyone():
+    # 20 episodes in rounds of 2 at 0.95: each round tests at 1 - 0.05 / 9, where the sign test needs
+    # 8 one-signed episodes; so round 0 plays 8, then rounds of 2: 7 rounds
+    table = [[[1.0] * 20], [[0.0] * 20]]
+    evaluate, asked = _scripted(table, [[1], [1]])
+    race = Race([(0, 0), (1, 0)], 2, 1, episodes=20, step_budget=None, round_episodes=2, round_share=0.5,
+                confidence=0.95)
+    assert (race.tested_rounds, race.first_episodes, race.rounds) == (9, 8, 7)
+    race.run(evaluate)
+    assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 8, {0})]    # 8 one-signed: out
+    assert race.alive[:, 0].tolist() == [True, False] and race.spent == 16
+    # 3 episodes at 0.95: nobody can leave, so the race is one round of all 3, as the full E-step
+    race = Race([(0, 0), (1, 0)], 2, 1, episodes=3, step_budget=None, round_episodes=2, round_share=0.5,
+                confidence=0.95)
+    assert (race.first_episodes, race.rounds) == (3, 1)
+
+
 def test_a_race_keeps_a_policy_within_the_margin_of_the_leader():
     # policy 1 is 0.5 below the leader's 100 in every episode: out without a margin, in with 1% (1.0)
     table = [[[100.0] * 8], [[99.5] * 8]]

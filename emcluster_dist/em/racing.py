@@ -22,7 +22,10 @@ returns form a pair between any two policies. After each round:
   each round tests at c = 1 - (1 - `confidence`) / L (Bonferroni over the rounds), and a policy as
   good as the leader leaves a task's race with probability at most 1 - `confidence`, not at each
   round. So at 0.95 with 20 episodes in rounds of 2 (L = 9, c = 0.9944) a policy leaves after 8
-  one-signed paired episodes at the earliest (1/2^8 = 0.0039), and with 5 episodes never;
+  one-signed paired episodes at the earliest (1/2^8 = 0.0039), and with 5 episodes never. No
+  round before that could drop anyone, so with `episodes` the first round plays those 8 at once
+  (then rounds of 2: 7 rounds, not 10; L stays 9, which only makes the tests stricter). Fewer
+  rounds are fewer calls to the evaluators and bigger batches;
 - the margin: a policy within `margin` of the leader's |mean| stays in the race however sure the
   tests are, so near-ties are decided as the full E-step decides them, on every episode. On the
   reduced pendulum, where the full E-step's best two policies on a task are often within 0.5% of
@@ -165,8 +168,9 @@ class Race:
         race.run(lambda pairs, rnd: workers.evaluate(iteration, pairs, rnd))   # next_round, add, ...
         results, alive = race.results(), race.alive        # alive: (n_policies, n_tasks), still racing
 
-    With `episodes` per pair, round r plays episodes [r * round_episodes, (r + 1) * round_episodes) of
-    every pair still racing; with `step_budget`, round r plays each pair on until it has spent
+    With `episodes` per pair, round 0 plays the first `first_episodes` (the fewest after which the
+    sign test can drop a policy, at least `round_episodes`) and each later round the next
+    `round_episodes`, of every pair still racing; with `step_budget`, round r plays each pair on until it has spent
     ceil((r + 1) * round_share * step_budget) steps (whole episodes, as the full budget counts them:
     a pair that races to the end plays exactly the full E-step's episodes).
     """
@@ -188,10 +192,29 @@ class Race:
         self.round = 0
 
     @property
+    def tested_rounds(self) -> int:
+        """L: the rounds the Bonferroni split counts, those a race in plain rounds of `round_episodes`
+        (or `round_share`) would test: all but the last."""
+        plain = math.ceil(self.episodes / self.round_episodes) if self.episodes is not None else \
+            math.ceil(1.0 / self.round_share - 1e-9)
+        return max(1, plain - 1)
+
+    @property
+    def level(self) -> float:
+        """The confidence each round's tests run at."""
+        return 1.0 - (1.0 - self.confidence) / self.tested_rounds
+
+    @property
+    def first_episodes(self) -> int:
+        """With `episodes`: what round 0 plays, the fewest paired episodes the sign test can drop a
+        policy after (rounds before it would test for nothing), at least `round_episodes`."""
+        return min(self.episodes, max(self.round_episodes, episodes_to_leave(self.level)))
+
+    @property
     def rounds(self) -> int:
         """How many rounds the whole budget takes."""
         if self.episodes is not None:
-            return math.ceil(self.episodes / self.round_episodes)
+            return 1 + math.ceil((self.episodes - self.first_episodes) / self.round_episodes)
         return math.ceil(1.0 / self.round_share - 1e-9)
 
     def _racing(self, t: int) -> bool:
@@ -204,10 +227,10 @@ class Race:
             r = self.round
             racing = [(p, t) for p, t in self.pairs if self.alive[p, t] and self._racing(t)]
             if self.episodes is not None:
-                lo = r * self.round_episodes
-                n = min(self.episodes, lo + self.round_episodes) - lo
+                lo = 0 if r == 0 else self.first_episodes + (r - 1) * self.round_episodes
+                hi = self.first_episodes if r == 0 else min(self.episodes, lo + self.round_episodes)
                 todo = racing
-                rnd = EvalRound(r, n, {pair: lo for pair in todo}, None)
+                rnd = EvalRound(r, hi - lo, {pair: lo for pair in todo}, None)
             else:
                 target = self.step_budget if r == self.rounds - 1 else \
                     min(self.step_budget, math.ceil((r + 1) * self.round_share * self.step_budget))
@@ -231,7 +254,7 @@ class Race:
             score.returns += list(res.episode_returns)
             score.steps += res.steps
             score.skipped += res.skipped
-        level = round_confidence(self.confidence, self.rounds)
+        level = self.level
         for t in range(self.n_tasks):
             if self.alive[:, t].sum() > 1:
                 self.alive[:, t] = eliminate(self._table(t), self.alive[:, t], level, self.min_episodes, self.margin)
