@@ -49,7 +49,7 @@ results: $(STAMP)
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
 	$(BIN)/emcluster plot $(R)/pendulum --out docs/figures/pendulum --assignments em-seed0
 
-# docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 1.5 hours
+# docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 3 hours
 # on 2 cores; finished runs are kept in runs/results/beyond).
 B := $(R)/beyond
 results-beyond: $(STAMP)
@@ -59,14 +59,15 @@ results-beyond: $(STAMP)
 		--set em.racing_confidence=0.75 --out $(B)/grid_race3
 	$(SWEEP) configs/atari_smoke.yaml --seeds 1 --strategies em --vary em.e_step=full,racing \
 		--set em.eval_steps=1000 --out $(B)/atari_race1000
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --vary em.e_step=full,racing \
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.e_step=full,racing \
 		--set em.eval_episodes=20 --out $(B)/pendulum_race20
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.assignment=hard,soft --out $(B)/grid_soft
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto --out $(B)/grid_auto
 	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em --set em.n_policies=auto --set em.max_policies=6 \
 		--out $(B)/chain_auto
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.assignment=soft --out $(B)/pendulum_soft
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 1 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.assignment=hard,soft \
+		--out $(B)/pendulum_soft
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 

@@ -196,8 +196,14 @@ def test_a_run_s_variant_is_what_sets_its_config_apart():
     # a run from before a key existed ran with its default: not a variant of its own
     old, new = {"em": {"e_step": "full"}}, {"em": {"e_step": "racing", "racing_margin": 0.01}}
     assert variants({"old": old, "new": new}) == {"old": "e_step=full", "new": "e_step=racing"}
-    assert variants({"old": old, "new": {"em": {"e_step": "full", "racing_margin": 0.0}}}) == \
+    racing = {"em": {"e_step": "racing"}}
+    assert variants({"old": racing, "new": {"em": {"e_step": "racing", "racing_margin": 0.0}}}) == \
         {"old": "racing_margin=0.01", "new": "racing_margin=0.0"}
+    # a key that does not act in a run (racing_margin without racing, retire_after without auto) is
+    # not a variant there
+    assert variants({"a": {"em": {"e_step": "full", "racing_margin": 0.5, "retire_after": 5}},
+                     "b": {"em": {"e_step": "racing", "racing_margin": 0.01, "retire_after": None}}}) == \
+        {"a": "e_step=full", "b": "e_step=racing"}
 
 
 def test_plot_of_an_ablation_draws_a_picture_per_strategy_and_the_return_gap(tmp_path):

@@ -71,6 +71,19 @@ _NOT_VARIANT_SECTIONS = ("runtime.", "observe.")
 
 
 _NO_DEFAULT = object()
+# Keys that only act under another setting: in a run without it they make no variant (so runs
+# from before such a key existed, or whose default changed, group with the rest).
+_APPLIES_WITH = {"em.racing_": ("em.e_step", "racing"), "em.soft_temperature": ("em.assignment", "soft"),
+                 "em.max_policies": ("em.n_policies", "auto"), "em.auto_tolerance": ("em.n_policies", "auto"),
+                 "em.retire_": ("em.n_policies", "auto"), "em.merge_trial": ("em.n_policies", "auto")}
+
+
+def _acts(key: str, flat: dict) -> bool:
+    """Whether `key` acts in the run whose flattened config (values as JSON) is `flat`."""
+    for prefix, (switch, value) in _APPLIES_WITH.items():
+        if key.startswith(prefix):
+            return flat.get(switch) == json.dumps(value)
+    return True
 
 
 def _section_default(key: str):
@@ -92,9 +105,10 @@ def variants(configs: dict[str, dict]) -> dict[str, str]:
     for f in flats.values():              # a run from before a key existed ran with its default
         f.update({k: json.dumps(d, sort_keys=True) for k in keys if k not in f
                   and (d := _section_default(k)) is not _NO_DEFAULT})
+    flats = {run: {k: v for k, v in f.items() if _acts(k, f)} for run, f in flats.items()}
     differing = [k for k in keys if k not in _NOT_VARIANT and not k.startswith(_NOT_VARIANT_SECTIONS)
-                 and len({f.get(k) for f in flats.values()}) > 1]
-    return {run: ", ".join(f"{k.rsplit('.', 1)[-1]}={json.loads(f[k]) if k in f else None}" for k in differing)
+                 and len({f[k] for f in flats.values() if k in f}) > 1]
+    return {run: ", ".join(f"{k.rsplit('.', 1)[-1]}={json.loads(f[k])}" for k in differing if k in f)
             for run, f in flats.items()}
 
 
