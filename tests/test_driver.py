@@ -136,21 +136,21 @@ def test_auto_n_retires_idle_policies_which_are_then_neither_scored_nor_trained_
 
 
 def test_a_merge_trial_suspends_a_policy_brings_it_back_and_resumes_exactly_from_inside_the_trial():
-    over = ["em.n_policies=auto", "em.iterations=20", "em.retire_warmup=2", "em.retire_after=2", "em.merge_trial=3",
-            "seed=1"]
+    over = ["em.n_policies=auto", "em.iterations=20", "em.retire_warmup=2", "em.retire_after=2", "em.merge_trial=3"]
     cfg = C.load(GRID, over)
     ts = make_task_set(cfg.tasks)
     full = RecordingObserver()
     Driver(cfg, ts.names, InlineWorkers(cfg, 8), full).run()
     scored = [set(np.flatnonzero(~np.isnan(r).all(axis=1))) for _, _, r, _ in full.e_steps]
     trained = [{r.policy for r in results} for _, results in full.m_steps]
-    # E-steps 12-14: one of the 3 live policies is on trial (not scored); it comes back at E-step 15
-    assert [len(s) for s in scored[10:17]] == [3, 3, 2, 2, 2, 3, 3]
-    (suspended,) = scored[11] - scored[12]
-    assert suspended in trained[11] and all(suspended not in trained[i] for i in (12, 13, 14))
-    assert suspended in scored[15] and suspended in trained[15]
-    _, part = resume_inline(cfg, ts.names, full, 13, 8)          # checkpointed inside the trial
-    assert_same_e_steps(full, part, first=13)
+    # 4 live policies after the retirements; E-steps 7-9: one of them is on trial (not scored), and
+    # at E-step 10 it is back; no trial starts at E-step 9, which judged this one
+    assert [len(s) for s in scored[6:12]] == [4, 3, 3, 3, 4, 4]
+    (suspended,) = scored[6] - scored[7]
+    assert suspended in trained[6] and all(suspended not in trained[i] for i in (7, 8, 9))
+    assert suspended in scored[10] and suspended in trained[10]
+    _, part = resume_inline(cfg, ts.names, full, 8, 8)           # checkpointed inside the trial
+    assert_same_e_steps(full, part, first=8)
 
 
 def test_a_racing_e_step_spends_fewer_evaluation_steps_finds_the_corners_and_resumes_exactly():

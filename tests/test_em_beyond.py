@@ -294,6 +294,17 @@ def test_a_failed_merge_trial_brings_the_policy_back_and_never_tries_it_again():
     assert live.live.tolist() == [True, True, True] and live.tried.tolist() == [False, True, False]
     back = live.update(np.array([0, 0, 1]), np.array([[10.0, 10.0, 8.5], [3.0, 3.0, 9.0], [1.0, 1.0, 1.0]]))
     assert back.tolist() == [] and live.trained.tolist() == [True, True, True] and live.suspended == -1
+    # no trial starts at the E-step that judged one: there policy 0 holds policy 1's task too, which
+    # would put policy 2 (1 task against 4) on trial at once; it waits for the next E-step
+    live = LivePolicies(3, retire_after=9, warmup=1, trial=1)
+    hold = np.array([[5.0, 5.0, 5.0, 1.0, 1.0], [1.0, 1.0, 1.0, 5.0, 1.0], [1.0, 1.0, 1.0, 1.0, 5.0]])
+    live.update(np.array([0, 0, 0, 1, 2]), hold)
+    live.update(np.array([0, 0, 0, 1, 2]), hold)
+    assert live.suspended == 1
+    live.update(np.array([0, 0, 0, 0, 2]), np.where([[True], [False], [True]], hold, NAN))    # 1.0 < 4.75: back
+    assert live.suspended == -1 and live.resting == 1
+    live.update(np.array([0, 0, 0, 1, 2]), hold)
+    assert live.suspended == 2
     # clusters of equal size are never put on trial
     even = LivePolicies(2, retire_after=9, warmup=0, trial=2)
     even.update(np.array([0, 1]), np.array([[5.0, 1.0], [1.0, 5.0]]))

@@ -19,7 +19,8 @@ Start with `max_policies`. At each E-step:
   each of its tasks the best live policy scores within `tolerance` x |its score| of the
   suspended policy's score at the E-step that suspended it, the suspended policy retires;
   otherwise it comes back unchanged (it missed only M-steps) and wins its tasks back by its
-  scores. Each policy is tried once.
+  scores. Each policy is tried once, and no trial starts at the E-step that judged one (its
+  assignment still has the suspended policy's tasks on the others).
 
 Every decision follows from the E-steps' reported returns and assignments, so a resumed run
 rebuilds the state from its checkpoint (`LivePolicies.update` over the E-steps done).
@@ -110,7 +111,8 @@ class LivePolicies:
         retire = scored & (self.idle >= self.retire_after) if after_warmup else np.zeros(self.n, bool)
         if retire.any() and not (scored & ~retire).any():     # never the last one
             retire[np.flatnonzero(retire)[0]] = False
-        if self.suspended >= 0 and self.e_steps >= self.trial_end:
+        judged = self.suspended >= 0 and self.e_steps >= self.trial_end
+        if judged:
             merged = returns is not None and all(
                 np.nanmax(np.where(scored & ~retire, returns[:, t], np.nan)) >= ref - self.tolerance * abs(ref)
                 for t, ref in self.reference.items())
@@ -120,7 +122,9 @@ class LivePolicies:
                 self.resting = self.suspended
             self.suspended, self.reference = -1, {}
         self.live = self.live & ~retire
-        if after_warmup and self.suspended < 0 and self.trial > 0 and returns is not None:
+        # not at the E-step that judged a trial: its assignment still has the suspended policy's
+        # tasks on the others, which would make the policy that took them look like the largest
+        if after_warmup and not judged and self.suspended < 0 and self.trial > 0 and returns is not None:
             self._start_trial(assignment, held, returns)
         return np.flatnonzero(retire)
 
