@@ -9,7 +9,7 @@ from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.m_step import policy_sampler
 from emcluster_dist.em.e_step import assign
 from emcluster_dist.em.racing import (Race, can_save, eliminate, episodes_to_leave, leader, paired, round_confidence,
-                                      sign_p_value, t_quantile)
+                                      rounds_tested, sign_p_value, t_quantile)
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy
 from emcluster_dist.types import EvalCost, EvalResult
@@ -116,7 +116,8 @@ def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved()
     assert EvalCost(race.spent, race.full_steps()).saved == pytest.approx(120 / 540)
     # without the correction (one tested round's confidence, 0.75) 2 one-signed episodes would do
     # (1/4); with it, a race of 4 episodes in rounds of 2 has one tested round and the same cut
-    assert round_confidence(0.75, 3) == 0.875 and round_confidence(0.75, 2) == 0.75 and round_confidence(0.75, 1) == 0.75
+    assert round_confidence(0.75, 2) == 0.875 and round_confidence(0.75, 1) == 0.75 and rounds_tested(4, 2) == 1
+    assert rounds_tested(9, 3) == 2 and rounds_tested(3, 2) == 1 and rounds_tested(2, 2) == 1
 
 
 def test_a_race_plays_at_once_the_episodes_before_which_no_test_can_drop_anyone():
@@ -363,7 +364,7 @@ def test_racing_knows_when_no_policy_can_leave_before_the_last_round():
     assert not can_save(3, 2, 0.95) and not can_save(5, 2, 0.95) and can_save(20, 2, 0.95)
     assert can_save(3, 2, 0.75) and not can_save(6, 2, 0.95) and can_save(7, 2, 0.95)
     # 20 episodes in rounds of 2: 9 tested rounds, each at 1 - 0.05 / 9, so 8 one-signed episodes (1/256)
-    assert episodes_to_leave(round_confidence(0.95, 10)) == 8
+    assert episodes_to_leave(round_confidence(0.95, rounds_tested(20, 2))) == 8
     # 12 in rounds of 4: 2 tested rounds, after 4 and 8 episodes. At 0.99 each tests at 0.995 and
     # needs 8 (1/256); at 0.999, 11
     assert can_save(12, 4, 0.99) and not can_save(12, 4, 0.999)

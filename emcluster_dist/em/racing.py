@@ -28,8 +28,9 @@ returns form a pair between any two policies. After each round:
   rounds are fewer calls to the evaluators and bigger batches;
 - the margin: a policy within `margin` of the leader's |mean| stays in the race however sure the
   tests are, so near-ties are decided as the full E-step decides them, on every episode. On the
-  reduced pendulum, where the full E-step's best two policies on a task are often within 0.5% of
-  each other, these near-ties were most of the assignments the race changed (docs/results.md);
+  reduced pendulum the full E-step's best two policies on a task are often within 1% of each
+  other; replayed on its re-scored E-steps, the margin alone kept 15 of the 18 decisions the
+  uncorrected rule got wrong (docs/results.md);
 - a task's race ends when one policy is left or the whole budget is spent.
 
 The assignment is then the argmax over each task's remaining policies of their mean return, the
@@ -111,16 +112,21 @@ def episodes_to_leave(confidence: float) -> int:
     return max(2, math.ceil(math.log2(1.0 / (1.0 - confidence)) - 1e-12))
 
 
-def round_confidence(confidence: float, rounds: int) -> float:
-    """The confidence each round's tests run at: `confidence` Bonferroni-split over the rounds - 1
-    rounds that are tested (the last round's scores are final)."""
-    return 1.0 - (1.0 - confidence) / max(1, rounds - 1)
+def round_confidence(confidence: float, tested: int) -> float:
+    """The confidence each round's tests run at: `confidence` Bonferroni-split over the `tested`
+    rounds (all but the last of a race in plain rounds: the last round's scores are final)."""
+    return 1.0 - (1.0 - confidence) / max(1, tested)
+
+
+def rounds_tested(episodes: int, round_episodes: int) -> int:
+    """L: the rounds a race of `episodes` per pair in plain rounds of `round_episodes` tests."""
+    return max(1, math.ceil(episodes / round_episodes) - 1)
 
 
 def can_save(episodes: int, round_episodes: int, confidence: float) -> bool:
     """Whether, with `episodes` per pair in rounds of `round_episodes`, a policy can leave a race
     before the last round (the tests run after each round, on the episodes played so far)."""
-    need = episodes_to_leave(round_confidence(confidence, math.ceil(episodes / round_episodes)))
+    need = episodes_to_leave(round_confidence(confidence, rounds_tested(episodes, round_episodes)))
     return any(m >= need for m in range(round_episodes, episodes, round_episodes))
 
 
@@ -170,8 +176,8 @@ class Race:
 
     With `episodes` per pair, round 0 plays the first `first_episodes` (the fewest after which the
     sign test can drop a policy, at least `round_episodes`) and each later round the next
-    `round_episodes`, of every pair still racing; with `step_budget`, round r plays each pair on until it has spent
-    ceil((r + 1) * round_share * step_budget) steps (whole episodes, as the full budget counts them:
+    `round_episodes`, of every pair still racing; with `step_budget`, round r plays each pair on
+    until it has spent ceil((r + 1) * round_share * step_budget) steps (whole episodes, as the full budget counts them:
     a pair that races to the end plays exactly the full E-step's episodes).
     """
 
@@ -195,14 +201,14 @@ class Race:
     def tested_rounds(self) -> int:
         """L: the rounds the Bonferroni split counts, those a race in plain rounds of `round_episodes`
         (or `round_share`) would test: all but the last."""
-        plain = math.ceil(self.episodes / self.round_episodes) if self.episodes is not None else \
-            math.ceil(1.0 / self.round_share - 1e-9)
-        return max(1, plain - 1)
+        if self.episodes is not None:
+            return rounds_tested(self.episodes, self.round_episodes)
+        return max(1, math.ceil(1.0 / self.round_share - 1e-9) - 1)
 
     @property
     def level(self) -> float:
         """The confidence each round's tests run at."""
-        return 1.0 - (1.0 - self.confidence) / self.tested_rounds
+        return round_confidence(self.confidence, self.tested_rounds)
 
     @property
     def first_episodes(self) -> int:
