@@ -255,7 +255,10 @@ def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(r
     assert_same_e_steps(inline, on_ray)
     trained = [sorted(r.policy for r in results) for _, results in on_ray.m_steps]
     assert trained == [sorted(r.policy for r in results) for _, results in inline.m_steps]
-    assert len(trained[-1]) < 5 and summary["live_policies"] == len(trained[-1])
+    # the final E-step scores the live policies: the last M-step's, and one back from a failed
+    # merge trial (scored again, trained from its next E-step)
+    scored = set(np.flatnonzero(~np.isnan(on_ray.e_steps[-1][2]).all(axis=1)))
+    assert len(trained[-1]) < 5 and set(trained[-1]) <= scored and summary["live_policies"] == len(scored)
 
 
 def test_a_racing_e_step_on_ray_equals_the_in_process_run(ray_local):
