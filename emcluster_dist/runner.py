@@ -11,7 +11,7 @@ from emcluster_dist import config as config_mod
 from emcluster_dist.algorithms import IncompatibleTasks, make_algorithm
 from emcluster_dist.config import Config, ConfigError
 from emcluster_dist.driver import Driver, build_strategy
-from emcluster_dist.em.racing import can_save, episodes_to_leave, round_confidence, rounds_tested
+from emcluster_dist.em.racing import can_save, episodes_needed
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import LoopState
 
@@ -67,7 +67,7 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
     e = cfg.em
     if e.e_step == "racing" and e.eval_steps is None and not can_save(e.eval_episodes, e.racing_round,
                                                                         e.racing_confidence):
-        need = episodes_to_leave(round_confidence(e.racing_confidence, rounds_tested(e.eval_episodes, e.racing_round)))
+        need = episodes_needed(e.eval_episodes, e.racing_round, e.racing_confidence)
         print(f"warning: em.e_step racing: with {e.eval_episodes} episodes per pair in rounds of {e.racing_round}, "
               f"no policy can leave a race before the last round at racing_confidence {e.racing_confidence} (the "
               f"sign test needs {need} paired episodes); every E-step plays in full", file=sys.stderr)

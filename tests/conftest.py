@@ -133,6 +133,12 @@ def run_on_ray(cfg, n_policies):
     return summary, observer
 
 
+def scored_and_trained(observer):
+    """Per E-step the policies a RecordingObserver saw scored, and per M-step the ones trained (sets)."""
+    return ([set(np.flatnonzero(~np.isnan(r).all(axis=1))) for _, _, r, _ in observer.e_steps],
+            [{r.policy for r in results} for _, results in observer.m_steps])
+
+
 def assert_same_e_steps(a, b, assignments=True, first=0):
     """Two RecordingObservers saw the same E-steps: iterations, env steps, returns (and assignments);
     with `first`, b's are a's from its E-step `first` on (b resumed there)."""

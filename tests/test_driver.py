@@ -9,7 +9,7 @@ from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
 from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, optimal, resume_inline, run_inline,
-                      run_inline_many)
+                      run_inline_many, scored_and_trained)
 
 GRID = CONFIGS / "corner_grid.yaml"
 CHAIN = CONFIGS / "chain.yaml"
@@ -124,8 +124,7 @@ def test_auto_n_retires_idle_policies_which_are_then_neither_scored_nor_trained_
     ts = make_task_set(cfg.tasks)
     full = RecordingObserver()
     summary = Driver(cfg, ts.names, InlineWorkers(cfg, 6), full).run()
-    scored = [set(np.flatnonzero(~np.isnan(r).all(axis=1))) for _, _, r, _ in full.e_steps]
-    trained = [{r.policy for r in results} for _, results in full.m_steps]
+    scored, trained = scored_and_trained(full)
     assert scored[0] == set(range(6)) and len(scored[-1]) < 6            # some retired ...
     assert all(later <= earlier for earlier, later in zip(scored, scored[1:]))   # ... for good
     for i, policies in enumerate(trained):                                # trained: the live after E-step i
@@ -141,8 +140,7 @@ def test_a_merge_trial_suspends_a_policy_brings_it_back_and_resumes_exactly_from
     ts = make_task_set(cfg.tasks)
     full = RecordingObserver()
     Driver(cfg, ts.names, InlineWorkers(cfg, 8), full).run()
-    scored = [set(np.flatnonzero(~np.isnan(r).all(axis=1))) for _, _, r, _ in full.e_steps]
-    trained = [{r.policy for r in results} for _, results in full.m_steps]
+    scored, trained = scored_and_trained(full)
     # 4 live policies after the retirements; E-steps 7-9: one of them is on trial (not scored), and
     # at E-step 10 it is back; no trial starts at E-step 9, which judged this one
     assert [len(s) for s in scored[6:12]] == [4, 3, 3, 3, 4, 4]
@@ -164,7 +162,7 @@ def test_a_racing_e_step_spends_fewer_evaluation_steps_finds_the_corners_and_res
     assert sum(spent) == summary["eval_steps"]
     assert all(0 < c.spent <= c.full for c in full.costs)
     # 4 x 12 pairs x 20 episodes of at most 7 steps; once the corners are learnt a losing pair leaves
-    # after 6 (the sign test needs 5 one-signed paired episodes at 0.95)
+    # after the first round's 8 (the sign test needs 8 one-signed paired episodes at 0.95 over 9 tested rounds)
     assert full.costs[-1].full >= 4 * 12 * 20 * 3 and full.costs[-1].saved > 0.5
     # the same config and seed: the same race
     again = RecordingObserver()

@@ -8,7 +8,8 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, PENDULUM, RecordingObserver, assert_same_e_steps, ray_workers, run_on_ray
+from conftest import (CONFIGS, PENDULUM, RecordingObserver, assert_same_e_steps, ray_workers, run_on_ray,
+                      scored_and_trained)
 
 GRID = CONFIGS / "corner_grid.yaml"
 
@@ -257,7 +258,7 @@ def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(r
     assert trained == [sorted(r.policy for r in results) for _, results in inline.m_steps]
     # the final E-step scores the live policies: the last M-step's, and one back from a failed
     # merge trial (scored again, trained from its next E-step)
-    scored = set(np.flatnonzero(~np.isnan(on_ray.e_steps[-1][2]).all(axis=1)))
+    scored = scored_and_trained(on_ray)[0][-1]
     assert len(trained[-1]) < 5 and set(trained[-1]) <= scored and summary["live_policies"] == len(scored)
 
 

@@ -65,8 +65,8 @@ class LivePolicies:
     tried: np.ndarray = field(default=None)
     e_steps: int = 0
     suspended: int = -1                 # the policy on trial (neither scored nor trained), or -1
-    trial_start: int = 0                # the E-step (count) that suspended it: it still trains after that one
-    trial_end: int = 0                  # the E-step (count) at which the trial is judged
+    trial_start: int = 0                # the E-step (count) that suspended it: it still trains after that
+                                        # one; the trial is judged `trial` E-steps later
     resting: int = -1                   # a policy back from a failed trial: scored again, trained from its next E-step
     reference: dict = field(default_factory=dict)     # task -> the suspended policy's score there
 
@@ -111,7 +111,7 @@ class LivePolicies:
         retire = scored & (self.idle >= self.retire_after) if after_warmup else np.zeros(self.n, bool)
         if retire.any() and not (scored & ~retire).any():     # never the last one
             retire[np.flatnonzero(retire)[0]] = False
-        judged = self.suspended >= 0 and self.e_steps >= self.trial_end
+        judged = self.suspended >= 0 and self.e_steps >= self.trial_start + self.trial
         if judged:
             merged = returns is not None and all(
                 np.nanmax(np.where(scored & ~retire, returns[:, t], np.nan)) >= ref - self.tolerance * abs(ref)
@@ -136,6 +136,6 @@ class LivePolicies:
         if not len(options):
             return
         donor = int(options[np.argmin(held[options])])            # first minimum: the lowest index
-        self.suspended, self.trial_start, self.trial_end = donor, self.e_steps, self.e_steps + self.trial
+        self.suspended, self.trial_start = donor, self.e_steps
         self.tried[donor] = True
         self.reference = {int(t): float(returns[donor, t]) for t in np.flatnonzero(assignment == donor)}

@@ -123,10 +123,16 @@ def rounds_tested(episodes: int, round_episodes: int) -> int:
     return max(1, math.ceil(episodes / round_episodes) - 1)
 
 
+def episodes_needed(episodes: int, round_episodes: int, confidence: float) -> int:
+    """The fewest paired episodes after which a race of `episodes` per pair in rounds of
+    `round_episodes` can drop a policy: the sign test's minimum at each round's confidence."""
+    return episodes_to_leave(round_confidence(confidence, rounds_tested(episodes, round_episodes)))
+
+
 def can_save(episodes: int, round_episodes: int, confidence: float) -> bool:
     """Whether, with `episodes` per pair in rounds of `round_episodes`, a policy can leave a race
     before the last round (the tests run after each round, on the episodes played so far)."""
-    need = episodes_to_leave(round_confidence(confidence, rounds_tested(episodes, round_episodes)))
+    need = episodes_needed(episodes, round_episodes, confidence)
     return any(m >= need for m in range(round_episodes, episodes, round_episodes))
 
 
@@ -203,7 +209,7 @@ class Race:
         (or `round_share`) would test: all but the last."""
         if self.episodes is not None:
             return rounds_tested(self.episodes, self.round_episodes)
-        return max(1, math.ceil(1.0 / self.round_share - 1e-9) - 1)
+        return max(1, self.rounds - 1)
 
     @property
     def level(self) -> float:
@@ -214,7 +220,8 @@ class Race:
     def first_episodes(self) -> int:
         """With `episodes`: what round 0 plays, the fewest paired episodes the sign test can drop a
         policy after (rounds before it would test for nothing), at least `round_episodes`."""
-        return min(self.episodes, max(self.round_episodes, episodes_to_leave(self.level)))
+        return min(self.episodes, max(self.round_episodes,
+                                      episodes_needed(self.episodes, self.round_episodes, self.confidence)))
 
     @property
     def rounds(self) -> int:
