@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test install bench results results-beyond lock clean
+.PHONY: run test lint install bench results results-beyond lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -21,10 +21,18 @@ $(STAMP): pyproject.toml $(LOCK)
 
 install: $(STAMP)
 
+lint: $(STAMP)
+	$(BIN)/ruff check emcluster_dist tests
+	$(BIN)/lint-imports --no-cache
+
 run: $(STAMP)
 	$(BIN)/emcluster train configs/corner_grid.yaml
 
+# The house rules held by tools first (README "Held by tools"): ruff, then the import contracts of
+# pyproject.toml ([tool.importlinter]); either failing fails the suite.
 test: $(STAMP)
+	$(BIN)/ruff check emcluster_dist tests
+	$(BIN)/lint-imports --no-cache
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -23,12 +23,13 @@ import io
 import math
 import statistics
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from emcluster_dist import config as config_mod
-from emcluster_dist.driver import build_strategy
+from emcluster_dist.em import build_strategy, policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.em.clusters import is_exact, is_pure
 from emcluster_dist.runner import load_config
@@ -45,10 +46,9 @@ def estep(args) -> int:
     """The config's E-step on Ray: batched play (runtime.envs_per_actor) with 1 and 2 evaluators, one
     environment at a time with 2 evaluators, and batched in-process; alternating, on the same policies."""
     from emcluster_dist.runtime import cluster
-    from emcluster_dist.runtime.actors import kill_and_release
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.runtime.pool import ActorPool
-    from emcluster_dist.runtime.ray_workers import EvaluatorActor, RayWorkers
+    from emcluster_dist.runtime.ray_workers import RayWorkers
     from emcluster_dist.tasks import envs_per_actor
 
     if args.repeats < 1:
@@ -56,7 +56,7 @@ def estep(args) -> int:
     args.config = args.config or "corner_grid"
     cfg, task_set = load_config(args.config, [*args.set, "runtime.evaluators=5"])
     single = config_mod.load(args.config, [*args.set, "runtime.evaluators=5", "runtime.envs_per_actor=1"])
-    strategy = build_strategy(cfg, len(task_set.names))
+    strategy = build_strategy(cfg.em, len(task_set.names), cfg.seed)
     n, pairs = strategy.n_policies, strategy.pairs()
     cluster.connect(cfg.runtime)
     try:
@@ -68,11 +68,8 @@ def estep(args) -> int:
             inline = InlineWorkers(cfg, n)
             inline.set_states(workers.get_states())
             # two of the five evaluators become one-environment-at-a-time evaluators, with the same CPU share
-            old = [(ask, h) for ask, h in workers._spawned if h in workers.evaluators[3:]]
-            kill_and_release(old)
-            ones = [workers._spawn(EvaluatorActor, "evaluator", f"one-env {i}", single,
-                                   num_cpus=workers.evaluator_cpus, scheduling_strategy="SPREAD") for i in range(2)]
-            workers._wait_started([workers._ask_of(h) for h in ones])
+            workers.remove(workers.evaluators[3:])
+            ones = workers.add_evaluators(single, 2, "one-env")
             pools = {"1": ActorPool(workers.evaluators[:1]), "2": ActorPool(workers.evaluators[1:3]),
                      "one-env": ActorPool(ones)}
             results = inline.evaluate(1, pairs)
@@ -133,7 +130,7 @@ def seeds(args) -> int:
             extra = [f"em.strategy={strategy}"] if strategy else []
             for seed in range(args.seeds):
                 cfg, _ = load_config(args.config, [*args.set, *extra, f"seed={seed}", "observe.tensorboard=false"])
-                n = build_strategy(cfg, len(task_set.names)).n_policies
+                n = policies_of(cfg.em, len(task_set.names))
                 workers = RayWorkers.start(cfg, n)
                 try:
                     summary = train(cfg, task_set, out / f"{cfg.em.strategy}-seed{seed}", resume=False,
@@ -198,8 +195,6 @@ def _sb3_steps_per_s(cfg, steps: int, seed: int) -> float:
 
 
 def learner(args) -> int:
-    import ray
-
     from emcluster_dist.learner import Learner
     from emcluster_dist.runtime import cluster
     from emcluster_dist.runtime.ray_workers import RayWorkers
@@ -230,7 +225,7 @@ def learner(args) -> int:
             try:
                 workers.train(0, assignment)                 # warm-up: fills replay, first updates
                 start = time.perf_counter()
-                steps = ray.get(workers.learners[0].train.remote(1, assignment, args.steps)).env_steps
+                steps = workers.train_one(0, 1, assignment, args.steps).env_steps
                 rates["a"].append(steps / (time.perf_counter() - start))
             finally:
                 workers.close()
@@ -281,17 +276,13 @@ def atari(args) -> int:
     (b) the bfloat16 Evaluator in-process, (c) raw single-environment ALE with the same preprocessing and
     random actions; (d) a collector actor feeding a frame replay actor; bf16/float32 action agreement on
     the frames (c) played; IQN updates/s (CPU, GPU)."""
-    import ray
     import torch
 
     from emcluster_dist.algorithms import make_algorithm
     from emcluster_dist.evaluator import Evaluator
     from emcluster_dist.frame_replay import FrameRing
-    from emcluster_dist.learner import frame_replay_args
     from emcluster_dist.runtime import cluster
-    from emcluster_dist.runtime.actors import Ask, kill_and_release, start_timeout_s, wait_started
-    from emcluster_dist.runtime.ray_workers import CollectorActor, EvaluatorActor, FrameReplayActor
-    from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+    from emcluster_dist.runtime.benchmarks import AtariProbe
     from emcluster_dist.tasks import envs_per_actor
     from emcluster_dist.tasks.batch import make_batch_env
     from emcluster_dist.types import PolicyState
@@ -315,35 +306,26 @@ def atari(args) -> int:
     rates: dict[str, list[float]] = {k: [] for k in ("a", "a32", "b", "c", "d")}
     sample_s: list[float] = []
     frames: list[tuple[int, np.ndarray]] = []
+    # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
+    a = cfg.algorithm
+    acting = make_algorithm(a, task_set, seed=0).acting_state()
+    acting = PolicyState(acting.arrays, {"env_steps": a.min_replay + a.epsilon_decay_steps, "updates": 0})
+    only_game_0 = np.array([0] + [1] * (len(task_set.names) - 1))
+    local = Evaluator(cfg)
+    raw = make_batch_env(task_set, "eval", 1)
+    rng = np.random.default_rng(0)
+
+    def timed_eval(evaluate) -> float:
+        start = time.perf_counter()
+        results = evaluate()
+        return sum(r.steps for r in results) * skip / (time.perf_counter() - start)
+
     cluster.connect(cfg.runtime)
     try:
-        actor = EvaluatorActor.options(num_cpus=1).remote(cfg)
-        actor32 = EvaluatorActor.options(num_cpus=0).remote(cfg32)
-        replay = FrameReplayActor.options(num_cpus=0).remote(*frame_replay_args(cfg, task_set))
-        collector = CollectorActor.options(num_cpus=0).remote(
-            cfg, 0, 0, RemoteFrameReplay(replay, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
-        started = [(Ask("evaluator", "bfloat16", {"CPU": 1}), actor), (Ask("evaluator", "float32"), actor32),
-                   (Ask("replay", "0"), replay), (Ask("collector", "0"), collector)]
-        wait_started(started, start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
-        state_ref = ray.put(state)
-        # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
-        a = cfg.algorithm
-        acting = make_algorithm(a, task_set, seed=0).acting_state()
-        acting_ref = ray.put(PolicyState(acting.arrays, {"env_steps": a.min_replay + a.epsilon_decay_steps,
-                                                         "updates": 0}))
-        only_game_0 = np.array([0] + [1] * (len(task_set.names) - 1))
-        local = Evaluator(cfg)
-        raw = make_batch_env(task_set, "eval", 1)
-        rng = np.random.default_rng(0)
-
-        def timed_eval(evaluate) -> float:
-            start = time.perf_counter()
-            results = evaluate()
-            return sum(r.steps for r in results) * skip / (time.perf_counter() - start)
-
+        probe = AtariProbe(cfg, cfg32, task_set, state, acting)
         for repeat in range(args.repeats + 1):            # the first round warms up (envs built, code paths hot)
-            got = {"a": timed_eval(lambda: ray.get(actor.evaluate.remote(repeat, 0, state_ref, games))),
-                   "a32": timed_eval(lambda: ray.get(actor32.evaluate.remote(repeat, 0, state_ref, games))),
+            got = {"a": timed_eval(lambda: probe.evaluate("bfloat16", repeat, games)),
+                   "a32": timed_eval(lambda: probe.evaluate("float32", repeat, games)),
                    "b": timed_eval(lambda: local.evaluate(repeat, 0, state, games))}
             start, played = time.perf_counter(), 0
             for game in games:
@@ -358,19 +340,18 @@ def atari(args) -> int:
                         obs = raw.reset(0, game, None)
             got["c"] = played * skip / (time.perf_counter() - start)
             start = time.perf_counter()
-            collected = ray.get(collector.collect.remote(repeat, only_game_0, acting_ref, args.steps))
-            ray.get(replay.size.remote())                 # its chunks are in the replay
+            collected = probe.collect(repeat, only_game_0, args.steps)
             got["d"] = collected.steps * skip / (time.perf_counter() - start)
             # a learner's batches from the frame replay actor: stacks rebuilt there, shipped here
             start = time.perf_counter()
-            fetched = ray.get(replay.sample.remote(cfg.replay.prefetch, cfg.algorithm.batch_size, 0, repeat))
+            fetched = probe.sample(0, repeat)
             sample_s.append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
             print(f"  {'warm-up' if repeat == 0 else f'repeat {repeat}'}: " + "  ".join(
                 f"{k} {v:.0f}" for k, v in got.items()) + " frames/s", flush=True)
             if repeat:
                 for k, v in got.items():
                     rates[k].append(v)
-        kill_and_release(started)
+        probe.close()
     finally:
         cluster.shutdown()
     med = {k: statistics.median(v) for k, v in rates.items()}
@@ -413,9 +394,10 @@ def atari(args) -> int:
               f"N = N' = {cfg.algorithm.num_tau_samples}/{cfg.algorithm.num_tau_prime_samples})")
     if args.rates:
         from emcluster_dist.costmodel import Rates
+        from emcluster_dist.observe.files import write_json_atomic
 
-        Rates(str(path), med["a"] / skip, med["c"] / skip, med["d"] / skip, updates["cpu"], batch_s,
-              updates.get("cuda")).save(args.rates)
+        write_json_atomic(Path(args.rates), asdict(Rates(str(path), med["a"] / skip, med["c"] / skip, med["d"] / skip,
+                                                         updates["cpu"], batch_s, updates.get("cuda"))))
         print(f"rates written to {args.rates} (emcluster bench plan CONFIG --rates {args.rates})")
     return 0
 
@@ -430,7 +412,7 @@ def plan(args) -> int:
         rates = Rates.load(args.rates)
     except (OSError, ValueError, TypeError) as e:
         raise UsageError(f"bench plan: --rates {args.rates}: {e}") from None
-    cfg, _ = load_config(args.config or "atari12", args.set)
+    cfg, task_set = load_config(args.config or "atari12", args.set)
     if cfg.em.eval_steps is None or cfg.algorithm.kind != "iqn":
         raise UsageError("bench plan: covers iqn configs with a step-budget E-step (em.eval_steps)")
     r = cfg.runtime
@@ -442,7 +424,7 @@ def plan(args) -> int:
         raise UsageError("bench plan: the learners are on GPUs (runtime.learner_gpus) but the rates hold no CUDA "
                          "updates/s; give --updates-per-s")
     ups = args.updates_per_s or (rates.cuda_updates_per_s if gpu else rates.updates_per_s)
-    got = predict(cfg, rates, Layout(cpus, r.evaluators, r.collectors, ups, args.episode_steps))
+    got = predict(cfg, rates, Layout.of(cfg, policies_of(cfg.em, len(task_set.names)), cpus, ups, args.episode_steps))
     print(f"cost model of {cfg.name}: {cfg.em.n_policies} policies, {cpus:g} CPUs, {r.evaluators} evaluators, "
           f"{r.collectors} collectors per policy, {ups:g} updates/s per learner; rates from {args.rates} "
           f"({rates.config}: evaluator {rates.eval_steps_per_s:.0f}, collector {rates.collect_steps_per_s:.0f} "

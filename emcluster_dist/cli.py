@@ -27,7 +27,7 @@ import numpy as np
 from emcluster_dist import config as config_mod
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import ConfigError
-from emcluster_dist.driver import build_strategy
+from emcluster_dist.em import rules as em_rules
 from emcluster_dist.runner import load_config, train
 from emcluster_dist.tasks import TASK_SETS
 from emcluster_dist.types import RunError, UsageError
@@ -159,14 +159,18 @@ def cmd_eval(args) -> int:
     checkpoint = CheckpointStore(run_dir / "checkpoints").latest(warn=lambda m: print(m, file=sys.stderr))
     if checkpoint is None:
         raise UsageError(f"{run_dir}: no valid checkpoint to evaluate")
-    strategy = build_strategy(cfg, len(task_set.names))
+    n_tasks = len(task_set.names)
+    # the run's own rules, in the state its E-steps so far left them (em.n_policies auto: retired
+    # policies are neither scored nor assigned), as the run's final E-step scores
+    rules = em_rules.build_rules(cfg.em, n_tasks, cfg.seed)
+    strategy = rules.strategy
+    strategy.restore(checkpoint.loop.assignments, checkpoint.loop.returns)
     workers = InlineWorkers(cfg, strategy.n_policies)
     workers.set_states(checkpoint.states)
-    from emcluster_dist.driver import returns_matrix
-
-    returns = returns_matrix(workers.evaluate(checkpoint.loop.iteration, strategy.pairs()),
-                             strategy.n_policies, len(task_set.names))
-    assignment = strategy.assign(returns)
+    scores = rules.scoring.score(strategy.pairs(), strategy.n_policies, n_tasks,
+                                 lambda pairs, request: workers.evaluate(checkpoint.loop.iteration, pairs, request))
+    returns = scores.returns
+    assignment = strategy.assign(scores.candidates)
     print(f"{checkpoint.path.name}: {checkpoint.loop.iteration} iterations, {checkpoint.loop.env_steps:,} env steps; "
           f"greedy return over {cfg.em.eval_episodes} episodes")
     header = f"{'task':<18} {'policy':>6} {'return':>9} {'optimal':>9}  " + " ".join(

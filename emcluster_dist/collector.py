@@ -30,14 +30,6 @@ from emcluster_dist.tasks.batch import make_batch_env
 from emcluster_dist.types import Collected, NonFinite, PolicyState, Transition
 
 
-def add_transition(replay, t: Transition, frames: bool) -> None:
-    """Store one transition: a frame replay takes the step's fields, a transition replay one row."""
-    if frames:
-        replay.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, t.truncated, t.task, t.slot)
-    else:
-        replay.add(t.as_batch())
-
-
 class Collector:
     """Collector `index` of `policy`: its environments (runtime.train_envs_per_actor), a policy shell
     for acting, its replay client."""
@@ -47,27 +39,26 @@ class Collector:
         self.task_set = make_task_set(cfg.tasks)
         device = "cuda" if cfg.runtime.collector_gpus > 0 else "cpu"
         self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, cfg.runtime.inference_dtype)
-        self.frames = getattr(self.algo, "frame_replay", False)
         self.player = TrainPlay(self.algo, make_batch_env(self.task_set, "train", cfg.runtime.train_envs_per_actor),
                                 cfg.faults.on_nonfinite == "stop")
         self._iteration: int | None = None
 
-    def _begin(self, iteration: int, assignment) -> None:
+    def _begin(self, iteration: int, plan) -> None:
         self._iteration = iteration
         rng = seeding.rng(self.cfg.seed, "collect", self.policy, iteration, self.index)
-        self.player.begin(policy_sampler(self.cfg.em.task_sampling, assignment, self.policy, rng), rng)
+        self.player.begin(policy_sampler(self.cfg.em.task_sampling, plan, self.policy, rng), rng)
 
     def _store(self, t: Transition) -> list:
-        add_transition(self.replay, t, self.frames)
+        self.replay.add(t)
         return []
 
-    def collect(self, iteration: int, assignment, state: PolicyState, steps: int,
+    def collect(self, iteration: int, plan, state: PolicyState, steps: int,
                 finish: bool = False) -> Collected:
         """Play `steps` env steps on tasks drawn from the policy's assigned set with `state`'s weights,
         or, with `finish`, only the episodes in progress to their end."""
         start = time.perf_counter()
         if iteration != self._iteration:
-            self._begin(iteration, assignment)
+            self._begin(iteration, plan)
         self.algo.load_acting_state(state)
         try:
             got = (self.player.play(0, None, self._store, self.replay.abandon_episode) if finish

@@ -492,20 +492,6 @@ KINDED: dict[str, dict[str, type]] = {"tasks": TASK_CONFIGS, "algorithm": ALGORI
 DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
 
 
-def auto_schedule(e: "EMConfig") -> tuple[int, int, int]:
-    """em.n_policies auto's (retire_after, retire_warmup, merge_trial): as set, or scaled to
-    em.iterations (200 iterations: 5, 10, 10; 10 iterations: 1, 1, 1)."""
-    n = e.iterations
-    return (min(5, max(1, n // 20)) if e.retire_after is None else e.retire_after,
-            min(10, n // 10) if e.retire_warmup is None else e.retire_warmup,
-            min(10, max(1, n // 20)) if e.merge_trial is None else e.merge_trial)
-
-
-def policies_of(cfg: "Config") -> int:
-    """The policies (learners) a config's em and random_fixed runs hold: n_policies, or with auto max_policies."""
-    return cfg.em.max_policies if cfg.em.n_policies == "auto" else cfg.em.n_policies
-
-
 # ---------------------------------------------------------------- building and checking
 
 

@@ -26,10 +26,11 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
-from emcluster_dist.config import Config, policies_of
+from emcluster_dist.config import Config
+from emcluster_dist.em import policies_of
 
 
 @dataclass
@@ -43,9 +44,6 @@ class Rates:
     updates_per_s: float           # one IQN update on one CPU core, its batch at hand
     sample_s: float                # one batch from the frame replay actor: stacks rebuilt there, shipped
     cuda_updates_per_s: float | None = None
-
-    def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(asdict(self), indent=1) + "\n")
 
     @classmethod
     def load(cls, path: str | Path) -> "Rates":
@@ -61,6 +59,15 @@ class Layout:
     collectors_per_policy: int
     learner_updates_per_s: float     # per learner, on its device
     episode_steps: int | None = None     # the episode length assumed (None: the cap, costmodel.episode_steps)
+
+    @classmethod
+    def of(cls, cfg: Config, n_policies: int, cpus: float, learner_updates_per_s: float,
+           episode_steps: int | None = None) -> "Layout":
+        """The layout of `cfg`'s own placement plan (runtime/placement.py): its evaluators and collectors."""
+        from emcluster_dist.runtime.placement import layout
+
+        plan = layout(cfg, n_policies, 0.0, 0.0, 0.0)
+        return cls(cpus, plan.evaluators, plan.collectors_per_policy, learner_updates_per_s, episode_steps)
 
 
 @dataclass
@@ -123,7 +130,8 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     from emcluster_dist.evaluator import eval_batch_size, work_items
     from emcluster_dist.tasks import make_task_set
 
-    n, tasks = policies_of(cfg), len(make_task_set(cfg.tasks).names)
+    tasks = len(make_task_set(cfg.tasks).names)
+    n = policies_of(cfg.em, tasks)
     steps = pair_steps(cfg, layout.episode_steps)
     items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg), layout.evaluators)
     jobs = [len(item_tasks) * steps / rates.eval_steps_per_s for _, item_tasks in items]

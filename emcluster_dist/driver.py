@@ -11,30 +11,24 @@ from typing import Protocol
 
 import numpy as np
 
-from emcluster_dist import seeding
-from emcluster_dist.config import Config, auto_schedule
-from emcluster_dist.em import make_strategy
-from emcluster_dist.em.e_step import live_policies
-from emcluster_dist.em.racing import Race
-from emcluster_dist.em.soft import policy_task_probs, soft_weights
-from emcluster_dist.em.strategies import AutoEMStrategy, Strategy
-from emcluster_dist.types import EvalCost, EvalResult, EvalRound, LoopState, PolicyState, TrainResult
+from emcluster_dist.config import Config
+from emcluster_dist.em import rules as em_rules
+from emcluster_dist.types import EvalCost, EvalRequest, EvalResult, LoopState, Plan, PolicyState, TrainResult
 
 
 class Workers(Protocol):
     """The driver's view of the evaluators and learners, wherever they run.
 
-        results = w.evaluate(it, pairs)          # E-step on the current policies (with a racing
-                                                 # round, EvalRound, that round's episodes only)
-        trained = w.train(it, plan)              # M-step: every policy, concurrently (plan: the assignment,
-                                                 # or soft task probabilities, em.assignment)
-        states  = w.get_states()                 # for checkpoints
+        results = w.evaluate(it, pairs, request)  # E-step: score pairs on the current policies
+                                                  # (request: what to play, from the scoring rule)
+        trained = w.train(it, plan, policies)     # M-step: those policies (None: all), concurrently
+        states  = w.get_states()                  # for checkpoints
     """
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]],
-                 race: EvalRound | None = None) -> list[EvalResult]: ...
+                 request: EvalRequest | None = None) -> list[EvalResult]: ...
 
-    def train(self, iteration: int, plan: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]: ...
+    def train(self, iteration: int, plan: Plan, policies: list[int] | None = None) -> list[TrainResult]: ...
 
     def get_states(self) -> list[PolicyState]: ...
 
@@ -42,33 +36,19 @@ class Workers(Protocol):
 
 
 class Observer(Protocol):
-    """Where the loop reports; the observation layer writes it to disk and the console."""
+    """Where the loop reports; the observation layer writes it to disk and the console. An E-step
+    rule's own metrics (em/rules.py: its records) come through `record`."""
 
     def e_step(self, iteration: int, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
                wall_s: float, cost: EvalCost) -> None: ...
 
-    def soft_weights(self, iteration: int, loop: LoopState, weights: np.ndarray) -> None: ...
+    def record(self, iteration: int, loop: LoopState, key: str, value: np.ndarray | float) -> None: ...
 
     def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None: ...
 
     def checkpoint(self, loop: LoopState, states: list[PolicyState]) -> None: ...
 
     def finish(self, summary: dict) -> None: ...
-
-
-def returns_matrix(results: list[EvalResult], n_policies: int, n_tasks: int) -> np.ndarray:
-    """(n_policies, n_tasks) mean returns; pairs not evaluated are NaN."""
-    m = np.full((n_policies, n_tasks), np.nan)
-    for r in results:
-        m[r.policy, r.task] = r.mean_return
-    return m
-
-
-def build_strategy(cfg: Config, n_tasks: int) -> Strategy:
-    e = cfg.em
-    if e.n_policies == "auto":
-        return AutoEMStrategy(e.max_policies, n_tasks, e.auto_tolerance, *auto_schedule(e))
-    return make_strategy(e.strategy, e.n_policies, n_tasks, seeding.rng(cfg.seed, "strategy"))
 
 
 class Driver:
@@ -82,52 +62,34 @@ class Driver:
     def __init__(self, cfg: Config, task_names: tuple[str, ...], workers: Workers, observer: Observer):
         self.cfg, self.task_names = cfg, task_names
         self.workers, self.observer = workers, observer
-        self.strategy = build_strategy(cfg, len(task_names))
+        self.rules = em_rules.build_rules(cfg.em, len(task_names), cfg.seed)
+        self.strategy = self.rules.strategy
 
     @property
     def n_policies(self) -> int:
         return self.strategy.n_policies
 
-    def _e_step(self, iteration: int, loop: LoopState) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Score, assign, report; returns (returns, assignment, the M-step's plan): the plan is the
-        assignment, or with soft assignments each policy's task probabilities (em/soft.py)."""
+    def _e_step(self, iteration: int, loop: LoopState) -> tuple[np.ndarray, np.ndarray, Plan]:
+        """Score, assign, report; returns (returns, assignment, the M-step's plan)."""
         start = time.perf_counter()
-        returns, candidates, cost = self._score(iteration, self.strategy.pairs())
-        assignment = self.strategy.assign(candidates)
-        self.strategy.observe(returns, assignment)
-        loop.eval_steps += cost.spent
-        loop.eval_steps_full += cost.full
-        loop.returns.append(returns)
+        scores = self.rules.scoring.score(self.strategy.pairs(), self.n_policies, len(self.task_names),
+                                          lambda pairs, request: self.workers.evaluate(iteration, pairs, request))
+        assignment = self.strategy.assign(scores.candidates)
+        self.strategy.observe(scores.returns, assignment)
+        loop.eval_steps += scores.cost.spent
+        loop.eval_steps_full += scores.cost.full
+        loop.returns.append(scores.returns)
         loop.assignments.append(assignment)
-        self.observer.e_step(iteration, loop, returns, assignment, time.perf_counter() - start, cost)
-        if self.cfg.em.assignment != "soft":
-            return returns, assignment, assignment
-        weights = soft_weights(returns, self.cfg.em.soft_temperature)
-        self.observer.soft_weights(iteration, loop, weights)
-        return returns, assignment, policy_task_probs(weights)
-
-    def _score(self, iteration: int, pairs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray, EvalCost]:
-        """(the scores, the scores the assignment chooses among, the evaluation steps): with em.e_step
-        racing, policies that left a task's race keep the score of the episodes they played but are
-        not candidates for it (NaN in the second matrix)."""
-        shape = (self.n_policies, len(self.task_names))
-        e = self.cfg.em
-        if e.e_step != "racing":
-            results = self.workers.evaluate(iteration, pairs)
-            returns = returns_matrix(results, *shape)
-            spent = sum(r.steps for r in results)
-            return returns, returns, EvalCost(spent, spent)
-        race = Race(pairs, *shape, episodes=None if e.eval_steps is not None else e.eval_episodes,
-                    step_budget=e.eval_steps, round_episodes=e.racing_round, round_share=e.racing_share,
-                    confidence=e.racing_confidence, margin=e.racing_margin)
-        race.run(lambda todo, rnd: self.workers.evaluate(iteration, todo, rnd))
-        returns = returns_matrix(race.results(), *shape)
-        return returns, np.where(race.alive, returns, np.nan), EvalCost(race.spent, race.full_steps())
+        self.observer.e_step(iteration, loop, scores.returns, assignment, time.perf_counter() - start, scores.cost)
+        plan, records = self.rules.planning.plan(scores.returns, assignment)
+        for key, value in records.items():
+            self.observer.record(iteration, loop, key, value)
+        return scores.returns, assignment, plan
 
     def run(self, loop: LoopState | None = None) -> dict:
         """Run to the end (from `loop`, a resumed state, if given) and return the summary."""
         loop = loop or LoopState()
-        self.strategy.restore(loop.assignments, loop.returns)     # em.n_policies auto: the state after the E-steps done
+        self.strategy.restore(loop.assignments, loop.returns)     # a strategy's state after the E-steps done
         session_start = time.perf_counter()
         wall_before = loop.wall_time_s
         iterations = self.cfg.em.iterations
@@ -136,7 +98,7 @@ class Driver:
             it = loop.iteration
             _, _, plan = self._e_step(it, loop)
             start = time.perf_counter()
-            # retired policies (em.n_policies auto) get no M-step
+            # the strategy's live policies train (None: all)
             trained = self.workers.train(it, plan, self.strategy.live_policies())
             loop.env_steps += sum(r.env_steps for r in trained)
             loop.iteration = it + 1
@@ -163,7 +125,7 @@ class Driver:
             "clusters": clusters,
             "strategy": self.cfg.em.strategy,
             "n_policies": self.n_policies,
-            "live_policies": live_policies(returns),
+            "live_policies": em_rules.live_policies(returns),
             "iterations": self.cfg.em.iterations,
             "env_steps": int(loop.env_steps),
             "eval_steps": int(loop.eval_steps),

@@ -11,10 +11,11 @@ from itertools import groupby
 from emcluster_dist import seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
+from emcluster_dist.em.rules import full_request
 from emcluster_dist.rollout import batch_groups, pairs_per_batch, play_greedy
 from emcluster_dist.tasks import envs_per_actor, make_task_set
 from emcluster_dist.tasks.batch import make_batch_env
-from emcluster_dist.types import EvalResult, EvalRound, NonFinite, PolicyState
+from emcluster_dist.types import EvalRequest, EvalResult, NonFinite, PolicyState
 
 
 def start_seed(root: int, iteration: int, task: int, episode: int) -> int:
@@ -23,12 +24,11 @@ def start_seed(root: int, iteration: int, task: int, episode: int) -> int:
     return int(seeding.rng(root, "eval_start", iteration, task, episode).integers(2**31))
 
 
-def eval_batch_size(cfg: Config, race: EvalRound | None = None) -> int:
-    """How many tasks of a policy one batch of the E-step (or of a racing round) plays together
+def eval_batch_size(cfg: Config, request: EvalRequest | None = None) -> int:
+    """How many tasks of a policy one batch of `request` (default the full E-step) plays together
     (`rollout.pairs_per_batch`)."""
-    if cfg.em.eval_steps is not None:
-        return pairs_per_batch(envs_per_actor(cfg), None)
-    return pairs_per_batch(envs_per_actor(cfg), cfg.em.eval_episodes if race is None else race.episodes)
+    request = request or full_request(cfg.em)
+    return pairs_per_batch(envs_per_actor(cfg), None if request.steps is not None else request.episodes)
 
 
 def work_items(pairs: list[tuple[int, int]], per_batch: int, evaluators: int) -> list[tuple[int, list[int]]]:
@@ -61,8 +61,7 @@ class Evaluator:
     def __init__(self, cfg: Config):
         self.cfg = cfg
         self.seed = cfg.seed
-        self.episodes = cfg.em.eval_episodes
-        self.step_budget = cfg.em.eval_steps
+        self.full = full_request(cfg.em)
         self.stop_on_nonfinite = cfg.faults.on_nonfinite == "stop"
         self.task_set = make_task_set(cfg.tasks)
         # An evaluator given GPUs by Ray (runtime.evaluator_gpus) acts on CUDA.
@@ -72,25 +71,20 @@ class Evaluator:
         self.env = make_batch_env(self.task_set, "eval", self.n_envs)
 
     def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int],
-                 race: EvalRound | None = None) -> list[EvalResult]:
-        """Mean greedy return of `state` on each of `tasks`, over `eval_episodes` episodes each (or
-        `eval_steps`); with `race`, over that racing round's episodes (or steps) only, episodes numbered
-        on from the round's first, each group's action draws from a stream of the round's own."""
+                 request: EvalRequest | None = None) -> list[EvalResult]:
+        """Mean greedy return of `state` on each of `tasks`, over what `request` asks (default the full
+        E-step: em.eval_episodes episodes each, or em.eval_steps), episodes numbered on from the
+        request's first, each group's action draws from the request's stream."""
+        request = request or self.full
         self.algo.set_state(state)
-        first = (lambda task: 0) if race is None else (lambda task: race.first[(policy, task)])
         results = []
-        for group in batch_groups(tasks, eval_batch_size(self.cfg, race)):
-            if race is None:
-                rng = seeding.rng(self.seed, "eval", iteration, policy, group[0])
-                episodes, budget = self.episodes, self.step_budget
-            else:
-                rng = seeding.rng(self.seed, "eval_race", iteration, policy, group[0], race.index)
-                episodes = race.episodes
-                budget = None if race.steps is None else [race.steps[(policy, t)] for t in group]
+        for group in batch_groups(tasks, eval_batch_size(self.cfg, request)):
+            rng = seeding.rng(self.seed, request.stream, iteration, policy, group[0], *request.stream_index)
             try:
                 plays = play_greedy(self.algo, self.env, group,
-                                    lambda task, j: start_seed(self.seed, iteration, task, first(task) + j), rng,
-                                    episodes=episodes, step_budget=budget,
+                                    lambda task, j: start_seed(self.seed, iteration, task,
+                                                               request.first_episode((policy, task)) + j), rng,
+                                    episodes=request.episodes, step_budget=request.budget(policy, group),
                                     stop_on_nonfinite=self.stop_on_nonfinite)
             except NonFinite as e:
                 raise NonFinite(f"E-step of iteration {iteration}, policy {policy}, {e}") from None

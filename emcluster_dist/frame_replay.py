@@ -216,12 +216,6 @@ class FrameReplay:
         """Steps held back for unfinished episodes, over all streams."""
         return sum(len(rows) for rows in self._held.values())
 
-    def flush(self) -> None:
-        pass
-
-    def drain(self) -> None:
-        pass
-
 
 @dataclass
 class FrameSteps:
@@ -244,7 +238,8 @@ class FrameSteps:
 
 
 class FrameReplayServer:
-    """A policy's FrameReplay, served to its learner (the runtime runs it as a Ray actor).
+    """A policy's FrameReplay as a replay service (replay.ReplayService): what its replay actor runs,
+    or its learner's LocalReplay calls in-process.
 
     Calls run one at a time in the order sent, as for ReplayServer; `sample`
     returns `n_batches` batches for one game's head, or None while no ring
@@ -259,9 +254,34 @@ class FrameReplayServer:
     ends, and the whole episode is then written at once (FrameReplay.add).
     """
 
+    keyed_by_task = True           # a batch is for one game's head
+    episodic = True                # stored episodes are whole: a cut one is reported (abandon)
+
     def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
-                 gamma: float, reward_clip: float | None):
+                 gamma: float, reward_clip: float | None, segments=None, segment_rows: int = 50_000):
+        if segments is not None:       # config.py refuses replay.persist with iqn before a run starts
+            raise ValueError("replay.persist: not available for a frame replay yet")
         self.replay = FrameReplay(capacity, frame_shape, stack, n_tasks, n_step, gamma, reward_clip)
+
+    @property
+    def rings(self) -> list[FrameRing | None]:
+        return self.replay.rings
+
+    @staticmethod
+    def pack(steps: list, stream_of) -> list[tuple[object, FrameSteps]]:
+        """The steps as FrameSteps, one per stream (each stream's steps in the order played): only each
+        observation's newest frame and each next observation's newest frame travel, not the stacks."""
+        by_stream: dict = {}
+        for t in steps:
+            by_stream.setdefault(stream_of(t.slot), []).append(t)
+        return [(stream, FrameSteps(np.stack([np.asarray(t.obs)[-1] for t in rows]),
+                                    np.array([t.action for t in rows], np.int64),
+                                    np.array([t.reward for t in rows], np.float32),
+                                    np.stack([np.asarray(t.next_obs)[-1] for t in rows]),
+                                    np.array([t.terminated for t in rows], np.bool_),
+                                    np.array([t.truncated for t in rows], np.bool_),
+                                    np.array([t.task for t in rows], np.int64)))
+                for stream, rows in by_stream.items()]
 
     def add(self, steps: FrameSteps, stream=None) -> int:
         for i in range(len(steps)):
@@ -281,13 +301,21 @@ class FrameReplayServer:
     def held_steps(self) -> int:
         return self.replay.held_steps()
 
-    def sample(self, n_batches: int, batch_size: int, task: int, seed: int) -> list[StackedBatch] | None:
-        rng = np.random.default_rng(seed)
+    def draw(self, n_batches: int, batch_size: int, task: int, rng: np.random.Generator) -> list[StackedBatch] | None:
         batches = [self.replay.sample(batch_size, rng, task) for _ in range(n_batches)]
         return None if any(b is None for b in batches) else batches
+
+    def sample(self, n_batches: int, batch_size: int, task: int, seed: int) -> list[StackedBatch] | None:
+        return self.draw(n_batches, batch_size, task, np.random.default_rng(seed))
 
     def size(self) -> int:
         return len(self.replay)
 
     def sizes(self) -> list[int]:
         return [0 if r is None else len(r) for r in self.replay.rings]
+
+    def persist(self) -> int:
+        raise NotImplementedError("replay.persist: not available for a frame replay yet")
+
+    def restore(self, rows: int) -> int:
+        raise NotImplementedError("replay.persist: not available for a frame replay yet")

@@ -19,38 +19,33 @@ import numpy as np
 
 from emcluster_dist import seeding
 from emcluster_dist.algorithms import algorithm_class, make_algorithm
-from emcluster_dist.collector import add_transition
 from emcluster_dist.config import Config
 from emcluster_dist.em import policy_sampler
-from emcluster_dist.frame_replay import FrameReplay, frame_ring_bytes
-from emcluster_dist.replay import LocalReplay, bytes_per_transition
+from emcluster_dist.frame_replay import FrameReplayServer, frame_ring_bytes
+from emcluster_dist.replay import LocalReplay, ReplayServer, ReplaySpec, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, TrainPlay
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.batch import make_batch_env
-from emcluster_dist.types import NonFinite, PolicyState, TrainResult, Transition
+from emcluster_dist.types import NonFinite, Plan, PolicyState, TrainResult, Transition
 
 
-def replay_args(cfg: Config, task_set) -> tuple[int, tuple, tuple, int | None]:
-    """(capacity, obs shape, action shape, n_tasks or None) of one policy's replay: one ring per
-    task for algorithms that learn from every task in each update (`replay_per_task`)."""
-    per_task = getattr(algorithm_class(cfg.algorithm.kind), "replay_per_task", False)
-    return (cfg.algorithm.buffer_capacity, task_set.observation_space.shape, task_set.action_space.shape,
-            len(task_set.names) if per_task else None)
-
-
-def frame_replay_args(cfg: Config, task_set) -> tuple:
-    """FrameReplay's arguments for IQN: capacity per game, frame shape, stack, games, n-step, gamma, clip."""
+def replay_spec(cfg: Config, task_set) -> ReplaySpec | None:
+    """One policy's replay as the algorithm's `replay_kind` and the config imply it (None: no replay):
+    a ring shared by its tasks, a ring per task (algorithms that learn from every task in each update),
+    or stacked frames with a ring per game (IQN)."""
+    kind = algorithm_class(cfg.algorithm.kind).replay_kind
+    if kind is None:
+        return None
     a, space = cfg.algorithm, task_set.observation_space
-    return a.buffer_capacity, space.shape[1:], space.shape[0], len(task_set.names), a.n_step, a.gamma, a.reward_clip
-
-
-def replay_bytes(cfg: Config, task_set) -> int:
-    """Memory one policy's replay takes once full (a frame replay: every game's ring full)."""
-    if getattr(algorithm_class(cfg.algorithm.kind), "frame_replay", False):
-        return len(task_set.names) * frame_ring_bytes(cfg.algorithm.buffer_capacity,
-                                                      task_set.observation_space.shape[1:])
-    capacity, obs_shape, act_shape, n_tasks = replay_args(cfg, task_set)
-    return capacity * (n_tasks or 1) * bytes_per_transition(obs_shape, act_shape)
+    n_tasks = len(task_set.names)
+    if kind == "frames":
+        return ReplaySpec(FrameReplayServer, (a.buffer_capacity, space.shape[1:], space.shape[0], n_tasks, a.n_step,
+                                              a.gamma, a.reward_clip),
+                          n_tasks * frame_ring_bytes(a.buffer_capacity, space.shape[1:]))
+    rings = n_tasks if kind == "ring_per_task" else 1
+    return ReplaySpec(ReplayServer, (a.buffer_capacity, space.shape, task_set.action_space.shape,
+                                     n_tasks if kind == "ring_per_task" else None),
+                      a.buffer_capacity * rings * bytes_per_transition(space.shape, task_set.action_space.shape))
 
 
 class Learner:
@@ -66,12 +61,10 @@ class Learner:
         self.algo = make_algorithm(cfg.algorithm, self.task_set,
                                    seeding.rng(cfg.seed, "init", policy).integers(2**31), device,
                                    cfg.runtime.inference_dtype)
+        # replay.Replay: a replay actor's client the runtime hands in, or the policy's replay in this process
         self.replay = replay
-        self.frames = getattr(self.algo, "frame_replay", False)
         if self.algo.uses_replay and replay is None:
-            # stacked frames (IQN): a ring per game; otherwise one ring (or one per task)
-            self.replay = (FrameReplay(*frame_replay_args(cfg, self.task_set)) if self.frames
-                           else LocalReplay(*replay_args(cfg, self.task_set)))
+            self.replay = LocalReplay(replay_spec(cfg, self.task_set).make())
         self.player = None if collectors else TrainPlay(
             self.algo, make_batch_env(self.task_set, "train", cfg.runtime.train_envs_per_actor),
             cfg.faults.on_nonfinite == "stop")
@@ -82,8 +75,7 @@ class Learner:
     def _update(self, task: int, rng: np.random.Generator) -> dict[str, float] | None:
         """One update on a replay batch (for `task`'s head with a frame replay); None while no ring has a
         usable transition yet."""
-        batch = (self.replay.sample(self.algo.batch_size, rng, task) if self.frames
-                 else self.replay.sample(self.algo.batch_size, rng))
+        batch = self.replay.sample(self.algo.batch_size, rng, task)
         if batch is None:
             return None
         metrics = self.algo.learn(batch, rng)
@@ -93,7 +85,7 @@ class Learner:
         return metrics
 
     def _replay_step(self, t: Transition, rng: np.random.Generator) -> list[dict[str, float]]:
-        add_transition(self.replay, t, self.frames)
+        self.replay.add(t)
         out = []
         for _ in range(self.algo.on_env_step()):
             metrics = self._update(t.task, rng)
@@ -101,8 +93,8 @@ class Learner:
                 out.append(metrics)
         return out
 
-    def train(self, iteration: int, assignment: np.ndarray, budget: int | None = None) -> TrainResult:
-        """Whole episodes on tasks drawn from this policy's assigned set until T_M steps are reached
+    def train(self, iteration: int, plan: Plan | np.ndarray, budget: int | None = None) -> TrainResult:
+        """Whole episodes on tasks drawn from this policy's share of `plan` (types.Plan) until T_M steps are reached
         (runtime.train_envs_per_actor environments at once; episodes start while fewer are played).
 
         `budget` replaces T_M (em.steps_per_m_step) for this call (benchmarks).
@@ -113,8 +105,8 @@ class Learner:
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
         budget = self.cfg.em.steps_per_m_step if budget is None else budget
         if self.collectors:
-            return self._train_from_collectors(iteration, assignment, budget, rng, start)
-        self.player.begin(policy_sampler(self.cfg.em.task_sampling, assignment, self.policy, rng), rng)
+            return self._train_from_collectors(iteration, plan, budget, rng, start)
+        self.player.begin(policy_sampler(self.cfg.em.task_sampling, plan, self.policy, rng), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
         on_cut = self.replay.abandon_episode if self.replay is not None else None
         try:
@@ -128,7 +120,7 @@ class Learner:
     def _result(self, steps: int, returns: list[float], metrics: MetricMeans, skipped: int, start: float,
                 **extra: float) -> TrainResult:
         extra["updates"] = float(metrics.updates)
-        if isinstance(self.replay, (LocalReplay, FrameReplay)):     # a replay actor's size: the runtime adds it
+        if isinstance(self.replay, LocalReplay):     # a replay actor's size: the runtime adds it
             extra["replay_size"] = float(len(self.replay))
         if skipped or "nonfinite_loss" in metrics.sums:
             extra["nonfinite_skipped"] = float(skipped + metrics.sums.get("nonfinite_loss", 0.0))
@@ -136,7 +128,7 @@ class Learner:
         return TrainResult(self.policy, steps, len(returns), mean_return, time.perf_counter() - start,
                            {**metrics.means(), **extra})
 
-    def _train_from_collectors(self, iteration: int, assignment: np.ndarray, budget: int,
+    def _train_from_collectors(self, iteration: int, plan: Plan | np.ndarray, budget: int,
                                rng: np.random.Generator, start: float) -> TrainResult:
         """The M-step with collector actors (runtime.collectors): they play, this process only trains.
 
@@ -148,7 +140,7 @@ class Learner:
         and run while the collectors play.
         """
         rounds = self.collectors
-        rounds.start(iteration, assignment, budget, self.algo.updates, self.algo.acting_state)
+        rounds.start(iteration, plan, budget, self.algo.updates, self.algo.acting_state)
         played, returns, metrics, skipped, busy_s = 0, [], MetricMeans(), 0, 0.0
         due: deque[int] = deque()
         while rounds.running or due:

@@ -1,4 +1,15 @@
-"""Replay: a numpy ring buffer that stores each transition's task id (no Ray, no files).
+"""Replay: one shape for both replay families, and the numpy ring buffer that stores each transition's
+task id (no Ray, no files).
+
+Two interfaces, each met by both families (this ring replay, and frame_replay.py's stacked frames):
+
+- `ReplayService`, one policy's replay as a server: what a replay actor runs (runtime/), and what
+  `LocalReplay` calls in-process;
+- `Replay`, the replay as its learner and collectors use it: `LocalReplay` here, or
+  `runtime.replay_client.RemoteReplay` in front of a replay actor (chunked adds, prefetched batches).
+
+So the learner, the collector and the runtime hold a replay without knowing its family; the family
+is chosen once, from the algorithm's `replay_kind` (`learner.replay_spec`).
 
 Storage and sampling are separate parts: `RingStorage` holds the arrays and
 overwrites the oldest rows once full; `uniform_indices` picks rows;
@@ -6,9 +17,121 @@ overwrites the oldest rows once full; `uniform_indices` picks rows;
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, Callable, Protocol
+
 import numpy as np
 
-from emcluster_dist.types import TransitionBatch
+from emcluster_dist.types import Transition, TransitionBatch
+
+StreamOf = Callable[[int | None], Any]      # a step's environment slot -> the replay stream it is written under
+
+
+class ReplayService(Protocol):
+    """One policy's replay, served (in a replay actor or in the learner's process):
+
+        n = s.add(batch, stream)                            # steps of one writer's stream (made by s.pack)
+        batches = s.draw(n_batches, batch_size, task, rng)  # or s.sample(..., seed); None: nothing usable yet
+        s.abandon(task, stream); s.reset_stream(stream)     # a writer's cut episode; a writer starting over
+        s.size(); s.sizes()                                 # rows held; per ring
+        rows = s.persist(); s.restore(rows)                 # the state a checkpoint names (replay.persist)
+
+    `pack(steps, stream_of)` (static) turns Transitions into (stream, batch) calls to `add`;
+    `keyed_by_task`: a batch is for one task's head (prefetched batches are per task); `episodic`: a
+    stored episode must be whole (a cut one is reported with `abandon`).
+    """
+
+    keyed_by_task: bool
+    episodic: bool
+
+    @staticmethod
+    def pack(steps: list[Transition], stream_of: StreamOf) -> list[tuple[Any, Any]]: ...
+
+    def add(self, batch: Any, stream: Any = None) -> int: ...
+
+    def draw(self, n_batches: int, batch_size: int, task: int | None, rng: np.random.Generator) -> list | None: ...
+
+    def sample(self, n_batches: int, batch_size: int, task: int | None, seed: int) -> list | None: ...
+
+    def abandon(self, task: int, stream: Any = None) -> None: ...
+
+    def reset_stream(self, stream: Any) -> None: ...
+
+    def size(self) -> int: ...
+
+    def sizes(self) -> list[int]: ...
+
+    def persist(self) -> int: ...
+
+    def restore(self, rows: int) -> int: ...
+
+
+class Replay(Protocol):
+    """A policy's replay as the learner and its collectors use it, local or remote:
+
+        replay.add(transition)                         # one step, under its environment's stream
+        batch = replay.sample(batch_size, rng, task)   # for `task`'s head (frames); None: nothing usable yet
+        replay.abandon_episode(task, slot)             # the episode in progress was cut (non-finite data)
+        replay.flush(); replay.drain()                 # send what is pending; end of an M-step
+    """
+
+    def add(self, t: Transition) -> None: ...
+
+    def sample(self, batch_size: int, rng: np.random.Generator, task: int | None = None): ...
+
+    def abandon_episode(self, task: int, slot: int | None = None) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def drain(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class ReplaySpec:
+    """One policy's replay as its config implies it: the service class, its constructor's arguments, and
+    the memory it takes once full (`learner.replay_spec` builds it)."""
+
+    service: type
+    args: tuple
+    nbytes: int
+
+    def make(self, segments=None, segment_rows: int = 50_000) -> ReplayService:
+        return self.service(*self.args, segments=segments, segment_rows=segment_rows)
+
+
+def stream_of(base: Any) -> StreamOf:
+    """The stream of a step from environment `slot` of a writer whose own stream is `base`: the
+    writer's, or per environment (a batched player's slots interleave their episodes)."""
+    return lambda slot: base if slot is None else (base, slot)
+
+
+class LocalReplay:
+    """The learner's replay in its own process (replay.actor false): each step goes straight into the
+    service, each batch is drawn with the learner's own generator."""
+
+    def __init__(self, service: ReplayService):
+        self.service = service
+        self._stream_of = stream_of(None)
+
+    def __len__(self) -> int:
+        return self.service.size()
+
+    def add(self, t: Transition) -> None:
+        for stream, batch in self.service.pack([t], self._stream_of):
+            self.service.add(batch, stream)
+
+    def sample(self, batch_size: int, rng: np.random.Generator, task: int | None = None):
+        got = self.service.draw(1, batch_size, task, rng)
+        return None if got is None else got[0]
+
+    def abandon_episode(self, task: int, slot: int | None = None) -> None:
+        self.service.abandon(task, self._stream_of(slot))
+
+    def flush(self) -> None:
+        pass
+
+    def drain(self) -> None:
+        pass
 
 
 def bytes_per_transition(obs_shape: tuple[int, ...], act_shape: tuple[int, ...]) -> int:
@@ -137,6 +260,9 @@ class ReplayServer:
     `restore(rows)` rebuilds the buffer as it was at that count.
     """
 
+    keyed_by_task = False          # a batch mixes the policy's tasks (or holds every task's rows)
+    episodic = False               # a transition stands alone: a cut episode needs nothing
+
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
                  n_tasks: int | None = None, segments=None, segment_rows: int = 50_000):
         self.args = (capacity, obs_shape, act_shape, n_tasks)
@@ -146,7 +272,12 @@ class ReplayServer:
         self._unwritten: list[TransitionBatch] = []
         self._unwritten_rows = 0
 
-    def add(self, batch: TransitionBatch) -> int:
+    @staticmethod
+    def pack(steps: list[Transition], stream_of: StreamOf) -> list[tuple[Any, TransitionBatch]]:
+        """The steps as one batch of rows (a transition needs no stream)."""
+        return [(None, concat([t.as_batch() for t in steps]))] if steps else []
+
+    def add(self, batch: TransitionBatch, stream: Any = None) -> int:
         self.store.add(batch)
         self.rows += len(batch)
         if self.segments is not None:
@@ -179,9 +310,23 @@ class ReplayServer:
         self.rows = rows
         return len(self.store)
 
-    def sample(self, n_batches: int, batch_size: int, seed: int) -> TransitionBatch:
-        """`n_batches` batches drawn uniformly, as one batch (cut it with `split`)."""
-        return self.store.sample(n_batches, batch_size, np.random.default_rng(seed))
+    def draw(self, n_batches: int, batch_size: int, task: int | None,
+             rng: np.random.Generator) -> list[TransitionBatch]:
+        """`n_batches` batches drawn uniformly (in one draw of n_batches x batch_size rows)."""
+        batch = self.store.sample(n_batches, batch_size, rng)
+        return [batch] if n_batches == 1 else split(batch, n_batches)
+
+    def sample(self, n_batches: int, batch_size: int, task: int | None, seed: int) -> list[TransitionBatch]:
+        return self.draw(n_batches, batch_size, task, np.random.default_rng(seed))
+
+    def abandon(self, task: int, stream: Any = None) -> None:
+        """Transitions stand alone: a cut episode needs nothing."""
+
+    def reset_stream(self, stream: Any) -> None:
+        """No stream holds anything back here."""
+
+    def held_steps(self) -> int:
+        return 0
 
     def size(self) -> int:
         return len(self.store)
@@ -189,29 +334,3 @@ class ReplayServer:
     def sizes(self) -> list[int]:
         """Rows held per ring (one ring, or one per task)."""
         return [len(r) for r in self.store.rings]
-
-
-class LocalReplay:
-    """The learner's replay in its own process: adds go straight in, each sample is one batch."""
-
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
-                 n_tasks: int | None = None):
-        self.store = ReplayStore(capacity, obs_shape, act_shape, n_tasks)
-
-    def __len__(self) -> int:
-        return len(self.store)
-
-    def add(self, batch: TransitionBatch) -> None:
-        self.store.add(batch)
-
-    def sample(self, batch_size: int, rng: np.random.Generator) -> TransitionBatch:
-        return self.store.sample(1, batch_size, rng)
-
-    def abandon_episode(self, task: int, slot: int | None = None) -> None:
-        """Transitions stand alone here: a cut episode needs nothing."""
-
-    def flush(self) -> None:
-        pass
-
-    def drain(self) -> None:
-        pass

@@ -10,8 +10,8 @@ from pathlib import Path
 from emcluster_dist import config as config_mod
 from emcluster_dist.algorithms import IncompatibleTasks, make_algorithm
 from emcluster_dist.config import Config, ConfigError
-from emcluster_dist.driver import Driver, build_strategy
-from emcluster_dist.em.racing import can_save, episodes_needed
+from emcluster_dist.driver import Driver
+from emcluster_dist.em import rules as em_rules
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import LoopState
 
@@ -30,22 +30,23 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
     return cfg, task_set
 
 
-def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None = None):
+def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None = None, stream=None):
     """Check the memory, connect to Ray and create the actors: where a run of the CLI starts the runtime."""
-    from emcluster_dist.algorithms import algorithm_class
-    from emcluster_dist.learner import replay_bytes
-    from emcluster_dist.runtime import cluster
+    from emcluster_dist.learner import replay_spec
+    from emcluster_dist.runtime import cluster, placement
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
-    if algorithm_class(cfg.algorithm.kind).uses_replay:
-        cluster.check_replay_memory(replay_bytes(cfg, task_set), n_policies, local=cfg.runtime.address is None)
+    spec = replay_spec(cfg, task_set)
+    if spec is not None:
+        cluster.check_replay_memory(spec.nbytes, n_policies, local=cfg.runtime.address is None)
     segments = None
     if cfg.replay.persist:
         from emcluster_dist.observe.replay_segments import segment_files_in
 
         segments = segment_files_in(run_dir)
+    print(f"starting Ray: {placement.layout(cfg, n_policies, 0.0, 0.0, 0.0).describe()}", file=stream or sys.stdout)
     cluster.connect(cfg.runtime)
-    return RayWorkers.start(cfg, n_policies, replay_segments=segments)
+    return RayWorkers(cfg, placement.plan(cfg, n_policies), replay_segments=segments)
 
 
 def stop_workers(workers) -> None:
@@ -63,14 +64,9 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
     from emcluster_dist.observe.run_dir import prepare
 
     prepare(run_dir, cfg, resume)
-    n_policies = build_strategy(cfg, len(task_set.names)).n_policies
-    e = cfg.em
-    if e.e_step == "racing" and e.eval_steps is None and not can_save(e.eval_episodes, e.racing_round,
-                                                                        e.racing_confidence):
-        need = episodes_needed(e.eval_episodes, e.racing_round, e.racing_confidence)
-        print(f"warning: em.e_step racing: with {e.eval_episodes} episodes per pair in rounds of {e.racing_round}, "
-              f"no policy can leave a race before the last round at racing_confidence {e.racing_confidence} (the "
-              f"sign test needs {need} paired episodes); every E-step plays in full", file=sys.stderr)
+    n_policies = em_rules.policies_of(cfg.em, len(task_set.names))
+    for line in em_rules.warnings(cfg.em):
+        print(f"warning: {line}", file=sys.stderr)
     checkpoint = None
     if resume:
         checkpoint = CheckpointStore(run_dir / "checkpoints").latest(
@@ -84,9 +80,7 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout,
     observer = None
     try:
         if own_workers:
-            collectors = f", {n_policies * cfg.runtime.collectors} collectors" if cfg.runtime.collectors else ""
-            print(f"starting Ray: {n_policies} learners, {cfg.runtime.evaluators} evaluators{collectors}", file=stream)
-            workers = start_workers(cfg, task_set, n_policies, run_dir)
+            workers = start_workers(cfg, task_set, n_policies, run_dir, stream)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
         sinks = []

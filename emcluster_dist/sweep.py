@@ -28,16 +28,10 @@ from itertools import product
 from pathlib import Path
 
 from emcluster_dist import config as config_mod
-from emcluster_dist.driver import build_strategy
+from emcluster_dist.em import policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
 from emcluster_dist.observe.run_dir import optimal_returns
-
-
-def _actors(cfg, n_policies: int) -> int:
-    from emcluster_dist.runtime.ray_workers import n_replay_actors
-
-    return n_policies + cfg.runtime.evaluators + n_replay_actors(cfg, n_policies) + n_policies * cfg.runtime.collectors
 
 
 def split_values(text: str) -> list[str]:
@@ -95,14 +89,12 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         parallel: int | None = None, stream=sys.stdout, vary: list[str] = ()) -> dict:
     """Run the sweep on the connected Ray cluster; returns {"runs": [run directory names],
     "failed": [(name, why)], "curves": path}."""
-    import ray
-
     from emcluster_dist.runner import load_config, train
-    from emcluster_dist.runtime.cluster import floor_share
+    from emcluster_dist.runtime import placement
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
     runs = plan(config, overrides, strategies, seeds, vary)
-    total = float(ray.cluster_resources().get("CPU", 0.0))
+    total = placement.total_cpus()
     parallel = max(1, min(len(runs), parallel or int(total) or 1))
     slice_cpus = total / parallel
     out = Path(out)
@@ -121,8 +113,8 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
 
             return json.loads((run_dir / "summary.json").read_text())
         cfg, task_set = load_config(config, extra)
-        n = build_strategy(cfg, len(task_set.names)).n_policies
-        share = floor_share(slice_cpus / _actors(cfg, n))
+        n = policies_of(cfg.em, len(task_set.names))
+        share = placement.floor_share(slice_cpus / placement.actor_count(cfg, n))
         cfg = replace(cfg, runtime=replace(cfg.runtime, learner_cpus=share, evaluator_cpus=share,
                                            collector_cpus=share))
         workers = RayWorkers.start(cfg, n)

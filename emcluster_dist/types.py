@@ -71,15 +71,43 @@ class EvalCost:
 
 
 @dataclass(frozen=True)
-class EvalRound:
-    """One round of a racing E-step (em/racing.py) for the evaluators: round `index` (its own action
-    streams), `episodes` per pair, or with a step budget (None) `steps[pair]` more steps for each pair;
-    a pair's episodes are numbered on from `first[pair]`, so their start states are the full E-step's."""
+class EvalRequest:
+    """What the evaluators play for each (policy, task) pair of one call: `episodes` greedy episodes, or
+    with `steps` (one budget for all, or one per pair) whole episodes until that many steps. A pair's
+    episodes are numbered on from `first[pair]` (None: from 0), so episode j starts from the same state
+    whichever call plays it; each batch's action draws come from the stream `stream` at (iteration,
+    policy, the batch's first task, *stream_index). The E-step's scoring rule (em/rules.py) makes the
+    requests: the full E-step one, a racing E-step one per round."""
 
-    index: int
     episodes: int | None
-    first: dict[tuple[int, int], int]
-    steps: dict[tuple[int, int], int] | None = None
+    steps: int | dict[tuple[int, int], int] | None = None
+    first: dict[tuple[int, int], int] | None = None
+    stream: str = "eval"
+    stream_index: tuple[int, ...] = ()
+
+    def first_episode(self, pair: tuple[int, int]) -> int:
+        return 0 if self.first is None else self.first[pair]
+
+    def budget(self, policy: int, tasks: list[int]) -> int | list[int] | None:
+        """The step budget of `policy` on each of `tasks` (one for all, one per task, or None)."""
+        if isinstance(self.steps, dict):
+            return [self.steps[(policy, t)] for t in tasks]
+        return self.steps
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the M-step trains on, from an E-step (em/rules.py): the hard `assignment` (a policy per
+    task: each policy samples its tasks by em.task_sampling), or with soft assignments `probs`,
+    (n_policies, n_tasks) task probabilities per policy (em/soft.py), the assignment only reported."""
+
+    assignment: np.ndarray
+    probs: np.ndarray | None = None
+
+    @staticmethod
+    def of(plan: "Plan | np.ndarray") -> "Plan":
+        """`plan`, or a hard plan of an assignment array (a policy index per task)."""
+        return plan if isinstance(plan, Plan) else Plan(np.asarray(plan))
 
 
 @dataclass(frozen=True)

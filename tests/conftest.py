@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from emcluster_dist import config as config_mod
-from emcluster_dist.driver import Driver, build_strategy
+from emcluster_dist.driver import Driver
+from emcluster_dist.em import policies_of
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
@@ -30,14 +31,17 @@ class RecordingObserver:
         self.e_steps, self.m_steps, self.checkpoints, self.summary = [], [], [], None
         self.saved = {}
         self.weights = []
+        self.records = []
         self.costs = []
 
     def e_step(self, iteration, loop, returns, assignment, wall_s, cost):
         self.e_steps.append((iteration, loop.env_steps, returns.copy(), assignment.copy()))
         self.costs.append(cost)
 
-    def soft_weights(self, iteration, loop, weights):
-        self.weights.append((iteration, weights.copy()))
+    def record(self, iteration, loop, key, value):
+        self.records.append((iteration, key, np.array(value, copy=True)))
+        if key == "em/weight":
+            self.weights.append((iteration, np.array(value, copy=True)))
 
     def m_step(self, iteration, loop, results, wall_s):
         self.m_steps.append((iteration, results))
@@ -64,7 +68,7 @@ def run_inline(path, *overrides):
     """A whole run in-process: (summary, observer, task_set, workers)."""
     cfg = config_mod.load(path, list(overrides))
     task_set = make_task_set(cfg.tasks)
-    workers = InlineWorkers(cfg, build_strategy(cfg, len(task_set.names)).n_policies)
+    workers = InlineWorkers(cfg, policies_of(cfg.em, len(task_set.names)))
     observer = RecordingObserver()
     summary = Driver(cfg, task_set.names, workers, observer).run()
     return summary, observer, task_set, workers

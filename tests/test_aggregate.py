@@ -32,7 +32,7 @@ def test_mean_and_ci95_on_hand_computed_data():
 
 def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_path):
     from emcluster_dist.runner import train
-    from emcluster_dist.driver import build_strategy
+    from emcluster_dist.em import policies_of
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.tasks import make_task_set
 
@@ -42,7 +42,7 @@ def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_pat
             cfg = C.load(CONFIGS / "chain.yaml", [f"em.strategy={strategy}", f"seed={seed}", "em.iterations=3",
                                                   "observe.tensorboard=false"])
             ts = make_task_set(cfg.tasks)
-            workers = InlineWorkers(cfg, build_strategy(cfg, len(ts.names)).n_policies)
+            workers = InlineWorkers(cfg, policies_of(cfg.em, len(ts.names)))
             run = tmp_path / f"{strategy}-seed{seed}"
             summaries[strategy, seed] = train(cfg, ts, run, resume=False, stream=io.StringIO(), workers=workers)
     table = collect_curves(sorted(tmp_path.iterdir()))

@@ -190,7 +190,7 @@ def test_a_learner_fills_one_frame_ring_per_played_game_and_updates():
                                                 "em.steps_per_m_step=300"])
     learner = Learner(cfg, 0)
     result = learner.train(0, np.array([0, 1, 1]))                # policy 0 holds SpaceInvaders only
-    rings = learner.replay.rings
+    rings = learner.replay.service.rings
     assert rings[0] is not None and rings[1] is None and rings[2] is None   # only the played game's ring exists
     assert len(rings[0]) == result.env_steps + result.episodes    # a frame per step, a last frame per episode
     assert result.metrics["updates"] == (result.env_steps - 100) // 4

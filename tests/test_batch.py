@@ -185,11 +185,11 @@ def test_a_learner_on_several_environments_keeps_the_update_schedule_and_whole_e
 
 def test_a_collector_on_several_environments_carries_its_episodes_over_rounds():
     from emcluster_dist.collector import Collector
-    from emcluster_dist.replay import LocalReplay
+    from emcluster_dist.replay import LocalReplay, ReplayServer
 
     over = ["tasks.lengths=[0.8,1.2]", "tasks.train_max_steps=30", "runtime.train_envs_per_actor=3"]
     cfg = C.load(CONFIGS / "pendulum.yaml", over)
-    replay = LocalReplay(1000, (3,), (1,))
+    replay = LocalReplay(ReplayServer(1000, (3,), (1,)))
     c = Collector(cfg, 0, 0, replay)
     state = c.algo.acting_state()
     first = c.collect(0, np.array([0, 0]), state, 40)
@@ -207,7 +207,7 @@ def test_a_batched_iqn_learner_stores_each_environments_episodes_whole():
         cfg = C.load(CONFIGS / "atari_smoke.yaml", ["tasks.max_episode_steps=20", f"runtime.train_envs_per_actor={envs}"])
         learner = Learner(cfg, 0)
         got = learner.train(0, np.array([0, 0]), budget=100)      # under min_replay: no updates
-        return got, learner.replay
+        return got, learner.replay.service
 
     got, replay = played(3)
     assert replay.held_steps() == 0 and got.episodes == 6 and got.env_steps == 120    # 3 x 2 episodes of 20
@@ -231,7 +231,9 @@ def test_a_batched_iqn_learner_stores_each_environments_episodes_whole():
 
 
 def test_a_batched_writer_sends_each_environment_under_its_own_stream():
-    from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+    from emcluster_dist.frame_replay import FrameReplayServer
+    from emcluster_dist.runtime.replay_client import RemoteReplay
+    from emcluster_dist.types import Transition
 
     class Method:
         def __init__(self, calls, name):
@@ -247,10 +249,10 @@ def test_a_batched_writer_sends_each_environment_under_its_own_stream():
                 setattr(self, name, Method(self.calls, name))
 
     actor = Actor()
-    client = RemoteFrameReplay(actor, chunk=100, prefetch=1, stream=4)
+    client = RemoteReplay(actor, FrameReplayServer, chunk=100, prefetch=1, stream=4)
     frame = np.zeros((4, 2, 2), np.uint8)
     for step, slot in enumerate([0, 1, 0, 2, 1]):
-        client.add(frame + step, step, 1.0, frame, False, False, 0, slot)
+        client.add(Transition(frame + step, step, 1.0, frame, False, False, 0, slot))
     client.flush()
     client.abandon_episode(0, 2)
     adds = [(kw["stream"], args[0].action.tolist()) for name, args, kw in actor.calls if name == "add"]

@@ -45,9 +45,12 @@ def test_usage_errors_are_one_line_and_exit_2(args, message):
 
 
 def test_bench_plan_prints_the_cost_models_loop_from_a_rates_file(tmp_path):
-    from emcluster_dist.costmodel import Rates
+    from dataclasses import asdict
 
-    Rates("atari_smoke", 100.0, 1000.0, 50.0, 2.0, 0.1).save(tmp_path / "rates.json")
+    from emcluster_dist.costmodel import Rates
+    from emcluster_dist.observe.files import write_json_atomic
+
+    write_json_atomic(tmp_path / "rates.json", asdict(Rates("atari_smoke", 100.0, 1000.0, 50.0, 2.0, 0.1)))
     out = emcluster("bench", "plan", "atari_smoke", "--rates", tmp_path / "rates.json", "--cpus", "2",
                     "--episode-steps", "250")
     assert out.returncode == 0, out.stderr

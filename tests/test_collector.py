@@ -5,7 +5,7 @@ import pytest
 
 from emcluster_dist import config as C
 from emcluster_dist.collector import Collector
-from emcluster_dist.learner import Learner, replay_args
+from emcluster_dist.learner import Learner, replay_spec
 from emcluster_dist.replay import LocalReplay
 from emcluster_dist.types import NonFinite
 
@@ -19,7 +19,7 @@ ASSIGNMENT = np.array([0, 0])
 def collector(*overrides, index=0):
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, *overrides])
     c = Collector(cfg, 0, index, None)
-    c.replay = LocalReplay(*replay_args(cfg, c.task_set))
+    c.replay = LocalReplay(replay_spec(cfg, c.task_set).make())
     return cfg, c
 
 
@@ -34,7 +34,7 @@ def test_rounds_play_their_steps_carry_the_episode_over_and_the_last_round_finis
     last = c.collect(0, ASSIGNMENT, state, 0, finish=True)
     assert last.steps == 20 and len(last.returns) == 1 and last.finished
     assert c.collect(0, ASSIGNMENT, state, 0, finish=True).steps == 0    # nothing left in progress
-    assert len(c.replay.store) == 200
+    assert len(c.replay.service.store) == 200
 
 
 def test_each_collector_plays_its_own_derived_stream_with_the_weights_it_is_given():
@@ -47,7 +47,7 @@ def test_each_collector_plays_its_own_derived_stream_with_the_weights_it_is_give
         c.collect(4, ASSIGNMENT, state, 120)
         for key, value in state.arrays.items():
             np.testing.assert_array_equal(c.algo.actor.state_dict()[key.split("/", 1)[1]].numpy(), value)
-        ring = c.replay.store.rings[0]
+        ring = c.replay.service.store.rings[0]
         return ring.obs[:120].copy(), ring.action[:120].copy()
 
     first, again, other = rows(0), rows(0), rows(1)
@@ -66,7 +66,7 @@ def test_a_non_finite_step_in_a_collector_stops_naming_it_or_is_skipped_and_coun
     nan_envs(c, 5)
     got = c.collect(0, ASSIGNMENT, c.algo.acting_state(), 50)
     assert got.steps == 50 and got.skipped == 10 and got.returns == []
-    assert len(c.replay.store) == 40 and np.isfinite(c.replay.store.rings[0].reward[:40]).all()
+    assert len(c.replay.service.store) == 40 and np.isfinite(c.replay.service.store.rings[0].reward[:40]).all()
 
 
 def test_collectors_need_a_replay_actor_and_gpus_need_collectors():

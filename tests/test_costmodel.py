@@ -3,8 +3,11 @@ import json
 
 import pytest
 
+from dataclasses import asdict
+
 from emcluster_dist import config as C
 from emcluster_dist.costmodel import Layout, Rates, _makespan, pair_steps, predict, updates_in, whole_episodes
+from emcluster_dist.observe.files import write_json_atomic
 
 from conftest import CONFIGS
 
@@ -32,7 +35,7 @@ def test_a_prediction_by_hand(tmp_path):
     cfg = C.load(CONFIGS / "atari_smoke.yaml")
     rates = Rates("atari_smoke", eval_steps_per_s=100.0, raw_steps_per_s=1000.0, collect_steps_per_s=50.0,
                   updates_per_s=2.0, sample_s=0.1)
-    rates.save(tmp_path / "r.json")
+    write_json_atomic(tmp_path / "r.json", asdict(rates))
     assert Rates.load(tmp_path / "r.json") == rates and json.loads((tmp_path / "r.json").read_text())["config"]
     # episodes of 250 steps: a pair plays 200 -> 250 steps, a policy's collector 1,000 -> 1,000
     got = predict(cfg, rates, Layout(cpus=2, evaluators=1, collectors_per_policy=1, learner_updates_per_s=2.0,

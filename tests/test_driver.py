@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from emcluster_dist import config as C
-from emcluster_dist.driver import Driver, build_strategy
+from emcluster_dist.driver import Driver
+from emcluster_dist.em import policies_of
 from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
@@ -84,7 +85,7 @@ def test_baselines_run_through_the_same_loop():
 def test_idle_policies_train_on_every_task():
     cfg = C.load(GRID, ["em.n_policies=13", "em.iterations=1"])
     ts = make_task_set(cfg.tasks)
-    assert build_strategy(cfg, 12).n_policies == 13
+    assert policies_of(cfg.em, 12) == 13
     obs = RecordingObserver()
     Driver(cfg, ts.names, InlineWorkers(cfg, 13), obs).run()
     assert len(obs.m_steps[0][1]) == 13 and all(r.episodes > 0 for r in obs.m_steps[0][1])
@@ -97,7 +98,7 @@ def test_soft_assignments_train_each_policy_on_its_weighted_tasks_and_report_the
     real = InlineWorkers.train
 
     def spy(self, iteration, plan, policies=None):
-        plans.append(np.array(plan))
+        plans.append(plan)
         return real(self, iteration, plan, policies)
 
     InlineWorkers.train = spy
@@ -110,9 +111,10 @@ def test_soft_assignments_train_each_policy_on_its_weighted_tasks_and_report_the
     for (i, w), (_, _, returns, assignment) in zip(obs.weights, obs.e_steps, strict=True):
         np.testing.assert_allclose(w, soft_weights(returns, 0.1))
         np.testing.assert_array_equal(assignment, np.argmax(returns, axis=0))     # the reported one is hard
-    for plan, (_, w) in zip(plans[:4], obs.weights):
-        assert plan.shape == (4, 12)
-        np.testing.assert_allclose(plan, policy_task_probs(w))
+    for plan, (_, w), (_, _, _, assignment) in zip(plans[:4], obs.weights, obs.e_steps):
+        assert plan.probs.shape == (4, 12)             # a typed plan: the soft probabilities beside the assignment
+        np.testing.assert_allclose(plan.probs, policy_task_probs(w))
+        np.testing.assert_array_equal(plan.assignment, assignment)
     assert all((w > 0).sum() > 12 for _, w in obs.weights)          # tasks weigh on more than their argmax
     for (_, a), (_, b) in zip(obs.weights, again.weights):
         np.testing.assert_array_equal(a, b)

@@ -6,6 +6,9 @@ import pytest
 
 from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
+from emcluster_dist.em import policies_of
+from emcluster_dist.types import Plan
+from emcluster_dist.em.auto_n import schedule
 from emcluster_dist.em.m_step import policy_sampler
 from emcluster_dist.em.e_step import assign
 from emcluster_dist.em.racing import (Race, can_save, eliminate, episodes_to_leave, leader, paired, round_confidence,
@@ -73,7 +76,7 @@ def test_racing_compares_only_episodes_every_candidate_played_and_waits_for_two(
 
 def _scripted(table, lengths):
     """An evaluator for Race from fixed per-episode returns table[p][t][j] and episode lengths
-    lengths[p][t]: plays what each EvalRound asks, as Evaluator does."""
+    lengths[p][t]: plays what each EvalRequest asks, as Evaluator does."""
     asked = []
 
     def evaluate(pairs, rnd):
@@ -102,7 +105,7 @@ def test_a_race_plays_rounds_drops_confident_losers_and_counts_the_steps_saved()
     assert race.rounds == 3
     race.run(evaluate)
     assert [a[0] for a in asked] == [pairs, [(0, 0), (1, 1), (2, 0), (2, 1)], [(0, 0), (1, 1), (2, 0), (2, 1)]]
-    assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 3, {0}), (1, 3, {3}), (2, 3, {6})]
+    assert [(r.stream_index[0], r.episodes, set(r.first.values())) for _, r in asked] == [(0, 3, {0}), (1, 3, {3}), (2, 3, {6})]
     assert race.alive.tolist() == [[True, False], [False, True], [True, True]]
     got = {(r.policy, r.task): (r.mean_return, r.episodes, r.steps) for r in race.results()}
     assert got[(1, 0)] == (5.0, 3, 30) and got[(0, 1)] == (2.0, 3, 30)
@@ -129,7 +132,7 @@ def test_a_race_plays_at_once_the_episodes_before_which_no_test_can_drop_anyone(
                 confidence=0.95)
     assert (race.tested_rounds, race.first_episodes, race.rounds) == (9, 8, 7)
     race.run(evaluate)
-    assert [(r.index, r.episodes, set(r.first.values())) for _, r in asked] == [(0, 8, {0})]    # 8 one-signed: out
+    assert [(r.stream_index[0], r.episodes, set(r.first.values())) for _, r in asked] == [(0, 8, {0})]    # 8 one-signed: out
     assert race.alive[:, 0].tolist() == [True, False] and race.spent == 16
     # 3 episodes at 0.95: nobody can leave, so the race is one round of all 3, as the full E-step
     race = Race([(0, 0), (1, 0)], 2, 1, episodes=3, step_budget=None, round_episodes=2, round_share=0.5,
@@ -221,14 +224,15 @@ def test_soft_weights_are_a_softmax_of_per_task_normalised_returns():
 
 
 def test_a_weighted_sampler_draws_tasks_in_proportion_and_never_a_zero_weight_one():
-    draws = [policy_sampler("uniform", np.array([[0.0, 0.5, 0.25, 0.25], [1.0, 0.0, 0.0, 0.0]]), 0,
-                            np.random.default_rng(3)) for _ in range(2)]
+    probs = np.array([[0.0, 0.5, 0.25, 0.25], [1.0, 0.0, 0.0, 0.0]])
+    draws = [policy_sampler("uniform", Plan(np.array([1, 0, 0, 0]), probs), 0, np.random.default_rng(3))
+             for _ in range(2)]
     got = [[s.next_task() for _ in range(4000)] for s in draws]
     assert got[0] == got[1]                                          # a seed fixes the draws
     counts = np.bincount(got[0], minlength=4) / 4000
     assert counts[0] == 0 and abs(counts[1] - 0.5) < 0.03 and abs(counts[2] - 0.25) < 0.03
     # a hard assignment: the configured sampler over tasks_of (a policy that wins nothing: all tasks)
-    hard = policy_sampler("uniform", np.array([1, 1, 0]), 2, np.random.default_rng(0))
+    hard = policy_sampler("uniform", Plan(np.array([1, 1, 0])), 2, np.random.default_rng(0))
     assert {hard.next_task() for _ in range(100)} == {0, 1, 2}
 
 
@@ -314,12 +318,12 @@ def test_a_failed_merge_trial_brings_the_policy_back_and_never_tries_it_again():
 
 def test_auto_n_config():
     cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.max_policies=6"])
-    assert cfg.em.n_policies == "auto" and C.policies_of(cfg) == 6
-    assert C.policies_of(C.load(CONFIGS / "corner_grid.yaml")) == 4
+    assert cfg.em.n_policies == "auto" and policies_of(cfg.em, 12) == 6
+    assert policies_of(C.load(CONFIGS / "corner_grid.yaml").em, 12) == 4
     # retire_after, retire_warmup, merge_trial: scaled to em.iterations unless set
-    assert C.auto_schedule(cfg.em) == (5, 10, 10)
-    assert C.auto_schedule(C.load(CONFIGS / "pendulum_reduced.yaml", ["em.n_policies=auto"]).em) == (1, 1, 1)
-    assert C.auto_schedule(C.load(CONFIGS / "corner_grid.yaml", ["em.iterations=60", "em.merge_trial=0"]).em) == (3, 6, 0)
+    assert schedule(cfg.em) == (5, 10, 10)
+    assert schedule(C.load(CONFIGS / "pendulum_reduced.yaml", ["em.n_policies=auto"]).em) == (1, 1, 1)
+    assert schedule(C.load(CONFIGS / "corner_grid.yaml", ["em.iterations=60", "em.merge_trial=0"]).em) == (3, 6, 0)
     with pytest.raises(C.ConfigError, match="em.n_policies: auto is for strategy em, not random_fixed"):
         C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.strategy=random_fixed"])
     with pytest.raises(C.ConfigError, match="em.n_policies"):
@@ -343,7 +347,7 @@ def test_racing_rounds_on_a_step_budget_play_the_full_budgets_episodes_from_its_
     """A real evaluator on pendulum: TD3 acts deterministically, so one pair scored in two racing rounds
     (episodes numbered on from the first round's) plays the same episodes as the full step budget."""
     from emcluster_dist.evaluator import Evaluator
-    from emcluster_dist.types import EvalRound
+    from emcluster_dist.types import EvalRequest
     from conftest import PENDULUM
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.eval_steps=240"])
@@ -351,9 +355,9 @@ def test_racing_rounds_on_a_step_budget_play_the_full_budgets_episodes_from_its_
     state = ev.algo.get_state()
     full = ev.evaluate(3, 1, state, [0, 1])
     assert [r.episodes for r in full] == [5, 5] and [r.steps for r in full] == [250, 250]    # 50-step episodes
-    first = ev.evaluate(3, 1, state, [0, 1], EvalRound(0, None, {(1, 0): 0, (1, 1): 0}, {(1, 0): 120, (1, 1): 80}))
+    first = ev.evaluate(3, 1, state, [0, 1], EvalRequest(None, {(1, 0): 120, (1, 1): 80}, {(1, 0): 0, (1, 1): 0}, "eval_race", (0,)))
     assert [r.episodes for r in first] == [3, 2]
-    second = ev.evaluate(3, 1, state, [0, 1], EvalRound(1, None, {(1, 0): 3, (1, 1): 2}, {(1, 0): 90, (1, 1): 140}))
+    second = ev.evaluate(3, 1, state, [0, 1], EvalRequest(None, {(1, 0): 90, (1, 1): 140}, {(1, 0): 3, (1, 1): 2}, "eval_race", (1,)))
     for whole, a, b in zip(full, first, second):
         np.testing.assert_allclose(a.episode_returns + b.episode_returns, whole.episode_returns, rtol=1e-5)
         assert a.steps + b.steps == whole.steps

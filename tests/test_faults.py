@@ -59,11 +59,11 @@ def test_an_evaluator_that_dies_mid_e_step_is_replaced_and_its_pairs_rescheduled
 def test_a_racing_round_an_evaluator_dies_in_is_rerun_to_the_same_scores(ray_local, tmp_path, monkeypatch):
     from emcluster_dist.evaluator import Evaluator
     from emcluster_dist.runtime.inline import InlineWorkers
-    from emcluster_dist.types import EvalRound
+    from emcluster_dist.types import EvalRequest
 
     cfg = C.load(GRID, ["runtime.evaluators=2", "em.e_step=racing", "em.eval_episodes=10"])
     pairs = [(p, t) for p in range(4) for t in range(12)]
-    rnd = EvalRound(3, 2, {pair: 6 for pair in pairs})        # the fourth round: episodes 6 and 7
+    rnd = EvalRequest(2, None, {pair: 6 for pair in pairs}, "eval_race", (3,))        # the fourth round: episodes 6 and 7
     expected = InlineWorkers(cfg, 4).evaluate(0, pairs, rnd)
     dying(monkeypatch, "EvaluatorActor", Evaluator, "evaluate", lambda self, calls, args: calls == 2,
           tmp_path / "died")

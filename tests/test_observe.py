@@ -125,7 +125,7 @@ def test_soft_weights_table_and_tensorboard_tags(tmp_path):
     observer = RunObserver(cfg, tmp_path, names, 2, None)
     w = np.array([[0.7, 0.5, 0.1], [0.3, 0.5, 0.9]])
     for it in range(2):
-        observer.soft_weights(it, LoopState(env_steps=10 * it), w)
+        observer.record(it, LoopState(env_steps=10 * it), "em/weight", w)
     observer.close()
     table = pq.read_table(tmp_path / "metrics" / "soft_weights.parquet").to_pydict()
     assert table["iteration"] == [0] * 6 + [1] * 6 and table["task"][:3] == ["a", "b", "c"]
@@ -134,7 +134,7 @@ def test_soft_weights_table_and_tensorboard_tags(tmp_path):
     tb.Reload()
     assert [e.value for e in tb.Scalars("em/weight/policy_1/c")] == pytest.approx([0.9, 0.9])
     resumed = MetricsTables(tmp_path / "metrics", names, resume_iteration=1)
-    resumed.add_soft_weights(1, 10, w)
+    resumed.add_record(1, 10, "em/weight", w)
     assert pq.read_table(tmp_path / "metrics" / "soft_weights.parquet").to_pydict()["iteration"] == [0] * 6 + [1] * 6
 
 

@@ -40,7 +40,8 @@ def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
 
 
 def test_cpu_plan_shares_the_cluster_and_refuses_what_does_not_fit(ray_local):
-    from emcluster_dist.runtime.cluster import ClusterError, plan_cpus
+    from emcluster_dist.runtime.cluster import ClusterError
+    from emcluster_dist.runtime.placement import plan_cpus
 
     assert plan_cpus(RuntimeConfig(evaluators=2), 4) == (0.3333,) * 3      # 2/6 rounded down to Ray's 1e-4
     assert plan_cpus(RuntimeConfig(evaluators=1), 1) == (1.0, 1.0, 1.0)
@@ -58,17 +59,16 @@ def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
 
     from emcluster_dist.replay import ReplayServer
     from emcluster_dist.runtime.replay_client import RemoteReplay
-    from emcluster_dist.types import TransitionBatch
+    from emcluster_dist.types import Transition
 
     def row(i):
-        return TransitionBatch(np.full((1, 3), i, np.float32), np.full((1, 1), i, np.float32),
-                               np.array([float(i)], np.float32), np.full((1, 3), i + 1, np.float32),
-                               np.array([False]), np.array([i % 7], np.int16))
+        return Transition(np.full(3, i, np.float32), np.full(1, i, np.float32), float(i),
+                          np.full(3, i + 1, np.float32), False, False, i % 7)
 
     draws = []
     for _ in range(2):
         server = ray.remote(ReplayServer).remote(100, (3,), (1,))
-        client = RemoteReplay(server, chunk=8, prefetch=4)
+        client = RemoteReplay(server, ReplayServer, chunk=8, prefetch=4)
         for i in range(20):
             client.add(row(i))
         assert ray.get(server.size.remote()) == 16          # two chunks of 8 sent, 4 pending
@@ -154,7 +154,8 @@ def test_a_gpu_learner_gets_a_gpu_from_ray_and_says_when_torch_cannot_use_it(tmp
 
 
 def test_more_gpus_than_the_cluster_has_are_refused(ray_local):
-    from emcluster_dist.runtime.cluster import ClusterError, check_gpus
+    from emcluster_dist.runtime.cluster import ClusterError
+    from emcluster_dist.runtime.placement import check_gpus
 
     with pytest.raises(ClusterError, match=r"runtime.learner_gpus: 4 learners x 0.5 GPU need 2 GPUs; the cluster has 0"):
         check_gpus(RuntimeConfig(learner_gpus=0.5), 4)
@@ -166,7 +167,8 @@ def test_a_gpu_ask_larger_than_the_largest_node_is_refused_though_the_cluster_ha
     pending forever). The cluster's figures are Ray's, as a two-node GPU cluster reports them."""
     import ray
 
-    from emcluster_dist.runtime.cluster import ClusterError, check_gpus
+    from emcluster_dist.runtime.cluster import ClusterError
+    from emcluster_dist.runtime.placement import check_gpus
 
     monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 16.0, "GPU": 2.0})
     monkeypatch.setattr(ray, "nodes", lambda: [{"Alive": True, "Resources": {"CPU": 8.0, "GPU": 1.0}},
@@ -185,10 +187,11 @@ def test_a_frame_replay_actor_takes_chunks_of_frames_and_serves_stacked_batches(
     import ray
 
     from emcluster_dist.frame_replay import FrameReplay, FrameReplayServer
-    from emcluster_dist.runtime.replay_client import RemoteFrameReplay
+    from emcluster_dist.runtime.replay_client import RemoteReplay
+    from emcluster_dist.types import Transition
 
     server = ray.remote(FrameReplayServer).remote(100, (2, 2), 3, 2, 2, 0.5, 1.0)
-    client = RemoteFrameReplay(server, chunk=4, prefetch=3)
+    client = RemoteReplay(server, FrameReplayServer, chunk=4, prefetch=3)
     local = FrameReplay(100, (2, 2), 3, 2, 2, 0.5, 1.0)
     rng = np.random.default_rng(0)
     try:
@@ -196,7 +199,7 @@ def test_a_frame_replay_actor_takes_chunks_of_frames_and_serves_stacked_batches(
         for t in range(10):
             nxt = np.concatenate([stack[1:], np.full((1, 2, 2), t + 1, np.uint8)])
             args = (stack, 0, 5.0, nxt, False, t == 9, 1)
-            client.add(*args)
+            client.add(Transition(*args))
             local.add(*args)
             stack = nxt
         assert ray.get(server.size.remote()) == 8                     # two chunks of 4 sent, 2 pending
@@ -263,7 +266,7 @@ def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(r
 
 
 def test_a_racing_e_step_on_ray_equals_the_in_process_run(ray_local):
-    """Each round's pairs go to the evaluator pool with the round (EvalRound); the scores, the steps spent
+    """Each round's pairs go to the evaluator pool with the round (its EvalRequest); the scores, the steps spent
     and the assignments do not depend on which evaluator plays which round."""
     cfg = C.load(GRID, ["em.iterations=12", "em.e_step=racing", "em.eval_episodes=10"])
     names = make_task_set(cfg.tasks).names

@@ -33,7 +33,7 @@ def make_algorithm(cfg: AlgorithmConfig, task_set, seed: int = 0, device: str = 
     """
     cls = algorithm_class(cfg.kind)
     extra = {}
-    if getattr(cls, "frame_replay", False):     # a head per game: each game's own action count
+    if cls.replay_kind == "frames":     # a head per game: each game's own action count
         extra["action_counts"] = getattr(task_set, "action_counts", None)
     algo = cls(cfg, task_set.observation_space, task_set.action_space, len(task_set.names), seed, device, **extra)
     if hasattr(algo, "inference_dtype"):

@@ -4,7 +4,7 @@ Pure math: no Ray, no files, no logging. Metrics are returned, not written.
 """
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -20,6 +20,9 @@ class Algorithm(Protocol):
     """
 
     uses_replay: bool
+    # what its replay stores (learner.replay_spec): one ring of transitions, a ring per task (an update
+    # takes every task's rows), stacked frames with a ring per game; None: it learns online
+    replay_kind: Literal["ring", "ring_per_task", "frames"] | None
 
     def act(self, obs: Any, task: int, explore: bool, rng: np.random.Generator) -> Any:
         """An action for `obs` on `task`; greedy when `explore` is False."""
@@ -54,11 +57,10 @@ class ReplayAlgorithm(Algorithm, Protocol):
         obs2, r, terminated, truncated, _ = env.step(a)
         replay.add(...)
         for _ in range(algo.on_env_step()):          # warm-up and update_rate decide how many
-            metrics = algo.learn(replay.sample(algo.batch_size), rng)
+            metrics = algo.learn(replay.sample(algo.batch_size, rng, task), rng)
     """
 
     batch_size: int
-    replay_per_task: bool     # one replay ring per task, `batch_size` rows of each in every batch
 
     def on_env_step(self) -> int:
         """Count one environment step; return how many updates are due now."""

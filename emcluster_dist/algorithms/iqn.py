@@ -104,7 +104,7 @@ def quantile_huber_loss(z: torch.Tensor, target: torch.Tensor, taus: torch.Tenso
 
 class IQN:
     uses_replay = True
-    frame_replay = True           # the learner keeps a FrameRing per game (algorithms/../frame_replay.py)
+    replay_kind = "frames"        # a FrameRing per game (frame_replay.py), batches per game's head
 
     def __init__(self, cfg: IQNConfig, observation_space: spaces.Space, action_space: spaces.Space, n_tasks: int,
                  seed: int = 0, device: str = "cpu", action_counts: tuple[int, ...] | None = None):

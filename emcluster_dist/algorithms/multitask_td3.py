@@ -153,7 +153,7 @@ def task_gradients(nets: list[TaskNet], losses: torch.Tensor) -> tuple[torch.Ten
 class MultiTaskTD3(TD3):
     """TD3 on one task-conditioned network; subclasses say which layers are per task."""
 
-    replay_per_task = True
+    replay_kind = "ring_per_task"
 
     def __init__(self, cfg: MultiTaskTD3Config, observation_space: spaces.Space, action_space: spaces.Space,
                  n_tasks: int, seed: int = 0, device: str = "cpu"):

@@ -33,6 +33,7 @@ class TabularQ:
     """
 
     uses_replay = False
+    replay_kind = None
 
     def __init__(self, cfg: TabularQConfig, observation_space: spaces.Space,
                  action_space: spaces.Space, n_tasks: int, seed: int = 0, device: str = "cpu"):

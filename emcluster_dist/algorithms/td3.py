@@ -68,7 +68,7 @@ class TD3:
     """
 
     uses_replay = True
-    replay_per_task = False
+    replay_kind = "ring"
 
     @property
     def batch_size(self) -> int:

@@ -139,3 +139,12 @@ class LivePolicies:
         self.suspended, self.trial_start = donor, self.e_steps
         self.tried[donor] = True
         self.reference = {int(t): float(returns[donor, t]) for t in np.flatnonzero(assignment == donor)}
+
+
+def schedule(em) -> tuple[int, int, int]:
+    """em.n_policies auto's (retire_after, retire_warmup, merge_trial) from the `em` section: as set, or
+    scaled to em.iterations (200 iterations: 5, 10, 10; 10 iterations: 1, 1, 1)."""
+    n = em.iterations
+    return (min(5, max(1, n // 20)) if em.retire_after is None else em.retire_after,
+            min(10, n // 10) if em.retire_warmup is None else em.retire_warmup,
+            min(10, max(1, n // 20)) if em.merge_trial is None else em.merge_trial)

@@ -11,6 +11,7 @@ from typing import Literal, Protocol, Sequence
 import numpy as np
 
 from emcluster_dist.em.e_step import tasks_of
+from emcluster_dist.types import Plan
 
 
 class TaskSampler(Protocol):
@@ -84,14 +85,14 @@ class WeightedSampler:
 SAMPLERS = {"uniform": UniformSampler, "least_transitions": LeastTransitionsSampler}
 
 
-def policy_sampler(kind: Literal["uniform", "least_transitions"], plan: np.ndarray, policy: int,
+def policy_sampler(kind: Literal["uniform", "least_transitions"], plan: "Plan | np.ndarray", policy: int,
                    rng: np.random.Generator) -> TaskSampler:
-    """The M-step sampler of `policy` for the driver's `plan`: a hard assignment (a policy index per
-    task; `kind` over `tasks_of`) or soft task probabilities (n_policies, n_tasks; row `policy`)."""
-    plan = np.asarray(plan)
-    if plan.ndim == 2:
-        return WeightedSampler(plan[policy], rng)
-    return make_sampler(kind, tasks_of(plan, policy), rng)
+    """The M-step sampler of `policy` for the driver's `plan` (types.Plan; an assignment array is a hard
+    plan): `kind` over `tasks_of` its assignment, or with soft probabilities their row `policy`."""
+    plan = Plan.of(plan)
+    if plan.probs is not None:
+        return WeightedSampler(plan.probs[policy], rng)
+    return make_sampler(kind, tasks_of(plan.assignment, policy), rng)
 
 
 def make_sampler(kind: Literal["uniform", "least_transitions"], tasks: Sequence[int],

@@ -47,7 +47,7 @@ from typing import Callable
 
 import numpy as np
 
-from emcluster_dist.types import EvalResult, EvalRound
+from emcluster_dist.types import EvalRequest, EvalResult
 
 
 def t_quantile(p: float, dof: int) -> float:
@@ -234,7 +234,7 @@ class Race:
         """A task's race goes on while two candidates are left (round 0 scores every pair)."""
         return self.round == 0 or self.alive[:, t].sum() > 1
 
-    def next_round(self) -> tuple[list[tuple[int, int]], EvalRound] | None:
+    def next_round(self) -> tuple[list[tuple[int, int]], EvalRequest] | None:
         """The pairs to play next and how, or None when every race is over."""
         while self.round < self.rounds:
             r = self.round
@@ -243,19 +243,19 @@ class Race:
                 lo = 0 if r == 0 else self.first_episodes + (r - 1) * self.round_episodes
                 hi = self.first_episodes if r == 0 else min(self.episodes, lo + self.round_episodes)
                 todo = racing
-                rnd = EvalRound(r, hi - lo, {pair: lo for pair in todo}, None)
+                rnd = EvalRequest(hi - lo, None, {pair: lo for pair in todo}, "eval_race", (r,))
             else:
                 target = self.step_budget if r == self.rounds - 1 else \
                     min(self.step_budget, math.ceil((r + 1) * self.round_share * self.step_budget))
                 todo = [pair for pair in racing if self.scores[pair].steps < target]
-                rnd = EvalRound(r, None, {pair: len(self.scores[pair].returns) for pair in todo},
-                                {pair: target - self.scores[pair].steps for pair in todo})
+                rnd = EvalRequest(None, {pair: target - self.scores[pair].steps for pair in todo},
+                                  {pair: len(self.scores[pair].returns) for pair in todo}, "eval_race", (r,))
             if todo:
                 return todo, rnd
             self.round += 1           # nothing to play in this round (every racing pair is past its target)
         return None
 
-    def run(self, play: Callable[[list[tuple[int, int]], EvalRound], list[EvalResult]]) -> None:
+    def run(self, play: Callable[[list[tuple[int, int]], EvalRequest], list[EvalResult]]) -> None:
         """Every round to the end: `play(pairs, round)` scores each round `next_round` names."""
         while (request := self.next_round()) is not None:
             self.add(play(*request))

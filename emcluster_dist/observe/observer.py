@@ -62,10 +62,12 @@ class RunObserver:
         self.progress.update(iteration, loop.env_steps, mean, assignment,
                              force=iteration in (0, self.progress.total))
 
-    def soft_weights(self, iteration: int, loop: LoopState, weights: np.ndarray) -> None:
-        self.tables.add_soft_weights(iteration, loop.env_steps, weights)
+    def record(self, iteration: int, loop: LoopState, key: str, value) -> None:
+        """An E-step rule's own metric (em/rules.py): a scalar, or a (n_policies, n_tasks) matrix; to
+        TensorBoard under `key` and to the Parquet table of `key` (observe.tables.record_table)."""
+        self.tables.add_record(iteration, loop.env_steps, key, value)
         if self.tb:
-            self.tb.soft_weights(loop.env_steps, weights)
+            self.tb.record(key, value, loop.env_steps)
 
     def _pictures(self, step: int) -> None:
         """`emcluster plot`'s two pictures of this run so far, as TensorBoard images."""

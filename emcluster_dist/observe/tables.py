@@ -1,4 +1,5 @@
-"""Columnar metrics: metrics/returns.parquet, assignments.parquet, e_steps.parquet (and soft_weights.parquet).
+"""Columnar metrics: metrics/returns.parquet, assignments.parquet, e_steps.parquet (and a table per E-step
+rule record, such as soft_weights.parquet).
 
 Rows are held in memory and each table is rewritten atomically after every
 E-step (a Parquet file has its metadata in a footer, so appending in place
@@ -25,8 +26,20 @@ ASSIGNMENTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int6
 E_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("eval_steps", pa.int64()),
                             ("live_policies", pa.int32()), ("eval_steps_spent", pa.int64()),
                             ("eval_steps_full", pa.int64()), ("eval_saved_share", pa.float64())])
-SOFT_WEIGHTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("task", pa.string()),
-                                 ("policy", pa.int32()), ("weight", pa.float64())])
+
+# An E-step rule's records (em/rules.py) go to a table of their own, named after the key; these keep the
+# names they had before records were generic.
+RECORD_TABLES = {"em/weight": ("soft_weights", "weight")}
+
+
+def record_table(key: str) -> tuple[str, str]:
+    """(table name under metrics/, value column) of record `key`: em/foo -> ("em_foo", "value")."""
+    return RECORD_TABLES.get(key, (key.replace("/", "_"), "value"))
+
+
+def _record_schema(column: str, matrix: bool) -> pa.Schema:
+    pair = [("task", pa.string()), ("policy", pa.int32())] if matrix else []
+    return pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), *pair, (column, pa.float64())])
 
 
 class Table:
@@ -59,19 +72,26 @@ class MetricsTables:
         self.assignments = Table(root / "assignments.parquet", ASSIGNMENTS_SCHEMA, resume_iteration)
         self.e_steps = Table(root / "e_steps.parquet", E_STEPS_SCHEMA, resume_iteration)
         self.root, self.resume_iteration = root, resume_iteration
-        self.soft: Table | None = None         # metrics/soft_weights.parquet, with em.assignment: soft
+        self.records: dict[str, Table] = {}     # em/rules.py records, a table each (soft_weights.parquet, ...)
 
-    def add_soft_weights(self, iteration: int, env_steps: int, weights: np.ndarray) -> None:
-        """Each (policy, task) weight of a soft assignment (a task's weights sum to 1 over the policies)."""
-        if self.soft is None:
-            self.soft = Table(self.root / "soft_weights.parquet", SOFT_WEIGHTS_SCHEMA, self.resume_iteration)
-        policies, tasks = np.indices(weights.shape)
-        policies, tasks = policies.ravel(), tasks.ravel()
-        n = len(tasks)
-        self.soft.add(iteration=[iteration] * n, env_steps=[env_steps] * n,
+    def add_record(self, iteration: int, env_steps: int, key: str, value) -> None:
+        """A rule's record: a scalar (one row), or a (n_policies, n_tasks) matrix (a row per pair)."""
+        value = np.asarray(value, dtype=float)
+        name, column = record_table(key)
+        if key not in self.records:
+            self.records[key] = Table(self.root / f"{name}.parquet", _record_schema(column, value.ndim == 2),
+                                      self.resume_iteration)
+        table = self.records[key]
+        if value.ndim == 0:
+            table.add(iteration=[iteration], env_steps=[env_steps], **{column: [float(value)]})
+        else:
+            policies, tasks = np.indices(value.shape)
+            policies, tasks = policies.ravel(), tasks.ravel()
+            n = len(tasks)
+            table.add(iteration=[iteration] * n, env_steps=[env_steps] * n,
                       task=[self.task_names[t] for t in tasks], policy=policies.tolist(),
-                      weight=weights[policies, tasks].tolist())
-        self.soft.flush()
+                      **{column: value[policies, tasks].tolist()})
+        table.flush()
 
     def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray,
                    eval_steps: int = 0, cost: EvalCost | None = None) -> None:

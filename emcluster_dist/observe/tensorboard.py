@@ -47,10 +47,15 @@ class TensorBoardSink:
         self._eval_steps = eval_steps
         self.writer = SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
 
-    def soft_weights(self, step: int, weights: np.ndarray) -> None:
-        for p in range(weights.shape[0]):
+    def record(self, key: str, value, step: int) -> None:
+        """A scalar at `key`, or a (n_policies, n_tasks) matrix as `key`/policy_P/TASK scalars."""
+        value = np.asarray(value, dtype=float)
+        if value.ndim == 0:
+            self.writer.add_scalar(key, float(value), step)
+            return
+        for p in range(value.shape[0]):
             for t, name in enumerate(self.task_names):
-                self.writer.add_scalar(f"em/weight/policy_{p}/{name}", float(weights[p, t]), step)
+                self.writer.add_scalar(f"{key}/policy_{p}/{name}", float(value[p, t]), step)
 
     def e_step(self, step: int, eval_steps: int, returns: np.ndarray, assignment: np.ndarray,
                changed: int, wall_s: float, cost: EvalCost) -> None:

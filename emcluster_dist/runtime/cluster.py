@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import logging
-import math
 import os
 import socket
 
@@ -86,58 +85,3 @@ def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, local: bo
         what = f"{n_policies} replay buffers" if local else "one replay buffer"
         raise ClusterError(f"algorithm.buffer_capacity: {what} need {need / 2**30:.1f} GiB; "
                            f"this node has {available / 2**30:.1f} GiB")
-
-
-def floor_share(cpus: float) -> float:
-    """`cpus` rounded down to Ray's resource precision (1e-4), so that n shares of total / n never add
-    up to more than the total (rounded up, the last actor of a full cluster would wait for room)."""
-    return math.floor(cpus * 1e4) / 1e4
-
-
-def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0,
-              n_collectors: int = 0) -> tuple[float, float, float]:
-    """Logical CPUs per learner, per evaluator and per collector actor.
-
-    Unset shares split the cluster's CPUs evenly over all actors (at most 1
-    each; a replay actor gets a learner's share), so that the default run fits a 2-core machine; the actors still use
-    whatever cores are free, since these are scheduling figures. Explicit
-    shares that do not fit are refused with the figures.
-    """
-    total = float(ray.cluster_resources().get("CPU", 0.0))
-    n_actors = n_learners + rc.evaluators + n_replay + n_collectors
-    even = min(1.0, floor_share(total / n_actors)) if total > 0 else 0.0
-    learner = rc.learner_cpus if rc.learner_cpus is not None else even
-    evaluator = rc.evaluator_cpus if rc.evaluator_cpus is not None else even
-    collector = rc.collector_cpus if rc.collector_cpus is not None else even
-    need = (n_learners + n_replay) * learner + rc.evaluators * evaluator + n_collectors * collector
-    if total <= 0 or need > total + 1e-9:
-        replay = f" + {n_replay} replay actors x {learner:g} CPU" if n_replay else ""
-        collectors = f" + {n_collectors} collectors x {collector:g} CPU" if n_collectors else ""
-        raise ClusterError(
-            f"runtime: {n_learners} learners x {learner:g} CPU{replay} + {rc.evaluators} evaluators x "
-            f"{evaluator:g} CPU{collectors} need {need:g} CPUs; the cluster has {total:g}")
-    return learner, evaluator, collector
-
-
-def check_gpus(rc: RuntimeConfig, n_learners: int) -> None:
-    """Refuse learner, evaluator and collector GPU requests the cluster cannot meet, naming what is missing.
-
-    Ray would otherwise leave the actors pending forever. An actor asking
-    for whole GPUs needs them on one node.
-    """
-    asks = [("learner_gpus", "learners", n_learners, rc.learner_gpus),
-            ("evaluator_gpus", "evaluators", rc.evaluators, rc.evaluator_gpus),
-            ("collector_gpus", "collectors", n_learners * rc.collectors, rc.collector_gpus)]
-    asks = [a for a in asks if a[2] and a[3] > 0]
-    if not asks:
-        return
-    total = float(ray.cluster_resources().get("GPU", 0.0))
-    need = sum(n * gpus for _, _, n, gpus in asks)
-    if need > total + 1e-9:
-        what = " + ".join(f"{n} {name} x {gpus:g} GPU" for _, name, n, gpus in asks)
-        raise ClusterError(f"runtime.{asks[0][0]}: {what} need {need:g} GPUs; the cluster has {total:g}")
-    per_node = max((n["Resources"].get("GPU", 0.0) for n in ray.nodes() if n.get("Alive")), default=0.0)
-    for key, name, _, gpus in asks:
-        if gpus > per_node + 1e-9:
-            raise ClusterError(f"runtime.{key}: one of the {name} asks for {gpus:g} GPUs; "
-                               f"the largest node has {per_node:g}")

@@ -30,10 +30,10 @@ class CollectorRounds:
     def running(self) -> bool:
         return bool(self._running)
 
-    def start(self, iteration: int, assignment, budget: int, version: int,
+    def start(self, iteration: int, plan, budget: int, version: int,
               weights: Callable[[], PolicyState]) -> None:
         """Hand every collector its first round of the M-step of `iteration`."""
-        self._iteration, self._assignment = iteration, assignment
+        self._iteration, self._plan = iteration, plan
         self._budget, self._promised = budget, 0
         self._version, self._weights = None, None
         for index in range(len(self.actors)):
@@ -44,7 +44,7 @@ class CollectorRounds:
             self._version, self._weights = version, ray.put(weights())
         steps = max(0, min(self.sync_steps, self._budget - self._promised))
         self._promised += steps
-        ref = self.actors[index].collect.remote(self._iteration, self._assignment, self._weights, steps, steps == 0)
+        ref = self.actors[index].collect.remote(self._iteration, self._plan, self._weights, steps, steps == 0)
         self._running[ref] = (index, steps == 0)
 
     def poll(self, wait: bool, version: int, weights: Callable[[], PolicyState]) -> list[Collected]:

@@ -9,7 +9,7 @@ import numpy as np
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator
 from emcluster_dist.learner import Learner
-from emcluster_dist.types import EvalResult, EvalRound, PolicyState, TrainResult
+from emcluster_dist.types import EvalRequest, EvalResult, Plan, PolicyState, TrainResult
 
 
 class InlineWorkers:
@@ -17,14 +17,15 @@ class InlineWorkers:
         self.learners = [Learner(cfg, i) for i in range(n_policies)]
         self.evaluator = Evaluator(cfg)
 
-    def evaluate(self, iteration: int, pairs: list[tuple[int, int]], race: EvalRound | None = None) -> list[EvalResult]:
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]],
+                 request: EvalRequest | None = None) -> list[EvalResult]:
         out: list[EvalResult] = []
         for policy, group in groupby(pairs, key=lambda pair: pair[0]):
             state = self.learners[policy].get_state()
-            out += self.evaluator.evaluate(iteration, policy, state, [t for _, t in group], race)
+            out += self.evaluator.evaluate(iteration, policy, state, [t for _, t in group], request)
         return out
 
-    def train(self, iteration: int, plan: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
+    def train(self, iteration: int, plan: Plan | np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
         """The M-steps of `policies` (default all), one after another."""
         chosen = range(len(self.learners)) if policies is None else policies
         return [self.learners[p].train(iteration, plan) for p in chosen]

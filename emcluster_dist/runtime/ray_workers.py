@@ -9,21 +9,22 @@ import numpy as np
 import ray
 from ray.exceptions import RayError, RayTaskError
 
-from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.collector import Collector
 from emcluster_dist.config import Config
 from emcluster_dist.evaluator import Evaluator, eval_batch_size, work_items
 from emcluster_dist.frame_replay import FrameReplayServer
-from emcluster_dist.learner import Learner, frame_replay_args, replay_args
+from emcluster_dist.learner import Learner, replay_spec
 from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime import actors as actor_life
 from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
 from emcluster_dist.runtime.faults import FailureBudget
+from emcluster_dist.runtime import placement
+from emcluster_dist.runtime.placement import Placement
 from emcluster_dist.runtime.pool import ActorPool
-from emcluster_dist.runtime.replay_client import RemoteFrameReplay, RemoteReplay
+from emcluster_dist.runtime.replay_client import RemoteReplay
 from emcluster_dist.tasks import make_task_set
-from emcluster_dist.types import EvalResult, EvalRound, PolicyState, RunError, TrainResult
+from emcluster_dist.types import EvalRequest, EvalResult, Plan, PolicyState, RunError, TrainResult
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
@@ -51,10 +52,10 @@ FrameReplayActor = ray.remote(FrameReplayServer)
 CollectorActor = ray.remote(Collector)
 
 
-def n_replay_actors(cfg: Config, n_policies: int) -> int:
-    """One replay actor per policy for replay-based algorithms with `replay.actor` (a frame replay for
-    IQN), else none."""
-    return n_policies if algorithm_class(cfg.algorithm.kind).uses_replay and cfg.replay.actor else 0
+def replay_actor_class(service: type):
+    """The Ray actor class of a replay service class (read from the module when called, so that a test
+    can swap one in)."""
+    return {ReplayServer: ReplayActor, FrameReplayServer: FrameReplayActor}[service]
 
 
 def _run_error_inside(e: RayError) -> RunError | None:
@@ -92,10 +93,10 @@ class RayWorkers:
     replacements on the nodes that are left.
     """
 
-    def __init__(self, cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float,
-                 collector_cpus: float = 1.0, replay_segments: Callable[[int], Any] | None = None, stream=None):
-        self.cfg, self.n_policies = cfg, n_policies
-        self.learner_cpus, self.evaluator_cpus, self.collector_cpus = learner_cpus, evaluator_cpus, collector_cpus
+    def __init__(self, cfg: Config, placement: Placement, replay_segments: Callable[[int], Any] | None = None,
+                 stream=None):
+        self.cfg, self.placement, self.n_policies = cfg, placement, placement.n_policies
+        n_policies = placement.n_policies
         self.budget = FailureBudget(cfg.faults.max_failures, stream)
         self.start_timeout_s = actor_life.start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None)
         # every actor this object made (replacements included), with what it asked Ray for: close() kills them all
@@ -104,16 +105,12 @@ class RayWorkers:
         self.replay_segments = replay_segments
         if cfg.replay.persist and replay_segments is None:
             raise ValueError("replay.persist needs replay_segments (where the segments go)")
-        self.uses_replay_actors = bool(n_replay_actors(cfg, n_policies))
-        self.frames = getattr(algorithm_class(cfg.algorithm.kind), "frame_replay", False)
-        self._replay_args = None
-        if self.uses_replay_actors:
-            task_set = make_task_set(cfg.tasks)
-            self._replay_args = frame_replay_args(cfg, task_set) if self.frames else replay_args(cfg, task_set)
+        self.uses_replay_actors = placement.replays
+        self.replay_spec = replay_spec(cfg, make_task_set(cfg.tasks)) if self.uses_replay_actors else None
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
         self.collectors = [self._make_collectors(p) for p in range(n_policies)]
         self.learners = [self._make_learner(p) for p in range(n_policies)]
-        self.evaluators = [self._make_evaluator() for _ in range(cfg.runtime.evaluators)]
+        self.evaluators = [self._make_evaluator() for _ in range(placement.evaluators)]
         try:
             self._wait_started(self._spawned)
         except RayError as e:
@@ -131,21 +128,18 @@ class RayWorkers:
     @classmethod
     def start(cls, cfg: Config, n_policies: int, replay_segments: Callable[[int], Any] | None = None,
               stream=None) -> "RayWorkers":
-        """Size the actors to the connected cluster (refusing what does not fit) and start them."""
-        from emcluster_dist.runtime.cluster import check_gpus, plan_cpus
-
-        check_gpus(cfg.runtime, n_policies)
-        return cls(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, n_replay_actors(cfg, n_policies),
-                                               n_policies * cfg.runtime.collectors),
-                   replay_segments=replay_segments, stream=stream)
+        """Size the actors to the connected cluster (runtime.placement: refusing what does not fit) and
+        start them."""
+        return cls(cfg, placement.plan(cfg, n_policies), replay_segments=replay_segments, stream=stream)
 
     # ---------------------------------------------------------------- actors
 
-    def _spawn(self, actor_class, role: str, index: Any, *args, num_cpus: float, num_gpus: float = 0.0,
-               **options):
-        """A new actor, recorded with what it asks Ray for (for close() and the start deadline)."""
-        handle = actor_class.options(num_cpus=num_cpus, num_gpus=num_gpus, **options).remote(*args)
-        self._spawned.append((Ask(role, str(index), {"CPU": num_cpus, "GPU": num_gpus}), handle))
+    def _spawn(self, actor_class, role: str, index: Any, *args, init: dict | None = None):
+        """A new actor of `role` (constructor arguments `args` and `init`) in the placement's slot for it,
+        recorded with what it asks Ray for (for close() and the start deadline)."""
+        slot = self.placement.slot(role)
+        handle = actor_class.options(**slot.options()).remote(*args, **(init or {}))
+        self._spawned.append((Ask(role, str(index), slot.resources()), handle))
         return handle
 
     def _ask_of(self, handle) -> tuple[Ask, Any]:
@@ -156,41 +150,47 @@ class RayWorkers:
         actor_life.wait_started(actors, self.start_timeout_s, progress=actor_life.stderr_progress(self.budget.stream))
 
     def _make_replay(self, policy: int):
-        if self.frames:
-            return self._spawn(FrameReplayActor, "replay", policy, *self._replay_args, num_cpus=self.learner_cpus)
+        spec = self.replay_spec
         segments = self.replay_segments(policy) if self.cfg.replay.persist else None
-        return self._spawn(ReplayActor, "replay", policy, *self._replay_args, segments, self.cfg.replay.segment_rows,
-                           num_cpus=self.learner_cpus)
+        return self._spawn(replay_actor_class(spec.service), "replay", policy, *spec.args,
+                           init={"segments": segments, "segment_rows": self.cfg.replay.segment_rows})
 
-    def _replay_client(self, policy: int, stream: int | None = None):
-        """A client of `policy`'s replay actor; a collector writing frames gets its own stream."""
-        if self.frames:
-            return RemoteFrameReplay(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch, stream)
-        return RemoteReplay(self.replays[policy], self.cfg.replay.chunk, self.cfg.replay.prefetch)
+    def _replay_client(self, policy: int, stream: int | None = None) -> RemoteReplay:
+        """A client of `policy`'s replay actor; a collector (one writer among several) writes its own stream."""
+        return RemoteReplay(self.replays[policy], self.replay_spec.service, self.cfg.replay.chunk,
+                            self.cfg.replay.prefetch, stream)
 
     def _make_learner(self, policy: int):
         client = self._replay_client(policy) if self.uses_replay_actors else None
         collectors = self.collectors[policy]
         rounds = CollectorRounds(collectors, self.cfg.runtime.collector_sync_steps) if collectors else None
-        return self._spawn(LearnerActor, "learner", policy, self.cfg, policy, client, rounds,
-                           num_cpus=self.learner_cpus, num_gpus=self.cfg.runtime.learner_gpus)
+        return self._spawn(LearnerActor, "learner", policy, self.cfg, policy, client, rounds)
 
     def _make_collectors(self, policy: int) -> list:
-        """`runtime.collectors` collector actors for `policy`, spread over the nodes."""
-        rc = self.cfg.runtime
+        """The placement's collector actors for `policy`."""
         return [self._spawn(CollectorActor, "collector", f"{policy}.{i}", self.cfg, policy, i,
-                            self._replay_client(policy, stream=i), num_cpus=self.collector_cpus,
-                            num_gpus=rc.collector_gpus, scheduling_strategy="SPREAD")
-                for i in range(rc.collectors)]
+                            self._replay_client(policy, stream=i))
+                for i in range(self.placement.collectors_per_policy)]
 
     def _all_collectors(self) -> list:
         return [c for per_policy in self.collectors for c in per_policy]
 
-    def _make_evaluator(self):
-        # SPREAD: evaluators go to as many nodes as possible, not packed onto the first that fits.
-        index = sum(ask.role == "evaluator" for ask, _ in self._spawned)
-        return self._spawn(EvaluatorActor, "evaluator", index, self.cfg, num_cpus=self.evaluator_cpus,
-                           num_gpus=self.cfg.runtime.evaluator_gpus, scheduling_strategy="SPREAD")
+    def _make_evaluator(self, cfg: Config | None = None, label: str | None = None):
+        index = label if label is not None else sum(ask.role == "evaluator" for ask, _ in self._spawned)
+        return self._spawn(EvaluatorActor, "evaluator", index, cfg or self.cfg)
+
+    def add_evaluators(self, cfg: Config, count: int, label: str = "extra") -> list:
+        """`count` more evaluator actors of `cfg` (another E-step setting, for benchmarks) in the
+        evaluators' slot, started; close() kills them with the rest."""
+        handles = [self._make_evaluator(cfg, f"{label} {i}") for i in range(count)]
+        self._wait_started([self._ask_of(h) for h in handles])
+        return handles
+
+    def remove(self, handles: list) -> None:
+        """Kill these actors of this object's and wait until Ray has their resources back."""
+        gone = [pair for pair in self._spawned if any(pair[1] is h for h in handles)]
+        self._spawned = [pair for pair in self._spawned if not any(pair[1] is h for h in handles)]
+        actor_life.kill_and_release(gone)
 
     def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
         """A new learner (and replay actor and collectors, where needed) for `policy`, restored to
@@ -226,17 +226,19 @@ class RayWorkers:
             self._state_refs = [ray.put(s) for s in self.states]
         return self._state_refs
 
-    def work_items(self, pairs: list[tuple[int, int]], race: EvalRound | None = None) -> list[tuple[int, list[int]]]:
+    def work_items(self, pairs: list[tuple[int, int]],
+                   request: EvalRequest | None = None) -> list[tuple[int, list[int]]]:
         """(policy, tasks) items (evaluator.work_items): whole fixed batches, about two items per evaluator."""
-        return work_items(pairs, eval_batch_size(self.cfg, race), len(self.pool.actors))
+        return work_items(pairs, eval_batch_size(self.cfg, request), len(self.pool.actors))
 
-    def evaluate(self, iteration: int, pairs: list[tuple[int, int]], race: EvalRound | None = None) -> list[EvalResult]:
-        """The pairs' scores (with `race`, one racing round's), the work spread over the evaluator pool."""
+    def evaluate(self, iteration: int, pairs: list[tuple[int, int]],
+                 request: EvalRequest | None = None) -> list[EvalResult]:
+        """The pairs' scores for `request` (default the full E-step), the work spread over the evaluator pool."""
         states = self._states()
         try:
             chunks = self.pool.map(
-                lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1], race),
-                self.work_items(pairs, race))
+                lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1], request),
+                self.work_items(pairs, request))
         except RayError as e:
             inner = _run_error_inside(e)
             if inner is not None:
@@ -246,16 +248,16 @@ class RayWorkers:
 
     # ---------------------------------------------------------------- M-step
 
-    def train(self, iteration: int, assignment: np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
+    def train(self, iteration: int, plan: Plan | np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
         """The M-steps of `policies` (default every learner), concurrently; a learner or replay that dies is
         restarted and its M-step redone. Policies left out (retired, em.n_policies auto) keep their state."""
-        assignment_ref = ray.put(np.asarray(assignment))
+        plan_ref = ray.put(Plan.of(plan))
         replay_rows = self._persist() if self.cfg.replay.persist else [None] * self.n_policies
         start_states = self.states
 
         def submit(policy: int) -> tuple[ray.ObjectRef, ray.ObjectRef]:
             learner = self.learners[policy]
-            return learner.train.remote(iteration, assignment_ref), learner.get_state.remote()
+            return learner.train.remote(iteration, plan_ref), learner.get_state.remote()
 
         chosen = list(range(self.n_policies)) if policies is None else list(policies)
         running = {policy: submit(policy) for policy in chosen}
@@ -282,6 +284,10 @@ class RayWorkers:
         self.states = states
         self._state_refs = None
         return [results[policy] for policy in chosen]
+
+    def train_one(self, policy: int, iteration: int, plan: Plan | np.ndarray, budget: int) -> TrainResult:
+        """One policy's M-step of `budget` env steps, without the failure handling of `train` (benchmarks)."""
+        return ray.get(self.learners[policy].train.remote(iteration, Plan.of(plan), budget))
 
     # ---------------------------------------------------------------- states
 
