@@ -238,3 +238,28 @@ def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp
     line = one_error_line(out)
     assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this node has" in line
     assert time.time() - start < 20
+
+
+def test_eval_of_an_automatic_n_run_scores_what_the_runs_own_last_e_step_scored(tmp_path):
+    """emcluster eval restores the run's rules from its checkpoint: retired policies (em.n_policies auto)
+    are neither scored nor assigned, and the returns and assignment are the run's summary's."""
+    import io
+
+    from emcluster_dist import runner
+    from emcluster_dist.em import policies_of
+    from emcluster_dist.runtime.inline import InlineWorkers
+
+    cfg, task_set = runner.load_config(str(GRID), ["em.n_policies=auto", "em.max_policies=6", "em.iterations=12",
+                                                   "observe.tensorboard=false"])
+    run_dir = tmp_path / "auto"
+    summary = runner.train(cfg, task_set, run_dir, resume=False, stream=io.StringIO(),
+                           workers=InlineWorkers(cfg, policies_of(cfg.em, len(task_set.names))))
+    assert summary["live_policies"] < 6                     # some retired: the case the eval used to miss
+    out = emcluster("eval", run_dir)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines() if line.split() and line.split()[0] in task_set.names]
+    assert [r[0] for r in rows] == list(task_set.names)
+    assert [int(r[1]) for r in rows] == summary["assignment"]
+    np.testing.assert_allclose([float(r[2]) for r in rows], summary["returns"], atol=5e-4)
+    scored = [sum(v != "-" for v in r[4:]) for r in rows]
+    assert scored == [summary["live_policies"]] * len(rows)  # only the live policies have a score

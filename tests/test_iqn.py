@@ -7,7 +7,7 @@ from gymnasium import spaces
 from emcluster_dist import config as C
 from emcluster_dist.algorithms import IncompatibleTasks
 from emcluster_dist.algorithms.iqn import IQN, quantile_huber_loss
-from emcluster_dist.config import IQNConfig
+from emcluster_dist.algorithms.iqn import IQNConfig
 from emcluster_dist.frame_replay import StackedBatch
 
 OBS = spaces.Box(0, 255, (4, 84, 84), np.uint8)

@@ -8,7 +8,8 @@ from emcluster_dist import config as C
 from emcluster_dist.algorithms.multitask_td3 import (MultiHeadTD3, MultiTaskTD3, PCGradTD3, TaskNet, matched_hidden,
                                                       pcgrad, task_gradients, td3_parameters)
 from emcluster_dist.algorithms.td3 import TD3, parameter_count
-from emcluster_dist.config import MultiHeadTD3Config, PCGradTD3Config, TD3Config
+from emcluster_dist.algorithms.multitask_td3 import MultiHeadTD3Config, PCGradTD3Config
+from emcluster_dist.algorithms.td3 import TD3Config
 from emcluster_dist.replay import ReplayStore
 from emcluster_dist.types import TransitionBatch
 

@@ -276,3 +276,18 @@ def test_a_racing_e_step_on_ray_equals_the_in_process_run(ray_local):
     assert_same_e_steps(inline, on_ray)
     assert on_ray.costs == inline.costs and on_ray.costs[-1].saved > 0
     assert summary["eval_steps"] == sum(c.spent for c in inline.costs)
+
+
+def test_the_placement_plan_lists_every_actor_with_what_it_asks_and_where_it_goes():
+    from emcluster_dist.runtime import placement
+
+    cfg = C.load(CONFIGS / "atari_smoke.yaml", ["runtime.collectors=2", "runtime.evaluators=3"])
+    plan = placement.layout(cfg, 2, 0.25, 0.5, 0.125)
+    assert plan.counts == {"learner": 2, "replay": 2, "collector": 4, "evaluator": 3} and plan.actors == 11
+    assert placement.actor_count(cfg, 2) == 11
+    assert plan.slot("replay").options() == {"num_cpus": 0.25, "num_gpus": 0.0}            # a learner's share
+    assert plan.slot("evaluator").options() == {"num_cpus": 0.5, "num_gpus": 0.0, "scheduling_strategy": "SPREAD"}
+    assert plan.slot("collector").options()["scheduling_strategy"] == "SPREAD"
+    assert plan.describe() == "2 learners, 3 evaluators, 4 collectors"
+    tabular = placement.layout(C.load(CONFIGS / "corner_grid.yaml"), 4, 0.2, 0.2, 0.2)
+    assert tabular.counts["replay"] == 0 and tabular.actors == 6                           # no replay actors

@@ -4,7 +4,7 @@ from gymnasium import spaces
 
 from emcluster_dist.algorithms import IncompatibleTasks, TabularQ
 from emcluster_dist.algorithms.tabular_q import greedy_action
-from emcluster_dist.config import TabularQConfig
+from emcluster_dist.algorithms.tabular_q import TabularQConfig
 from emcluster_dist.types import Transition
 
 

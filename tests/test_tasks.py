@@ -3,6 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from emcluster_dist.tasks.chain import ChainTasks
+from emcluster_dist.tasks.corner_grid import CornerGridTasks
+from emcluster_dist.tasks.pendulum import PendulumTasks
 from emcluster_dist import config as C
 from emcluster_dist.tasks import TASK_SETS, make_task_set
 
@@ -10,11 +13,11 @@ from conftest import check_env_strictly
 
 
 def chain(**kw):
-    return make_task_set(C.ChainTasks(**kw))
+    return make_task_set(ChainTasks(**kw))
 
 
 def grid(**kw):
-    return make_task_set(C.CornerGridTasks(**kw))
+    return make_task_set(CornerGridTasks(**kw))
 
 
 def rollout(env, actions):
@@ -116,7 +119,7 @@ def test_envs_are_deterministic_across_resets():
 
 
 def test_pendulum_length_changes_only_the_dynamics():
-    ts = make_task_set(C.PendulumTasks())
+    ts = make_task_set(PendulumTasks())
     assert ts.names[0] == "length_0.7" and len(ts.names) == 7
     outcomes = []
     for task in (0, 6):
@@ -133,7 +136,7 @@ def test_pendulum_length_changes_only_the_dynamics():
 
 
 def test_pendulum_time_limits_truncate():
-    ts = make_task_set(C.PendulumTasks(train_max_steps=5, eval_max_steps=3))
+    ts = make_task_set(PendulumTasks(train_max_steps=5, eval_max_steps=3))
     for mode, limit in (("train", 5), ("eval", 3)):
         steps = rollout(ts.make_env(2, mode), [np.zeros(1, np.float32)] * limit)
         assert [s[3] for s in steps] == [False] * (limit - 1) + [True] and not any(s[2] for s in steps)

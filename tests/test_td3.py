@@ -5,7 +5,7 @@ from gymnasium import spaces
 
 from emcluster_dist.algorithms import IncompatibleTasks
 from emcluster_dist.algorithms.td3 import TD3
-from emcluster_dist.config import TD3Config
+from emcluster_dist.algorithms.td3 import TD3Config
 from emcluster_dist.types import TransitionBatch
 
 from conftest import CONFIGS, run_inline

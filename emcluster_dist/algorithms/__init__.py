@@ -5,10 +5,14 @@ torch is imported only when a torch algorithm is built, so tabular runs never lo
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from emcluster_dist.algorithms.base import Algorithm, IncompatibleTasks, OnlineAlgorithm, ReplayAlgorithm
 from emcluster_dist.algorithms.tabular_q import TabularQ
-from emcluster_dist.config import AlgorithmConfig
+
+if TYPE_CHECKING:
+    from emcluster_dist.config import AlgorithmConfig
+
 
 # kind -> "module:Class", imported on first use.
 ALGORITHMS = {"tabular_q": "emcluster_dist.algorithms.tabular_q:TabularQ",

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import copy
 import math
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -32,11 +34,72 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (INFERENCE_DTYPES, acting_record, load_acting_record, load_module,
-                                                   load_optimizer, module_arrays, optimizer_arrays, torch_device)
-from emcluster_dist.config import IQNConfig
+from emcluster_dist.algorithms.torch_state import (
+    INFERENCE_DTYPES,
+    acting_record,
+    load_acting_record,
+    load_module,
+    load_optimizer,
+    module_arrays,
+    optimizer_arrays,
+    torch_device,
+)
+from emcluster_dist.config.fields import ConfigError, bounded
 from emcluster_dist.frame_replay import StackedBatch
 from emcluster_dist.types import PolicyState
+
+
+@dataclass
+class IQNConfig:
+    """IQN (Dabney et al. 2018) with a Nature-DQN torso and one output head per game (paper A.4); Dopamine's defaults."""
+
+    kind: Literal["iqn"] = "iqn"
+    num_tau_samples: int = bounded(64, ge=1)
+    """N: quantile samples of the online network per update."""
+    num_tau_prime_samples: int = bounded(64, ge=1)
+    """N': quantile samples of the target network per update."""
+    num_quantile_samples: int = bounded(32, ge=1)
+    """K: quantile samples for choosing actions (mean over them)."""
+    quantile_embedding_dim: int = bounded(64, ge=1)
+    """Cosine features of a quantile fraction."""
+    kappa: float = bounded(1.0, gt=0.0)
+    """Huber threshold of the quantile loss."""
+    n_step: int = bounded(3, ge=1)
+    """Steps summed in the return target."""
+    gamma: float = bounded(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    lr: float = bounded(5e-5, gt=0.0)
+    """Adam learning rate."""
+    adam_eps: float = bounded(3.125e-4, gt=0.0)
+    """Adam epsilon."""
+    batch_size: int = bounded(32, ge=1)
+    """Transitions per update, from one game's buffer."""
+    update_period: int = bounded(4, ge=1)
+    """Environment steps per update."""
+    target_update_period: int = bounded(8000, ge=1)
+    """Environment steps between target network copies."""
+    min_replay: int = bounded(20_000, ge=1)
+    """Environment steps (per policy) before the first update."""
+    epsilon_start: float = bounded(1.0, ge=0.0, le=1.0)
+    """Training epsilon at the start (epsilon-greedy)."""
+    epsilon_end: float = bounded(0.01, ge=0.0, le=1.0)
+    """Training epsilon after the decay."""
+    epsilon_decay_steps: int = bounded(250_000, ge=1)
+    """Environment steps (after min_replay) over which epsilon falls linearly."""
+    epsilon_eval: float = bounded(0.001, ge=0.0, le=1.0)
+    """Epsilon of evaluation (E-step) episodes."""
+    reward_clip: float | None = bounded(1.0, gt=0.0)
+    """Training rewards are clipped to +-this (null: raw); reported returns are always raw."""
+    buffer_capacity: int = bounded(300_000, ge=2)
+    """Replay capacity in transitions per (policy, game) (paper A.4: 3e5)."""
+    width: float = bounded(1.0, gt=0.0)
+    """Scales every channel count and hidden width (to match parameter counts across strategies)."""
+    torch_threads: int = bounded(1, ge=1)
+    """torch threads per learner or evaluator process."""
+
+    def check(self) -> None:
+        if self.epsilon_end > self.epsilon_start:
+            raise ConfigError(f"algorithm.epsilon_end: {self.epsilon_end} is above epsilon_start {self.epsilon_start}")
 
 
 def _scaled(n: int, width: float) -> int:

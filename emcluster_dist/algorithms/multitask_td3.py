@@ -29,6 +29,8 @@ conflict).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -36,9 +38,46 @@ from gymnasium import spaces
 from torch import nn
 from torch.nn import functional as F
 
-from emcluster_dist.algorithms.td3 import TD3
-from emcluster_dist.config import MultiTaskTD3Config
+from emcluster_dist.algorithms.td3 import TD3, TD3Config
+from emcluster_dist.config.fields import ConfigError, bounded
 from emcluster_dist.types import TransitionBatch
+
+
+@dataclass
+class MultiTaskTD3Config(TD3Config):
+    """The multi-task TD3 baselines' extra settings: how the one network is sized against EM's n policies."""
+
+    match_policies: int = bounded(4, ge=0)
+    """Widen the first hidden layer until the network has at least as many parameters as this many single-task TD3 agents of match_hidden (paper A.2); 0 keeps hidden as given."""
+    match_hidden: list[int] = bounded([64, 64], ge=1)
+    """Hidden widths of the single-task TD3 agents to match."""
+
+
+@dataclass
+class MultiHeadTD3Config(MultiTaskTD3Config):
+    """Multi-head TD3 (paper A.2): per-task input and output layers around shared hidden layers, a replay ring of buffer_capacity per task."""
+
+    kind: Literal["multihead_td3"] = "multihead_td3"
+    hidden: list[int] = bounded([96, 64], ge=1)
+    """Hidden widths; the first layer is per task, the rest shared (at least two layers)."""
+
+    def check(self) -> None:
+        if len(self.hidden) < 2:
+            raise ConfigError(f"algorithm.hidden: multihead_td3 needs at least two hidden layers (a per-task one "
+                              f"and a shared one), got {self.hidden}")
+
+
+@dataclass
+class PCGradTD3Config(MultiTaskTD3Config):
+    """PCGrad TD3 (Yu et al. 2020): shared hidden layers, per-task output layers, conflicting task gradients projected."""
+
+    kind: Literal["pcgrad_td3"] = "pcgrad_td3"
+    hidden: list[int] = bounded([128, 128], ge=1)
+    """Hidden widths, all shared (paper A.2: 128, 128 for pendulum)."""
+
+    def check(self) -> None:
+        if not self.hidden:
+            raise ConfigError("algorithm.hidden: pcgrad_td3 needs at least one shared hidden layer")
 
 
 class TaskNet(nn.Module):

@@ -9,12 +9,32 @@ random walk.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
 from gymnasium import spaces
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.config import TabularQConfig
+from emcluster_dist.config.fields import bounded
 from emcluster_dist.types import PolicyState, Transition
+
+
+@dataclass
+class TabularQConfig:
+    """Tabular Q-learning with epsilon-greedy exploration (paper A.1; reference section 4)."""
+
+    kind: Literal["tabular_q"] = "tabular_q"
+    alpha: float = bounded(0.2, gt=0.0, le=1.0)
+    """Learning rate."""
+    gamma: float = bounded(0.9, ge=0.0, le=1.0)
+    """Discount factor."""
+    epsilon0: float = bounded(0.2, ge=0.0, le=1.0)
+    """Initial exploration rate."""
+    epsilon_decay: float = bounded(1e-6, ge=0.0, lt=1.0)
+    """epsilon_t = epsilon0 * (1 - epsilon_decay) ** t, t = the policy's cumulative training steps."""
+    bootstrap_truncated: bool = True
+    """Bootstrap from the next state when an episode is cut by its time limit (the correct target). false treats the time limit as terminal, as the reference code did."""
 
 
 def greedy_action(row: list[float], rng: np.random.Generator) -> int:

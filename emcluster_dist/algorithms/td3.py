@@ -16,6 +16,9 @@ paper), and the exploration noise is added once.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
 import torch
 from gymnasium import spaces
@@ -23,10 +26,53 @@ from torch import nn
 from torch.nn import functional as F
 
 from emcluster_dist.algorithms.base import IncompatibleTasks
-from emcluster_dist.algorithms.torch_state import (acting_precision, acting_record, load_acting_record, load_module,
-                                                   load_optimizer, module_arrays, optimizer_arrays, torch_device)
-from emcluster_dist.config import TD3Config
+from emcluster_dist.algorithms.torch_state import (
+    acting_precision,
+    acting_record,
+    load_acting_record,
+    load_module,
+    load_optimizer,
+    module_arrays,
+    optimizer_arrays,
+    torch_device,
+)
+from emcluster_dist.config.fields import bounded
 from emcluster_dist.types import PolicyState, TransitionBatch
+
+
+@dataclass
+class TD3Config:
+    """TD3 (Fujimoto et al. 2018); defaults are the pendulum settings of paper Table 1."""
+
+    kind: Literal["td3"] = "td3"
+    hidden: list[int] = bounded([64, 64], ge=1)
+    """Hidden layer widths of the actor and of each critic (ReLU)."""
+    lr: float = bounded(3e-3, gt=0.0)
+    """Adam learning rate of actor and critics."""
+    batch_size: int = bounded(128, ge=1)
+    """Transitions per gradient update."""
+    update_rate: float = bounded(1.0, gt=0.0)
+    """Gradient updates per environment step (paper Table 1: 1; the reference code used 1/5)."""
+    policy_delay: int = bounded(3, ge=1)
+    """Critic updates per actor and target update."""
+    exploration_noise: float = bounded(0.05, ge=0.0)
+    """Std of the Gaussian noise added to the actor's action while training, in units of half the action range."""
+    target_noise: float = bounded(0.1, ge=0.0)
+    """Std of the target policy smoothing noise, in the same units."""
+    noise_clip: float = bounded(0.5, ge=0.0)
+    """Both noises are clipped to +-noise_clip."""
+    gamma: float = bounded(0.99, ge=0.0, le=1.0)
+    """Discount factor."""
+    tau: float = bounded(0.005, gt=0.0, le=1.0)
+    """Polyak rate of the target networks."""
+    warmup_steps: int = bounded(10_000, ge=0)
+    """Environment steps (per policy) before the first update."""
+    random_warmup: bool = True
+    """Act uniformly at random during the warm-up (the reference code used the untrained actor)."""
+    buffer_capacity: int = bounded(2_000_000, ge=1)
+    """Replay capacity in transitions, per policy."""
+    torch_threads: int = bounded(1, ge=1)
+    """torch threads per learner or evaluator process (small nets are fastest on one)."""
 
 
 class MLP(nn.Module):

@@ -1,13 +1,17 @@
 """Task sets: a registry from `tasks.kind` to the class that builds the tasks."""
 from __future__ import annotations
 
-from emcluster_dist.config import Config, TaskConfig
+from typing import TYPE_CHECKING
+
 from emcluster_dist.tasks.atari import AtariTaskSet
 from emcluster_dist.tasks.base import Mode, TaskSet
 from emcluster_dist.tasks.bipedal import BipedalLegsTaskSet, BipedalTrackTaskSet
 from emcluster_dist.tasks.chain import ChainTaskSet
 from emcluster_dist.tasks.corner_grid import CornerGridTaskSet
 from emcluster_dist.tasks.pendulum import PendulumTaskSet
+
+if TYPE_CHECKING:
+    from emcluster_dist.config import Config, TaskConfig
 
 TASK_SETS = {"chain": ChainTaskSet, "corner_grid": CornerGridTaskSet, "pendulum": PendulumTaskSet,
              "atari": AtariTaskSet, "bipedal_track": BipedalTrackTaskSet, "bipedal_legs": BipedalLegsTaskSet}

@@ -14,14 +14,45 @@ keeps its minimal action set; `action_counts[task]` is its size.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from emcluster_dist.config import AtariTasks, ConfigError
+from emcluster_dist.config.fields import ConfigError, bounded, listed
 from emcluster_dist.tasks.base import Mode
 from emcluster_dist.tasks.batch import SlotEnvs
+
+# The paper's 12 games (A.4), in its order.
+ATARI_12 = ["Alien", "Assault", "BankHeist", "ChopperCommand", "DemonAttack", "Jamesbond", "MsPacman", "Phoenix",
+            "Riverraid", "SpaceInvaders", "WizardOfWor", "Zaxxon"]
+
+
+@dataclass
+class AtariTasks:
+    """Atari games through ale-py with the Machado et al. / Dopamine protocol (paper A.4)."""
+
+    kind: Literal["atari"] = "atari"
+    games: list[str] = listed(ATARI_12)
+    """ALE game ids (ALE/<id>-v5), one task each, in task order; default the paper's 12."""
+    sticky_actions: float = bounded(0.25, ge=0.0, le=1.0)
+    """Probability that a frame repeats the previous action (Machado et al. 2018)."""
+    frame_skip: int = bounded(4, ge=1)
+    """Frames per agent step; the last two are max-pooled."""
+    screen_size: int = bounded(84, ge=8)
+    """Observations are grayscale frames area-resized to this size squared."""
+    frame_stack: int = bounded(4, ge=1)
+    """Frames per observation, newest last, zeros before the episode's first."""
+    max_episode_steps: int = bounded(27_000, ge=1)
+    """Agent steps per episode before it is cut (27,000 = 108,000 frames)."""
+
+    def check(self) -> None:
+        if not self.games:
+            raise ConfigError("tasks.games: needs at least one game")
+        if len(set(self.games)) != len(self.games):
+            raise ConfigError(f"tasks.games: a game is listed twice in {self.games}")
 
 
 def area_weights(n_in: int, n_out: int) -> np.ndarray:

@@ -30,14 +30,100 @@ Choices where the paper and the reference code differ (docs/deviations.md):
 from __future__ import annotations
 
 import contextlib
+from dataclasses import dataclass
+from typing import Literal
 
 import Box2D
 import numpy as np
 from Box2D.b2 import fixtureDef, polygonShape
 from gymnasium.envs.box2d import bipedal_walker as bw
 
-from emcluster_dist.config import BipedalLegsTasks, BipedalTrackTasks
+from emcluster_dist.config.fields import ConfigError, bounded, listed
 from emcluster_dist.tasks.base import Mode
+
+# BipedalWalker geometry in meters: gymnasium's terrain step is 14/30 m, the walker starts at 4.67 m,
+# gymnasium's course ends at 88.67 m (190 steps).
+_STEP_M = 14 / 30
+_COURSE_M = 190 * _STEP_M
+TRACK_EVENTS = ("high_jump", "long_jump", "sprint", "medium_run", "marathon", "hurdles")
+
+
+@dataclass
+class BipedalTrackTasks:
+    """BipedalWalker track and field (paper A.3; reference 1.4): different rewards, one body, flat ground."""
+
+    kind: Literal["bipedal_track"] = "bipedal_track"
+    tasks: list[str] = listed(["high_jump", "long_jump", "sprint", "medium_run", "marathon", "hurdles"])
+    """Which events, in task order (each at most once): high_jump, long_jump, sprint, medium_run, marathon, hurdles."""
+    leg_length: float = bounded(45.0, gt=0.0)
+    """Length of each leg segment in gymnasium's 1/30 m units (its own walker: 34; the paper: 45)."""
+    long_jump_finish: float = bounded(0.3 * _COURSE_M, gt=0.0)
+    """x (m) that ends a long-jump episode (reference code: 0.3 of the course, 26.6 m)."""
+    sprint_finish: float = bounded(0.3 * _COURSE_M, gt=0.0)
+    """x (m) of the sprint's finish line (0.3 of the course, 26.6 m)."""
+    medium_run_finish: float = bounded(0.5 * _COURSE_M, gt=0.0)
+    """x (m) of the medium run's finish line (44.3 m)."""
+    marathon_finish: float = bounded(_COURSE_M, gt=0.0)
+    """x (m) of the marathon's and the hurdles' finish line (the whole course, 88.67 m)."""
+    hurdle_height: float = bounded(1.0, gt=0.0)
+    """Height of a hurdle (m)."""
+    hurdle_width: float = bounded(_STEP_M, gt=0.0)
+    """Width of a hurdle (m; one terrain step)."""
+    hurdle_spacing: float = bounded(4.0, gt=0.0)
+    """Ground between two hurdles (m)."""
+    first_hurdle: float = bounded(20 * _STEP_M, gt=0.0)
+    """x (m) of the first hurdle's left edge (the end of the start pad, 9.33 m)."""
+    energy_cost: float = bounded(3.5e-4, ge=0.0)
+    """Energy cost c: each step pays c * 80 * sum |a_i| (paper: 3.5e-4)."""
+    marathon_energy_cost: float = bounded(3.5e-4, ge=0.0)
+    """The marathon's energy cost (the reference code used 6.5e-4; the paper names 3.5e-4)."""
+    fall_penalty: float = bounded(100.0, ge=0.0)
+    """A fall (hull on the ground, or leaving the course to the left) ends the episode with -this."""
+    train_max_steps: int = bounded(2000, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = bounded(2000, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes."""
+
+    def check(self) -> None:
+        if not self.tasks:
+            raise ConfigError("tasks.tasks: needs at least one event")
+        unknown = [e for e in self.tasks if e not in TRACK_EVENTS]
+        if unknown:
+            raise ConfigError(f"tasks.tasks: unknown event {unknown[0]!r} (known: {', '.join(TRACK_EVENTS)})")
+        if len(set(self.tasks)) != len(self.tasks):
+            raise ConfigError(f"tasks.tasks: an event is listed twice in {self.tasks}")
+
+
+@dataclass
+class BipedalLegsTasks:
+    """BipedalWalker leg length x obstacles (paper A.3; reference 1.5): gymnasium's reward, different bodies and stumps."""
+
+    kind: Literal["bipedal_legs"] = "bipedal_legs"
+    leg_lengths: list[float] = bounded([25.0, 35.0, 45.0], gt=0.0)
+    """Leg segment lengths (1/30 m units); each is tried with every obstacle spacing."""
+    obstacle_spacings: list[float] = bounded([0.0, 2.0, 4.0], ge=0.0)
+    """Ground between two stumps (m), one task each per leg length; 0 is flat ground with no stump."""
+    obstacle_height: float = bounded(0.25, gt=0.0)
+    """Height of a stump (m)."""
+    obstacle_width: float = bounded(_STEP_M, gt=0.0)
+    """Width of a stump (m; one terrain step)."""
+    first_obstacle: float = bounded(20 * _STEP_M, gt=0.0)
+    """x (m) of the first stump's left edge (the end of the start pad)."""
+    finish_x: float = bounded(_COURSE_M, gt=0.0)
+    """x (m) that ends an episode (gymnasium's finish line, 88.67 m)."""
+    energy_cost: float = bounded(3.5e-4, ge=0.0)
+    """Energy cost c: each step pays c * 80 * sum |a_i| (gymnasium's own 3.5e-4)."""
+    fall_penalty: float = bounded(100.0, ge=0.0)
+    """A fall ends the episode with -this (gymnasium: 100)."""
+    train_max_steps: int = bounded(2000, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = bounded(2000, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes."""
+
+    def check(self) -> None:
+        if not self.leg_lengths or not self.obstacle_spacings:
+            raise ConfigError("tasks.leg_lengths, tasks.obstacle_spacings: each needs at least one value")
+
 
 START_X = bw.TERRAIN_STEP * bw.TERRAIN_STARTPAD / 2            # where the hull starts (4.67 m)
 COURSE_END = (bw.TERRAIN_LENGTH - bw.TERRAIN_GRASS) * bw.TERRAIN_STEP   # gymnasium's finish line (88.67 m)

@@ -14,12 +14,43 @@ negates it on the wrong side, which makes left and right tasks asymmetric
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from emcluster_dist.config import ChainTasks
+from emcluster_dist.config.fields import ConfigError, bounded
 from emcluster_dist.tasks.base import Mode, optimal_return
+
+
+@dataclass
+class ChainTasks:
+    """The 1-D chain: start in the middle, the goal at one end (paper A.1; reference 1.1)."""
+
+    kind: Literal["chain"] = "chain"
+    length: int = bounded(51, ge=3)
+    """Number of states; the two ends are the goals."""
+    start: int | None = None
+    """Start state; null means the middle, length // 2."""
+    reward_periods: list[int] = bounded([16, 0, 2, 4, 8], ge=0)
+    """One reward schedule per entry: k > 0 pays +-1/|goal - pos| at positions that are multiples of k; 0 pays only at the goal. Each schedule gives a right-goal and a left-goal task."""
+    step_cost: float = bounded(0.1, ge=0.0)
+    """Paid on every step (reference code; the paper's text omits it)."""
+    goal_reward: float = 20.0
+    """Added on reaching the goal."""
+    train_max_steps: int = bounded(50, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = bounded(50, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes."""
+
+    def check(self) -> None:
+        start = self.length // 2 if self.start is None else self.start
+        if not 0 < start < self.length - 1:
+            raise ConfigError(f"tasks.start: must lie strictly between the goals 0 and {self.length - 1}, got {start}")
+        if not self.reward_periods:
+            raise ConfigError("tasks.reward_periods: needs at least one schedule")
 
 
 class ChainEnv(gym.Env):

@@ -11,13 +11,57 @@ reference code.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from emcluster_dist.config import CornerGridTasks
+from emcluster_dist.config.fields import ConfigError, bounded, listed
 from emcluster_dist.tasks.base import Mode, optimal_return
+
+# The paper's corner grid: three goals per corner, in the reference code's task order.
+CORNER_GOALS_7 = [[0, 0], [1, 0], [0, 1], [0, 6], [1, 6], [0, 5],
+                  [6, 6], [5, 6], [6, 5], [6, 0], [5, 0], [6, 1]]
+
+
+@dataclass
+class CornerGridTasks:
+    """The corner grid world: start at the centre, one goal cell per task (paper A.1; reference 1.2)."""
+
+    kind: Literal["corner_grid"] = "corner_grid"
+    size: int = bounded(7, ge=2)
+    """Edge length of the square grid."""
+    start: list[int] | None = None
+    """Start cell [x, y]; null means the centre."""
+    goals: list[list[int]] = listed(CORNER_GOALS_7)
+    """Goal cells [x, y], one task each, in task order."""
+    goal_reward: float = 10.0
+    """Reward on reaching the goal (which terminates the episode); other steps pay 1/euclidean distance."""
+    train_max_steps: int = bounded(50, ge=1)
+    """Time limit (truncation) of training episodes."""
+    eval_max_steps: int = bounded(7, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes (reference code: 7)."""
+
+    def check(self) -> None:
+        cells = ([] if self.start is None else [("tasks.start", self.start)]) + [
+            (f"tasks.goals[{i}]", g) for i, g in enumerate(self.goals)]
+        for path, cell in cells:
+            if len(cell) != 2:
+                raise ConfigError(f"{path}: a cell is [x, y], got {cell!r}")
+            if not all(0 <= c < self.size for c in cell):
+                raise ConfigError(f"{path}: {cell!r} lies outside the {self.size}x{self.size} grid")
+        if not self.goals:
+            raise ConfigError("tasks.goals: needs at least one goal")
+        start = [self.size // 2, self.size // 2] if self.start is None else self.start
+        seen: dict[tuple[int, int], int] = {}
+        for i, g in enumerate(self.goals):
+            if g == start:
+                raise ConfigError(f"tasks.goals[{i}]: {g!r} is the start cell")
+            if tuple(g) in seen:
+                raise ConfigError(f"tasks.goals[{i}]: {g!r} repeats tasks.goals[{seen[tuple(g)]}]")
+            seen[tuple(g)] = i
 
 MOVES = ((1, 0), (0, 1), (-1, 0), (0, -1))
 

@@ -9,11 +9,33 @@ The pendulum never terminates; the time limit truncates (500 training steps,
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
 from gymnasium.envs.classic_control.pendulum import DEFAULT_X, DEFAULT_Y, PendulumEnv
 
-from emcluster_dist.config import PendulumTasks
+from emcluster_dist.config.fields import ConfigError, bounded
 from emcluster_dist.tasks.base import Mode
+
+
+@dataclass
+class PendulumTasks:
+    """The gymnasium pendulum with one pole length per task (paper A.2; reference 1.3)."""
+
+    kind: Literal["pendulum"] = "pendulum"
+    lengths: list[float] = bounded([0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3], gt=0.0)
+    """Pole length of each task, in task order; the length enters only the dynamics."""
+    gravity: float = bounded(10.0, gt=0.0)
+    """Gravitational acceleration g."""
+    train_max_steps: int = bounded(500, ge=1)
+    """Time limit (truncation) of training episodes (reference code: 500)."""
+    eval_max_steps: int = bounded(200, ge=1)
+    """Time limit (truncation) of E-step evaluation episodes (reference code: 200)."""
+
+    def check(self) -> None:
+        if not self.lengths:
+            raise ConfigError("tasks.lengths: needs at least one length")
 
 
 MASS, DT, MAX_SPEED, MAX_TORQUE = 1.0, 0.05, 8.0, 2.0

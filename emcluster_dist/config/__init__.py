@@ -1,0 +1,236 @@
+"""Typed configuration: one dataclass per component, loaded from YAML.
+
+A config file has the top-level keys `name` and `seed` and one section per
+component: `tasks`, `algorithm`, `em`, `replay`, `runtime`, `faults`, `observe`.
+The `tasks` and `algorithm` sections pick their dataclass by their `kind` key;
+each kind's dataclass lives with its task set or algorithm (tasks/*.py,
+algorithms/*.py), the others in config/sections.py. Every field has a default;
+a file names only what it changes.
+
+Loading is strict: an unknown key, a value of the wrong type, a value out of
+range or an impossible combination raises `ConfigError` with one line naming
+the field. Each section checks itself (its `check()`); the rules across
+sections are config/rules.py. `--set section.key=value` overrides are applied
+to the raw mapping before validation, so they are checked exactly like the file.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Iterator, Union
+
+import yaml
+
+from emcluster_dist.config.fields import ConfigError, build, check_bounds, coerce
+from emcluster_dist.config.rules import check_across
+from emcluster_dist.config.sections import (EMConfig, FaultsConfig, ObserveConfig, ReplayConfig, RuntimeConfig,
+                                            Strategy)
+
+if TYPE_CHECKING:
+    from emcluster_dist.algorithms.iqn import IQNConfig
+    from emcluster_dist.algorithms.multitask_td3 import MultiHeadTD3Config, PCGradTD3Config
+    from emcluster_dist.algorithms.tabular_q import TabularQConfig
+    from emcluster_dist.algorithms.td3 import TD3Config
+    from emcluster_dist.tasks.atari import AtariTasks
+    from emcluster_dist.tasks.bipedal import BipedalLegsTasks, BipedalTrackTasks
+    from emcluster_dist.tasks.chain import ChainTasks
+    from emcluster_dist.tasks.corner_grid import CornerGridTasks
+    from emcluster_dist.tasks.pendulum import PendulumTasks
+
+    TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks, AtariTasks, BipedalTrackTasks, BipedalLegsTasks]
+    AlgorithmConfig = Union[TabularQConfig, TD3Config, MultiHeadTD3Config, PCGradTD3Config, IQNConfig]
+
+
+class Kinds(Mapping):
+    """kind -> its section's dataclass, each imported from where it lives on first use (a run imports
+    only its own task set's and algorithm's modules)."""
+
+    def __init__(self, where: dict[str, str]):
+        self.where = where
+
+    def __getitem__(self, kind: str) -> type:
+        module, _, name = self.where[kind].partition(":")
+        return getattr(importlib.import_module(module), name)
+
+    def __contains__(self, kind: object) -> bool:
+        return kind in self.where
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.where)
+
+    def __len__(self) -> int:
+        return len(self.where)
+
+
+TASK_CONFIGS = Kinds({"chain": "emcluster_dist.tasks.chain:ChainTasks",
+                      "corner_grid": "emcluster_dist.tasks.corner_grid:CornerGridTasks",
+                      "pendulum": "emcluster_dist.tasks.pendulum:PendulumTasks",
+                      "atari": "emcluster_dist.tasks.atari:AtariTasks",
+                      "bipedal_track": "emcluster_dist.tasks.bipedal:BipedalTrackTasks",
+                      "bipedal_legs": "emcluster_dist.tasks.bipedal:BipedalLegsTasks"})
+ALGORITHM_CONFIGS = Kinds({"tabular_q": "emcluster_dist.algorithms.tabular_q:TabularQConfig",
+                           "td3": "emcluster_dist.algorithms.td3:TD3Config",
+                           "multihead_td3": "emcluster_dist.algorithms.multitask_td3:MultiHeadTD3Config",
+                           "pcgrad_td3": "emcluster_dist.algorithms.multitask_td3:PCGradTD3Config",
+                           "iqn": "emcluster_dist.algorithms.iqn:IQNConfig"})
+KINDED: dict[str, Kinds] = {"tasks": TASK_CONFIGS, "algorithm": ALGORITHM_CONFIGS}
+DEFAULT_KINDS = {"tasks": "corner_grid", "algorithm": "tabular_q"}
+
+
+@dataclass
+class Config:
+    """A whole run."""
+
+    name: str = "run"
+    """Run name; the default run directory is runs/<name>-<timestamp>."""
+    seed: int = field(default=0, metadata={"ge": 0})
+    """Root seed: every worker's stream is derived from it."""
+    tasks: TaskConfig = field(default_factory=lambda: TASK_CONFIGS[DEFAULT_KINDS["tasks"]]())
+    algorithm: AlgorithmConfig = field(default_factory=lambda: ALGORITHM_CONFIGS[DEFAULT_KINDS["algorithm"]]())
+    em: EMConfig = field(default_factory=EMConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    faults: FaultsConfig = field(default_factory=FaultsConfig)
+    observe: ObserveConfig = field(default_factory=ObserveConfig)
+
+
+SECTIONS: dict[str, type] = {"em": EMConfig, "replay": ReplayConfig, "runtime": RuntimeConfig,
+                             "faults": FaultsConfig, "observe": ObserveConfig}
+_TOP = {"name": str, "seed": int}          # the top-level scalars and their types
+
+
+def _build_kinded(section: str, data: Any) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{section}: expected a mapping, got {data!r}")
+    registry = KINDED[section]
+    kind = data.get("kind", DEFAULT_KINDS[section])
+    if kind not in registry:
+        raise ConfigError(f"{section}.kind: unknown {section} kind {kind!r} (known: {', '.join(registry)})")
+    return build(registry[kind], {**data, "kind": kind}, section)
+
+
+def check(cfg: Config) -> None:
+    """Every section's own checks, in file order, then the rules across sections."""
+    for name in ("tasks", "algorithm", *SECTIONS):
+        section_check = getattr(getattr(cfg, name), "check", None)
+        if section_check is not None:
+            section_check()
+    check_across(cfg)
+
+
+def from_dict(data: Any) -> Config:
+    """Build and check a Config from a plain mapping (as read from YAML)."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"config: expected a mapping at the top level, got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(Config)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{unknown[0]}: unknown key (known: {', '.join(sorted(known))})")
+    kwargs: dict[str, Any] = {}
+    for name, tp in _TOP.items():
+        if name in data:
+            kwargs[name] = coerce(data[name], tp, name)
+            check_bounds(kwargs[name], Config.__dataclass_fields__[name].metadata, name)
+    for name in KINDED:
+        kwargs[name] = _build_kinded(name, data.get(name))
+    for name, cls in SECTIONS.items():
+        kwargs[name] = build(cls, data.get(name), name)
+    cfg = Config(**kwargs)
+    check(cfg)
+    return cfg
+
+
+def to_dict(cfg: Any) -> Any:
+    """The resolved config as plain data (what is saved as config.yaml)."""
+    return dataclasses.asdict(cfg)
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """`section.key=value` -> (["section", "key"], value), the value parsed as YAML."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. em.n_policies=4")
+    key, _, raw = item.partition("=")
+    parts = [p for p in key.strip().split(".")]
+    if not all(parts) or len(parts) > 2:
+        raise ConfigError(f"--set {item!r}: KEY is 'name', 'seed' or 'section.key'")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"--set {key}: value is not valid YAML ({str(e).splitlines()[0]})") from None
+    return parts, value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """Apply `--set` items to a raw mapping (a copy is returned)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for item in overrides:
+        parts, value = parse_override(item)
+        if len(parts) == 1:
+            out[parts[0]] = value
+            continue
+        section, key = parts
+        current = out.get(section)
+        if current is None:
+            current = {}
+        if not isinstance(current, dict):
+            raise ConfigError(f"--set {section}.{key}: {section} is not a section")
+        current = dict(current)
+        if section in KINDED and key == "kind" and current.get("kind", DEFAULT_KINDS[section]) != value:
+            # A new kind starts from that kind's defaults: the old kind's keys may not exist there.
+            current = {}
+        current[key] = value
+        out[section] = current
+    return out
+
+
+BUILTIN_CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+"""The shipped configs (package data; `configs/` at the top of the repository links here)."""
+
+
+def builtin_configs() -> list[str]:
+    """Names of the shipped configs (`corner_grid`, `atari12`, ...)."""
+    return sorted(p.stem for p in BUILTIN_CONFIGS.glob("*.yaml"))
+
+
+def resolve_config(path: str | Path) -> Path:
+    """A config file: `path` where it exists, else the shipped config it names, from any directory:
+    `corner_grid`, `corner_grid.yaml` or `configs/corner_grid.yaml`."""
+    p = Path(path)
+    if p.is_file():
+        return p
+    name = p.name.removesuffix(".yaml").removesuffix(".yml")
+    if str(p.parent) in (".", "configs") and (BUILTIN_CONFIGS / f"{name}.yaml").is_file():
+        return BUILTIN_CONFIGS / f"{name}.yaml"
+    raise ConfigError(f"{p}: no such config file, and no shipped config of that name "
+                      f"(shipped: {', '.join(builtin_configs())})")
+
+
+def read_yaml(path: str | Path) -> dict:
+    """Read a config file's raw mapping (a path, or the name of a shipped config: resolve_config)."""
+    p = resolve_config(path)
+    try:
+        data = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
+    return {} if data is None else data
+
+
+def load(path: str | Path | None, overrides: list[str] = ()) -> Config:
+    """Load a config file (or the defaults, for None), apply `--set` overrides and check the result."""
+    data = read_yaml(path) if path is not None else {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return from_dict(apply_overrides(data, list(overrides)))
+
+
+__all__ = ["ALGORITHM_CONFIGS", "BUILTIN_CONFIGS", "Config", "ConfigError", "DEFAULT_KINDS", "EMConfig", "FaultsConfig",
+           "KINDED", "ObserveConfig", "ReplayConfig", "RuntimeConfig", "SECTIONS", "Strategy", "TASK_CONFIGS",
+           "apply_overrides", "builtin_configs", "check", "from_dict", "load", "parse_override", "read_yaml",
+           "resolve_config", "to_dict"]

@@ -1,0 +1,132 @@
+"""The machinery every config section is built with: bounded fields, strict type coercion, one-line
+errors (ConfigError names the field). Sections are plain dataclasses; `build` checks a raw mapping
+against one, key by key."""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import field
+from typing import Any, Literal, Union
+
+
+class ConfigError(ValueError):
+    """A config that cannot be run; the message names the field."""
+
+
+def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
+             le: float | None = None, lt: float | None = None) -> Any:
+    """A dataclass field with range constraints checked at load time."""
+    bounds = {k: v for k, v in dict(ge=ge, gt=gt, le=le, lt=lt).items() if v is not None}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata=bounds)
+    return field(default=default, metadata=bounds)
+
+
+def listed(default: list) -> Any:
+    return field(default_factory=lambda: [list(x) if isinstance(x, list) else x for x in default])
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return " | ".join(repr(a) for a in typing.get_args(tp))
+    if origin in (Union, types.UnionType):
+        return " or ".join(_type_name(a) for a in typing.get_args(tp))
+    if origin is list:
+        return f"list of {_type_name(typing.get_args(tp)[0])}"
+    if tp is type(None):
+        return "null"
+    return getattr(tp, "__name__", str(tp))
+
+
+def coerce(value: Any, tp: Any, path: str) -> Any:
+    """Check `value` against the type hint `tp`; return it (ints widened to float where a float is asked)."""
+    origin = typing.get_origin(tp)
+    bad = ConfigError(f"{path}: expected {_type_name(tp)}, got {value!r}")
+    if origin is Literal:
+        if value not in typing.get_args(tp):
+            raise ConfigError(f"{path}: must be one of {_type_name(tp)}, got {value!r}")
+        return value
+    if origin in (Union, types.UnionType):
+        args = typing.get_args(tp)
+        if value is None and type(None) in args:
+            return None
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return coerce(value, arg, path)
+            except ConfigError:
+                continue
+        raise bad
+    if origin is list:
+        if not isinstance(value, list):
+            raise bad
+        (item,) = typing.get_args(tp)
+        return [coerce(v, item, f"{path}[{i}]") for i, v in enumerate(value)]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise bad
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad
+        return value
+    if tp is float:
+        # YAML 1.1 reads "1e-6" as a string; accept any string that is a plain number.
+        if isinstance(value, str):
+            try:
+                value = float(value)
+            except ValueError:
+                raise bad from None
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        if not math.isfinite(value):
+            raise ConfigError(f"{path}: must be a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise bad
+        return value
+    raise ConfigError(f"{path}: unsupported field type {tp!r}")  # a programming error in this module
+
+
+def check_bounds(value: Any, meta: Any, path: str) -> None:
+    if value is None or not meta:
+        return
+    values = value if isinstance(value, list) else [value]
+    for v in values:
+        if isinstance(v, str):         # a literal beside a number (em.n_policies: auto)
+            continue
+        if "ge" in meta and v < meta["ge"]:
+            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {value!r}")
+        if "gt" in meta and v <= meta["gt"]:
+            raise ConfigError(f"{path}: must be > {meta['gt']}, got {value!r}")
+        if "le" in meta and v > meta["le"]:
+            raise ConfigError(f"{path}: must be <= {meta['le']}, got {value!r}")
+        if "lt" in meta and v >= meta["lt"]:
+            raise ConfigError(f"{path}: must be < {meta['lt']}, got {value!r}")
+
+
+def build(cls: type, data: Any, path: str) -> Any:
+    """An instance of the section dataclass `cls` from the raw mapping `data` at `path`; unknown keys,
+    wrong types and values out of range raise ConfigError."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{path}.{unknown[0]}: unknown key (known: {', '.join(fields)})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        value = coerce(data[name], hints[name], f"{path}.{name}")
+        check_bounds(value, f.metadata, f"{path}.{name}")
+        kwargs[name] = value
+    return cls(**kwargs)

@@ -1,0 +1,36 @@
+"""The rules that span sections (each section checks itself: its `check()`), in one small place."""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from emcluster_dist.config.fields import ConfigError
+
+if TYPE_CHECKING:
+    from emcluster_dist.config import Config
+
+ONLINE = ("tabular_q",)          # algorithms that learn from each step as it comes: no replay, no torch
+FRAME_REPLAY = ("iqn",)          # algorithms with a stacked-frame replay
+
+
+def check_across(cfg: Config) -> None:
+    a, r = cfg.algorithm, cfg.runtime
+    if cfg.replay.persist and a.kind in FRAME_REPLAY:
+        raise ConfigError(f"replay.persist: not available for {a.kind}'s frame replay yet")
+    if r.learner_gpus > 0 and a.kind in ONLINE:
+        raise ConfigError(f"runtime.learner_gpus: {a.kind} runs on the CPU; set it to 0")
+    if r.collectors and not (cfg.replay.actor and a.kind not in ONLINE):
+        raise ConfigError("runtime.collectors: collectors feed a replay actor; they need a replay-based algorithm "
+                          "and replay.actor")
+    if a.kind in ONLINE:
+        if r.evaluator_gpus > 0:
+            raise ConfigError(f"runtime.evaluator_gpus: {a.kind} runs on the CPU; set it to 0")
+        if r.inference_dtype != "float32":
+            raise ConfigError(f"runtime.inference_dtype: {a.kind} has no precision to choose; {r.inference_dtype} "
+                              "is for torch algorithms")
+    if r.inference_dtype == "float16":
+        players = [("evaluator_gpus", r.evaluator_gpus),
+                   ("collector_gpus", r.collector_gpus) if r.collectors else ("learner_gpus", r.learner_gpus)]
+        cpu = [key for key, gpus in players if gpus <= 0]
+        if cpu:
+            raise ConfigError(f"runtime.inference_dtype: float16 acting needs CUDA, but runtime.{cpu[0]} is 0 "
+                              "(bfloat16 is the CPU's reduced precision)")

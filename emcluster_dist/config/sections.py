@@ -1,0 +1,165 @@
+"""The sections every run has, each with the checks that need only itself: em (the E/M loop), replay,
+runtime, faults, observe. The kinded sections (tasks, algorithm) live with their task set and
+algorithm (tasks/*.py, algorithms/*.py); rules across sections are in config/rules.py."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from emcluster_dist.config.fields import ConfigError, bounded
+
+
+Strategy = Literal["em", "single", "per_task", "random_fixed"]
+
+
+@dataclass
+class EMConfig:
+    """The E/M loop."""
+
+    strategy: Strategy = "em"
+    """em: reassign every E-step; single (SP): one policy, all tasks; per_task (PPT): one policy per task; random_fixed: one random partition drawn at start."""
+    n_policies: int | Literal["auto"] = bounded(4, ge=1)
+    """Number of policies for em and random_fixed (single uses 1, per_task one per task); auto (em only, beyond the paper): start with max_policies and let the loop retire the ones it does not need (em/auto_n.py)."""
+    max_policies: int = bounded(8, ge=1)
+    """With n_policies auto: the policies the run starts with."""
+    auto_tolerance: float = bounded(0.05, ge=0.0)
+    """With n_policies auto: a task's candidates are the live policies within this fraction of |best return| of its best; it goes to the candidate the plain argmax gives the most tasks."""
+    retire_after: int | None = bounded(None, ge=1)
+    """With n_policies auto: a live policy that holds no task at this many consecutive E-steps retires (no more M-steps or evaluation); unset: min(5, max(1, iterations // 20))."""
+    retire_warmup: int | None = bounded(None, ge=0)
+    """With n_policies auto: no policy retires and no merge trial starts during the first this many E-steps (untrained policies' scores are noise); unset: min(10, iterations // 10)."""
+    merge_trial: int | None = bounded(None, ge=0)
+    """With n_policies auto: E-steps a merge trial suspends the smallest cluster's policy for, to see whether the other policies can hold its tasks (em/auto_n.py); 0: no trials; unset: min(10, max(1, iterations // 20))."""
+    steps_per_m_step: int = bounded(500, ge=1)
+    """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
+    eval_episodes: int = bounded(3, ge=1)
+    """Greedy episodes per (policy, task) pair in the E-step."""
+    eval_steps: int | None = bounded(None, ge=1)
+    """If set, each pair runs whole episodes until this many steps instead (Atari: 27,000), and scores their mean return."""
+    iterations: int = bounded(200, ge=1)
+    """Number of E/M iterations; a final E-step follows the last M-step."""
+    task_sampling: Literal["uniform", "least_transitions"] = "uniform"
+    """M-step task choice per episode: uniform over the assigned tasks, or the assigned task with the fewest steps so far in this M-step."""
+    assignment: Literal["hard", "soft"] = "hard"
+    """hard: each policy trains on the tasks it wins (the paper); soft: each policy samples every task in proportion to the task's weight on it, a softmax over policies of the task's normalised E-step returns (em/soft.py); the argmax stays the reported assignment. em only, with task_sampling uniform."""
+    soft_temperature: float = bounded(0.1, gt=0.0)
+    """The soft weights' temperature on returns normalised to [0, 1] per task: small approaches the hard argmax, large an even spread."""
+    e_step: Literal["full", "racing"] = "full"
+    """full: every pair plays the whole budget (the paper); racing: per task the candidates play rounds and a policy confidently below the task's leader leaves its race (em/racing.py); em only."""
+    racing_confidence: float = bounded(0.95, gt=0.5, lt=1.0)
+    """With e_step racing: the one-sided confidence of the paired t-test and the sign test that both must pass to drop a policy from a task's race, over all its rounds (each round tests at 1 - (1 - racing_confidence) / (rounds - 1))."""
+    racing_margin: float = bounded(0.01, ge=0.0, lt=1.0)
+    """With e_step racing: a policy leaves a task's race only when confidently below the leader by more than this share of the leader's |mean return| (near-ties play the whole budget)."""
+    racing_round: int = bounded(2, ge=1)
+    """With e_step racing and eval_episodes: episodes per pair per round; the elimination tests run after each (em/racing.py)."""
+    racing_share: float = bounded(0.125, gt=0.0, le=1.0)
+    """With e_step racing and eval_steps: the share of the step budget each round adds per pair."""
+
+    def check(self) -> None:
+        # the options beyond the paper act on assignments, which only strategy em makes
+        if self.n_policies == "auto" and self.strategy != "em":
+            raise ConfigError(f"em.n_policies: auto is for strategy em, not {self.strategy}")
+        if self.assignment == "soft" and self.strategy != "em":
+            raise ConfigError(f"em.assignment: soft assignments are for strategy em, not {self.strategy}")
+        if self.e_step == "racing" and self.strategy != "em":
+            raise ConfigError(f"em.e_step: racing decides assignments, and strategy {self.strategy} does not use them; "
+                              "use it with strategy em")
+        if self.assignment == "soft" and self.task_sampling != "uniform":
+            raise ConfigError("em.assignment: soft samples each episode's task by its weights; set em.task_sampling: uniform")
+
+
+@dataclass
+class ReplayConfig:
+    """Where a replay-based algorithm's buffers live (ignored by online algorithms such as tabular_q)."""
+
+    actor: bool = True
+    """One replay-buffer actor per policy; false keeps each buffer inside its learner's process."""
+    chunk: int = bounded(128, ge=1)
+    """Transitions the learner sends to its replay actor per call."""
+    prefetch: int = bounded(32, ge=1)
+    """Batches fetched per sample call; the next call is in flight while these train."""
+    persist: bool = False
+    """Write every transition to the run directory (replay/policy_NNN/, Arrow IPC segments, in the background) so that a resume or a restarted replay actor gets the buffer back exactly; needs replay.actor."""
+    segment_rows: int = bounded(50_000, ge=1)
+    """Transitions per segment file when persisting."""
+
+    def check(self) -> None:
+        if self.persist and not self.actor:
+            raise ConfigError("replay.persist: needs replay.actor (the replay actor writes the segments)")
+
+
+@dataclass
+class RuntimeConfig:
+    """Where and how the workers run."""
+
+    address: str | None = None
+    """Ray cluster to join ("auto", "host:6379", "ray://..."); null starts a local instance."""
+    num_cpus: int | None = bounded(None, ge=1)
+    """CPUs of the local instance; null means all of this machine's. Not allowed with address."""
+    evaluators: int = bounded(2, ge=1)
+    """Number of evaluator actors."""
+    learner_cpus: float | None = bounded(None, gt=0.0)
+    """Logical CPUs per learner actor; null shares the cluster's CPUs among all actors."""
+    evaluator_cpus: float | None = bounded(None, gt=0.0)
+    """Logical CPUs per evaluator actor; null shares the cluster's CPUs among all actors."""
+    learner_gpus: float = bounded(0.0, ge=0.0)
+    """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA."""
+    evaluator_gpus: float = bounded(0.0, ge=0.0)
+    """GPUs per evaluator actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
+    envs_per_actor: int | None = bounded(None, ge=1)
+    """Environments an evaluator steps at once, with one forward pass per step for all of them; null: the task set's default (chain and corner grid 16, pendulum 140, Atari and the walkers 8). 1 plays one environment at a time."""
+    train_envs_per_actor: int = bounded(1, ge=1)
+    """Environments a learner that plays its own episodes, or a collector, steps at once (one forward pass per step for all); the updates per env step stay the algorithm's. 1, the default, plays the paper's one environment at a time. With several, a frame replay (iqn) holds each environment's episode back until it ends, then stores it whole."""
+    inference_dtype: Literal["float32", "bfloat16", "float16"] = "float32"
+    """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: bfloat16 on a CPU (fast with AMX or AVX-512 BF16; slower without; iqn acts with a copy of its network cast once per weight change, td3 autocasts), float16 needs the acting actors on CUDA. torch algorithms only."""
+    collectors: int = bounded(0, ge=0)
+    """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
+    collector_cpus: float | None = bounded(None, gt=0.0)
+    """Logical CPUs per collector actor; null shares the cluster's CPUs among all actors."""
+    collector_gpus: float = bounded(0.0, ge=0.0)
+    """GPUs per collector actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
+    collector_sync_steps: int = bounded(1000, ge=1)
+    """Env steps a collector plays per round; each round starts with the learner's newest weights."""
+    include_dashboard: bool = False
+    """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
+    start_timeout_s: float | None = bounded(None, gt=0.0)
+    """Seconds the run's actors (and any replacement) may take to be placed and started; past it the run stops naming the actors and resources that could not be placed. null: 300 on a local instance, 1800 when joining a cluster (an autoscaler may be adding nodes)."""
+
+    def check(self) -> None:
+        if self.collector_gpus > 0 and not self.collectors:
+            raise ConfigError("runtime.collector_gpus: set runtime.collectors too")
+        for key in ("learner_gpus", "evaluator_gpus", "collector_gpus"):
+            gpus = getattr(self, key)
+            if gpus > 1 and gpus != int(gpus):
+                raise ConfigError(f"runtime.{key}: above 1 it must be a whole number (Ray's rule), got {gpus}")
+        if self.address is not None and self.num_cpus is not None:
+            raise ConfigError("runtime.num_cpus: sets the CPUs of a local instance; a cluster given by runtime.address "
+                              "has its own")
+
+
+@dataclass
+class FaultsConfig:
+    """What the run survives and what stops it (docs/fault-tolerance.md)."""
+
+    max_failures: int = bounded(3, ge=0)
+    """Actor failures survived per run (a dead or hung evaluator, a dead learner or replay actor); one more stops the run, last checkpoint intact."""
+    eval_timeout_s: float | None = bounded(1800.0, gt=0.0)
+    """Seconds an evaluator may spend on one work item (a policy on a few tasks) before it counts as hung, is replaced and its work rescheduled; null waits forever."""
+    on_nonfinite: Literal["stop", "skip"] = "stop"
+    """A NaN or inf reward, observation or loss: stop the run naming policy, task and step, or skip it (the episode ends there, the update is dropped) and count it."""
+
+
+@dataclass
+class ObserveConfig:
+    """What the run writes to its directory."""
+
+    tensorboard: bool = True
+    """Write TensorBoard events under tb/."""
+    checkpoint_every: int = bounded(1, ge=1)
+    """Save a checkpoint every this many iterations (and always after the last)."""
+    keep_checkpoints: int = bounded(0, ge=0)
+    """Keep the newest this many checkpoints; 0 keeps all."""
+    progress_interval_s: float = bounded(5.0, ge=0.0)
+    """Seconds between progress lines when the console is not a terminal."""
+    plot_every: int = bounded(100, ge=0)
+    """Draw the learning curve and the assignment picture (as `emcluster plot`) into TensorBoard every this many E-steps, and at the last; 0 never."""
