@@ -473,8 +473,8 @@ def test_skip_mode_cuts_the_episode_learns_nothing_from_it_and_counts_it(envs):
     cut = int(result.metrics["nonfinite_skipped"])
     assert cut > 0 and result.episodes == 0                   # every episode was cut at its 5th step
     assert result.env_steps == 5 * cut                         # the bad step counts against T_M ...
-    assert len(learner.replay.store) == 4 * cut                # ... but is not learned from
-    assert np.isfinite(learner.replay.store.rings[0].reward[:4 * cut]).all()
+    assert len(learner.replay.service.store) == 4 * cut                # ... but is not learned from
+    assert np.isfinite(learner.replay.service.store.rings[0].reward[:4 * cut]).all()
 
 
 def test_an_evaluation_episode_cut_by_nan_scores_minus_inf_in_skip_mode_and_stops_otherwise():

@@ -221,6 +221,6 @@ def test_a_single_policy_run_trains_every_task_from_its_own_ring(kind):
                                           "em.strategy=single", "algorithm.batch_size=16", "em.iterations=2",
                                           "tasks.eval_max_steps=20", "tasks.train_max_steps=50")
     learner = workers.learners[0]
-    assert sum(len(r) for r in learner.replay.store.rings) == summary["env_steps"]
-    assert all(len(r) > 0 for r in learner.replay.store.rings)
+    assert sum(len(r) for r in learner.replay.service.store.rings) == summary["env_steps"]
+    assert all(len(r) > 0 for r in learner.replay.service.store.rings)
     assert learner.algo.updates > 0 and len(summary["returns"]) == 2
