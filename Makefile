@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test lint install bench results results-beyond lock clean
+.PHONY: run test lint install bench results results-beyond results-minatar lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -79,6 +79,19 @@ results-beyond: $(STAMP)
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
+# docs/results.md's MinAtar runs: 4 games, 1M frames per game (4M in all) for each of EM (n = 2),
+# PPT and SP (one policy, a head per game), 2 seeds; T_M = 50,000, so EM runs 40 iterations, PPT 20
+# and SP 80 to the same total frames. Many hours on 2 cores (docs/results.md says how many): a
+# session's processes end when it stops, so run it again to continue; every run checkpoints each
+# iteration and a finished one is kept.
+M := $(R)/minatar
+MINATAR := configs/minatar.yaml --seeds 2 --set 'tasks.games=[asterix,breakout,freeway,space_invaders]'
+results-minatar: $(STAMP)
+	$(SWEEP) $(MINATAR) --strategies per_task --set em.iterations=20 --out $(M)/per_task
+	$(SWEEP) $(MINATAR) --strategies em --set em.iterations=40 --out $(M)/em
+	$(SWEEP) $(MINATAR) --strategies single --set em.iterations=80 --out $(M)/single
+	$(BIN)/emcluster plot $(M)/per_task $(M)/em $(M)/single --out docs/figures/minatar --assignments em-seed0
+
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest
 # release that fits. base.lock (the image's runtime packages) takes its versions from dev.lock.
@@ -88,7 +101,7 @@ COMPILE = CUSTOM_COMPILE_COMMAND="make lock" $(LOCK_TOOL)/bin/pip-compile --quie
 	--strip-extras --no-emit-index-url --no-emit-find-links
 lock:
 	test -x $(LOCK_TOOL)/bin/pip-compile || { $(PY) -m venv $(LOCK_TOOL) && $(LOCK_TOOL)/bin/pip install -q $(PIP_TOOLS); }
-	$(COMPILE) $(UPGRADE) --extra dev --extra bench -c requirements/pins.in -o requirements/dev.lock pyproject.toml
+	$(COMPILE) $(UPGRADE) --extra dev --extra bench --extra minatar -c requirements/pins.in -o requirements/dev.lock pyproject.toml
 	rm -f requirements/base.lock
 	$(COMPILE) -c requirements/dev.lock -o requirements/base.lock pyproject.toml
 

@@ -9,7 +9,7 @@
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
     emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
     emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
-    emcluster bench atari | envs [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
+    emcluster bench atari | envs | minatar [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -71,9 +71,12 @@ def cmd_train(args) -> int:
     print(f"done: {summary['iterations']} iterations, {summary['env_steps']:,} env steps "
           f"(+{summary['eval_steps']:,} evaluation steps), {summary['wall_time_s']:.1f} s")
     print(f"mean return over tasks: {summary['mean_return']:.3f}")
-    if "human_normalised" in summary:
-        print(f"human-normalised score over {len(summary['human_normalised'])} games: "
-              f"mean {summary['hns_mean']:.3f}, median {summary['hns_median']:.3f}")
+    from emcluster_dist.tasks.scores import normaliser
+
+    n = normaliser(cfg.tasks.kind)
+    if n is not None and n.key in summary:
+        print(f"{n.words} over {len(summary[n.key])} games: "
+              f"mean {summary[f'{n.tag}_mean']:.3f}, median {summary[f'{n.tag}_median']:.3f}")
     print("clusters found (assigned policy's greedy return):")
     print_clusters(summary)
     print(f"run directory: {run_dir}")
@@ -193,7 +196,7 @@ def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
     return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
-            "envs": bench.envs, "plan": bench.plan}[args.what](args)
+            "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -257,14 +260,15 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
-    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan"],
+    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan", "minatar"],
                    help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
                         "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
                         "against stock BipedalWalker-v3; plan: the cost model's loop time from bench atari's "
-                        "--rates (docs/scaling.md)")
+                        "--rates (docs/scaling.md); minatar: random play's scores and env steps/s per game, IQN "
+                        "updates/s at N = 8..64 and acting's cost")
     b.add_argument("config", nargs="?", help="config (default: corner_grid; learner: pendulum; atari: atari12; "
-                                            "envs: both bipedal configs; plan: atari12)")
+                                            "envs: both bipedal configs; plan: atari12; minatar: minatar)")
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
     b.add_argument("--steps", type=int, default=3000, help="learner, atari, envs: timed env steps per measurement")

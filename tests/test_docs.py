@@ -22,6 +22,9 @@ def test_every_tensorboard_tag_is_in_the_glossary():
     doc = (ROOT / "docs" / "metrics.md").read_text()
     tags = re.findall(r'f?"((?:eval|em|train|perf)/[^"]*)"', source)
     assert len(tags) >= 10
+    from emcluster_dist.tasks.scores import _WHERE
+
+    tags = [t.replace("{n.tag}", tag) for t in tags for tag in ([w[0] for w in _WHERE.values()] if "{n.tag}" in t else [t])]
     for tag in tags:
         tag = re.sub(r"\{name\}", "<task>", tag)
         tag = re.sub(r"\{(?:p|r\.policy)\}", "<i>", tag)

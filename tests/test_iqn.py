@@ -106,7 +106,7 @@ def test_config_checks():
 def test_the_quantile_embedding_is_dopamines_cos_pi_i_tau_for_i_1_to_64():
     from emcluster_dist.algorithms.iqn import IQNNetwork
 
-    net = IQNNetwork(4, 84, (3,), embed=64, width=0.25)
+    net = IQNNetwork((4, 84, 84), (3,), embed=64, width=0.25)
     np.testing.assert_allclose(net.freqs.numpy(), np.pi * np.arange(1, 65), rtol=1e-6)
     tau = torch.tensor([[0.5]])
     features = torch.cos(tau.unsqueeze(-1) * net.freqs)[0, 0]

@@ -42,7 +42,8 @@ def test_the_locks_hold_every_declared_dependency_and_agree():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert requirement_names(project["dependencies"]) <= set(BASE)
     extras = project["optional-dependencies"]
-    assert requirement_names(extras["dev"] + extras["bench"]) <= set(DEV)
+    assert requirement_names(extras["dev"] + extras["bench"] + extras["minatar"]) <= set(DEV)
+    assert "minatar" not in BASE                                        # GPL-3.0: kept out of the image
     assert {name: DEV.get(name) for name in BASE} == BASE              # the image runs the dev versions
     assert len(DEV) >= 80                                              # the whole tree, not the top level
     for path in (REQ / "dev.lock", REQ / "base.lock"):

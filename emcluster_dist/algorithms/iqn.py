@@ -96,6 +96,8 @@ class IQNConfig:
     """Scales every channel count and hidden width (to match parameter counts across strategies)."""
     torch_threads: int = bounded(1, ge=1)
     """torch threads per learner or evaluator process."""
+    torso: Literal["nature", "minatar"] = "nature"
+    """The network before the quantile embedding: nature, the Nature DQN convolutions on 84x84 frame stacks (512 hidden); minatar, the MinAtar paper's one 16-channel 3x3 convolution on a 10x10 MinAtar state (128 hidden; tasks.kind minatar)."""
 
     def check(self) -> None:
         if self.epsilon_end > self.epsilon_start:
@@ -107,15 +109,28 @@ def _scaled(n: int, width: float) -> int:
 
 
 class IQNNetwork(nn.Module):
-    """Nature torso -> features * cosine embedding of tau -> 512 -> the game's head."""
+    """Torso -> features * cosine embedding of tau -> hidden -> the game's head.
 
-    def __init__(self, stack: int, size: int, action_counts: tuple[int, ...], embed: int, width: float = 1.0):
+    torso "nature": the Nature DQN convolutions (32 8x8/4, 64 4x4/2, 64 3x3/1) on [stack, size, size]
+    frame stacks, 512 hidden; "minatar": the MinAtar paper's DQN, one 16-channel 3x3 convolution
+    (stride 1) on a MinAtar state laid out as one [1, channels * n, n] frame, 128 hidden.
+    """
+
+    def __init__(self, obs_shape: tuple[int, ...], action_counts: tuple[int, ...], embed: int, width: float = 1.0,
+                 torso: str = "nature"):
         super().__init__()
-        c1, c2, c3, hidden = (_scaled(n, width) for n in (32, 64, 64, 512))
-        self.torso = nn.Sequential(nn.Conv2d(stack, c1, 8, 4), nn.ReLU(), nn.Conv2d(c1, c2, 4, 2), nn.ReLU(),
-                                   nn.Conv2d(c2, c3, 3, 1), nn.ReLU(), nn.Flatten())
+        stack, height, size = obs_shape
+        if torso == "minatar":
+            channels = height // size
+            c1, hidden = (_scaled(n, width) for n in (16, 128))
+            self.torso = nn.Sequential(nn.Unflatten(2, (channels, size)), nn.Flatten(1, 2),
+                                       nn.Conv2d(channels, c1, 3, 1), nn.ReLU(), nn.Flatten())
+        else:
+            c1, c2, c3, hidden = (_scaled(n, width) for n in (32, 64, 64, 512))
+            self.torso = nn.Sequential(nn.Conv2d(stack, c1, 8, 4), nn.ReLU(), nn.Conv2d(c1, c2, 4, 2), nn.ReLU(),
+                                       nn.Conv2d(c2, c3, 3, 1), nn.ReLU(), nn.Flatten())
         with torch.no_grad():
-            features = self.torso(torch.zeros(1, stack, size, size)).shape[1]
+            features = self.torso(torch.zeros(1, stack, height, size)).shape[1]
         self.embed = embed
         self.phi = nn.Linear(embed, features)
         self.fc = nn.Linear(features, hidden)
@@ -179,13 +194,13 @@ class IQN:
         self.cfg = cfg
         self.device = torch_device(device)
         self.action_counts = tuple(action_counts or (int(action_space.n),) * n_tasks)
-        stack, size, _ = observation_space.shape
-        self.frame_shape = observation_space.shape[1:]
-        self.stack = stack
+        shape = observation_space.shape
+        self.frame_shape = shape[1:]
+        self.stack = shape[0]
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.online = IQNNetwork(stack, size, self.action_counts, cfg.quantile_embedding_dim, cfg.width)
-        self.target = IQNNetwork(stack, size, self.action_counts, cfg.quantile_embedding_dim, cfg.width)
+            self.online = IQNNetwork(shape, self.action_counts, cfg.quantile_embedding_dim, cfg.width, cfg.torso)
+        self.target = IQNNetwork(shape, self.action_counts, cfg.quantile_embedding_dim, cfg.width, cfg.torso)
         self.target.load_state_dict(self.online.state_dict())
         self.target.requires_grad_(False)
         self.online.to(self.device)

@@ -27,6 +27,10 @@ def check_across(cfg: Config) -> None:
         if r.inference_dtype != "float32":
             raise ConfigError(f"runtime.inference_dtype: {a.kind} has no precision to choose; {r.inference_dtype} "
                               "is for torch algorithms")
+    torso = getattr(a, "torso", None)
+    if torso is not None and (torso == "minatar") != (cfg.tasks.kind == "minatar"):
+        want = "minatar" if cfg.tasks.kind == "minatar" else "nature"
+        raise ConfigError(f"algorithm.torso: {torso} does not fit tasks.kind {cfg.tasks.kind}; set it to {want}")
     if r.inference_dtype == "float16":
         players = [("evaluator_gpus", r.evaluator_gpus),
                    ("collector_gpus", r.collector_gpus) if r.collectors else ("learner_gpus", r.learner_gpus)]

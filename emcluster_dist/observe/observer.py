@@ -28,11 +28,10 @@ class RunObserver:
                                     resume_iteration if resume_iteration is not None else 0)
         self.checkpoints = CheckpointStore(self.run_dir / "checkpoints", cfg.observe.keep_checkpoints)
         self.tb = None
-        self.normalise = None
-        if cfg.tasks.kind == "atari":              # human-normalised scores where the game has reference scores
-            from emcluster_dist.tasks.atari_scores import human_normalised
+        # normalised scores beside the raw ones, where the task set has reference scores (Atari, MinAtar)
+        from emcluster_dist.tasks.scores import normaliser
 
-            self.normalise = human_normalised
+        self.normalise = normaliser(cfg.tasks.kind)
         if cfg.observe.tensorboard:
             from emcluster_dist.observe.tensorboard import TensorBoardSink
 
@@ -89,13 +88,14 @@ class RunObserver:
         self.checkpoints.save(loop, states)
 
     def finish(self, summary: dict) -> None:
-        if self.normalise is not None:          # Atari: human-normalised scores next to the raw ones
-            hns = {name: self.normalise(name, r) for name, r in zip(summary["tasks"], summary["returns"])}
-            hns = {name: v for name, v in hns.items() if v is not None}
-            if hns:
-                summary["human_normalised"] = hns
-                summary["hns_mean"] = float(np.mean(list(hns.values())))
-                summary["hns_median"] = float(np.median(list(hns.values())))
+        n = self.normalise
+        if n is not None:                       # normalised scores next to the raw ones
+            scores = {name: n.score(name, r) for name, r in zip(summary["tasks"], summary["returns"])}
+            scores = {name: v for name, v in scores.items() if v is not None}
+            if scores:
+                summary[n.key] = scores
+                summary[f"{n.tag}_mean"] = float(np.mean(list(scores.values())))
+                summary[f"{n.tag}_median"] = float(np.median(list(scores.values())))
         write_summary(self.run_dir, summary)
         self.close()
 

@@ -8,7 +8,6 @@ checkpoint does not cover.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -39,11 +38,11 @@ def assignment_image(returns: np.ndarray, assignment: np.ndarray, cell: int = 12
 
 class TensorBoardSink:
     def __init__(self, logdir: Path, task_names: tuple[str, ...], purge_step: int | None,
-                 normalise: Callable[[str, float], float | None] | None = None, eval_steps: int = 0):
+                 normalise=None, eval_steps: int = 0):
         from torch.utils.tensorboard import SummaryWriter  # heavy import: only when TensorBoard is on
 
         self.task_names = task_names
-        self.normalise = normalise        # task name, score -> a human-normalised score (Atari) or None
+        self.normalise = normalise        # tasks.scores.Normaliser (Atari, MinAtar) or None
         self._eval_steps = eval_steps
         self.writer = SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
 
@@ -78,14 +77,15 @@ class TensorBoardSink:
         w.add_scalar("perf/e_step_s", wall_s, step)
         w.add_scalar("perf/eval_steps_per_s", (eval_steps - self._eval_steps) / wall_s if wall_s > 0 else 0.0, step)
         self._eval_steps = eval_steps
-        if self.normalise is not None:
-            hns = {name: self.normalise(name, float(assigned[t])) for t, name in enumerate(self.task_names)}
-            hns = {name: v for name, v in hns.items() if v is not None}
-            for name, value in hns.items():
-                w.add_scalar(f"eval/hns/{name}", value, step)
-            if hns:
-                w.add_scalar("eval/hns_mean", float(np.mean(list(hns.values()))), step)
-                w.add_scalar("eval/hns_median", float(np.median(list(hns.values()))), step)
+        n = self.normalise
+        if n is not None:
+            scores = {name: n.score(name, float(assigned[t])) for t, name in enumerate(self.task_names)}
+            scores = {name: v for name, v in scores.items() if v is not None}
+            for name, value in scores.items():
+                w.add_scalar(f"eval/{n.tag}/{name}", value, step)
+            if scores:
+                w.add_scalar(f"eval/{n.tag}_mean", float(np.mean(list(scores.values()))), step)
+                w.add_scalar(f"eval/{n.tag}_median", float(np.median(list(scores.values()))), step)
 
     def m_step(self, step: int, results: list[TrainResult], wall_s: float) -> None:
         w = self.writer

@@ -8,13 +8,15 @@ from emcluster_dist.tasks.base import Mode, TaskSet
 from emcluster_dist.tasks.bipedal import BipedalLegsTaskSet, BipedalTrackTaskSet
 from emcluster_dist.tasks.chain import ChainTaskSet
 from emcluster_dist.tasks.corner_grid import CornerGridTaskSet
+from emcluster_dist.tasks.minatar import MinAtarTaskSet
 from emcluster_dist.tasks.pendulum import PendulumTaskSet
 
 if TYPE_CHECKING:
     from emcluster_dist.config import Config, TaskConfig
 
 TASK_SETS = {"chain": ChainTaskSet, "corner_grid": CornerGridTaskSet, "pendulum": PendulumTaskSet,
-             "atari": AtariTaskSet, "bipedal_track": BipedalTrackTaskSet, "bipedal_legs": BipedalLegsTaskSet}
+             "atari": AtariTaskSet, "bipedal_track": BipedalTrackTaskSet, "bipedal_legs": BipedalLegsTaskSet,
+             "minatar": MinAtarTaskSet}
 
 
 def make_task_set(cfg: TaskConfig) -> TaskSet:

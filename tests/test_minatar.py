@@ -1,0 +1,111 @@
+"""MinAtar as a task set (tasks/minatar.py): the games through the package's gymnasium environments,
+one padded frame per state, IQN's MinAtar torso, the normalised scores, and the smoke job on Ray."""
+import json
+
+import numpy as np
+import pytest
+
+from emcluster_dist import config as C
+from emcluster_dist.tasks import make_task_set
+
+from conftest import CONFIGS, emcluster
+
+MINATAR = ["tasks.kind=minatar", "algorithm.kind=iqn", "algorithm.torso=minatar"]
+
+
+def test_the_five_games_keep_their_minimal_action_sets_and_share_one_padded_frame():
+    ts = make_task_set(C.load(None, MINATAR).tasks)
+    assert ts.names == ("asterix", "breakout", "freeway", "seaquest", "space_invaders")
+    assert ts.action_counts == (5, 3, 3, 6, 4) and ts.action_space.n == 6
+    assert ts.observation_space.shape == (1, 100, 10)              # Seaquest's 10 channels of 10 x 10
+    obs, _ = ts.make_env(1, "train").reset(seed=3)                  # Breakout: 4 channels
+    assert obs.dtype == np.uint8 and set(np.unique(obs)) <= {0, 255}
+    assert obs[0, 40:].max() == 0 and obs[0, :40].max() == 255     # channels 4..9 are padding
+    only = make_task_set(C.load(None, [*MINATAR, "tasks.games=[breakout]"]).tasks)
+    assert only.observation_space.shape == (1, 40, 10)
+
+
+def test_an_episode_is_fixed_by_its_seed_and_cut_at_the_cap():
+    ts = make_task_set(C.load(None, [*MINATAR, "tasks.max_episode_steps=30"]).tasks)
+
+    def play(seed):
+        env, out = ts.make_env(0, "eval"), []
+        obs, _ = env.reset(seed=seed)
+        for step in range(40):
+            obs, reward, term, trunc, _ = env.step(step % ts.action_counts[0])
+            out.append((obs.copy(), reward, term, trunc))
+            if term or trunc:
+                break
+        return out
+
+    a, b, c = play(5), play(5), play(6)
+    assert len(a) == len(b) and all((x[0] == y[0]).all() and x[1:] == y[1:] for x, y in zip(a, b))
+    assert any((x[0] != y[0]).any() for x, y in zip(a, c))
+    assert a[-1][3] or a[-1][2]
+    if not a[-1][2]:
+        assert len(a) == 30                                         # truncated at the cap, not terminated
+
+
+def test_bad_minatar_configs_are_refused_naming_the_field():
+    with pytest.raises(C.ConfigError, match="tasks.games: unknown MinAtar game 'pong'"):
+        C.load(None, [*MINATAR, "tasks.games=[pong]"])
+    with pytest.raises(C.ConfigError, match="algorithm.torso: nature does not fit tasks.kind minatar"):
+        C.load(None, ["tasks.kind=minatar", "algorithm.kind=iqn"])
+    with pytest.raises(C.ConfigError, match="algorithm.torso: minatar does not fit tasks.kind atari"):
+        C.load(CONFIGS / "atari_smoke.yaml", ["algorithm.torso=minatar"])
+
+
+def test_the_minatar_torso_sees_each_channel_as_its_own_plane():
+    import torch
+
+    from emcluster_dist.algorithms.iqn import IQNNetwork
+
+    net = IQNNetwork((1, 40, 10), (3,), embed=8, torso="minatar")
+    conv = net.torso[2]
+    assert isinstance(conv, torch.nn.Conv2d) and conv.in_channels == 4 and conv.out_channels == 16
+    frame = torch.zeros(1, 1, 40, 10)
+    frame[0, 0, 20 + 4, 5] = 255.0                                  # channel 2, row 4, column 5
+    planes = torch.zeros(1, 4, 10, 10)
+    planes[0, 2, 4, 5] = 255.0
+    with torch.no_grad():
+        np.testing.assert_allclose(net.torso(frame), torch.flatten(torch.relu(conv(planes)), 1))
+    assert net.fc.out_features == 128
+
+
+def test_scores_are_normalised_against_random_play_and_the_minatar_papers_dqn():
+    from emcluster_dist.tasks.minatar import REFERENCE_SCORES, dqn_normalised
+    from emcluster_dist.tasks.scores import normaliser
+
+    random, dqn, _ = REFERENCE_SCORES["breakout"]
+    assert dqn_normalised("breakout", random) == 0.0 and dqn_normalised("breakout", dqn) == pytest.approx(1.0)
+    assert dqn_normalised("pong", 3.0) is None
+    n = normaliser("minatar")
+    assert n.tag == "dqnns" and n.score("freeway", 48.0) == pytest.approx(1.0)
+    assert normaliser("atari").tag == "hns" and normaliser("corner_grid") is None
+
+
+@pytest.mark.slow
+@pytest.mark.ray
+def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path):
+    # one iteration of the config as shipped, M-steps of 600 steps: past min_replay (500), so each
+    # policy's collector feeds its frame replay and its learner updates
+    out = emcluster("train", CONFIGS / "minatar_smoke.yaml", "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
+                    "--set", "em.steps_per_m_step=600", "--run-dir", tmp_path / "r", timeout=400)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "algorithm: iqn, 5 heads (5, 3, 3, 6, 4 actions)" in out.stdout
+    assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
+    assert "DQN-normalised score (MinAtar paper, 1M frames) over 5 games: mean" in out.stdout
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert summary["tasks"] == ["asterix", "breakout", "freeway", "seaquest", "space_invaders"]
+    assert summary["env_steps"] >= 2 * 600 and set(summary["dqn_normalised"]) == set(summary["tasks"])
+    from emcluster_dist.tasks.minatar import dqn_normalised
+
+    assert summary["dqn_normalised"]["breakout"] == pytest.approx(dqn_normalised("breakout", summary["returns"][1]))
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(tmp_path / "r" / "tb"), size_guidance={"scalars": 0})
+    acc.Reload()
+    for p in range(2):
+        (updates,) = [e.value for e in acc.Scalars(f"train/policy_{p}/updates")]
+        assert updates >= (600 - 500) // 4, (p, updates)           # one per 4 steps past min_replay
+    assert len(acc.Scalars("eval/dqnns/breakout")) == 2
