@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test lint install bench results results-beyond results-minatar lock clean
+.PHONY: run test lint install bench results results-beyond results-minatar results-walker lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -91,6 +91,13 @@ results-minatar: $(STAMP)
 	$(SWEEP) $(MINATAR) --strategies em --set em.iterations=40 --out $(M)/em
 	$(SWEEP) $(MINATAR) --strategies single --set em.iterations=80 --out $(M)/single
 	$(BIN)/emcluster plot $(M)/per_task $(M)/em $(M)/single --out docs/figures/minatar --assignments em-seed0
+
+# docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
+# Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
+# started together; both checkpoint at every evaluation, so run it again to continue.
+results-walker: $(STAMP)
+	$(BIN)/emcluster bench walker walker_stock --steps 300000 --out $(R)/walker
+	mkdir -p docs/figures/walker && cp $(R)/walker/walker.png docs/figures/walker/
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest

@@ -10,6 +10,7 @@
     emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
     emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench atari | envs | minatar [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
+    emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--out DIR]
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -70,7 +71,8 @@ def cmd_train(args) -> int:
         return 130
     print(f"done: {summary['iterations']} iterations, {summary['env_steps']:,} env steps "
           f"(+{summary['eval_steps']:,} evaluation steps), {summary['wall_time_s']:.1f} s")
-    print(f"mean return over tasks: {summary['mean_return']:.3f}")
+    print(f"mean return over tasks: {summary['mean_return']:.3f} (the last E-step's), "
+          f"{summary['held_out_mean']:.3f} held out (fresh start states)")
     from emcluster_dist.tasks.scores import normaliser
 
     n = normaliser(cfg.tasks.kind)
@@ -196,7 +198,8 @@ def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
     return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
-            "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar}[args.what](args)
+            "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar,
+            "walker": bench.walker}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -260,21 +263,22 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
-    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan", "minatar"],
+    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan", "minatar", "walker"],
                    help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
                         "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
                         "against stock BipedalWalker-v3; plan: the cost model's loop time from bench atari's "
                         "--rates (docs/scaling.md); minatar: random play's scores and env steps/s per game, IQN "
-                        "updates/s at N = 8..64 and acting's cost")
+                        "updates/s at N = 8..64 and acting's cost; walker: this system's TD3 against Stable-Baselines3's on "
+                        "stock BipedalWalker-v3, started together, both curves on one picture")
     b.add_argument("config", nargs="?", help="config (default: corner_grid; learner: pendulum; atari: atari12; "
-                                            "envs: both bipedal configs; plan: atari12; minatar: minatar)")
+                                            "envs: both bipedal configs; plan: atari12; minatar: minatar; walker: walker_stock)")
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
     b.add_argument("--steps", type=int, default=3000, help="learner, atari, envs: timed env steps per measurement")
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
     b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
-    b.add_argument("--out", help="seeds: directory for the runs (default runs/bench-seeds-<timestamp>)")
+    b.add_argument("--out", help="seeds, walker: directory for the runs (default runs/bench-<what>-<timestamp>)")
     b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
     b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
     b.add_argument("--episode-steps", type=int, help="plan: the episode length assumed (default: the task set's cap)")

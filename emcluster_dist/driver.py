@@ -107,21 +107,28 @@ class Driver:
             if loop.iteration % every == 0 or loop.iteration == iterations:
                 self.observer.checkpoint(loop, self.workers.get_states())
         returns, assignment, _ = self._e_step(iterations, loop)
+        held_out = self.workers.evaluate(0, em_rules.held_out_pairs(assignment), em_rules.held_out_request(self.cfg.em))
         loop.wall_time_s = wall_before + time.perf_counter() - session_start
-        summary = self.summary(loop, returns, assignment)
+        summary = self.summary(loop, returns, assignment, held_out)
         self.observer.finish(summary)
         return summary
 
-    def summary(self, loop: LoopState, returns: np.ndarray, assignment: np.ndarray) -> dict:
-        """The run's result: the final assignment and the assigned policy's return per task."""
+    def summary(self, loop: LoopState, returns: np.ndarray, assignment: np.ndarray,
+                held_out: list[EvalResult]) -> dict:
+        """The run's result: the final assignment and the assigned policy's return per task, as the last
+        E-step scored it (the episodes that chose it) and held out (fresh start states, em/rules.py)."""
         n_tasks = len(self.task_names)
         assigned = returns[assignment, np.arange(n_tasks)]
+        fresh = em_rules.returns_matrix(held_out, self.n_policies, n_tasks)[assignment, np.arange(n_tasks)]
         clusters = [[self.task_names[t] for t in np.flatnonzero(assignment == p)] for p in range(self.n_policies)]
         return {
             "tasks": list(self.task_names),
             "assignment": [int(a) for a in assignment],
             "returns": [float(r) for r in assigned],
             "mean_return": float(np.mean(assigned)),
+            "held_out_returns": [float(r) for r in fresh],
+            "held_out_mean": float(np.mean(fresh)),
+            "held_out_eval_steps": int(sum(r.steps for r in held_out)),
             "clusters": clusters,
             "strategy": self.cfg.em.strategy,
             "n_policies": self.n_policies,

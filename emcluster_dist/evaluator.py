@@ -18,10 +18,11 @@ from emcluster_dist.tasks.batch import make_batch_env
 from emcluster_dist.types import EvalRequest, EvalResult, NonFinite, PolicyState
 
 
-def start_seed(root: int, iteration: int, task: int, episode: int) -> int:
-    """The seed of episode `episode` of `task` in the E-step of `iteration`: the same for every policy,
-    so the E-step's argmax compares policies on the same start states (common random numbers)."""
-    return int(seeding.rng(root, "eval_start", iteration, task, episode).integers(2**31))
+def start_seed(root: int, iteration: int, task: int, episode: int, stream: str = "eval_start") -> int:
+    """The seed of episode `episode` of `task` in the E-step of `iteration` (from start-state stream
+    `stream`): the same for every policy, so the E-step's argmax compares policies on the same start
+    states (common random numbers)."""
+    return int(seeding.rng(root, stream, iteration, task, episode).integers(2**31))
 
 
 def eval_batch_size(cfg: Config, request: EvalRequest | None = None) -> int:
@@ -83,7 +84,8 @@ class Evaluator:
             try:
                 plays = play_greedy(self.algo, self.env, group,
                                     lambda task, j: start_seed(self.seed, iteration, task,
-                                                               request.first_episode((policy, task)) + j), rng,
+                                                               request.first_episode((policy, task)) + j,
+                                                               request.start_stream), rng,
                                     episodes=request.episodes, step_budget=request.budget(policy, group),
                                     stop_on_nonfinite=self.stop_on_nonfinite)
             except NonFinite as e:

@@ -31,7 +31,7 @@ from emcluster_dist import config as config_mod
 from emcluster_dist.em import policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
-from emcluster_dist.observe.run_dir import optimal_returns
+from emcluster_dist.observe.run_dir import held_out_means, optimal_returns
 
 
 def split_values(text: str) -> list[str]:
@@ -156,6 +156,6 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     if dirs:
         curves = collect_curves(dirs)
         write_table(curves, curves_path)
-        print("\n" + summary_text(curves, optimal_returns(dirs)), file=stream)
+        print("\n" + summary_text(curves, optimal_returns(dirs), held_out=held_out_means(dirs)), file=stream)
         print(f"curves: {curves_path}", file=stream)
     return {"runs": sorted(done), "failed": failed, "curves": curves_path}

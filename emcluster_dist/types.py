@@ -76,14 +76,17 @@ class EvalRequest:
     with `steps` (one budget for all, or one per pair) whole episodes until that many steps. A pair's
     episodes are numbered on from `first[pair]` (None: from 0), so episode j starts from the same state
     whichever call plays it; each batch's action draws come from the stream `stream` at (iteration,
-    policy, the batch's first task, *stream_index). The E-step's scoring rule (em/rules.py) makes the
-    requests: the full E-step one, a racing E-step one per round."""
+    policy, the batch's first task, *stream_index), and episode j of a task starts from the state the
+    stream `start_stream` gives (iteration, task, j), the same for every policy. The E-step's scoring
+    rule (em/rules.py) makes the requests: the full E-step one, a racing E-step one per round; the
+    held-out score after the last E-step one of its own streams."""
 
     episodes: int | None
     steps: int | dict[tuple[int, int], int] | None = None
     first: dict[tuple[int, int], int] | None = None
     stream: str = "eval"
     stream_index: tuple[int, ...] = ()
+    start_stream: str = "eval_start"
 
     def first_episode(self, pair: tuple[int, int]) -> int:
         return 0 if self.first is None else self.first[pair]

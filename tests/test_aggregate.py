@@ -183,6 +183,12 @@ def test_steps_to_95_percent_of_optimal_the_tail_mean_and_the_return_gap():
     assert next(line for line in text.splitlines() if line.startswith("random_fixed")).endswith("0/2")
     assert "return gap, em - random_fixed" in text and "6.400" in text
     assert "env steps to" not in summary_text(table)            # no optima known: no such column
+    held = {"em-n2-seed0": 9.0, "em-n2-seed1": 8.0, "rf-n2-seed0": 3.0, "rf-n2-seed1": 2.0}
+    text = summary_text(table, held_out=held)
+    assert "held out (95% CI)" in text.splitlines()[0]
+    row = next(line for line in text.splitlines() if line.startswith("em n_policies=2"))
+    assert "8.500 +- 6.353" in row                              # mean 8.5, 12.706 * 0.5
+    assert "held out" not in summary_text(table, held_out={"em-n2-seed0": 9.0})    # not every run has one
 
 
 def test_a_run_s_variant_is_what_sets_its_config_apart():

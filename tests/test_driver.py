@@ -191,3 +191,34 @@ def test_a_racing_e_step_on_a_step_budget_saves_steps_and_is_deterministic():
     # overruns by less than one 7-step episode)
     assert all(4 * 12 * 100 <= c.full < 4 * 12 * 107 and c.spent <= c.full for c in observer.costs)
     assert observer.costs[-1].saved > 0.3 and is_exact(summary["assignment"], ts.true_clusters())
+
+
+def test_the_final_assignment_is_scored_held_out_on_start_states_of_its_own_shared_by_every_strategy():
+    from emcluster_dist.evaluator import start_seed
+
+    asked = []
+    real = InlineWorkers.evaluate
+
+    def spy(self, iteration, pairs, request=None):
+        asked.append((iteration, list(pairs), request))
+        return real(self, iteration, pairs, request)
+
+    InlineWorkers.evaluate = spy
+    try:
+        em, obs, ts, _ = run_inline(GRID, "em.iterations=3")
+        first = asked[:]
+        again = run_inline(GRID, "em.iterations=3")[0]
+        del asked[:]
+        run_inline(GRID, "em.iterations=3", "em.strategy=single")
+    finally:
+        InlineWorkers.evaluate = real
+    iteration, pairs, request = first[-1]                    # after the final E-step
+    assert iteration == 0 and request.start_stream == "held_out_start" and request.stream == "held_out"
+    assert pairs == sorted((p, t) for t, p in enumerate(em["assignment"]))
+    assert asked[-1][0] == 0 and asked[-1][2] == request   # SP meets the same start states
+    assert len(em["held_out_returns"]) == 12 and em["held_out_mean"] == pytest.approx(np.mean(em["held_out_returns"]))
+    assert em["held_out_eval_steps"] > 0 and em["eval_steps"] == sum(c.spent for c in obs.costs)   # counted apart
+    assert em["held_out_returns"] == again["held_out_returns"]                                     # reproducible
+    held = {start_seed(0, 0, t, j, "held_out_start") for t in range(12) for j in range(3)}
+    chosen = {start_seed(0, i, t, j) for i in range(4) for t in range(12) for j in range(3)}
+    assert not held & chosen                                  # none of the states that chose the assignment

@@ -32,7 +32,9 @@ def test_every_task_passes_the_gymnasium_env_checker(kind):
                        else C.TASK_CONFIGS[kind]())
     for task in range(len(ts.names)):
         for mode in ("train", "eval"):
-            check_env_strictly(ts.make_env(task, mode))
+            env = ts.make_env(task, mode)
+            # gym: gymnasium.make's own wrappers (time limit, order checks) around its registered env
+            check_env_strictly(env.unwrapped if kind == "gym" else env)
 
 
 def test_registry_matches_the_config_kinds():
@@ -159,3 +161,21 @@ def test_the_strict_env_checker_fails_an_observation_outside_the_space():
 
     with pytest.raises(UserWarning, match="not within the observation space"):
         check_env_strictly(Leaves())
+
+
+def test_registered_gymnasium_environments_are_tasks_if_they_share_their_spaces():
+    ts = make_task_set(C.load(None, ["tasks.kind=gym", "tasks.envs=[Pendulum-v1]", "tasks.eval_max_steps=7"]).tasks)
+    assert ts.names == ("Pendulum-v1",) and ts.observation_space.shape == (3,)
+    env = ts.make_env(0, "eval")
+    env.reset(seed=0)
+    steps = 0
+    while True:
+        _, _, term, trunc, _ = env.step(np.zeros(1, np.float32))
+        steps += 1
+        if term or trunc:
+            break
+    assert steps == 7                                            # tasks.eval_max_steps, not the registered 200
+    with pytest.raises(C.ConfigError, match=r"tasks.envs\[1\]: BipedalWalker-v3's spaces .* differ from Pendulum-v1's"):
+        make_task_set(C.load(None, ["tasks.kind=gym", "tasks.envs=[Pendulum-v1,BipedalWalker-v3]"]).tasks)
+    with pytest.raises(C.ConfigError, match=r"tasks.envs\[0\]"):
+        make_task_set(C.load(None, ["tasks.kind=gym", "tasks.envs=[NoSuchEnv-v9]"]).tasks)

@@ -38,11 +38,12 @@ if TYPE_CHECKING:
     from emcluster_dist.tasks.bipedal import BipedalLegsTasks, BipedalTrackTasks
     from emcluster_dist.tasks.chain import ChainTasks
     from emcluster_dist.tasks.corner_grid import CornerGridTasks
+    from emcluster_dist.tasks.gym_envs import GymTasks
     from emcluster_dist.tasks.minatar import MinAtarTasks
     from emcluster_dist.tasks.pendulum import PendulumTasks
 
     TaskConfig = Union[ChainTasks, CornerGridTasks, PendulumTasks, AtariTasks, BipedalTrackTasks, BipedalLegsTasks,
-                       MinAtarTasks]
+                       MinAtarTasks, GymTasks]
     AlgorithmConfig = Union[TabularQConfig, TD3Config, MultiHeadTD3Config, PCGradTD3Config, IQNConfig]
 
 
@@ -73,7 +74,8 @@ TASK_CONFIGS = Kinds({"chain": "emcluster_dist.tasks.chain:ChainTasks",
                       "atari": "emcluster_dist.tasks.atari:AtariTasks",
                       "bipedal_track": "emcluster_dist.tasks.bipedal:BipedalTrackTasks",
                       "bipedal_legs": "emcluster_dist.tasks.bipedal:BipedalLegsTasks",
-                      "minatar": "emcluster_dist.tasks.minatar:MinAtarTasks"})
+                      "minatar": "emcluster_dist.tasks.minatar:MinAtarTasks",
+                      "gym": "emcluster_dist.tasks.gym_envs:GymTasks"})
 ALGORITHM_CONFIGS = Kinds({"tabular_q": "emcluster_dist.algorithms.tabular_q:TabularQConfig",
                            "td3": "emcluster_dist.algorithms.td3:TD3Config",
                            "multihead_td3": "emcluster_dist.algorithms.multitask_td3:MultiHeadTD3Config",

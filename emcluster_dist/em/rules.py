@@ -27,7 +27,8 @@ from emcluster_dist.types import EvalCost, EvalRequest, EvalResult, Plan
 if TYPE_CHECKING:
     from emcluster_dist.config import EMConfig
 
-__all__ = ["Rules", "Scores", "build_rules", "build_strategy", "full_request", "live_policies",
+__all__ = ["Rules", "Scores", "build_rules", "build_strategy", "full_request", "held_out_pairs", "held_out_request",
+           "live_policies",
            "policies_of", "returns_matrix", "warnings"]
 
 Play = Callable[[list[tuple[int, int]], EvalRequest], list[EvalResult]]
@@ -62,6 +63,17 @@ class Planning(Protocol):
 def full_request(em: "EMConfig") -> EvalRequest:
     """The full E-step's request: em.eval_episodes per pair, or whole episodes up to em.eval_steps."""
     return EvalRequest(em.eval_episodes, em.eval_steps)
+
+
+def held_out_request(em: "EMConfig") -> EvalRequest:
+    """The held-out score's request: the full E-step's budget on start states and action draws of
+    streams of their own, played at iteration 0, so every strategy of a seed meets the same states."""
+    return EvalRequest(em.eval_episodes, em.eval_steps, stream="held_out", start_stream="held_out_start")
+
+
+def held_out_pairs(assignment: np.ndarray) -> list[tuple[int, int]]:
+    """Each task with the policy the final assignment gives it, by policy (the workers' batches)."""
+    return sorted((int(p), t) for t, p in enumerate(np.asarray(assignment)))
 
 
 class FullScoring:

@@ -304,10 +304,11 @@ def _pm(mean: float, half: float) -> str:
 
 
 def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None = None, fraction: float = 0.95,
-                 tail: float = 0.1) -> str:
+                 tail: float = 0.1, held_out: dict[str, float] | None = None) -> str:
     """The printed summary of runs: per (strategy, variant), the final mean return and its mean over the
-    last `tail` of the E-steps (95% CI over seeds), the env steps, and, where every run's optimal returns
-    are known, the env steps to `fraction` of optimal (over the runs that reached it); then, for groups
+    last `tail` of the E-steps (95% CI over seeds), where every run has one the held-out mean return
+    (`held_out`: run -> the final assignment on fresh start states), the env steps, and, where every run's
+    optimal returns are known, the env steps to `fraction` of optimal (over the runs that reached it); then, for groups
     whose assignment moves, the E-step from which each run's final clustering held; then the return
     gap of EM over fixed random assignment per variant, where both ran."""
     stats = run_stats(curves, optimal, fraction, tail)
@@ -315,15 +316,20 @@ def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None =
     width = max([len("strategy")] + [len(label(*g)) for g in groups])
     with_optimal = bool(stats) and all(s["has_optimal"] for s in stats.values())
     pct = f"{fraction:.0%}"
+    held = held_out or {}
+    with_held = bool(stats) and all(r in held for r in stats)
     head = (f"{'strategy':<{width}} {'runs':>4}  {'final mean return (95% CI)':>26}  "
-            f"{f'mean of the last {tail:.0%} (CI)':>26}  {'env steps':>11}")
+            f"{f'mean of the last {tail:.0%} (CI)':>26}  " + (f"{'held out (95% CI)':>26}  " if with_held else "")
+            + f"{'env steps':>11}")
     if with_optimal:
         head += f"  {f'env steps to {pct} of optimal':>30}  reached"
     lines = [head]
     for (strategy, variant), members in groups.items():
         rs = [stats[r] for r in members]
         line = (f"{label(strategy, variant):<{width}} {len(rs):>4}  {_pm(*mean_ci95([r['final'] for r in rs]))}  "
-                f"{_pm(*mean_ci95([r['tail'] for r in rs]))}  {np.mean([r['env_steps'] for r in rs]):>11,.0f}")
+                f"{_pm(*mean_ci95([r['tail'] for r in rs]))}  "
+                + (f"{_pm(*mean_ci95([held[r] for r in members]))}  " if with_held else "")
+                + f"{np.mean([r['env_steps'] for r in rs]):>11,.0f}")
         if with_optimal:
             reached = [r["steps_to"] for r in rs if r["steps_to"] is not None]
             m, h = mean_ci95(reached)

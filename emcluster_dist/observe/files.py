@@ -18,6 +18,7 @@ def fsync_dir(path: Path) -> None:
 def write_bytes_atomic(path: Path, data: bytes) -> None:
     """Replace `path` with `data`: a reader sees the old file or the new one, never a part."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "wb") as f:
         f.write(data)
@@ -29,3 +30,9 @@ def write_bytes_atomic(path: Path, data: bytes) -> None:
 
 def write_json_atomic(path: Path, obj: Any) -> None:
     write_bytes_atomic(path, (json.dumps(obj, indent=2) + "\n").encode())
+
+
+def append_log(path: Path):
+    """`path` opened for appending text (a child process's output, `emcluster bench walker`)."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    return open(path, "a")  # noqa: SIM115 (the caller closes it)

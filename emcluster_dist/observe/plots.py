@@ -184,7 +184,7 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
     """Every picture of the runs in `paths` into `out`, the assignment pictures of every run or of those
     named in `assignments` (directory names); the paths written. With `stream`, the summary table of
     the runs is printed to it first."""
-    from emcluster_dist.observe.run_dir import optimal_returns
+    from emcluster_dist.observe.run_dir import held_out_means, optimal_returns
 
     dirs = run_dirs_in(paths)
     if not dirs:
@@ -195,7 +195,7 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
             raise FileNotFoundError(f"--assignments: no run directory {unknown[0]!r} among the runs")
     curves = collect_curves(dirs)
     if stream is not None:
-        print(summary_text(curves, optimal_returns(dirs)) + "\n", file=stream)
+        print(summary_text(curves, optimal_returns(dirs), held_out=held_out_means(dirs)) + "\n", file=stream)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = [learning_curves(curves, out / "learning_curves.png")]
@@ -226,3 +226,18 @@ def as_rgb(draw, *args) -> np.ndarray:
     buf.seek(0)
     with Image.open(buf) as img:
         return np.asarray(img.convert("RGB"))
+
+
+def compare_curves(curves: dict[str, tuple[list[int], list[float]]], path, title: str) -> Path:
+    """One picture of several learning curves (label -> env steps, mean return), e.g. this system against
+    Stable-Baselines3 on one environment (`emcluster bench walker`)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, (steps, returns) in curves.items():
+        ax.plot(steps, returns, marker=".", label=name)
+    ax.set_xlabel("training env steps")
+    ax.set_ylabel("mean greedy return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, Path(path))

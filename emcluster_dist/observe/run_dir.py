@@ -1,6 +1,7 @@
 """The run directory: config.yaml, tb/, metrics/, checkpoints/, summary.json."""
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -64,6 +65,19 @@ def _unstarted(run_dir: Path, resolved: bytes) -> bool:
 
 def write_summary(run_dir: Path, summary: dict) -> None:
     write_json_atomic(run_dir / "summary.json", summary)
+
+
+def held_out_means(run_dirs) -> dict[str, float]:
+    """Per finished run directory (by name) whose summary has it: the held-out mean return (the final
+    assignment on fresh start states, after the last E-step)."""
+    out = {}
+    for d in map(Path, run_dirs):
+        path = d / "summary.json"
+        if path.exists():
+            held = json.loads(path.read_text()).get("held_out_mean")
+            if held is not None:
+                out[d.name] = float(held)
+    return out
 
 
 def optimal_returns(run_dirs) -> dict[str, dict[str, float]]:

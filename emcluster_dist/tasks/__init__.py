@@ -8,6 +8,7 @@ from emcluster_dist.tasks.base import Mode, TaskSet
 from emcluster_dist.tasks.bipedal import BipedalLegsTaskSet, BipedalTrackTaskSet
 from emcluster_dist.tasks.chain import ChainTaskSet
 from emcluster_dist.tasks.corner_grid import CornerGridTaskSet
+from emcluster_dist.tasks.gym_envs import GymTaskSet
 from emcluster_dist.tasks.minatar import MinAtarTaskSet
 from emcluster_dist.tasks.pendulum import PendulumTaskSet
 
@@ -16,7 +17,7 @@ if TYPE_CHECKING:
 
 TASK_SETS = {"chain": ChainTaskSet, "corner_grid": CornerGridTaskSet, "pendulum": PendulumTaskSet,
              "atari": AtariTaskSet, "bipedal_track": BipedalTrackTaskSet, "bipedal_legs": BipedalLegsTaskSet,
-             "minatar": MinAtarTaskSet}
+             "minatar": MinAtarTaskSet, "gym": GymTaskSet}
 
 
 def make_task_set(cfg: TaskConfig) -> TaskSet:

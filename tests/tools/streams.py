@@ -124,8 +124,10 @@ def _same(a, b) -> bool:
 
 
 def _normal(events):
-    """Soft weights as the generic record they became ('w' and ('r', 'em/weight') are the same event)."""
-    return [("r", e[1], "em/weight", e[2]) if e[0] == "w" else e for e in events]
+    """Soft weights as the generic record they became ('w' and ('r', 'em/weight') are the same event);
+    the summary without the held-out score (added after the last E-step: it changes nothing before)."""
+    out = [("r", e[1], "em/weight", e[2]) if e[0] == "w" else e for e in events]
+    return [("s", {k: v for k, v in e[1].items() if not k.startswith("held_out")}) if e[0] == "s" else e for e in out]
 
 
 def main(argv) -> int:
