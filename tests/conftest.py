@@ -264,3 +264,24 @@ def ray_local():
     ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
     yield ray
     ray.shutdown()
+
+
+def smoke_run(config: str, run_dir: Path, steps: int = 600):
+    """One iteration (E-step, M-step, final E-step) of a shipped smoke config on a local 2-CPU Ray, with
+    M-steps of `steps` (past its min_replay of 500, so each collector feeds its frame replay and each
+    learner updates): (the CLI's output, the summary, the TensorBoard events)."""
+    import json
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = emcluster("train", CONFIGS / config, "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
+                    "--set", f"em.steps_per_m_step={steps}", "--run-dir", run_dir, timeout=400)
+    assert out.returncode == 0, out.stderr[-3000:]
+    acc = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0})
+    acc.Reload()
+    for p in range(2):      # the M-step really learned: each policy's learner updated, each collector filled its replay
+        (updates,) = [e.value for e in acc.Scalars(f"train/policy_{p}/updates")]
+        (frames,) = [e.value for e in acc.Scalars(f"train/policy_{p}/replay_size")]
+        assert frames >= steps, (p, frames)                    # a frame per step played, one more per episode
+        assert updates >= (steps - 500) // 4, (p, updates)     # one per 4 steps past min_replay
+    return out, json.loads((run_dir / "summary.json").read_text()), acc

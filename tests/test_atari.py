@@ -143,21 +143,14 @@ def test_config_checks():
 @pytest.mark.ray
 @pytest.mark.slow
 def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
-    import json
-
     import pyarrow.parquet as pq
 
-    from conftest import CONFIGS, emcluster
+    from conftest import smoke_run
 
-    # one iteration (E-step, M-step, final E-step) of the config as shipped, with M-steps of 600 steps: past
-    # min_replay (500), so each policy's collector feeds its frame replay and its learner updates
-    out = emcluster("train", CONFIGS / "atari_smoke.yaml", "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
-                    "--set", "em.steps_per_m_step=600", "--run-dir", tmp_path / "r", timeout=400)
-    assert out.returncode == 0, out.stderr[-3000:]
+    out, summary, acc = smoke_run("atari_smoke.yaml", tmp_path / "r")
     assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
     assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
     assert "human-normalised score over 2 games: mean" in out.stdout
-    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 600
     assert all(r >= 0 for r in summary["returns"])                 # raw game scores
     hns = summary["human_normalised"]
@@ -165,18 +158,8 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
     assert hns["SpaceInvaders"] == pytest.approx((summary["returns"][0] - 148.0) / (1668.7 - 148.0))
     assert summary["hns_median"] == pytest.approx(np.median(list(hns.values())))
     assert pq.read_table(tmp_path / "r" / "metrics" / "returns.parquet").num_rows == 2 * 2 * 2
-    # the M-step really learned: each policy's learner updated, each collector filled its replay
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    acc = EventAccumulator(str(tmp_path / "r" / "tb"), size_guidance={"scalars": 0})
-    acc.Reload()
     (steps,) = [e.value for e in acc.Scalars("train/env_steps")]
     assert steps >= 2 * 600
-    for p in range(2):
-        (updates,) = [e.value for e in acc.Scalars(f"train/policy_{p}/updates")]
-        (frames,) = [e.value for e in acc.Scalars(f"train/policy_{p}/replay_size")]
-        assert frames >= 600, (p, frames)                      # a frame per step played, one more per episode
-        assert updates >= (600 - 500) // 4, (p, updates)       # one per 4 steps past min_replay
 
 
 @pytest.mark.slow

@@ -1,14 +1,12 @@
 """MinAtar as a task set (tasks/minatar.py): the games through the package's gymnasium environments,
 one padded frame per state, IQN's MinAtar torso, the normalised scores, and the smoke job on Ray."""
-import json
-
 import numpy as np
 import pytest
 
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS, emcluster
+from conftest import CONFIGS
 
 MINATAR = ["tasks.kind=minatar", "algorithm.kind=iqn", "algorithm.torso=minatar"]
 
@@ -87,25 +85,15 @@ def test_scores_are_normalised_against_random_play_and_the_minatar_papers_dqn():
 @pytest.mark.slow
 @pytest.mark.ray
 def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path):
-    # one iteration of the config as shipped, M-steps of 600 steps: past min_replay (500), so each
-    # policy's collector feeds its frame replay and its learner updates
-    out = emcluster("train", CONFIGS / "minatar_smoke.yaml", "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
-                    "--set", "em.steps_per_m_step=600", "--run-dir", tmp_path / "r", timeout=400)
-    assert out.returncode == 0, out.stderr[-3000:]
+    from emcluster_dist.tasks.minatar import dqn_normalised
+
+    from conftest import smoke_run
+
+    out, summary, acc = smoke_run("minatar_smoke.yaml", tmp_path / "r")
     assert "algorithm: iqn, 5 heads (5, 3, 3, 6, 4 actions)" in out.stdout
     assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
     assert "DQN-normalised score (MinAtar paper, 1M frames) over 5 games: mean" in out.stdout
-    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert summary["tasks"] == ["asterix", "breakout", "freeway", "seaquest", "space_invaders"]
     assert summary["env_steps"] >= 2 * 600 and set(summary["dqn_normalised"]) == set(summary["tasks"])
-    from emcluster_dist.tasks.minatar import dqn_normalised
-
     assert summary["dqn_normalised"]["breakout"] == pytest.approx(dqn_normalised("breakout", summary["returns"][1]))
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    acc = EventAccumulator(str(tmp_path / "r" / "tb"), size_guidance={"scalars": 0})
-    acc.Reload()
-    for p in range(2):
-        (updates,) = [e.value for e in acc.Scalars(f"train/policy_{p}/updates")]
-        assert updates >= (600 - 500) // 4, (p, updates)           # one per 4 steps past min_replay
     assert len(acc.Scalars("eval/dqnns/breakout")) == 2
