@@ -42,10 +42,9 @@ def replay_spec(cfg: Config, task_set) -> ReplaySpec | None:
         return ReplaySpec(FrameReplayServer, (a.buffer_capacity, space.shape[1:], space.shape[0], n_tasks, a.n_step,
                                               a.gamma, a.reward_clip),
                           n_tasks * frame_ring_bytes(a.buffer_capacity, space.shape[1:]))
-    rings = n_tasks if kind == "ring_per_task" else 1
-    return ReplaySpec(ReplayServer, (a.buffer_capacity, space.shape, task_set.action_space.shape,
-                                     n_tasks if kind == "ring_per_task" else None),
-                      a.buffer_capacity * rings * bytes_per_transition(space.shape, task_set.action_space.shape))
+    per_task = n_tasks if kind == "ring_per_task" else None
+    return ReplaySpec(ReplayServer, (a.buffer_capacity, space.shape, task_set.action_space.shape, per_task),
+                      a.buffer_capacity * (per_task or 1) * bytes_per_transition(space.shape, task_set.action_space.shape))
 
 
 class Learner:

@@ -186,6 +186,9 @@ FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "task")
 
 
 def concat(batches: list[TransitionBatch]) -> TransitionBatch:
+    """The batches as one (a single batch is itself: a learner's local replay adds a step at a time)."""
+    if len(batches) == 1:
+        return batches[0]
     return TransitionBatch(*(np.concatenate([getattr(b, f) for b in batches]) for f in FIELDS))
 
 
