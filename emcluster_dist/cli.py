@@ -52,6 +52,31 @@ def print_clusters(summary: dict, stream=sys.stdout) -> None:
         print(f"  policy {p}: {shown}", file=stream)
 
 
+def agent_parameters(cfg, task_set, algorithm) -> tuple[int, int] | None:
+    """(policies, trainable parameters summed over them) for an algorithm with per-game heads: a
+    per-task policy trains its own game's head, any other policy every head; None without heads."""
+    count = getattr(algorithm, "trainable_parameters", None)
+    if count is None:
+        return None
+    n_tasks = len(task_set.names)
+    n = em_rules.policies_of(cfg.em, n_tasks)
+    games = [[p] for p in range(n)] if cfg.em.strategy == "per_task" else [list(range(n_tasks))] * n
+    return n, sum(count(g) for g in games)
+
+
+def print_size(cfg, task_set, stream=sys.stdout) -> None:
+    algorithm = make_algorithm(cfg.algorithm, task_set)
+    size = getattr(algorithm, "size", None)
+    if size:
+        print(f"algorithm: {cfg.algorithm.kind}, {size} per policy", file=stream)
+    agent = agent_parameters(cfg, task_set, algorithm)
+    if agent:
+        print(f"agent: {agent[0]} {'policy' if agent[0] == 1 else 'policies'} ({cfg.em.strategy}), "
+              f"{agent[1]:,} trainable parameters in all "
+              "(each policy's body and the heads of the games it can train; paper A.4 matches this across "
+              "strategies)", file=stream)
+
+
 def cmd_train(args) -> int:
     cfg, task_set = load_config(args.config, args.set, args.address)
     from emcluster_dist.observe.run_dir import default_run_dir
@@ -60,9 +85,7 @@ def cmd_train(args) -> int:
     if args.resume and not args.run_dir:
         raise UsageError("--resume needs --run-dir DIR, the run to continue")
     print(f"run directory: {run_dir}")
-    size = getattr(make_algorithm(cfg.algorithm, task_set), "size", None)
-    if size:
-        print(f"algorithm: {cfg.algorithm.kind}, {size} per policy")
+    print_size(cfg, task_set)
     try:
         summary = train(cfg, task_set, run_dir, args.resume)
     except KeyboardInterrupt:
@@ -147,7 +170,9 @@ def cmd_tasks(args) -> int:
         for i, name in enumerate(ts.names):
             best = ts.optimal_return(i)
             print(f"  {i:3d}  {name:<18} {ts.describe(i)}" + ("" if best is None else f"; optimal return {best:.3f}"))
-    if not (args.config or args.set):
+    if args.config or args.set:
+        print_size(cfg, task_set)
+    else:
         print(f"shipped configs (emcluster train NAME, from any directory): {', '.join(config_mod.builtin_configs())}")
     return 0
 

@@ -140,6 +140,24 @@ def test_config_checks():
         make_task_set(atari(games=["Pong", "Pongg"]))
 
 
+@pytest.mark.slow
+def test_the_paper_baselines_hold_as_many_trainable_parameters_as_em(capsys):
+    """Paper A.4: atari12 (EM, n = 4), atari12_ppt and atari12_multihead, each network scaled so that
+    the trainable parameters summed over the policies match; a per-game policy counts its own head."""
+    from emcluster_dist.cli import agent_parameters, load_config, make_algorithm, print_size
+
+    totals, loaded = {}, {}
+    for name in ("atari12", "atari12_ppt", "atari12_multihead"):
+        cfg, ts = loaded[name] = load_config(name, [])
+        totals[cfg.em.strategy] = agent_parameters(cfg, ts, make_algorithm(cfg.algorithm, ts))
+    assert totals["em"] == (4, 7_867_880)
+    assert totals["per_task"][0] == 12 and totals["single"][0] == 1
+    for n, total in totals.values():
+        assert abs(total / totals["em"][1] - 1) < 0.005
+    print_size(*loaded["atari12_ppt"])
+    assert "agent: 12 policies (per_task), 7,862,360 trainable parameters in all" in capsys.readouterr().out
+
+
 @pytest.mark.ray
 @pytest.mark.slow
 def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):

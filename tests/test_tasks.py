@@ -179,3 +179,36 @@ def test_registered_gymnasium_environments_are_tasks_if_they_share_their_spaces(
         make_task_set(C.load(None, ["tasks.kind=gym", "tasks.envs=[Pendulum-v1,BipedalWalker-v3]"]).tasks)
     with pytest.raises(C.ConfigError, match=r"tasks.envs\[0\]"):
         make_task_set(C.load(None, ["tasks.kind=gym", "tasks.envs=[NoSuchEnv-v9]"]).tasks)
+
+
+def test_a_registered_environments_seeded_episode_does_not_depend_on_the_episodes_before_it():
+    """gymnasium's BipedalWalker reuses its Box2D world across resets, and the world's history
+    changes how contacts resolve: the same seed and policy scored differently after other episodes
+    (a resumed run's evaluator had played fewer). Each seeded reset rebuilds the environment."""
+    import gymnasium as gym
+
+    weights = np.random.default_rng(1).normal(0, 0.3, (24, 4)).astype(np.float32)
+
+    def episode(env, seed, policy):
+        obs, _ = env.reset(seed=seed)
+        total = 0.0
+        for t in range(1600):
+            obs, reward, term, trunc, _ = env.step(policy(obs, t))
+            total += reward
+            if term or trunc:
+                return total, t
+        return total, t
+
+    linear = lambda obs, t: np.tanh(obs @ weights)                               # noqa: E731
+    noise = np.random.default_rng(0)
+    shaky = lambda obs, t: noise.uniform(-1, 1, 4).astype(np.float32)            # noqa: E731
+    stock = gym.make("BipedalWalker-v3")
+    for seed, policy in ((50, shaky), (51, linear)):
+        episode(stock, seed, policy)
+    fresh = episode(gym.make("BipedalWalker-v3"), 7, linear)
+    assert episode(stock, 7, linear) != fresh                    # gymnasium's own: history leaks in
+    ts = make_task_set(C.load("walker_stock").tasks)
+    env = ts.make_env(0, "eval")
+    for seed, policy in ((50, shaky), (51, linear)):
+        episode(env, seed, policy)
+    assert episode(env, 7, linear) == fresh

@@ -221,6 +221,14 @@ class IQN:
         n = sum(p.numel() for p in self.online.parameters())
         return f"{len(self.action_counts)} heads ({', '.join(map(str, self.action_counts))} actions), {n:,} parameters"
 
+    def trainable_parameters(self, games: list[int]) -> int:
+        """The online network's parameters that training on `games` can change: the shared body and
+        those games' heads (a per-task policy never trains the other heads). Paper A.4 sizes each
+        strategy's network so that these, summed over its policies, match."""
+        heads = {id(p) for head in self.online.heads for p in head.parameters()}
+        body = sum(p.numel() for p in self.online.parameters() if id(p) not in heads)
+        return body + sum(p.numel() for g in games for p in self.online.heads[g].parameters())
+
     # ---------------------------------------------------------------- acting
 
     def epsilon(self) -> float:

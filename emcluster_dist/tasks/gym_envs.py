@@ -36,6 +36,25 @@ def _short(pair) -> str:
     return ", ".join(f"{what} {type(sp).__name__}{getattr(sp, 'shape', ())}" for what, sp in zip(("observation", "action"), pair))
 
 
+class FreshOnSeed(gym.Wrapper):
+    """A registered environment rebuilt by `make` at every seeded reset, so that an episode started
+    from a seed is a function of that seed alone. Some environments keep state across resets that
+    their seed does not reach: gymnasium's BipedalWalker reuses one Box2D world, whose broad phase
+    orders contacts by the bodies' history, so the same policy and seed scored differently after a
+    resume (the evaluator had played other episodes before). Unseeded resets (later training
+    episodes of an M-step) continue the environment as it is."""
+
+    def __init__(self, make):
+        self._build = make
+        super().__init__(make())
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.env.close()
+            self.env = self._build()
+        return self.env.reset(seed=seed, options=options)
+
+
 class GymTaskSet:
     """One task per environment id, in config order."""
 
@@ -62,7 +81,7 @@ class GymTaskSet:
     def make_env(self, task: int, mode: Mode, render_mode: str | None = None) -> gym.Env:
         limit = self.cfg.train_max_steps if mode == "train" else self.cfg.eval_max_steps
         extra = {} if limit is None else {"max_episode_steps": limit}
-        return gym.make(self.cfg.envs[task], render_mode=render_mode, **extra)
+        return FreshOnSeed(lambda: gym.make(self.cfg.envs[task], render_mode=render_mode, **extra))
 
     def describe(self, task: int) -> str:
         return f"gymnasium's {self.cfg.envs[task]}, as gymnasium.make builds it"

@@ -1,0 +1,58 @@
+# The paper's policy-per-task baseline for the Atari job (A.4, Figure 6): configs/atari12.yaml with
+# one policy per game. Paper A.4 gives every approach the same number of tunable parameters: EM's 4
+# policies of the Nature network with 12 heads hold 7,867,880; a per-game policy trains its body
+# and its own game's head, so its layers are scaled by algorithm.width 0.565 (18, 36, 36 channels,
+# 289 hidden): 7,862,360 over the 12 policies (-0.07%; `emcluster tasks atari12_ppt` prints it).
+# The same total frames and E-steps as EM: 200 iterations of T_M = 83,333 steps per policy (12 x
+# 83,333 = 4 x 250,000 per iteration, 2e8 frames in all). The same hardware as EM: a twelfth of
+# the GPU and one CPU per learner, one collector per policy (24 CPUs for learners and collectors,
+# as EM's 4 x 2 + 16). A per-game policy fills only its own game's replay ring (12 x 3e5 x 7 KB =
+# 25 GB in all, about 2 GB per learner).
+name: atari12_ppt
+seed: 0
+tasks:
+  kind: atari
+  games: [Alien, Assault, BankHeist, ChopperCommand, DemonAttack, Jamesbond, MsPacman, Phoenix,
+          Riverraid, SpaceInvaders, WizardOfWor, Zaxxon]
+  sticky_actions: 0.25
+  frame_skip: 4
+  screen_size: 84
+  frame_stack: 4
+  max_episode_steps: 27000
+algorithm:
+  kind: iqn
+  num_tau_samples: 64
+  num_tau_prime_samples: 64
+  num_quantile_samples: 32
+  kappa: 1.0
+  n_step: 3
+  gamma: 0.99
+  lr: 5.0e-5
+  adam_eps: 3.125e-4
+  batch_size: 32
+  update_period: 4
+  target_update_period: 8000
+  min_replay: 20000
+  epsilon_start: 1.0
+  epsilon_end: 0.01
+  epsilon_decay_steps: 250000
+  epsilon_eval: 0.001
+  reward_clip: 1.0
+  buffer_capacity: 300000
+  width: 0.565
+em:
+  strategy: per_task
+  steps_per_m_step: 83333
+  eval_steps: 27000
+  iterations: 200
+  task_sampling: least_transitions
+observe:
+  keep_checkpoints: 3
+runtime:
+  evaluators: 24
+  learner_gpus: 0.08
+  learner_cpus: 1
+  evaluator_cpus: 1
+  collectors: 1
+  collector_cpus: 1
+  collector_sync_steps: 1000
