@@ -99,7 +99,7 @@ def test_plot_draws_live_policies_and_evaluation_steps_where_runs_raced(tmp_path
     from PIL import Image
 
     from emcluster_dist.observe.aggregate import e_step_curves
-    from emcluster_dist.observe.plots import plot
+    from emcluster_dist.observe.plots import _saved, plot
     from emcluster_dist.runner import train
     from emcluster_dist.runtime.inline import InlineWorkers
     from emcluster_dist.tasks import make_task_set
@@ -123,6 +123,36 @@ def test_plot_draws_live_policies_and_evaluation_steps_where_runs_raced(tmp_path
     assert sorted(p.name for p in written) == ["e_steps.png", "learning_curves.png", "learning_curves_em.png"]
     with Image.open(tmp_path / "png" / "e_steps.png") as img:
         assert img.size[0] >= 800 and len(np.unique(np.asarray(img.convert("RGB")).reshape(-1, 3), axis=0)) > 20
+    assert racing["policies"] is None and racing["saved_against_all"] == racing["saved"]
+    # automatic n: what it saves is against scoring all max_policies every E-step, not racing's share
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["em.n_policies=auto", "em.iterations=12", "observe.tensorboard=false"])
+    train(cfg, make_task_set(cfg.tasks), tmp_path / "auto" / "em-seed0", resume=False, stream=io.StringIO(),
+          workers=InlineWorkers(cfg, cfg.em.max_policies))
+    (auto,) = e_step_curves([tmp_path / "auto" / "em-seed0"]).values()
+    t = pq.read_table(tmp_path / "auto" / "em-seed0" / "metrics" / "e_steps.parquet").to_pydict()
+    every = sum(f * 8 / live for f, live in zip(t["eval_steps_full"], t["live_policies"]))
+    assert auto["policies"] == 8 and auto["saved"] == 0.0 and min(t["live_policies"]) < 8
+    assert auto["saved_against_all"] == pytest.approx(1 - sum(t["eval_steps_spent"]) / every) and auto["saved_against_all"] > 0.1
+    assert _saved("em", auto).startswith(f"em: {100 * auto['saved_against_all']:.0f}% saved against scoring all 8 policies")
+    assert _saved("em e_step=racing", racing) == f"em e_step=racing: racing saved {100 * racing['saved']:.0f}%"
+
+
+def test_titles_name_the_task_set_and_setting_and_every_curve_has_its_own_colour(tmp_path):
+    from emcluster_dist.observe.aggregate import collect_curves
+    from emcluster_dist.observe.plots import colours, setting
+    from emcluster_dist.runner import train
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.tasks import make_task_set
+
+    for n in (10, 12, 20):
+        assert len(set(colours(n))) == n                     # tab10 alone repeats after 10 (12 curves of grid_n)
+    for n in (2, 3):
+        cfg = C.load(CONFIGS / "chain.yaml", [f"em.n_policies={n}", "em.iterations=2", "observe.tensorboard=false"])
+        train(cfg, make_task_set(cfg.tasks), tmp_path / f"em-n_policies={n}-seed0", resume=False, stream=io.StringIO(),
+              workers=InlineWorkers(cfg, n))
+    dirs = sorted(tmp_path.iterdir())
+    assert setting(dirs, collect_curves(dirs)) == "chain, 10 tasks, by n_policies"
+    assert setting(dirs[:1], collect_curves(dirs[:1])) == "chain, 10 tasks"
 
 
 def test_welch_interval_of_a_difference_on_hand_computed_data():

@@ -149,8 +149,11 @@ def collect_curves(run_dirs) -> pa.Table:
 def e_step_curves(run_dirs) -> dict[str, dict[str, np.ndarray]]:
     """Per (strategy, variant) group of the runs that have metrics/e_steps.parquet, by its label, over
     the E-steps every seed reached: the seeds' means of env steps, live policies and evaluation steps
-    spent per E-step, and the group's share of evaluation steps saved over all of them (1 - spent / the
-    full E-steps'; the counts of rows from older versions, which lack them, are NaN and left out of it)."""
+    spent per E-step, and the group's share of evaluation steps saved over all of them (`saved`: 1 - spent
+    / the full E-steps of the live policies, what racing saves; the counts of rows from older versions,
+    which lack them, are NaN and left out of it). With em.n_policies auto, `policies` is max_policies and
+    `saved_against_all` is against scoring all of them every E-step (what retiring saves, with racing's);
+    otherwise `policies` is None and the two shares are the same."""
     dirs = [Path(d) for d in run_dirs if (Path(d) / "metrics" / "e_steps.parquet").exists()]
     configs = {d.name: yaml.safe_load((d / "config.yaml").read_text()) for d in dirs}
     var = variants(configs)
@@ -160,23 +163,30 @@ def e_step_curves(run_dirs) -> dict[str, dict[str, np.ndarray]]:
         missing = [None] * len(t["iteration"])
         counts = [(math.nan if a is None else a, math.nan if b is None else b)
                   for a, b in zip(t.get("eval_steps_spent", missing), t.get("eval_steps_full", missing))]
-        runs[d.name] = {"strategy": configs[d.name]["em"]["strategy"], "variant": var[d.name],
-                        "seed": configs[d.name]["seed"],
-                        "rows": {it: (es, live, *c) for it, es, live, c in
+        em = configs[d.name]["em"]
+        # em.n_policies auto starts with max_policies and retires some: what it saves is against scoring
+        # all of them every E-step (the full E-step of the live ones, scaled by all / live)
+        every = em.get("max_policies") if em.get("n_policies") == "auto" else None
+        runs[d.name] = {"strategy": em["strategy"], "variant": var[d.name], "seed": configs[d.name]["seed"],
+                        "policies": every,
+                        "rows": {it: (es, live, c[0], c[1], c[1] * (every or live) / live if live else math.nan)
+                                 for it, es, live, c in
                                  zip(t["iteration"], t["env_steps"], t["live_policies"], counts)}}
     out = {}
     for (strategy, variant), members in _groups(runs).items():
         its = sorted(set.intersection(*(set(runs[r]["rows"]) for r in members)))
         if not its:
             continue
-        rows = np.array([[runs[r]["rows"][it] for it in its] for r in members], dtype=np.float64)  # run, E-step, 4
+        rows = np.array([[runs[r]["rows"][it] for it in its] for r in members], dtype=np.float64)  # run, E-step, 5
         known = ~np.isnan(rows[:, :, 3])
-        full = rows[:, :, 3][known].sum()
+        spent, full, every = (rows[:, :, k][known].sum() for k in (2, 3, 4))
         out[label(strategy, variant)] = {"strategy": strategy, "variant": variant, "seeds": len(members),
                                          "env_steps": rows[:, :, 0].mean(axis=0),
                                          "live_policies": rows[:, :, 1].mean(axis=0),
                                          "eval_steps_spent": rows[:, :, 2].mean(axis=0),
-                                         "saved": 1.0 - rows[:, :, 2][known].sum() / full if full > 0 else 0.0}
+                                         "saved": 1.0 - spent / full if full > 0 else 0.0,
+                                         "policies": runs[members[0]]["policies"],
+                                         "saved_against_all": 1.0 - spent / every if every > 0 else 0.0}
     return out
 
 

@@ -60,29 +60,63 @@ def run_dirs_in(paths) -> list[Path]:
     return out
 
 
-def _band(ax, x, mean, half, name):
-    line, = ax.plot(x, mean, label=name)
+def _steps(x: float) -> str:
+    """An env-step tick: 0, 50k, 1.5M."""
+    if abs(x) >= 1e6:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1e3:g}k" if x else "0"
+
+
+def steps_axis(ax) -> None:
+    """At most 5 env-step ticks on `ax`'s x axis, written short (they ran together in narrow panels)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+    ax.xaxis.set_major_formatter(lambda x, _: _steps(x))
+
+
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def _seeds(n: int) -> str:
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
+def _band(ax, x, mean, half, name, colour, style="-"):
+    ax.plot(x, mean, label=name, color=colour, linestyle=style)
     half = np.where(np.isfinite(half), half, 0.0)
-    ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+    ax.fill_between(x, mean - half, mean + half, color=colour, alpha=0.2)
+
+
+def colours(n: int) -> list:
+    """`n` distinct colours: tab10's, tab20's past 10 curves (tab10 repeats its colours after 10)."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
+    return [cmap(i % cmap.N) for i in range(n)]
 
 
 def learning_curves(curves: pa.Table, path, title: str | None = None, strategy: str | None = None):
-    """Mean return with a 95% band per (strategy, variant) group; only `strategy`'s groups if given."""
+    """Mean return with a 95% band per (strategy, variant) group; only `strategy`'s groups if given. Each
+    group its own colour, each strategy its own line style."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
-    for name, c in mean_return_curves(curves).items():
-        if strategy is None or c["strategy"] == strategy:
-            _band(ax, c["env_steps"], c["mean"], c["ci95"],
-                  f"{c['variant'] if strategy else name} ({int(c['seeds'][0])} seeds)")
+    groups = [(name, c) for name, c in mean_return_curves(curves).items()
+              if strategy is None or c["strategy"] == strategy]
+    strategies = list(dict.fromkeys(c["strategy"] for _, c in groups))
+    for (name, c), colour in zip(groups, colours(len(groups))):
+        _band(ax, c["env_steps"], c["mean"], c["ci95"], f"{c['variant'] if strategy else name} ({_seeds(int(c['seeds'][0]))})",
+              colour, LINE_STYLES[strategies.index(c["strategy"]) % len(LINE_STYLES)])
     ax.set_xlabel(X_LABEL, fontsize=8)
+    steps_axis(ax)
     ax.set_ylabel("mean greedy return over tasks (95% CI over seeds)")
-    ax.set_title(title or (f"{strategy}: learning curves" if strategy else "learning curves"))
+    ax.set_title(title or (f"{strategy}: learning curves" if strategy else "learning curves"), fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
-def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed"):
+def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed", title: str | None = None):
     """Left: mean return of `a` minus that of `b` over training, per variant (E-steps both reached, at
     `a`'s mean env steps). Right: that gap's mean over the last 10% of E-steps against the variant,
     with its 95% interval (Welch's t over the runs)."""
@@ -97,6 +131,7 @@ def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed"):
         left.plot(ca["env_steps"][:k], ca["mean"][:k] - cb["mean"][:k], label=variant or "(all)")
     left.axhline(0.0, color="grey", lw=0.8)
     left.set_xlabel(X_LABEL, fontsize=7)
+    steps_axis(left)
     left.set_ylabel(f"mean return, {a} - {b}")
     left.set_title("return gap over training", fontsize=10)
     left.legend(fontsize=7)
@@ -110,10 +145,12 @@ def return_gap(curves: pa.Table, path, a: str = "em", b: str = "random_fixed"):
     right.set_ylabel(f"{a} - {b}, last 10% of E-steps (95% CI)")
     right.set_title("return gap at the end of training", fontsize=10)
     right.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
     return _save(fig, path)
 
 
-def assignment_picture(curves: pa.Table, run: str, path):
+def assignment_picture(curves: pa.Table, run: str, path, title: str | None = None):
     """The assignment picture of one run (`run` is its directory name in `curves`); `path` may be a file
     object (TensorBoard's copy)."""
     plt = _pyplot()
@@ -136,15 +173,25 @@ def assignment_picture(curves: pa.Table, run: str, path):
         ax.set_title(f"policy {p}", fontsize=9)
         ax.set_xlabel("training env steps", fontsize=8)
         ax.tick_params(labelsize=7)
+        steps_axis(ax)
     axes[0, 0].set_yticks(range(len(tasks)), tasks, fontsize=7)
     axes[0, 0].set_ylim(-0.5, len(tasks) - 0.5)
     if scatter is not None:
         fig.colorbar(scatter, ax=axes[0, :].tolist(), label="greedy return of the assigned policy")
-    fig.suptitle(f"{run}: tasks held by each policy at each E-step", fontsize=10)
+    fig.suptitle(f"{title or run}: tasks held by each policy at each E-step", fontsize=10)
     return _save(fig, path, tight_layout=False)
 
 
-def e_step_costs(groups: dict[str, dict], path):
+def _saved(name: str, c: dict) -> str:
+    """What a group's evaluation saved: racing's share of the live policies' full E-steps; with
+    em.n_policies auto, against scoring all max_policies every E-step."""
+    if c["policies"] is None:
+        return f"{name}: racing saved {100 * c['saved']:.0f}%"
+    return (f"{name}: {100 * c['saved_against_all']:.0f}% saved against scoring all {c['policies']} policies"
+            + (f" (racing {100 * c['saved']:.0f}%)" if c["saved"] > 0.005 else ""))
+
+
+def e_step_costs(groups: dict[str, dict], path, title: str | None = None):
     """Live policies and evaluation steps spent per E-step against training env steps, per group
     (observe.aggregate.e_step_curves): what em.n_policies auto and em.e_step racing change."""
     plt = _pyplot()
@@ -152,7 +199,7 @@ def e_step_costs(groups: dict[str, dict], path):
     fig, axes = plt.subplots(1, 2 if counted else 1, figsize=(11 if counted else 6, 4.2), dpi=100, squeeze=False)
     left = axes[0, 0]
     for name, c in groups.items():
-        left.plot(c["env_steps"], c["live_policies"], label=f"{name} ({c['seeds']} seeds)")
+        left.plot(c["env_steps"], c["live_policies"], label=f"{name} ({_seeds(c['seeds'])})")
     left.set_ylabel("live policies (mean over seeds)")
     left.set_title("policies scored per E-step")
     left.set_ylim(0, max(c["live_policies"].max() for c in groups.values()) + 1)
@@ -160,15 +207,17 @@ def e_step_costs(groups: dict[str, dict], path):
     if counted:
         right = axes[0, 1]
         for name, c in groups.items():
-            right.plot(c["env_steps"], c["eval_steps_spent"], label=f"{name}: {100 * c['saved']:.0f}% saved")
+            right.plot(c["env_steps"], c["eval_steps_spent"], label=_saved(name, c))
         right.set_ylabel("evaluation steps per E-step (mean over seeds)")
         right.set_title("evaluation steps spent per E-step")
         right.set_ylim(bottom=0)
     for ax in axes[0]:
         ax.set_xlabel(X_LABEL, fontsize=7)
-        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if x else "0")
+        steps_axis(ax)
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
     return _save(fig, path)
 
 
@@ -178,6 +227,18 @@ def _beyond_the_paper(run_dir: Path) -> bool:
 
     em = (yaml.safe_load((run_dir / "config.yaml").read_text()) or {}).get("em", {})
     return em.get("n_policies") == "auto" or em.get("e_step") == "racing"
+
+
+def setting(run_dirs, curves: pa.Table) -> str:
+    """The task set and setting of runs, for titles: the configs' names, the task count, and the keys
+    the runs vary (`corner_grid, 16 tasks, by n_policies`)."""
+    import yaml
+
+    names = dict.fromkeys((yaml.safe_load((Path(d) / "config.yaml").read_text()) or {}).get("name", "?")
+                          for d in run_dirs)
+    tasks = len(set(curves["task"].to_pylist()))
+    keys = dict.fromkeys(part.split("=")[0] for v in set(curves["variant"].to_pylist()) if v for part in v.split(","))
+    return ", ".join([" / ".join(names), f"{tasks} tasks", *([f"by {', '.join(keys)}"] if keys else [])])
 
 
 def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) -> list[Path]:
@@ -198,20 +259,23 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
         print(summary_text(curves, optimal_returns(dirs), held_out=held_out_means(dirs)) + "\n", file=stream)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    written = [learning_curves(curves, out / "learning_curves.png")]
+    where = setting(dirs, curves)
+    written = [learning_curves(curves, out / "learning_curves.png", title=f"{where}: learning curves")]
     groups = mean_return_curves(curves)
     if any(c["variant"] for c in groups.values()):
         for strategy in dict.fromkeys(c["strategy"] for c in groups.values()):
-            written.append(learning_curves(curves, out / f"learning_curves_{strategy}.png", strategy=strategy))
+            written.append(learning_curves(curves, out / f"learning_curves_{strategy}.png", strategy=strategy,
+                                           title=f"{where}: {strategy}, learning curves"))
     if len(return_gaps(run_stats(curves))) >= 2:
-        written.append(return_gap(curves, out / "return_gap.png"))
+        written.append(return_gap(curves, out / "return_gap.png", title=f"{where}: em - random_fixed"))
     if any(_beyond_the_paper(d) for d in dirs):
         groups = e_step_curves(dirs)
         if groups:
-            written.append(e_step_costs(groups, out / "e_steps.png"))
+            written.append(e_step_costs(groups, out / "e_steps.png", title=f"{where}: E-step costs"))
     for d in dirs:
         if assignments is None or d.name in assignments:
-            written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png"))
+            written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png",
+                                              title=f"{where.split(', by ')[0]}, {d.name}"))
     return written
 
 
