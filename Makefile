@@ -41,21 +41,29 @@ bench: $(STAMP)
 	$(BIN)/emcluster bench atari --set runtime.evaluators=1 --repeats 3 --steps 2000
 	$(BIN)/emcluster bench envs --repeats 5 --steps 3000
 
-# docs/results.md's sweeps and pictures: about 1.5 hours on 2 cores. Finished runs are kept in
+# docs/results.md's sweeps and pictures: about 2.5 hours on 2 cores. Finished runs are kept in
 # runs/results, so a stopped `make results` continues where it was.
 R := runs/results
 SWEEP := $(BIN)/emcluster sweep
 ALL := --strategies em,single,per_task,random_fixed
+# configs/pendulum_reduced.yaml's budget for the multi-head and PCGrad configs (their headers)
+PENDULUM_REDUCED := --set em.steps_per_m_step=5000 --set em.iterations=10 --set algorithm.warmup_steps=2000 \
+	--set algorithm.buffer_capacity=200000 --set em.eval_episodes=5
 results: $(STAMP)
 	$(SWEEP) configs/chain.yaml --seeds 10 $(ALL) --out $(R)/chain
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(ALL) --out $(R)/grid
 	$(SWEEP) configs/corner_grid.yaml --seeds 5 --strategies em,random_fixed --vary em.n_policies=1,2,3,4,5,6 \
 		--out $(R)/grid_n
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,single,per_task --out $(R)/pendulum
+	$(SWEEP) configs/pendulum_multihead.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_multihead
+	$(SWEEP) configs/pendulum_pcgrad.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_pcgrad
+	$(BIN)/emcluster analyse grid-ties $(R)/grid/em-seed* --last 100 > $(R)/grid_ties.txt
 	$(BIN)/emcluster plot $(R)/chain --out docs/figures/chain --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid --out docs/figures/grid --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
 	$(BIN)/emcluster plot $(R)/pendulum --out docs/figures/pendulum --assignments em-seed0
+	$(BIN)/emcluster plot $(R)/pendulum_multihead --out docs/figures/pendulum_multihead --assignments none
+	$(BIN)/emcluster plot $(R)/pendulum_pcgrad --out docs/figures/pendulum_pcgrad --assignments none
 
 # docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 3 hours
 # on 2 cores; finished runs are kept in runs/results/beyond).
@@ -76,6 +84,8 @@ results-beyond: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.assignment=hard,soft \
 		--out $(B)/pendulum_soft
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
+	$(BIN)/emcluster analyse racing $(B)/pendulum_race20/em-e_step=full-seed* > $(B)/racing_replay_pendulum.txt
+	$(BIN)/emcluster analyse racing $(B)/grid_race20/em-e_step=full-seed* --every 20 > $(B)/racing_replay_grid.txt
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 

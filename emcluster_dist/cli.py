@@ -11,6 +11,8 @@
     emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench atari | envs | minatar [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--out DIR]
+    emcluster analyse racing RUN_DIR... [--episodes N] [--every K] [--last N]
+    emcluster analyse grid-ties RUN_DIR... [--last N]
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -227,6 +229,12 @@ def cmd_bench(args) -> int:
             "walker": bench.walker}[args.what](args)
 
 
+def cmd_analyse(args) -> int:
+    from emcluster_dist import analyse
+
+    return {"racing": analyse.racing, "grid-ties": analyse.grid_ties}[args.what](args)
+
+
 # ------------------------------------------------------------------ main
 
 
@@ -310,6 +318,20 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--updates-per-s", type=float, help="plan: each learner's IQN updates/s (default: the rates' "
                                                         "CPU figure, or CUDA's with runtime.learner_gpus)")
     b.set_defaults(func=cmd_bench)
+
+    a = sub.add_parser("analyse", help="docs/results.md's figures from finished runs' checkpoints")
+    a.add_argument("what", choices=["racing", "grid-ties"],
+                   help="racing: every policy re-scored from the runs' checkpoints on the full E-step, and the "
+                        "racing rules (with and without the Bonferroni split and the margin) raced on those "
+                        "tables: races decided as the full E-step, episodes played; grid-ties (corner grid): "
+                        "tasks below 95%% of optimal at the E-steps after the checkpoints, and how many of their "
+                        "greedy paths bump a wall and miss the goal")
+    a.add_argument("runs", nargs="+", metavar="RUN_DIR", help="finished runs (their checkpoints are re-scored)")
+    a.add_argument("--episodes", type=int, default=20, help="racing: episodes per pair of the re-scored E-steps "
+                                                             "(default 20)")
+    a.add_argument("--every", type=int, default=1, help="every K-th checkpoint, counted back from the newest")
+    a.add_argument("--last", type=int, help="only the N newest checkpoints of each run")
+    a.set_defaults(func=cmd_analyse)
     return p
 
 

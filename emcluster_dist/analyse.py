@@ -1,0 +1,144 @@
+"""`emcluster analyse`: figures of docs/results.md computed from finished runs' checkpoints.
+
+- `racing RUN...`: every policy of each run re-scored from its checkpoints on the full E-step
+  (`--episodes` per pair, the E-step's own start states), and the racing rules of em/race_replay.py
+  raced on those tables: races decided as the full E-step, episodes played.
+- `grid-ties RUN...` (corner grid, tabular Q): at the E-steps that followed the last `--last`
+  checkpoints, each task below 95% of optimal and the greedy path of its policy's Q-table: how
+  often a path bumps a wall (a move that leaves the cell) and misses its goal within the time limit.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from emcluster_dist.em import race_replay
+from emcluster_dist.em import rules as em_rules
+from emcluster_dist.runner import load_config
+from emcluster_dist.types import EvalRequest, UsageError
+
+
+def _checkpoints(run_dir: Path, every: int, last: int | None):
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+
+    if not (run_dir / "config.yaml").is_file():
+        raise UsageError(f"{run_dir}: not a run directory (no config.yaml)")
+    store = CheckpointStore(run_dir / "checkpoints")
+    paths = store.list() if (run_dir / "checkpoints").is_dir() else []
+    if not paths:
+        raise UsageError(f"{run_dir}: no checkpoint to re-score")
+    paths = paths[-last:] if last else paths
+    return store, paths[::-1][::every][::-1]            # every `every`-th, counted back from the newest
+
+
+def rescore(run_dir: Path, episodes: int, every: int = 1, last: int | None = None, stream=sys.stdout) -> list[np.ndarray]:
+    """Per kept checkpoint of `run_dir` (every `every`-th of the `last` newest): the returns of every
+    policy the run's rules score at that E-step on every task, (n_policies, n_tasks, episodes), NaN
+    rows for policies not scored (em.n_policies auto: retired or suspended). Episode j of task t starts
+    where E-step i's did (evaluator.start_seed), i the checkpoint's iteration: the E-step that
+    followed it."""
+    from emcluster_dist.runtime.inline import InlineWorkers
+
+    store, paths = _checkpoints(run_dir, every, last)
+    cfg, task_set = load_config(str(run_dir / "config.yaml"), [f"em.eval_episodes={episodes}", "em.eval_steps=null"])
+    n_tasks = len(task_set.names)
+    workers = InlineWorkers(cfg, em_rules.policies_of(cfg.em, n_tasks))
+    tables, start = [], time.perf_counter()
+    try:
+        for k, path in enumerate(paths):
+            checkpoint = store.load(path)
+            rules = em_rules.build_rules(cfg.em, n_tasks, cfg.seed)
+            rules.strategy.restore(checkpoint.loop.assignments, checkpoint.loop.returns)
+            workers.set_states(checkpoint.states)
+            table = np.full((rules.strategy.n_policies, n_tasks, episodes), np.nan)
+            for r in workers.evaluate(checkpoint.loop.iteration, rules.strategy.pairs(), EvalRequest(episodes)):
+                table[r.policy, r.task] = r.episode_returns
+            tables.append(table)
+            done, tty = k + 1, stream.isatty()
+            if tty or done % 10 == 0 or done == len(paths):
+                print(f"  {run_dir.name}: {done}/{len(paths)} checkpoints re-scored ({time.perf_counter() - start:.0f} s)",
+                      file=stream, end="\r" if tty and done < len(paths) else "\n", flush=True)
+    finally:
+        workers.close()
+    return tables
+
+
+def racing(args) -> int:
+    if args.episodes < 2 or args.every < 1 or (args.last is not None and args.last < 1):
+        raise UsageError("--episodes must be >= 2, --every and --last >= 1")
+    runs = [Path(p) for p in args.runs]
+    for run in runs:
+        if not (run / "config.yaml").is_file():
+            raise UsageError(f"{run}: not a run directory (no config.yaml)")
+    cfg, _ = load_config(str(runs[0] / "config.yaml"), [])
+    round_episodes, confidence = cfg.em.racing_round, cfg.em.racing_confidence
+    print(f"racing rules replayed on re-scored E-steps: {len(runs)} runs, {args.episodes} episodes per pair, "
+          f"rounds of {round_episodes}, confidence {confidence:g}")
+    tables = [t for run in runs for t in rescore(run, args.episodes, args.every, args.last)]
+    tallies = race_replay.replay(tables, round_episodes, confidence)
+    races = next(iter(tallies.values())).races
+    width = max(len(name) for name in tallies)
+    print(f"{len(tables)} E-steps, {races:,} races")
+    print(f"{'rule':<{width}}  decided as the full E-step  episodes played")
+    for name, t in tallies.items():
+        print(f"{name:<{width}}  {f'{t.agreed:,}/{t.races:,}':>26}  {100 * t.played / t.full:14.1f}%")
+    return 0
+
+
+def greedy_path(q: np.ndarray, env) -> tuple[bool, bool]:
+    """(bumps a wall, reaches the goal) for the greedy path of Q-table `q` on corner-grid task `env`
+    from its start, for its time limit; ties among the best actions go to the lowest (the E-step
+    breaks them at random: a tie is where its choice flips)."""
+    pos, bumped = env.start, False
+    for _ in range(env.max_steps):
+        nxt, _, done = env.model(pos, int(np.argmax(q[pos[0] + env.size * pos[1]])))
+        bumped |= nxt == pos
+        pos = nxt
+        if done:
+            return bumped, True
+    return bumped, False
+
+
+def grid_ties(args) -> int:
+    import pyarrow.parquet as pq
+
+    runs = [Path(p) for p in args.runs]
+    e_steps = below_steps = bump_steps = below = bumps = 0
+    for run in runs:
+        store, paths = _checkpoints(run, 1, args.last)
+        cfg, task_set = load_config(str(run / "config.yaml"), [])
+        if cfg.tasks.kind != "corner_grid":
+            raise UsageError(f"{run}: grid-ties needs a corner_grid run, got tasks.kind {cfg.tasks.kind}")
+        names = list(task_set.names)
+        envs = [task_set.make_env(t, "eval") for t in range(len(names))]
+        goals = [0.95 * task_set.optimal_return(t) for t in range(len(names))]
+        table = pq.read_table(run / "metrics" / "returns.parquet").to_pydict()
+        scored = {(it, names.index(task)): (policy, ret) for it, task, policy, ret in
+                  zip(table["iteration"], table["task"], table["policy"], table["return"])}
+        for path in paths:
+            checkpoint = store.load(path)
+            it = checkpoint.loop.iteration
+            if (it, 0) not in scored:
+                continue                              # the run stopped before the E-step after it
+            e_steps += 1
+            low = bumped = 0
+            for t, env in enumerate(envs):
+                policy, ret = scored[it, t]
+                if ret >= goals[t]:
+                    continue
+                low += 1
+                bump, reached = greedy_path(checkpoint.states[policy].arrays["q"], env)
+                bumped += bump and not reached
+            below, bumps = below + low, bumps + bumped
+            below_steps, bump_steps = below_steps + (low > 0), bump_steps + (bumped > 0)
+    if not e_steps:
+        raise UsageError("grid-ties: no checkpoint with a recorded E-step after it")
+    which = f"their last {args.last} checkpoints" if args.last else "each of their checkpoints"
+    print(f"corner grid, {len(runs)} run{'s' if len(runs) > 1 else ''}: the E-steps after {which} ({e_steps:,} E-steps)")
+    print(f"  E-steps with a task below 95% of optimal:                                {100 * below_steps / e_steps:5.1f}%")
+    print(f"  E-steps with a task whose greedy path bumps a wall and misses its goal:  {100 * bump_steps / e_steps:5.1f}%")
+    print(f"  tasks below 95%: {below:,}; of them, greedy paths that bump a wall and miss: {bumps:,}")
+    return 0
