@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test lint install bench results results-beyond results-minatar results-walker lock clean
+.PHONY: run test lint install bench results results-ablations results-beyond results-minatar results-walker lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -64,6 +64,13 @@ results: $(STAMP)
 	$(BIN)/emcluster plot $(R)/pendulum --out docs/figures/pendulum --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/pendulum_multihead --out docs/figures/pendulum_multihead --assignments none
 	$(BIN)/emcluster plot $(R)/pendulum_pcgrad --out docs/figures/pendulum_pcgrad --assignments none
+
+# docs/results.md's pendulum halves of Figures 7 and 8: EM and fixed random assignment with n = 1, 2,
+# 4, 6 policies at the reduced budget, 3 seeds (about 1.5 hours on 2 cores; finished runs are kept).
+results-ablations: $(STAMP)
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,random_fixed --vary em.n_policies=1,2,4,6 \
+		--out $(R)/pendulum_n
+	$(BIN)/emcluster plot $(R)/pendulum_n --out docs/figures/pendulum_n --assignments none
 
 # docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 3 hours
 # on 2 cores; finished runs are kept in runs/results/beyond).
