@@ -111,10 +111,13 @@ results-minatar: $(STAMP)
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
 # Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
-# started together; both checkpoint at every evaluation, so run it again to continue.
+# started together; both checkpoint at every evaluation, so run it again to continue. Then the
+# reduced leg-set EM run (configs/bipedal_legs_reduced.yaml, about 3 hours on 2 cores).
 results-walker: $(STAMP)
 	$(BIN)/emcluster bench walker walker_stock --steps 300000 --out $(R)/walker
 	mkdir -p docs/figures/walker && cp $(R)/walker/walker.png docs/figures/walker/
+	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em --out $(R)/legs
+	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest
