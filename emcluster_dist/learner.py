@@ -39,9 +39,11 @@ def replay_spec(cfg: Config, task_set) -> ReplaySpec | None:
     a, space = cfg.algorithm, task_set.observation_space
     n_tasks = len(task_set.names)
     if kind == "frames":
+        # a ring per game, allocated when the game is first played: a per-task policy fills one
+        filled = 1 if cfg.em.strategy == "per_task" else n_tasks
         return ReplaySpec(FrameReplayServer, (a.buffer_capacity, space.shape[1:], space.shape[0], n_tasks, a.n_step,
                                               a.gamma, a.reward_clip),
-                          n_tasks * frame_ring_bytes(a.buffer_capacity, space.shape[1:]))
+                          filled * frame_ring_bytes(a.buffer_capacity, space.shape[1:]))
     per_task = n_tasks if kind == "ring_per_task" else None
     return ReplaySpec(ReplayServer, (a.buffer_capacity, space.shape, task_set.action_space.shape, per_task),
                       a.buffer_capacity * (per_task or 1) * bytes_per_transition(space.shape, task_set.action_space.shape))

@@ -155,6 +155,13 @@ def test_the_paper_baselines_hold_as_many_trainable_parameters_as_em(capsys):
     for n, total in totals.values():
         assert abs(total / totals["em"][1] - 1) < 0.005
     print_size(*loaded["atari12_ppt"])
+    # the memory a policy's frame replay can fill: a ring per game, one for a per-task policy
+    from emcluster_dist.frame_replay import frame_ring_bytes
+    from emcluster_dist.learner import replay_spec
+
+    ring = frame_ring_bytes(300_000, (84, 84))
+    assert replay_spec(*loaded["atari12"]).nbytes == 12 * ring
+    assert replay_spec(*loaded["atari12_ppt"]).nbytes == ring and replay_spec(*loaded["atari12_multihead"]).nbytes == 12 * ring
     assert "agent: 12 policies (per_task), 7,862,360 trainable parameters in all" in capsys.readouterr().out
 
 
