@@ -202,3 +202,17 @@ def test_run_dir_is_refused_when_it_holds_anything_but_an_unstarted_run(tmp_path
     prepare(run, C.load(None, ["runtime.evaluators=1", "em.iterations=500"]), resume=True)  # may change
     with pytest.raises(ConfigError, match="em.steps_per_m_step"):
         prepare(run, C.load(None, ["em.steps_per_m_step=10"]), resume=True)
+
+
+def test_the_console_line_shows_the_rate_since_the_line_before(monkeypatch):
+    import io
+
+    from emcluster_dist.observe import progress
+
+    clock = iter([0.0, 100.0, 110.0])
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
+    out = io.StringIO()
+    line = progress.Progress(3, 1, 0.0, out)
+    for env_steps in (0, 1000, 2000):              # 10 steps/s over the first 100 s, then 100 steps/s
+        line.update(0, env_steps, 0.0, np.zeros(1, np.int64), force=True)
+    assert [ln.split("  ")[2] for ln in out.getvalue().splitlines()] == ["0 steps/s", "10 steps/s", "100 steps/s"]

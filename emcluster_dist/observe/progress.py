@@ -1,4 +1,5 @@
-"""The live console line: iteration, steps, steps/s, current clusters."""
+"""The live console line: iteration, steps, steps/s (since the line before: what the run does now,
+not a mean since the start that lags behind a change of load), current clusters."""
 from __future__ import annotations
 
 import sys
@@ -24,15 +25,14 @@ class Progress:
         self.tty = self.stream.isatty()
         self.total, self.n_policies, self.interval = total_iterations, n_policies, interval_s
         self.last_print = float("-inf")
-        self.start = time.perf_counter()
-        self.start_steps: int | None = None
+        self.before: tuple[int, float] | None = None       # (env steps, time) of the last update
 
     def update(self, iteration: int, env_steps: int, mean_return: float, assignment: np.ndarray,
                force: bool = False) -> None:
         now = time.perf_counter()
-        if self.start_steps is None:
-            self.start_steps, self.start = env_steps, now
-        rate = (env_steps - self.start_steps) / max(now - self.start, 1e-9)
+        steps, then = self.before or (env_steps, now)
+        rate = (env_steps - steps) / max(now - then, 1e-9)
+        self.before = (env_steps, now)
         line = (f"iter {iteration}/{self.total}  env steps {env_steps:,}  {rate:,.0f} steps/s  "
                 f"mean return {mean_return:.3f}  clusters {format_clusters(assignment, self.n_policies)}")
         if self.tty:
