@@ -562,6 +562,7 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
     import gymnasium as gym
     import torch
     from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.logger import configure as configure_sb3_logger
     from stable_baselines3.common.noise import NormalActionNoise
 
     from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
@@ -585,6 +586,8 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
                        target_policy_noise=a.target_noise * half, target_noise_clip=a.noise_clip * half,
                        action_noise=NormalActionNoise(np.zeros(n_act), np.full(n_act, a.exploration_noise * half)),
                        policy_kwargs={"net_arch": list(a.hidden)}, seed=seed, device="cpu", verbose=0)
+    # SB3 otherwise makes a new logger folder in the system's temp directory at every learn() call
+    model.set_logger(configure_sb3_logger(str(out / "log"), []))
     rng = np.random.default_rng(seed)
     while model.num_timesteps < steps:
         start = time.perf_counter()
