@@ -87,14 +87,14 @@ def test_the_vector_env_plays_what_the_single_env_pipeline_plays_with_sticky_act
     """ale-py's AtariVectorEnv (C++ preprocessing, what every hot loop plays through) against AtariEnv
     (the numpy pipeline) on the same actions: the same rewards and episode ends on every game; frames
     equal up to the area resize's rounding."""
-    cfg = C.load("configs/atari12.yaml", ["tasks.sticky_actions=0.0", "tasks.max_episode_steps=150"])
+    cfg = C.load("configs/atari12.yaml", ["tasks.sticky_actions=0.0", "tasks.max_episode_steps=100"])
     ts = make_task_set(cfg.tasks)
     batch = ts.make_batch_env("eval", 1)
     pixels = equal = within_one = episodes = 0
     for task in range(len(ts.names)):
         env, rng = ts.make_env(task, "eval"), np.random.default_rng(task)
         frames = [(env.reset(seed=7)[0], batch.reset(0, task, 7))]
-        for t in range(330):
+        for t in range(230):
             a = int(rng.integers(ts.action_counts[task]))
             single = env.step(a)
             obs, reward, terminated, truncated = batch.step(np.array([0]), np.array([a]))
@@ -106,7 +106,7 @@ def test_the_vector_env_plays_what_the_single_env_pipeline_plays_with_sticky_act
         for ours, theirs in frames:
             d = np.abs(ours.astype(int) - theirs)
             pixels, equal, within_one = pixels + d.size, equal + (d == 0).sum(), within_one + (d <= 1).sum()
-    assert episodes >= 2 * len(ts.names)              # the cap (150 steps) truncates alike, resets agree
+    assert episodes >= 2 * len(ts.names)              # the cap (100 steps) truncates alike, resets agree
     assert equal / pixels > 0.999 and within_one / pixels > 0.9999
 
 

@@ -67,8 +67,10 @@ def test_corner_grid_em_groups_by_corner_over_ten_seeds_and_beats_single_policy(
 
 @pytest.mark.slow
 def test_chain_em_separates_left_from_right_goals_in_ten_seeds_of_ten():
+    # 100 of the config's 200 iterations: the final clustering holds from E-step 10-32 on in the
+    # sweep of docs/results.md, and every task is optimal from then on
     ts = make_task_set(C.load(CHAIN).tasks)
-    for summary in run_inline_many([(CHAIN, f"seed={seed}") for seed in range(10)]):
+    for summary in run_inline_many([(CHAIN, f"seed={seed}", "em.iterations=100") for seed in range(10)]):
         assert is_exact(summary["assignment"], ts.true_clusters())
         assert (np.array(summary["returns"]) >= 0.95 * optimal(ts)).all()
 
