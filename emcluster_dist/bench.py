@@ -659,12 +659,16 @@ def walker(args) -> int:
     ours = list(zip(table["env_steps"], table["return"]))[1:]        # after each M-step (E-step 0: untrained)
     ours = [(int(s), float(r)) for s, r in ours]
     held = json.loads((ours_dir / "summary.json").read_text())
-    print(f"{'env steps':>10} {'emcluster_dist':>15} {'stable-baselines3':>18}")
+    # an M-step ends with a whole episode, so this system's E-steps fall a little past SB3's round
+    # counts: each row is one evaluation of each, at its own env steps
+    print(f"{'emcluster_dist':>26} {'stable-baselines3':>26}\n{'env steps':>12} {'return':>13} {'env steps':>12} {'return':>13}")
     for (s_ours, r_ours), (s_sb3, r_sb3) in zip(ours, sb3):
-        print(f"{s_ours:>10,} {r_ours:>15.2f} {r_sb3:>18.2f}")
-    print(f"final: emcluster_dist {ours[-1][1]:.2f} (held out on fresh start states {held['held_out_mean']:.2f}) "
-          f"against Stable-Baselines3 {sb3[-1][1]:.2f} at {sb3[-1][0]:,} steps; wall time {held['wall_time_s']:.0f} s "
-          f"(this system's run)")
+        print(f"{s_ours:>12,} {r_ours:>13.2f} {s_sb3:>12,} {r_sb3:>13.2f}")
+    budget = sb3[-1][0]
+    at = next(((s, r) for s, r in ours if s >= budget), ours[-1])     # the first E-step at or past the budget
+    print(f"at the budget: emcluster_dist {at[1]:.2f} at {at[0]:,} steps against Stable-Baselines3 {sb3[-1][1]:.2f} at "
+          f"{budget:,}; this system's last E-step {ours[-1][1]:.2f} at {ours[-1][0]:,} steps (held out on fresh start "
+          f"states {held['held_out_mean']:.2f}); wall time {held['wall_time_s']:.0f} s (this system's run)")
     path = plots.compare_curves({"emcluster_dist TD3 (Ray actors)": ([s for s, _ in ours], [r for _, r in ours]),
                                  "Stable-Baselines3 TD3": ([s for s, _ in sb3], [r for _, r in sb3])},
                                 out / "walker.png", f"TD3 on {task_set.names[0]}, RL Zoo settings, seed {cfg.seed}")

@@ -145,7 +145,7 @@ def test_bench_walker_runs_both_sides_to_one_picture_and_continues_where_it_stop
     assert first.returncode == 0, first.stderr[-3000:]
     curve = json.loads((out / "sb3" / "curve.json").read_text())
     assert [s for s, _ in curve] == [1000]
-    assert "final: emcluster_dist" in first.stdout and (out / "walker.png").stat().st_size > 10_000
+    assert "at the budget: emcluster_dist" in first.stdout and (out / "walker.png").stat().st_size > 10_000
     assert json.loads((out / "emcluster" / "summary.json").read_text())["env_steps"] >= 1000
     assert not list(tmp.glob("SB3-*"))
     shutil.rmtree(tmp, ignore_errors=True)
