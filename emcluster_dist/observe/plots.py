@@ -11,7 +11,9 @@ and the summary table of the runs (observe.aggregate.summary_text).
   variant with a 95% interval (Fig. 12).
 - `e_steps.png`, where a run used `em.n_policies: auto` or `em.e_step: racing`: per group, the live
   policies and the evaluation steps spent at each E-step against training env steps, with the
-  share of evaluation steps saved (observe.aggregate.e_step_curves).
+  share of evaluation steps saved: racing's, and with automatic n against scoring all
+  max_policies every E-step (observe.aggregate.e_step_curves).
+- Titles name the task set, its task count and what the runs vary (`setting`).
 - `assignments_<run>.png`: per run, a panel per policy; at each E-step a dot per task the policy
   holds, at that task's row, coloured by the policy's return on it.
 
