@@ -91,8 +91,8 @@ results-beyond: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.assignment=hard,soft \
 		--out $(B)/pendulum_soft
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
-	$(BIN)/emcluster analyse racing $(B)/pendulum_race20/em-e_step=full-seed* > $(B)/racing_replay_pendulum.txt
-	$(BIN)/emcluster analyse racing $(B)/grid_race20/em-e_step=full-seed* --every 20 > $(B)/racing_replay_grid.txt
+	$(BIN)/emcluster analyse racing $(B)/pendulum_race20/em-e_stepfull-seed* > $(B)/racing_replay_pendulum.txt
+	$(BIN)/emcluster analyse racing $(B)/grid_race20/em-e_stepfull-seed* --every 20 > $(B)/racing_replay_grid.txt
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
