@@ -62,8 +62,7 @@ def agent_parameters(cfg, task_set, algorithm) -> tuple[int, int] | None:
         return None
     n_tasks = len(task_set.names)
     n = em_rules.policies_of(cfg.em, n_tasks)
-    games = [[p] for p in range(n)] if cfg.em.strategy == "per_task" else [list(range(n_tasks))] * n
-    return n, sum(count(g) for g in games)
+    return n, sum(count(em_rules.trainable_tasks(cfg.em, n_tasks, p)) for p in range(n))
 
 
 def print_size(cfg, task_set, stream=sys.stdout) -> None:

@@ -21,6 +21,7 @@ from emcluster_dist import seeding
 from emcluster_dist.algorithms import algorithm_class, make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import policy_sampler
+from emcluster_dist.em import rules as em_rules
 from emcluster_dist.frame_replay import FrameReplayServer, frame_ring_bytes
 from emcluster_dist.replay import LocalReplay, ReplayServer, ReplaySpec, bytes_per_transition
 from emcluster_dist.rollout import MetricMeans, TrainPlay
@@ -40,7 +41,7 @@ def replay_spec(cfg: Config, task_set) -> ReplaySpec | None:
     n_tasks = len(task_set.names)
     if kind == "frames":
         # a ring per game, allocated when the game is first played: a per-task policy fills one
-        filled = 1 if cfg.em.strategy == "per_task" else n_tasks
+        filled = len(em_rules.trainable_tasks(cfg.em, n_tasks, 0))
         return ReplaySpec(FrameReplayServer, (a.buffer_capacity, space.shape[1:], space.shape[0], n_tasks, a.n_step,
                                               a.gamma, a.reward_clip),
                           filled * frame_ring_bytes(a.buffer_capacity, space.shape[1:]))

@@ -141,6 +141,12 @@ def policies_of(em: "EMConfig", n_tasks: int) -> int:
     return em.max_policies if em.n_policies == "auto" else em.n_policies
 
 
+def trainable_tasks(em: "EMConfig", n_tasks: int, policy: int) -> list[int]:
+    """The tasks `policy` can ever be given: its own under per_task, any task otherwise (what its
+    per-task heads and replay rings can come to hold)."""
+    return [policy] if em.strategy == "per_task" else list(range(n_tasks))
+
+
 def build_strategy(em: "EMConfig", n_tasks: int, seed: int) -> Strategy:
     if em.n_policies == "auto":
         return AutoEMStrategy(em.max_policies, n_tasks, em.auto_tolerance, *schedule(em))
