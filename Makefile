@@ -29,11 +29,14 @@ run: $(STAMP)
 	$(BIN)/emcluster train configs/corner_grid.yaml
 
 # The house rules held by tools first (README "Held by tools"): ruff, then the import contracts of
-# pyproject.toml ([tool.importlinter]); either failing fails the suite.
+# pyproject.toml ([tool.importlinter]); either failing fails the suite. pytest runs on TEST_JOBS
+# worker processes (pytest-xdist, work stealing): one per core, at most 4 (each worker starts its
+# own local Ray instance for the tests that share one); `make test TEST_JOBS=1` runs it serially.
+TEST_JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); echo $$(( n < 4 ? n : 4 )))
 test: $(STAMP)
 	$(BIN)/ruff check emcluster_dist tests
 	$(BIN)/lint-imports --no-cache
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(if $(filter 1,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist worksteal)
 
 bench: $(STAMP)
 	$(BIN)/emcluster bench estep
