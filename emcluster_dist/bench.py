@@ -34,7 +34,7 @@ from emcluster_dist.em import build_strategy, policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.em.clusters import is_exact, is_pure
 from emcluster_dist.runner import load_config
-from emcluster_dist.types import UsageError
+from emcluster_dist.types import RunError, UsageError
 
 
 def _timed(fn) -> float:
@@ -405,8 +405,10 @@ def atari(args) -> int:
 
 def plan(args) -> int:
     """The cost model (costmodel.py) of a config's iterations from the rates `bench atari --rates` wrote."""
-    from emcluster_dist.costmodel import Layout, Rates, predict
+    from emcluster_dist.costmodel import Layout, Rates, footprint, predict
 
+    if args.nodes < 1:
+        raise UsageError(f"bench plan: --nodes {args.nodes}: at least 1")
     if not args.rates:
         raise UsageError("bench plan: --rates FILE is needed (written by emcluster bench atari --rates FILE)")
     try:
@@ -438,6 +440,16 @@ def plan(args) -> int:
     per = got.loop_s() / len(got.m_step_s)
     print(f"predicted loop: {got.loop_s():.1f} s for {len(got.m_step_s)} iterations ("
           + (f"{per / 3600:.2f} h" if per >= 3600 else f"{per:.1f} s") + " per iteration)")
+    fp = footprint(cfg, args.nodes, got)
+    n = policies_of(cfg.em, len(task_set.names))
+    print(f"memory: each replay actor asks Ray for {fp.replay_bytes / 2**30:.1f} GiB; {n} policy groups (a learner "
+          f"beside its replay) spread over {args.nodes} node{'s' if args.nodes > 1 else ''}: {fp.groups_per_node} "
+          f"per node, {fp.memory_per_node / 2**30:.1f} GiB of replay per node (Ray puts more on a node only "
+          "where its memory holds them)")
+    apart = (f"; {fp.batch_bytes_apart / 1e9:.0f} GB if every replay were on another node than its learner"
+             if args.nodes > 1 else "")
+    print(f"replay batches: {fp.batch_bytes / 1e6:.2f} MB each, {fp.batches:,} in the last M-step: none across "
+          f"nodes (each beside its learner){apart}")
     return 0
 
 
@@ -483,6 +495,54 @@ def envs(args) -> int:
         med = statistics.median(rates[name])
         print(f"{name:24s} {med:8.0f} steps/s   ratio {med / base:.2f}")
     print(f"lowest ratio {worst:.2f}   (target >= 0.8)")
+    return 0
+
+
+def colocation(args) -> int:
+    """Seconds per replay batch a learner fetches from a replay actor on its own node (as the placement
+    plan puts them) against one on another node, on a two-node local cluster, same run."""
+    from emcluster_dist.algorithms import make_algorithm
+    from emcluster_dist.runtime.benchmarks import ColocationProbe, two_node_cluster
+    from emcluster_dist.types import PolicyState
+
+    if args.repeats < 1 or args.steps < 1:
+        raise UsageError("--repeats and --steps: must be >= 1")
+    cfg, task_set = load_config(args.config or "atari_smoke", args.set)
+    if cfg.algorithm.kind != "iqn":
+        raise UsageError(f"bench colocation: needs algorithm.kind iqn (a frame replay), got {cfg.algorithm.kind}")
+    a = cfg.algorithm
+    acting = make_algorithm(a, task_set, seed=0).acting_state()
+    acting = PolicyState(acting.arrays, {"env_steps": a.min_replay + a.epsilon_decay_steps, "updates": 0})
+    only_game_0 = np.array([0] + [1] * (len(task_set.names) - 1))
+    space = task_set.observation_space
+    batch_mb = a.batch_size * 2 * int(np.prod(space.shape)) * space.dtype.itemsize / 1e6
+    batches = 200
+    print(f"colocation benchmark ({cfg.name}): a frame replay actor filled with {args.steps:,} steps of "
+          f"{task_set.names[0]}, batches of {a.batch_size} ({batch_mb:.2f} MB, prefetch {cfg.replay.prefetch}) "
+          f"fetched by a learner-side client on the replay's node and on another node of a two-node local "
+          f"cluster, {batches} batches per repeat, median of {args.repeats}", flush=True)
+    got: dict[str, list[float]] = {"co-located": [], "other node": []}
+    with two_node_cluster() as (near, far):
+        probe = ColocationProbe(cfg, task_set, near, far)
+        try:
+            nodes = probe.nodes()
+            if nodes["co-located"] != near or nodes["other node"] != far:
+                raise RunError(f"bench colocation: the fetchers are not where they were put: {nodes}")
+            print(f"  replay filled: {probe.fill(only_game_0, acting, args.steps):,} rows", flush=True)
+            for repeat in range(args.repeats + 1):          # the first round warms up
+                line = []
+                for where in got:                           # both in each round, side by side
+                    s = probe.fetch(where, batches, seed=repeat)
+                    line.append(f"{where} {s * 1e3:.2f} ms")
+                    if repeat:
+                        got[where].append(s)
+                print(f"  {'warm-up' if repeat == 0 else f'repeat {repeat}'}: " + "  ".join(line) + " per batch",
+                      flush=True)
+        finally:
+            probe.close()
+    near_s, far_s = (statistics.median(got[w]) for w in ("co-located", "other node"))
+    print(f"seconds per batch: co-located {near_s * 1e3:.2f} ms ({batch_mb / near_s / 1e3:.2f} GB/s), other node "
+          f"{far_s * 1e3:.2f} ms ({batch_mb / far_s / 1e3:.2f} GB/s); other node / co-located {far_s / near_s:.2f}")
     return 0
 
 

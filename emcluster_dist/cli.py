@@ -76,6 +76,12 @@ def print_size(cfg, task_set, stream=sys.stdout) -> None:
               f"{agent[1]:,} trainable parameters in all "
               "(each policy's body and the heads of the games it can train; paper A.4 matches this across "
               "strategies)", file=stream)
+    from emcluster_dist.runtime.placement import replay_bytes
+
+    memory = replay_bytes(cfg)
+    if memory:
+        print(f"replay: each policy's replay actor asks Ray for {memory / 2**30:.3g} GiB, on its learner's node",
+              file=stream)
 
 
 def cmd_train(args) -> int:
@@ -224,7 +230,7 @@ def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
     return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
-            "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar,
+            "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar, "colocation": bench.colocation,
             "walker": bench.walker}[args.what](args)
 
 
@@ -295,16 +301,20 @@ def parser() -> argparse.ArgumentParser:
     e.set_defaults(func=cmd_eval)
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
-    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan", "minatar", "walker"],
+    b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan", "minatar", "walker",
+                                          "colocation"],
                    help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
                         "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
                         "against stock BipedalWalker-v3; plan: the cost model's loop time from bench atari's "
                         "--rates (docs/scaling.md); minatar: random play's scores and env steps/s per game, IQN "
                         "updates/s at N = 8..64 and acting's cost; walker: this system's TD3 against Stable-Baselines3's on "
-                        "stock BipedalWalker-v3, started together, both curves on one picture")
+                        "stock BipedalWalker-v3, started together, both curves on one picture; colocation: seconds per "
+                        "replay batch a learner fetches from its replay on its own node against another node "
+                        "(a two-node local cluster)")
     b.add_argument("config", nargs="?", help="config (default: corner_grid; learner: pendulum; atari: atari12; "
-                                            "envs: both bipedal configs; plan: atari12; minatar: minatar; walker: walker_stock)")
+                                            "envs: both bipedal configs; plan: atari12; minatar: minatar; walker: walker_stock; "
+                                            "colocation: atari_smoke)")
     add_set(b)
     b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
     b.add_argument("--steps", type=int, default=3000, help="learner, atari, envs: timed env steps per measurement")
@@ -314,6 +324,8 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
     b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
     b.add_argument("--episode-steps", type=int, help="plan: the episode length assumed (default: the task set's cap)")
+    b.add_argument("--nodes", type=int, default=1, help="plan: nodes the policy groups spread over, for the memory "
+                                                        "per node (default 1)")
     b.add_argument("--updates-per-s", type=float, help="plan: each learner's IQN updates/s (default: the rates' "
                                                         "CPU figure, or CUDA's with runtime.learner_gpus)")
     b.set_defaults(func=cmd_bench)

@@ -16,8 +16,12 @@ iteration has to do, as the code does it, and divides by measured rates:
   actor in `sample_s` (prefetched while the learner trains: CPU time, not a wait); a policy's
   collectors and learner run side by side, so a policy takes the longer of the two, and the
   M-step the slowest policy, and no less than all actors' CPU time over the cluster's CPUs.
-Memory and object-store traffic are not modelled here; docs/scaling.md counts them from
-`frame_replay.frame_ring_bytes` and the shapes shipped.
+- Memory and the replay batches' traffic (`footprint`): each replay actor asks Ray for its
+  ReplaySpec's bytes and shares a node with its learner (runtime/placement.py), so a node holds
+  the replays of the policy groups placed on it, and an update batch crosses no network; apart
+  (a replay on another node than its learner, as a placement without groups can put it), every
+  batch would. The other traffic (collectors' rows, weights, evaluators' states) docs/scaling.md
+  counts from the shapes shipped.
 
 Arithmetic only (no Ray calls, nothing played); the work items come from the runtime's own
 `evaluator.work_items`.
@@ -161,3 +165,41 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
         updates.append(n * u)
         bounds.append("CPUs" if by_cpus > policy_s else ("updates" if learn_s >= play_s else "play"))
     return Prediction(e_step, m_steps, n * tasks * steps, t_m, updates, e_bound, bounds)
+
+
+@dataclass
+class Footprint:
+    """One policy group's memory and its update batches' traffic over `nodes` nodes."""
+
+    nodes: int
+    replay_bytes: int              # what one replay actor asks Ray for
+    groups_per_node: int           # policy groups (learner and replay) on the fullest node
+    batch_bytes: int               # one update batch as shipped from the replay actor
+    batches: int                   # update batches per iteration, all policies (the last iteration's)
+
+    @property
+    def memory_per_node(self) -> int:
+        """Replay memory the fullest node holds (what Ray is asked to reserve there)."""
+        return self.groups_per_node * self.replay_bytes
+
+    @property
+    def batch_bytes_apart(self) -> int:
+        """Bytes of update batches that would cross nodes per iteration with every replay on another
+        node than its learner (co-located: none)."""
+        return self.batches * self.batch_bytes if self.nodes > 1 else 0
+
+
+def footprint(cfg: Config, nodes: int, prediction: Prediction) -> Footprint:
+    """The memory and batch traffic of `cfg`'s layout over `nodes` nodes: the policy groups spread as
+    evenly as they fit (Ray places each where its memory fits), the batches of `prediction`'s last
+    M-step."""
+    from emcluster_dist.runtime.placement import replay_bytes
+    from emcluster_dist.tasks import make_task_set
+
+    task_set = make_task_set(cfg.tasks)
+    n = policies_of(cfg.em, len(task_set.names))
+    space = task_set.observation_space
+    # observation and next observation per row, as the frame replay ships them (frame_replay.Batch)
+    batch = cfg.algorithm.batch_size * 2 * int(math.prod(space.shape)) * space.dtype.itemsize
+    per_policy = prediction.updates[-1] // n if prediction.updates else 0
+    return Footprint(nodes, replay_bytes(cfg), math.ceil(n / max(1, nodes)), batch, per_policy * n)

@@ -28,6 +28,8 @@ GRID = CONFIGS / "corner_grid.yaml"
     (["bench", "plan", "atari_smoke"], "bench plan: --rates FILE is needed"),
     (["bench", "plan", "atari_smoke", "--rates", "/nonexistent.json"], "bench plan: --rates /nonexistent.json:"),
     (["bench", "plan", GRID, "--rates", CONFIGS / "chain.yaml"], "bench plan: --rates"),
+    (["bench", "plan", "atari_smoke", "--rates", CONFIGS / "chain.yaml", "--nodes", "0"], "bench plan: --nodes 0"),
+    (["train", GRID, "--address", "auto", "--set", "runtime.memory_gib=4"], "runtime.memory_gib: sets the memory"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
     assert message in one_error_line(emcluster(*args))
@@ -238,6 +240,17 @@ def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp
     line = one_error_line(out)
     assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this node has" in line
     assert time.time() - start < 20
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_a_replay_that_fits_no_node_is_refused_at_start_with_the_node_sizes(tmp_path):
+    # pendulum's replay (1e6 rows, 65 MiB) asked of a local instance that hands out 10 MiB
+    out = emcluster("train", CONFIGS / "pendulum.yaml", "--set", "runtime.memory_gib=0.01", "--set", "runtime.num_cpus=2",
+                    "--run-dir", tmp_path / "r")
+    line = one_error_line(out)
+    assert ("algorithm.buffer_capacity: a policy's learner and replay actor share a node and need 0.4 CPU, "
+            "0.0652 GiB memory there (its replay 0.0652 GiB); no node has that (1 node: 2 CPU, 0.01 GiB memory)") in line
 
 
 def test_eval_of_an_automatic_n_run_scores_what_the_runs_own_last_e_step_scored(tmp_path):

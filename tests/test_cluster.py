@@ -125,3 +125,18 @@ def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported
         assert "emcluster: error: nosuch: no such config file" in bad.stdout + bad.stderr
     finally:
         stop_cluster(temp_dir)
+
+
+def test_bench_colocation_fetches_from_a_replay_on_the_learners_node_and_on_the_other():
+    import re
+
+    from conftest import emcluster
+
+    out = emcluster("bench", "colocation", "--repeats", "1", "--steps", "600", timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "replay filled: " in out.stdout and "repeat 1: co-located " in out.stdout
+    got = re.search(r"seconds per batch: co-located ([\d.]+) ms .*, other node ([\d.]+) ms .*; other node / "
+                    r"co-located ([\d.]+)", out.stdout)
+    assert got, out.stdout
+    near, far, ratio = map(float, got.groups())
+    assert near > 0 and far > 0 and abs(ratio - far / near) < 0.02 * ratio

@@ -56,3 +56,24 @@ def test_a_prediction_by_hand(tmp_path):
     capped = predict(cfg, rates, Layout(cpus=2, evaluators=1, collectors_per_policy=1, learner_updates_per_s=2.0))
     assert capped.played == 1200 and capped.updates == [350, 600] and capped.e_step_s == pytest.approx(12.0)
     assert capped.m_step_s == pytest.approx([2 * (24 + 87.5 + 17.5) / 2, 2 * (24 + 150 + 30) / 2])
+
+
+def test_the_footprint_counts_each_replays_memory_on_its_groups_node_and_batches_that_would_cross():
+    from emcluster_dist.costmodel import footprint
+    from emcluster_dist.frame_replay import frame_ring_bytes
+
+    cfg = C.load(CONFIGS / "atari12.yaml")
+    rates = Rates("atari12", eval_steps_per_s=662.0, raw_steps_per_s=1500.0, collect_steps_per_s=248.0,
+                  updates_per_s=1.87, sample_s=0.002)
+    got = predict(cfg, rates, Layout(cpus=64, evaluators=24, collectors_per_policy=4, learner_updates_per_s=248.0,
+                                     episode_steps=1))
+    four = footprint(cfg, 4, got)
+    # a ring of 3e5 84x84 frames per game, 12 games a policy can train
+    assert four.replay_bytes == 12 * frame_ring_bytes(300_000, (84, 84))
+    assert four.groups_per_node == 1 and four.memory_per_node == four.replay_bytes
+    # 32 rows of two 4x84x84 uint8 stacks; 62,500 updates per policy per M-step
+    assert four.batch_bytes == 32 * 2 * 4 * 84 * 84 and four.batches == 250_000
+    assert four.batch_bytes_apart == 250_000 * four.batch_bytes
+    one = footprint(cfg, 1, got)
+    assert one.groups_per_node == 4 and one.memory_per_node == 4 * four.replay_bytes and one.batch_bytes_apart == 0
+    assert footprint(cfg, 3, got).groups_per_node == 2

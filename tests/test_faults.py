@@ -307,6 +307,62 @@ print("EVENTS", workers.budget.events)
 
 @pytest.mark.slow
 @pytest.mark.ray
+def test_a_learner_and_its_replay_share_a_node_and_are_replaced_together_when_it_is_lost(tmp_path):
+    script = tmp_path / "colocation.py"
+    script.write_text(COLOCATION)
+    out = subprocess.run([sys.executable, str(script), str(CONFIGS / "pendulum.yaml")],
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    lines = dict(l.split(" ", 1) for l in out.stdout.splitlines() if l.startswith("RESULT_"))
+    assert "RESULT_after" in lines, out.stdout[-3000:] + out.stderr[-3000:]
+    assert lines["RESULT_before"] == "together True groups True", lines
+    # the node of policy 0's pair is lost: the learners on it fail their M-step (one failure each),
+    # and are replaced together with their replays on the node left (empty: no replay.persist)
+    after = lines["RESULT_after"]
+    assert after.startswith("together True moved True failures "), out.stdout[-2000:]
+    lost = int(after.split()[-1])
+    assert lost in (1, 2) and out.stderr.count("was lost and starts empty") == lost, out.stderr[-2000:]
+
+
+# Two policies of TD3 with replay actors on a cluster of a CPU-less head and two 2-CPU nodes; between
+# two M-steps the node holding policy 0's learner and replay is removed.
+COLOCATION = """
+import sys
+import numpy as np
+import ray
+from ray.cluster_utils import Cluster
+from emcluster_dist import config as C
+from emcluster_dist.runtime.ray_workers import RayWorkers
+sys.path.insert(0, "tests")
+from conftest import PENDULUM
+
+cfg = C.load(sys.argv[1], [*PENDULUM, "faults.max_failures=4", "runtime.learner_cpus=0.4", "runtime.evaluator_cpus=0.4",
+                           "runtime.start_timeout_s=60"])   # all of it fits on one node
+cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+nodes = [cluster.add_node(num_cpus=2), cluster.add_node(num_cpus=2)]
+ray.init(address=cluster.address, logging_level="ERROR")
+workers = RayWorkers.start(cfg, 2)
+plan = np.array([0, 1])
+workers.train(0, plan)
+where = workers.nodes()
+# each actor runs in its policy's STRICT_PACK group
+groups = [ray.get(a.__ray_call__.remote(lambda _: ray.util.get_current_placement_group().id.hex()))
+          for a in [*workers.learners, *workers.replays]]
+print("RESULT_before together", where["learner"] == where["replay"], "groups",
+      groups[:2] == groups[2:] and len(set(groups)) == 2)
+lost = next(n for n in nodes if n.node_id == where["learner"][0])
+other = next(n for n in nodes if n is not lost)
+cluster.remove_node(lost)
+workers.train(1, plan)
+where_after = workers.nodes()
+print("RESULT_after together", where_after["learner"] == where_after["replay"], "moved",
+      where_after["learner"][0] == other.node_id, "failures", len(workers.budget.events))
+print("EVENTS", where, where_after, workers.budget.events)
+workers.close()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.ray
 def test_past_the_failure_budget_the_cli_exits_1_with_one_line_and_keeps_its_checkpoints(tmp_path):
     """The command line as a user runs it, with an evaluator that dies in the second E-step and a
     budget of no failures."""

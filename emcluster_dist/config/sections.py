@@ -96,6 +96,8 @@ class RuntimeConfig:
     """Ray cluster to join ("auto", "host:6379", "ray://..."); null starts a local instance."""
     num_cpus: int | None = bounded(None, ge=1)
     """CPUs of the local instance; null means all of this machine's. Not allowed with address."""
+    memory_gib: float | None = bounded(None, gt=0.0)
+    """Memory (GiB) the local instance lets its actors ask for: Ray's `memory` resource, which each replay actor asks for its capacity (docs/deploying.md); null: Ray's default (most of the memory free at start, less the object store). Not allowed with address."""
     evaluators: int = bounded(2, ge=1)
     """Number of evaluator actors."""
     learner_cpus: float | None = bounded(None, gt=0.0)
@@ -135,6 +137,9 @@ class RuntimeConfig:
         if self.address is not None and self.num_cpus is not None:
             raise ConfigError("runtime.num_cpus: sets the CPUs of a local instance; a cluster given by runtime.address "
                               "has its own")
+        if self.address is not None and self.memory_gib is not None:
+            raise ConfigError("runtime.memory_gib: sets the memory of a local instance; a cluster given by "
+                              "runtime.address has its own")
 
 
 @dataclass

@@ -18,7 +18,9 @@ from typing import Any, Callable, Iterable
 
 import ray
 from ray.exceptions import GetTimeoutError, RayActorError, RayError
+from ray.util.placement_group import remove_placement_group
 
+from emcluster_dist.runtime.cluster import describe_nodes, gib, node_sizes
 from emcluster_dist.types import RunError
 
 LOCAL_START_TIMEOUT_S = 300.0
@@ -37,6 +39,7 @@ class Ask:
     role: str
     index: str
     resources: dict[str, float] = field(default_factory=dict)
+    grouped: bool = False          # placed in a placement group's bundle: its resources return to the group
 
 
 def start_timeout_s(timeout_s: float | None, local: bool) -> float:
@@ -48,7 +51,9 @@ def start_timeout_s(timeout_s: float | None, local: bool) -> float:
 
 def _figures(resources: dict[str, float]) -> str:
     parts = [f"{resources[k]:.3g} {k}" for k in ("CPU", "GPU") if resources.get(k)]
-    parts += [f"{v:.3g} {k}" for k, v in sorted(resources.items()) if k not in ("CPU", "GPU") and v]
+    if resources.get("memory"):
+        parts.append(f"{gib(resources['memory'])} memory")
+    parts += [f"{v:.3g} {k}" for k, v in sorted(resources.items()) if k not in ("CPU", "GPU", "memory") and v]
     return ", ".join(parts) or "no resources"
 
 
@@ -61,10 +66,15 @@ def _unplaced(asks: Iterable[Ask]) -> str:
                      for (role, size), idx in groups.items())
 
 
-def _cluster_figures() -> str:
+def _cluster_figures(asks: Iterable[Ask] = ()) -> str:
+    """The cluster's total and free CPUs and GPUs; where an ask wants memory, its memory and node sizes too."""
     total, free = ray.cluster_resources(), ray.available_resources()
     keys = [k for k in ("CPU", "GPU") if total.get(k)] or ["CPU"]
-    return ", ".join(f"{total.get(k, 0.0):.3g} {k} ({free.get(k, 0.0):.3g} free now)" for k in keys)
+    text = ", ".join(f"{total.get(k, 0.0):.3g} {k} ({free.get(k, 0.0):.3g} free now)" for k in keys)
+    if any(ask.resources.get("memory") for ask in asks):
+        text += (f", {gib(total.get('memory', 0.0))} memory ({gib(free.get('memory', 0.0))} free now); "
+                 f"{describe_nodes(node_sizes())}")
+    return text
 
 
 def wait_started(actors: list[tuple[Ask, Any]], timeout_s: float,
@@ -87,9 +97,9 @@ def wait_started(actors: list[tuple[Ask, Any]], timeout_s: float,
         if left <= 0:
             raise ActorsNotPlaced(
                 f"runtime.start_timeout_s: {len(pending)} of {len(actors)} actors not started after "
-                f"{timeout_s:g} s: {_unplaced(pending.values())}; the cluster has {_cluster_figures()}. "
+                f"{timeout_s:g} s: {_unplaced(pending.values())}; the cluster has {_cluster_figures(pending.values())}. "
                 "Free the resources (other jobs' actors, a previous run still stopping), add nodes, or ask "
-                "for less (runtime.*_cpus, runtime.*_gpus)") from None
+                "for less (runtime.*_cpus, runtime.*_gpus, algorithm.buffer_capacity)") from None
         ready, _ = ray.wait(list(pending), num_returns=1, timeout=min(left, max(0.1, next_note - now)))
         for ref in ready:
             pending.pop(ref)
@@ -97,7 +107,7 @@ def wait_started(actors: list[tuple[Ask, Any]], timeout_s: float,
         if pending and progress is not None and time.monotonic() >= next_note:
             progress(f"waiting for Ray to place {len(pending)} of {len(actors)} actors "
                      f"({time.monotonic() - start:.0f} s of runtime.start_timeout_s={timeout_s:g}): "
-                     f"{_unplaced(pending.values())}; the cluster has {_cluster_figures()}")
+                     f"{_unplaced(pending.values())}; the cluster has {_cluster_figures(pending.values())}")
             next_note = time.monotonic() + 60.0
 
 
@@ -108,19 +118,21 @@ def kill(handle) -> None:
         pass
 
 
-def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_TIMEOUT_S) -> None:
-    """Kill the actors and wait, at most `timeout_s`, until Ray reports them dead and the resources
-    the placed ones held free again.
+def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_TIMEOUT_S,
+                     groups: list[tuple[Any, dict[str, float]]] = ()) -> None:
+    """Kill the actors, remove the placement `groups` (each with the resources of its bundles) and
+    wait, at most `timeout_s`, until Ray reports the actors dead and the resources the placed ones
+    and the groups held free again.
 
     Ray marks a killed actor dead at once, but its resources return to the
     cluster's view a moment later; actors asked for in between would wait for
     them. Other jobs taking resources meanwhile can keep the free figure from
     rising: the wait then ends at `timeout_s`, never later.
     """
-    if not actors:
+    if not actors and not groups:
         return
     # Which actors hold resources: those placed and idle answer at once (a busy one's resources are
-    # not waited for; an unplaced one holds none).
+    # not waited for; an unplaced one holds none). An actor in a group holds the group's.
     probes = {handle.__ray_ready__.remote(): ask for ask, handle in actors}
     answered, _ = ray.wait(list(probes), num_returns=len(probes), timeout=1.0)
     held: Counter[str] = Counter()
@@ -129,10 +141,19 @@ def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_T
             ray.get(ref)
         except RayError:
             continue
-        held.update({k: v for k, v in probes[ref].resources.items() if v})
+        if not probes[ref].grouped:
+            held.update({k: v for k, v in probes[ref].resources.items() if v})
+    for group, resources in groups:
+        if group.wait(timeout_seconds=0):
+            held.update({k: v for k, v in resources.items() if v})
     free_before, total = ray.available_resources(), ray.cluster_resources()
     for _, handle in actors:
         kill(handle)
+    for group, _ in groups:
+        try:
+            remove_placement_group(group)
+        except Exception:  # already removed  # noqa: BLE001
+            pass
     deadline = time.monotonic() + timeout_s
     for _, handle in actors:
         try:
@@ -142,7 +163,7 @@ def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_T
         except (GetTimeoutError, RayError):
             break
     # Ray keeps resource amounts to 1e-4: allow that much per actor.
-    slack = 1e-3 * len(actors)
+    slack = 1e-3 * (len(actors) + len(groups))
     want = {k: min(total.get(k, 0.0), free_before.get(k, 0.0) + v) - slack for k, v in held.items()}
     while time.monotonic() < deadline:
         free = ray.available_resources()

@@ -2,6 +2,10 @@
 measures and prints."""
 from __future__ import annotations
 
+import time
+from contextlib import contextmanager
+
+import numpy as np
 import ray
 
 from emcluster_dist.config import Config
@@ -46,3 +50,81 @@ class AtariProbe:
 
     def close(self) -> None:
         kill_and_release(self.started)
+
+
+class _Fetcher:
+    """A learner's side of a replay actor alone: the batches it fetches, timed."""
+
+    def __init__(self, client: RemoteReplay):
+        self.client = client
+
+    def node(self) -> str:
+        return ray.get_runtime_context().get_node_id()
+
+    def fetch(self, batches: int, batch_size: int, task: int, seed: int) -> float:
+        """Seconds per batch over `batches` batches, fetched as a learner does (RemoteReplay: prefetched)."""
+        rng = np.random.default_rng(seed)
+        self.client.drain()
+        start = time.perf_counter()
+        for _ in range(batches):
+            if self.client.sample(batch_size, rng, task) is None:
+                raise RuntimeError("the replay has no usable batch yet")
+        return (time.perf_counter() - start) / batches
+
+
+FetcherActor = ray.remote(_Fetcher)
+
+
+class ColocationProbe:
+    """`bench colocation`'s actors on a cluster of two nodes: a frame replay actor and a collector that
+    fills it on node `near`, and two learner-side fetchers of its batches, one on `near` (co-located,
+    as the placement plan puts them) and one on `far` (another node)."""
+
+    def __init__(self, cfg: Config, task_set, near: str, far: str):
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        def on(node):
+            return {"num_cpus": 0, "scheduling_strategy": NodeAffinitySchedulingStrategy(node, soft=False)}
+
+        spec = replay_spec(cfg, task_set)
+        self.cfg, self.service = cfg, spec.service
+        self.replay = replay_actor_class(spec.service).options(**on(near)).remote(*spec.args)
+        client = RemoteReplay(self.replay, spec.service, cfg.replay.chunk, cfg.replay.prefetch, stream=0)
+        self.collector = CollectorActor.options(**on(near)).remote(cfg, 0, 0, client)
+        self.fetchers = {where: FetcherActor.options(**on(node)).remote(
+            RemoteReplay(self.replay, spec.service, cfg.replay.chunk, cfg.replay.prefetch))
+            for where, node in (("co-located", near), ("other node", far))}
+        self.started = [(Ask("replay", "0"), self.replay), (Ask("collector", "0"), self.collector),
+                        *((Ask("fetcher", where), f) for where, f in self.fetchers.items())]
+        wait_started(self.started, start_timeout_s(cfg.runtime.start_timeout_s, False))
+
+    def nodes(self) -> dict[str, str]:
+        return dict(zip(self.fetchers, ray.get([f.node.remote() for f in self.fetchers.values()])))
+
+    def fill(self, plan, acting: PolicyState, steps: int) -> int:
+        """The collector plays `steps` steps into the replay; its rows after."""
+        ray.get(self.collector.collect.remote(0, plan, ray.put(acting), steps))
+        return int(ray.get(self.replay.size.remote()))
+
+    def fetch(self, where: str, batches: int, seed: int) -> float:
+        return ray.get(self.fetchers[where].fetch.remote(batches, self.cfg.algorithm.batch_size, 0, seed))
+
+    def close(self) -> None:
+        kill_and_release(self.started)
+
+
+@contextmanager
+def two_node_cluster(cpus_per_node: int = 1):
+    """A local Ray cluster of a CPU-less head and two nodes (separate raylets and object stores on this
+    machine, so objects between them travel over loopback as between machines); yields the two nodes'
+    ids and shuts it down after."""
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
+    try:
+        nodes = [cluster.add_node(num_cpus=cpus_per_node) for _ in range(2)]
+        ray.init(address=cluster.address, logging_level="ERROR")
+        yield [n.node_id for n in nodes]
+    finally:
+        ray.shutdown()
+        cluster.shutdown()

@@ -52,8 +52,9 @@ def connect(rc: RuntimeConfig) -> None:
         if rc.address:
             ray.init(address=rc.address, **common)
         else:
+            memory = {"_memory": int(rc.memory_gib * 2**30)} if rc.memory_gib is not None else {}
             ray.init(address="local", num_cpus=rc.num_cpus or os.cpu_count() or 1,
-                     include_dashboard=rc.include_dashboard, dashboard_host="127.0.0.1", **common)
+                     include_dashboard=rc.include_dashboard, dashboard_host="127.0.0.1", **memory, **common)
     except Exception as e:       # Ray raises a bare Exception when its node does not start in time
         first = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
         if rc.address:
@@ -85,3 +86,28 @@ def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, local: bo
         what = f"{n_policies} replay buffers" if local else "one replay buffer"
         raise ClusterError(f"algorithm.buffer_capacity: {what} need {need / 2**30:.1f} GiB; "
                            f"this node has {available / 2**30:.1f} GiB")
+
+
+def gib(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.3g} GiB"
+
+
+def size_text(resources: dict[str, float]) -> str:
+    """'2 CPU, 1 GPU, 3.2 GiB memory'."""
+    parts = [f"{resources.get(k, 0.0):g} {k}" for k in ("CPU", "GPU") if k == "CPU" or resources.get(k)]
+    return ", ".join(parts + [f"{gib(resources.get('memory', 0.0))} memory"])
+
+
+def node_sizes() -> list[dict[str, float]]:
+    """Every alive node's total CPU, GPU and memory (Ray's `memory` resource: what actors may ask for)."""
+    return [{k: float(n["Resources"].get(k, 0.0)) for k in ("CPU", "GPU", "memory")}
+            for n in ray.nodes() if n.get("Alive")]
+
+
+def describe_nodes(nodes: list[dict[str, float]]) -> str:
+    """'2 nodes: 2 CPU, 3.2 GiB memory; 16 CPU, 1 GPU, 60 GiB memory' (identical nodes counted once)."""
+    sizes: dict[str, int] = {}
+    for node in nodes:
+        sizes[size_text(node)] = sizes.get(size_text(node), 0) + 1
+    listed = "; ".join(f"{count} x {size}" if count > 1 else size for size, count in sizes.items())
+    return f"{len(nodes)} node{'s' if len(nodes) != 1 else ''}: {listed}"

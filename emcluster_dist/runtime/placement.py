@@ -1,16 +1,24 @@
 """One placement plan: which actors a run has, what each asks Ray for, and where each goes.
 
     placement = plan(cfg, n_policies)          # sized to the connected cluster; refuses what cannot fit
-    placement.slot("evaluator").options()      # num_cpus, num_gpus, scheduling strategy: what .options() takes
+    placement.slot("evaluator").options()      # num_cpus, num_gpus, memory, strategy: what .options() takes
+    placement.group_bundles()                  # a policy's placement group: its learner and its replay
     placement.actors                           # how many actors the run holds
 
 RayWorkers spawns exactly what the plan lists; `emcluster sweep` slices the cluster by the plan's
 actor count; `emcluster bench` adds its own evaluators through RayWorkers' public methods, which
 ask the same slots; the cost model (costmodel.py) counts evaluators and collectors from the same
-runtime section. The layout today:
+runtime section, and `emcluster bench plan` prints its memory per node. The layout:
 
 - per policy: a learner, a replay actor (replay-based algorithms with replay.actor), and
-  runtime.collectors collector actors, spread over the nodes;
+  runtime.collectors collector actors spread over the nodes. A learner and its replay actor share
+  a node: they are the two bundles of one STRICT_PACK placement group per policy, so the update
+  batches the learner pulls never cross the network. Ray re-places a group whose node is lost
+  (both bundles together, on a node that fits both); the replacements go into the same bundles.
+- the replay actor asks Ray for the memory its config implies (`replay.ReplaySpec.nbytes`:
+  capacity x row bytes x rings it can fill, docs/deploying.md), so Ray puts it where that fits.
+  A local instance refuses a group that fits no node at once; on a cluster (nodes may still be
+  coming) runtime.start_timeout_s reports it, naming the node sizes.
 - runtime.evaluators evaluator actors, spread over the nodes;
 - unset CPU shares split the cluster's CPUs evenly over all actors (at most 1 each; a replay actor
   takes a learner's share), so the default run fits a 2-core machine; the actors still use whatever
@@ -25,27 +33,40 @@ from typing import Literal
 
 from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.config import Config, RuntimeConfig
-from emcluster_dist.runtime.cluster import ClusterError
+from emcluster_dist.runtime.cluster import ClusterError, describe_nodes, gib, node_sizes, size_text
 
 Role = Literal["learner", "replay", "collector", "evaluator"]
 
 
 @dataclass(frozen=True)
 class Slot:
-    """What one actor of a role asks Ray for, and how it is placed: `spread` over as many nodes as
-    possible (SPREAD), or Ray's default (packed onto the first node that fits)."""
+    """What one actor of a role asks Ray for (`memory` in bytes), and how it is placed: `spread` over
+    as many nodes as possible (SPREAD), in bundle `bundle` of its policy's placement group, or Ray's
+    default (packed onto the first node that fits)."""
 
     cpus: float
     gpus: float = 0.0
     spread: bool = False
+    memory: int = 0
+    bundle: int | None = None
 
-    def options(self) -> dict:
-        """The keyword arguments of an actor class's `.options()` for this slot."""
-        extra = {"scheduling_strategy": "SPREAD"} if self.spread else {}
+    def options(self, group=None) -> dict:
+        """The keyword arguments of an actor class's `.options()` for this slot (`group`: the policy's
+        placement group, for a slot with a bundle)."""
+        extra: dict = {"memory": self.memory} if self.memory else {}
+        if self.spread:
+            extra["scheduling_strategy"] = "SPREAD"
+        if group is not None:
+            from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+            extra["scheduling_strategy"] = PlacementGroupSchedulingStrategy(
+                placement_group=group, placement_group_bundle_index=self.bundle)
         return {"num_cpus": self.cpus, "num_gpus": self.gpus, **extra}
 
     def resources(self) -> dict[str, float]:
-        return {"CPU": self.cpus, "GPU": self.gpus}
+        """What the slot takes from Ray's resources (zero amounts left out: Ray refuses them in bundles)."""
+        wanted = {"CPU": self.cpus, "GPU": self.gpus, "memory": float(self.memory)}
+        return {k: v for k, v in wanted.items() if v}
 
 
 @dataclass(frozen=True)
@@ -61,6 +82,24 @@ class Placement:
 
     def slot(self, role: Role) -> Slot:
         return self.slots[role]
+
+    @property
+    def grouped(self) -> bool:
+        """Whether each policy's learner and replay actor go into a placement group of their own."""
+        return self.replays
+
+    def group_bundles(self) -> list[dict[str, float]]:
+        """One policy's placement group: a bundle per slot that has one, in bundle order."""
+        slots = sorted((s for s in self.slots.values() if s.bundle is not None), key=lambda s: s.bundle)
+        return [s.resources() or {"CPU": 1e-4} for s in slots]
+
+    def group_needs(self) -> dict[str, float]:
+        """What one policy's group needs on one node."""
+        need: dict[str, float] = {}
+        for bundle in self.group_bundles():
+            for k, v in bundle.items():
+                need[k] = need.get(k, 0.0) + v
+        return need
 
     @property
     def counts(self) -> dict[str, int]:
@@ -89,23 +128,58 @@ def actor_count(cfg: Config, n_policies: int) -> int:
     return layout(cfg, n_policies, 0.0, 0.0, 0.0).actors
 
 
+def replay_bytes(cfg: Config) -> int:
+    """The memory one policy's replay actor asks for: its ReplaySpec's (0 without replay actors)."""
+    if not replay_actors(cfg):
+        return 0
+    from emcluster_dist.learner import replay_spec
+    from emcluster_dist.tasks import make_task_set
+
+    return int(replay_spec(cfg, make_task_set(cfg.tasks)).nbytes)
+
+
 def layout(cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: float,
-           collector_cpus: float) -> Placement:
-    """The plan with given CPU shares (a replay actor takes a learner's share, on no GPU)."""
+           collector_cpus: float, replay_memory: int = 0) -> Placement:
+    """The plan with given CPU shares (a replay actor takes a learner's share, on no GPU) and replay
+    memory (bytes per replay actor). With replay actors, a policy's learner and replay are bundles
+    0 and 1 of its placement group."""
     r = cfg.runtime
-    return Placement(n_policies, r.evaluators, replay_actors(cfg), r.collectors, {
-        "learner": Slot(learner_cpus, r.learner_gpus),
-        "replay": Slot(learner_cpus),
+    grouped = replay_actors(cfg)
+    return Placement(n_policies, r.evaluators, grouped, r.collectors, {
+        "learner": Slot(learner_cpus, r.learner_gpus, bundle=0 if grouped else None),
+        "replay": Slot(learner_cpus, memory=replay_memory, bundle=1 if grouped else None),
         "collector": Slot(collector_cpus, r.collector_gpus, spread=True),
         "evaluator": Slot(evaluator_cpus, r.evaluator_gpus, spread=True),
     })
 
 
 def plan(cfg: Config, n_policies: int) -> Placement:
-    """The plan sized to the connected cluster, refusing CPU and GPU asks it cannot meet."""
+    """The plan sized to the connected cluster, refusing CPU and GPU asks it cannot meet (and, on a
+    local instance, a policy's group that fits no node)."""
     check_gpus(cfg.runtime, n_policies)
     bare = layout(cfg, n_policies, 0.0, 0.0, 0.0).counts
-    return layout(cfg, n_policies, *plan_cpus(cfg.runtime, n_policies, bare["replay"], bare["collector"]))
+    shares = plan_cpus(cfg.runtime, n_policies, bare["replay"], bare["collector"])
+    placement = layout(cfg, n_policies, *shares, replay_memory=replay_bytes(cfg))
+    if placement.grouped and cfg.runtime.address is None:
+        check_group_fits(placement, node_sizes())
+    return placement
+
+
+def group_misfit(placement: Placement, nodes: list[dict[str, float]]) -> str | None:
+    """Why no node can hold one policy's learner and replay together, or None when one can."""
+    need = placement.group_needs()
+    if any(all(node.get(k, 0.0) + 1e-6 >= v for k, v in need.items()) for node in nodes):
+        return None
+    return (f"a policy's learner and replay actor share a node and need {size_text(need)} there "
+            f"(its replay {gib(placement.slot('replay').memory)}); no node has that "
+            f"({describe_nodes(nodes)})")
+
+
+def check_group_fits(placement: Placement, nodes: list[dict[str, float]]) -> None:
+    why = group_misfit(placement, nodes)
+    if why is not None:
+        raise ClusterError(f"algorithm.buffer_capacity: {why}; lower it, or give Ray more memory "
+                           "(runtime.memory_gib on a local instance, larger nodes on a cluster)")
 
 
 def total_cpus() -> float:

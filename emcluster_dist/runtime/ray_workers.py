@@ -70,8 +70,9 @@ class RayWorkers:
     """Implements the driver's `Workers` interface on Ray actors, and survives actor failures.
 
     A replay-based algorithm gets a replay-buffer actor per policy (unless
-    `replay.actor` is false); the learner reaches it through a RemoteReplay
-    client. With `runtime.collectors`, each policy also gets that many
+    `replay.actor` is false), in one placement group with its learner (one
+    node; the replay asks Ray for its memory: runtime.placement); the learner
+    reaches it through a RemoteReplay client. With `runtime.collectors`, each policy also gets that many
     collector actors, which play its episodes into the replay actor in rounds
     the learner hands out (runtime.collector_rounds).
 
@@ -90,7 +91,8 @@ class RayWorkers:
     otherwise a live replay actor is kept as it is and a dead one starts
     empty), and the policy's M-step is redone; a dead collector fails its
     learner's M-step, and is replaced with the learner. Ray places
-    replacements on the nodes that are left.
+    replacements on the nodes that are left; a learner's and a replay's go
+    into their policy's group, which Ray re-places whole when its node is lost.
     """
 
     def __init__(self, cfg: Config, placement: Placement, replay_segments: Callable[[int], Any] | None = None,
@@ -107,6 +109,8 @@ class RayWorkers:
             raise ValueError("replay.persist needs replay_segments (where the segments go)")
         self.uses_replay_actors = placement.replays
         self.replay_spec = replay_spec(cfg, make_task_set(cfg.tasks)) if self.uses_replay_actors else None
+        # per policy, the placement group its learner and replay actor share (runtime.placement)
+        self.groups = [self._make_group(p) for p in range(n_policies)] if placement.grouped else []
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
         self.collectors = [self._make_collectors(p) for p in range(n_policies)]
         self.learners = [self._make_learner(p) for p in range(n_policies)]
@@ -134,13 +138,33 @@ class RayWorkers:
 
     # ---------------------------------------------------------------- actors
 
-    def _spawn(self, actor_class, role: str, index: Any, *args, init: dict | None = None):
-        """A new actor of `role` (constructor arguments `args` and `init`) in the placement's slot for it,
-        recorded with what it asks Ray for (for close() and the start deadline)."""
+    def _spawn(self, actor_class, role: str, index: Any, *args, init: dict | None = None, group=None):
+        """A new actor of `role` (constructor arguments `args` and `init`) in the placement's slot for it
+        (in `group`, the policy's placement group, for a grouped role), recorded with what it asks Ray
+        for (for close() and the start deadline)."""
         slot = self.placement.slot(role)
-        handle = actor_class.options(**slot.options()).remote(*args, **(init or {}))
-        self._spawned.append((Ask(role, str(index), slot.resources()), handle))
+        handle = actor_class.options(**slot.options(group)).remote(*args, **(init or {}))
+        self._spawned.append((Ask(role, str(index), slot.resources(), grouped=group is not None), handle))
         return handle
+
+    def _make_group(self, policy: int):
+        """`policy`'s placement group: its learner's and its replay's bundles, on one node (STRICT_PACK).
+        Ray re-places the group when its node is lost; the replacements go into the same bundles."""
+        from ray.util.placement_group import placement_group
+
+        return placement_group(self.placement.group_bundles(), strategy="STRICT_PACK",
+                               name=f"emcluster-policy-{policy}-{id(self):x}")
+
+    def _group_of(self, policy: int):
+        return self.groups[policy] if self.groups else None
+
+    def nodes(self) -> dict[str, list[str]]:
+        """The node id of every policy's learner and replay actor (as the actors report it)."""
+        def where(actor):
+            return actor.__ray_call__.remote(lambda _: ray.get_runtime_context().get_node_id())
+
+        return {"learner": ray.get([where(a) for a in self.learners]),
+                "replay": ray.get([where(a) for a in self.replays])}
 
     def _ask_of(self, handle) -> tuple[Ask, Any]:
         return next(pair for pair in reversed(self._spawned) if pair[1] is handle)
@@ -153,7 +177,8 @@ class RayWorkers:
         spec = self.replay_spec
         segments = self.replay_segments(policy) if self.cfg.replay.persist else None
         return self._spawn(replay_actor_class(spec.service), "replay", policy, *spec.args,
-                           init={"segments": segments, "segment_rows": self.cfg.replay.segment_rows})
+                           init={"segments": segments, "segment_rows": self.cfg.replay.segment_rows},
+                           group=self._group_of(policy))
 
     def _replay_client(self, policy: int, stream: int | None = None) -> RemoteReplay:
         """A client of `policy`'s replay actor; a collector (one writer among several) writes its own stream."""
@@ -164,7 +189,8 @@ class RayWorkers:
         client = self._replay_client(policy) if self.uses_replay_actors else None
         collectors = self.collectors[policy]
         rounds = CollectorRounds(collectors, self.cfg.runtime.collector_sync_steps) if collectors else None
-        return self._spawn(LearnerActor, "learner", policy, self.cfg, policy, client, rounds)
+        return self._spawn(LearnerActor, "learner", policy, self.cfg, policy, client, rounds,
+                           group=self._group_of(policy))
 
     def _make_collectors(self, policy: int) -> list:
         """The placement's collector actors for `policy`."""
@@ -325,5 +351,7 @@ class RayWorkers:
         """Kill every actor this object made (replacements and ones a caller took over included) and
         wait until Ray has their resources back."""
         spawned, self._spawned = self._spawned, []
-        actor_life.kill_and_release(spawned)
+        groups, self.groups = self.groups, []
+        needs = self.placement.group_needs() if groups else {}
+        actor_life.kill_and_release(spawned, groups=[(g, needs) for g in groups])
 
