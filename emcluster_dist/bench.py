@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from emcluster_dist import config as config_mod
+from emcluster_dist import precision
 from emcluster_dist.em import build_strategy, policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.em.clusters import is_exact, is_pure
@@ -304,6 +305,9 @@ def atari(args) -> int:
           f"{n_envs} environments per evaluator, {args.steps:,} agent steps ({skip} frames each) per game, "
           f"IQN K={cfg.algorithm.num_quantile_samples}, width {cfg.algorithm.width:g}, torch threads "
           f"{cfg.algorithm.torch_threads}, median of {args.repeats}")
+    auto = precision.choose("auto", "cuda" if cfg.runtime.evaluator_gpus > 0 else "cpu")
+    print(f"runtime.inference_dtype auto picks {auto.dtype} for these evaluators ({auto.why}); both are measured: "
+          "(a) bfloat16, (a32) float32")
     rates: dict[str, list[float]] = {k: [] for k in ("a", "a32", "b", "c", "d")}
     sample_s: list[float] = []
     frames: list[tuple[int, np.ndarray]] = []

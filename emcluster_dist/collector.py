@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 
-from emcluster_dist import seeding
+from emcluster_dist import precision, seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import policy_sampler
@@ -38,7 +38,9 @@ class Collector:
         self.cfg, self.policy, self.index, self.replay = cfg, policy, index, replay
         self.task_set = make_task_set(cfg.tasks)
         device = "cuda" if cfg.runtime.collector_gpus > 0 else "cpu"
-        self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, cfg.runtime.inference_dtype)
+        # the acting precision: runtime.inference_dtype, `auto` resolved for this actor's hardware
+        self.acting = precision.choose(cfg.runtime.inference_dtype, device)
+        self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, self.acting.dtype)
         self.player = TrainPlay(self.algo, make_batch_env(self.task_set, "train", cfg.runtime.train_envs_per_actor),
                                 cfg.faults.on_nonfinite == "stop")
         self._iteration: int | None = None

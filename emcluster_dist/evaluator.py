@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from itertools import groupby
 
-from emcluster_dist import seeding
+from emcluster_dist import precision, seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em.rules import full_request
@@ -67,7 +67,9 @@ class Evaluator:
         self.task_set = make_task_set(cfg.tasks)
         # An evaluator given GPUs by Ray (runtime.evaluator_gpus) acts on CUDA.
         device = "cuda" if cfg.runtime.evaluator_gpus > 0 else "cpu"
-        self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, cfg.runtime.inference_dtype)
+        # the acting precision: runtime.inference_dtype, `auto` resolved for this actor's hardware
+        self.acting = precision.choose(cfg.runtime.inference_dtype, device)
+        self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, self.acting.dtype)
         self.n_envs = envs_per_actor(cfg)
         self.env = make_batch_env(self.task_set, "eval", self.n_envs)
 

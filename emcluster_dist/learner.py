@@ -17,7 +17,7 @@ from collections import deque
 
 import numpy as np
 
-from emcluster_dist import seeding
+from emcluster_dist import precision, seeding
 from emcluster_dist.algorithms import algorithm_class, make_algorithm
 from emcluster_dist.config import Config
 from emcluster_dist.em import policy_sampler
@@ -60,9 +60,11 @@ class Learner:
         self.task_set = make_task_set(cfg.tasks)
         # A learner given GPUs by Ray (runtime.learner_gpus) trains on CUDA; Ray sets CUDA_VISIBLE_DEVICES.
         device = "cuda" if cfg.runtime.learner_gpus > 0 else "cpu"
+        # the acting precision of the episodes it plays (runtime.inference_dtype; auto: for its hardware)
+        self.acting = precision.choose(cfg.runtime.inference_dtype, device)
         self.algo = make_algorithm(cfg.algorithm, self.task_set,
                                    seeding.rng(cfg.seed, "init", policy).integers(2**31), device,
-                                   cfg.runtime.inference_dtype)
+                                   self.acting.dtype)
         # replay.Replay: a replay actor's client the runtime hands in, or the policy's replay in this process
         self.replay = replay
         if self.algo.uses_replay and replay is None:

@@ -10,6 +10,7 @@ from pathlib import Path
 from emcluster_dist import config as config_mod
 from emcluster_dist.algorithms import IncompatibleTasks, make_algorithm
 from emcluster_dist.config import Config, ConfigError
+from emcluster_dist.config.rules import ONLINE
 from emcluster_dist.driver import Driver
 from emcluster_dist.em import rules as em_rules
 from emcluster_dist.tasks import make_task_set
@@ -46,7 +47,22 @@ def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None =
         segments = segment_files_in(run_dir)
     print(f"starting Ray: {placement.layout(cfg, n_policies, 0.0, 0.0, 0.0).describe()}", file=stream or sys.stdout)
     cluster.connect(cfg.runtime)
-    return RayWorkers(cfg, placement.plan(cfg, n_policies), replay_segments=segments)
+    workers = RayWorkers(cfg, placement.plan(cfg, n_policies), replay_segments=segments)
+    if cfg.algorithm.kind not in ONLINE:
+        print(f"acting: {acting_text(workers.acting())}", file=stream or sys.stdout)
+    return workers
+
+
+def acting_text(by_role: dict[str, list]) -> str:
+    """'float32 on 2 evaluators, 4 learners (auto: the CPU has no amx_bf16 or avx512_bf16)': the actors'
+    acting precisions (precision.Choice per actor, by role), grouped by choice."""
+    groups: dict = {}
+    for role, choices in by_role.items():
+        for c in choices:
+            counts = groups.setdefault(c, {})
+            counts[role] = counts.get(role, 0) + 1
+    return "; ".join(f"{c.dtype} on " + ", ".join(f"{k} {role}{'s' if k > 1 else ''}" for role, k in counts.items())
+                     + f" ({c.why})" for c, counts in groups.items())
 
 
 def stop_workers(workers) -> None:

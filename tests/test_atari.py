@@ -177,6 +177,10 @@ def test_the_atari_smoke_config_runs_em_with_iqn_end_to_end(tmp_path):
     out, summary, acc = smoke_run("atari_smoke.yaml", tmp_path / "r")
     assert "algorithm: iqn, 2 heads (6, 6 actions)" in out.stdout
     assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
+    from emcluster_dist import precision
+
+    auto = precision.choose("auto", "cpu")             # what this machine's flags choose, in every actor
+    assert f"acting: {auto.dtype} on 1 evaluator, 2 learners, 2 collectors ({auto.why})" in out.stdout
     assert "human-normalised score over 2 games: mean" in out.stdout
     assert summary["tasks"] == ["SpaceInvaders", "DemonAttack"] and summary["env_steps"] >= 2 * 600
     assert all(r >= 0 for r in summary["returns"])                 # raw game scores

@@ -268,6 +268,35 @@ def test_refused_inference_precisions():
         C.load(CONFIGS / "corner_grid.yaml", ["runtime.inference_dtype=bfloat16"])
 
 
+def test_auto_precision_is_bfloat16_only_where_the_hardware_has_it_natively(tmp_path, monkeypatch):
+    from emcluster_dist import precision
+    from emcluster_dist.evaluator import Evaluator
+
+    amd = "flags\t\t: fpu sse2 avx avx2 fma bmi2\n"
+    intel = "flags\t\t: fpu sse2 avx avx2 avx512f avx512_bf16 amx_bf16 amx_tile amx_int8\n"
+    (tmp_path / "amd").write_text(f"processor\t: 0\n{amd}")
+    (tmp_path / "intel").write_text(f"processor\t: 0\n{intel}")
+    assert precision.cpu_flags(tmp_path / "amd") == {"fpu", "sse2", "avx", "avx2", "fma", "bmi2"}
+    assert precision.cpu_flags(tmp_path / "missing") == set()
+    assert precision.choose("auto", "cpu", precision.cpu_flags(tmp_path / "amd")) == precision.Choice(
+        "float32", "auto: the CPU has no amx_bf16 or avx512_bf16")
+    assert precision.choose("auto", "cpu", precision.cpu_flags(tmp_path / "intel")).dtype == "bfloat16"
+    assert precision.choose("auto", "cpu", {"avx512_bf16"}) == precision.Choice("bfloat16", "auto: the CPU has avx512_bf16")
+    assert precision.choose("auto", "cuda", set()).dtype == "bfloat16"
+    assert precision.choose("bfloat16", "cpu", set()) == precision.Choice("bfloat16", "as configured")
+    assert precision.choose("float32", "cpu", {"amx_bf16"}).dtype == "float32"
+    # an evaluator of the default config acts in what its CPU's flags choose
+    cfg = C.load(CONFIGS / "atari_smoke.yaml")
+    assert cfg.runtime.inference_dtype == "auto"
+    read = precision.cpu_flags
+    for name, want in (("amd", "float32"), ("intel", "bfloat16")):
+        monkeypatch.setattr(precision, "cpu_flags", lambda path=tmp_path / name: read(path))
+        evaluator = Evaluator(cfg)
+        assert evaluator.acting.dtype == want and evaluator.algo.inference_dtype == want
+    # a table takes auto (and float32), nothing else
+    assert C.load(CONFIGS / "corner_grid.yaml").runtime.inference_dtype == "auto"
+
+
 def test_atari_plays_in_two_lanes_deterministically_within_the_step_budget():
     """Two games on four slots: even and odd slots step in ale-py's threads in turn (`send`/`recv`)."""
     cfg = C.load(CONFIGS / "atari_smoke.yaml", ["em.eval_steps=60", "tasks.max_episode_steps=50",

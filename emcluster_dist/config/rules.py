@@ -24,7 +24,7 @@ def check_across(cfg: Config) -> None:
     if a.kind in ONLINE:
         if r.evaluator_gpus > 0:
             raise ConfigError(f"runtime.evaluator_gpus: {a.kind} runs on the CPU; set it to 0")
-        if r.inference_dtype != "float32":
+        if r.inference_dtype not in ("auto", "float32"):
             raise ConfigError(f"runtime.inference_dtype: {a.kind} has no precision to choose; {r.inference_dtype} "
                               "is for torch algorithms")
     torso = getattr(a, "torso", None)

@@ -112,8 +112,8 @@ class RuntimeConfig:
     """Environments an evaluator steps at once, with one forward pass per step for all of them; null: the task set's default (chain and corner grid 16, pendulum 140, Atari and the walkers 8). 1 plays one environment at a time."""
     train_envs_per_actor: int = bounded(1, ge=1)
     """Environments a learner that plays its own episodes, or a collector, steps at once (one forward pass per step for all); the updates per env step stay the algorithm's. 1, the default, plays the paper's one environment at a time. With several, a frame replay (iqn) holds each environment's episode back until it ends, then stores it whole."""
-    inference_dtype: Literal["float32", "bfloat16", "float16"] = "float32"
-    """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: bfloat16 on a CPU (fast with AMX or AVX-512 BF16; slower without; iqn acts with a copy of its network cast once per weight change, td3 autocasts), float16 needs the acting actors on CUDA. torch algorithms only."""
+    inference_dtype: Literal["auto", "float32", "bfloat16", "float16"] = "auto"
+    """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: auto picks bfloat16 on CUDA or on a CPU with native bfloat16 units (amx_bf16 or avx512_bf16 in its flags) and float32 elsewhere, per actor (emcluster_dist/precision.py); bfloat16 on a CPU (fast with AMX or AVX-512 BF16; slower without; iqn acts with a copy of its network cast once per weight change, td3 autocasts), float16 needs the acting actors on CUDA. torch algorithms only (tabular_q takes auto or float32)."""
     collectors: int = bounded(0, ge=0)
     """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
     collector_cpus: float | None = bounded(None, gt=0.0)

@@ -245,6 +245,15 @@ class RayWorkers:
         self._wait_started([pair for pair in self._spawned if id(pair[1]) in fresh])
         ray.get(self.learners[policy].set_state.remote(state))
 
+    def acting(self) -> dict[str, list]:
+        """Each actor's acting precision (precision.Choice), by role: runtime.inference_dtype as each
+        resolved it on its own hardware."""
+        def choice(actor):
+            return actor.__ray_call__.remote(lambda worker: worker.acting)
+
+        roles = {"evaluator": self.pool.actors, "learner": self.learners, "collector": self._all_collectors()}
+        return {role: ray.get([choice(a) for a in actors]) for role, actors in roles.items() if actors}
+
     # ---------------------------------------------------------------- E-step
 
     def _states(self) -> list[ray.ObjectRef]:
