@@ -85,19 +85,24 @@ class FrameRing:
         oldest = (self.cursor - self.size) % self.capacity
         return (rows - oldest) % self.capacity
 
-    def _stacks(self, rows: np.ndarray) -> np.ndarray:
-        """The observation stacks whose newest frames are `rows`."""
-        out = np.zeros((len(rows), self.stack, *self.frames.shape[1:]), np.uint8)
-        for k in range(self.stack):                     # k frames back from the newest
-            back = (rows - k) % self.capacity
-            ok = self.pos[rows] >= k
-            out[ok, self.stack - 1 - k] = self.frames[back[ok]]
+    def _stacks(self, rows: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The observation stacks whose newest frames are `rows` (into `out`, [rows, stack, H, W], when
+        given): slot j of a stack holds the frame stack-1-j rows back, or zeros where that reaches
+        before the episode's first frame. One gather of all the stacks' frames, then the slots before
+        each episode's start zeroed."""
+        back = np.arange(self.stack - 1, -1, -1)                      # frames back, per slot
+        index = ((rows[:, None] - back) % self.capacity).ravel()
+        if out is None:
+            out = np.empty((len(rows), self.stack, *self.frames.shape[1:]), np.uint8)
+        np.take(self.frames, index, axis=0, out=out.reshape(len(index), *self.frames.shape[1:]))
+        out[self.pos[rows][:, None] < back] = 0
         return out
 
     def sample(self, batch_size: int, n_step: int, gamma: float, rng: np.random.Generator,
-               reward_clip: float | None = None) -> StackedBatch:
+               reward_clip: float | None = None, out: tuple[np.ndarray, np.ndarray] | None = None) -> StackedBatch:
         """`batch_size` n-step transitions, uniformly among the usable ones (rejection sampling); each
-        step's reward clipped to +-`reward_clip` first, if given (training only: stored rewards are raw)."""
+        step's reward clipped to +-`reward_clip` first, if given (training only: stored rewards are raw).
+        `out`: arrays for the observation and next-observation stacks to be written into."""
         if self.size < 2:
             raise ValueError("cannot sample from a frame replay with fewer than two frames")
         chosen: list[np.ndarray] = []
@@ -128,8 +133,9 @@ class FrameRing:
             ended = alive & self.terminated[r]
             discount[ended] = 0.0
             alive &= ~self.terminated[r] & self.starts[(r + 1) % self.capacity]
-        return StackedBatch(self._stacks(rows), self.action[rows].astype(np.int64), reward, self._stacks(nxt),
-                            discount, np.full(batch_size, self.task, np.int16))
+        obs_out, next_out = out if out is not None else (None, None)
+        return StackedBatch(self._stacks(rows, obs_out), self.action[rows].astype(np.int64), reward,
+                            self._stacks(nxt, next_out), discount, np.full(batch_size, self.task, np.int16))
 
     def _usable(self, rows: np.ndarray, n_step: int) -> np.ndarray:
         """Rows that start a transition whose stack history and n-step look-ahead are all stored."""
@@ -184,8 +190,10 @@ class FrameReplay:
                 self._ring(row[6]).add(*row[:6])
             del self._held[stream]
 
-    def sample(self, batch_size: int, rng: np.random.Generator, task: int) -> StackedBatch | None:
-        """A batch for `task`'s head, or None if no ring has a usable transition yet."""
+    def sample(self, batch_size: int, rng: np.random.Generator, task: int,
+               out: tuple[np.ndarray, np.ndarray] | None = None) -> StackedBatch | None:
+        """A batch for `task`'s head (its stacks written into `out` when given), or None if no ring has
+        a usable transition yet."""
         order = [task] + sorted((t for t, r in enumerate(self.rings) if r is not None and t != task),
                                 key=lambda t: -len(self.rings[t]))
         for t in order:
@@ -193,7 +201,7 @@ class FrameReplay:
             if ring is None or len(ring) < 2:
                 continue
             try:
-                return ring.sample(batch_size, self.n_step, self.gamma, rng, self.reward_clip)
+                return ring.sample(batch_size, self.n_step, self.gamma, rng, self.reward_clip, out)
             except ValueError:
                 continue
         return None
@@ -306,7 +314,18 @@ class FrameReplayServer:
         return None if any(b is None for b in batches) else batches
 
     def sample(self, n_batches: int, batch_size: int, task: int, seed: int) -> list[StackedBatch] | None:
-        return self.draw(n_batches, batch_size, task, np.random.default_rng(seed))
+        """`n_batches` batches (draw) for a client in another process: the call's result is copied out
+        (to Ray's object store) before the next call runs, so the stacks are built in arrays this
+        server keeps and reuses. Fresh arrays each call cost a page fault per 4 KB (58 MB for atari12's
+        32 batches), more than the stacks' gather; reused ones make the same batches at 1.9x the rate
+        (docs/scaling.md). A caller in this process that keeps a result past its next call must copy it."""
+        rng = np.random.default_rng(seed)
+        shape = (n_batches, 2, batch_size, self.replay.stack, *self.replay.frame_shape)
+        if getattr(self, "_out", None) is None or self._out.shape != shape:
+            self._out = np.empty(shape, np.uint8)
+        batches = [self.replay.sample(batch_size, rng, task, out=(self._out[i, 0], self._out[i, 1]))
+                   for i in range(n_batches)]
+        return None if any(b is None for b in batches) else batches
 
     def size(self) -> int:
         return len(self.replay)

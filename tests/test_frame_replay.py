@@ -141,3 +141,49 @@ def test_writers_on_their_own_streams_store_each_episode_as_one_unbroken_run():
     assert mixed.held_steps() == 1
     mixed.abandon(0, stream=1)                                           # nothing held: nothing changes
     assert len(mixed.replay) == 8
+
+
+def _stacks_by_slot(ring, rows, out=None):
+    """FrameRing._stacks as it was before the one-gather version: a masked copy per stack slot."""
+    stacks = np.zeros((len(rows), ring.stack, *ring.frames.shape[1:]), np.uint8)
+    for k in range(ring.stack):
+        back = (rows - k) % ring.capacity
+        ok = ring.pos[rows] >= k
+        stacks[ok, ring.stack - 1 - k] = ring.frames[back[ok]]
+    return stacks
+
+
+def test_the_servers_batches_built_in_reused_arrays_are_the_batches_of_before(monkeypatch):
+    from emcluster_dist.frame_replay import FrameReplayServer, FrameSteps
+
+    rng = np.random.default_rng(0)
+
+    def filled():
+        server = FrameReplayServer(700, (6, 5), 4, 2, 3, 0.9, 1.0)
+        for task in (0, 1):                 # episodes of 1..40 steps, more than a ring holds
+            for _ in range(40):
+                n = int(rng.integers(1, 40))
+                frames = rng.integers(0, 255, (n, 6, 5), dtype=np.uint8)
+                end = np.zeros(n, np.bool_)
+                end[-1] = True
+                terminated = end & (rng.random() < 0.5)
+                server.add(FrameSteps(frames, rng.integers(0, 4, n), rng.normal(size=n).astype(np.float32),
+                                      frames[::-1].copy(), terminated, end & ~terminated, np.full(n, task)))
+        return server
+
+    state = rng.bit_generator.state
+    server = filled()
+    calls = ((0, 3), (1, 4), (0, 5))
+    # each call's batches copied before the next call, which reuses the arrays (as Ray copies them out)
+    got = [[{k: np.copy(v) for k, v in vars(b).items()} for b in server.sample(8, 16, task, seed)]
+           for task, seed in calls]
+    rng.bit_generator.state = state
+    monkeypatch.setattr(FrameRing, "_stacks", _stacks_by_slot)
+    before = filled()
+    for batches, (task, seed) in zip(got, calls):
+        want = before.draw(8, 16, task, np.random.default_rng(seed))
+        assert len(batches) == len(want) == 8
+        for b, w in zip(batches, want):
+            for k, v in vars(w).items():
+                np.testing.assert_array_equal(b[k], v, err_msg=k)
+    assert any((w.obs == 0).any() and (w.obs != 0).any() for w in want)     # zero-padded starts were drawn
