@@ -41,7 +41,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/emcluster bench estep
 	$(BIN)/emcluster bench learner
-	$(BIN)/emcluster bench atari --set runtime.evaluators=1 --repeats 3 --steps 2000
+	$(BIN)/emcluster bench atari --set runtime.evaluators=1
 	$(BIN)/emcluster bench envs --repeats 5 --steps 3000
 
 # docs/results.md's sweeps and pictures: about 2.5 hours on 2 cores. Finished runs are kept in

@@ -325,13 +325,25 @@ def atari(args) -> int:
         results = evaluate()
         return sum(r.steps for r in results) * skip / (time.perf_counter() - start)
 
+    rows = [k for k in (1, 2, 4, 8) if k <= len(task_set.names)]
+    by_rows = {k: config_mod.load(path, [*over, f"runtime.envs_per_actor={k}"]) for k in rows}
+    fresh_s: list[float] = []
+    rows_rate: dict[int, list[float]] = {k: [] for k in rows}
+
+    def stage(label: str, line: str) -> None:
+        print(f"  {label}: {line}", flush=True)
+
     cluster.connect(cfg.runtime)
     try:
-        probe = AtariProbe(cfg, cfg32, task_set, state, acting)
+        probe = AtariProbe(cfg, cfg32, task_set, state, acting, by_rows)
         for repeat in range(args.repeats + 1):            # the first round warms up (envs built, code paths hot)
-            got = {"a": timed_eval(lambda: probe.evaluate("bfloat16", repeat, games)),
-                   "a32": timed_eval(lambda: probe.evaluate("float32", repeat, games)),
-                   "b": timed_eval(lambda: local.evaluate(repeat, 0, state, games))}
+            label = "warm-up" if repeat == 0 else f"repeat {repeat}"
+            got = {}
+            for key, what, run in (("a", "(a) evaluator actor, bfloat16", lambda: probe.evaluate("bfloat16", repeat, games)),
+                                   ("a32", "(a32) evaluator actor, float32", lambda: probe.evaluate("float32", repeat, games)),
+                                   ("b", "(b) bfloat16 Evaluator in-process", lambda: local.evaluate(repeat, 0, state, games))):
+                got[key] = timed_eval(run)
+                stage(label, f"{what}: {got[key]:.0f} frames/s")
             start, played = time.perf_counter(), 0
             for game in games:
                 obs = raw.reset(0, game, repeat)
@@ -344,15 +356,27 @@ def atari(args) -> int:
                     if term[0] or trunc[0]:
                         obs = raw.reset(0, game, None)
             got["c"] = played * skip / (time.perf_counter() - start)
+            stage(label, f"(c) raw ALE: {got['c']:.0f} frames/s")
             start = time.perf_counter()
             collected = probe.collect(repeat, only_game_0, args.steps)
             got["d"] = collected.steps * skip / (time.perf_counter() - start)
-            # a learner's batches from the frame replay actor: stacks rebuilt there, shipped here
+            stage(label, f"(d) collector -> frame replay actor: {got['d']:.0f} frames/s")
+            # a learner's batches from the frame replay actor (stacks rebuilt there, shipped here): built in
+            # arrays the actor reuses (sample, what learners get) and, as before, in fresh ones (draw)
             start = time.perf_counter()
             fetched = probe.sample(0, repeat)
             sample_s.append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
-            print(f"  {'warm-up' if repeat == 0 else f'repeat {repeat}'}: " + "  ".join(
-                f"{k} {v:.0f}" for k, v in got.items()) + " frames/s", flush=True)
+            start = time.perf_counter()
+            fetched = probe.sample(0, repeat, fresh=True)
+            fresh_s.append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
+            stage(label, f"replay batches: {1 / sample_s[-1]:.0f}/s (reused arrays), {1 / fresh_s[-1]:.0f}/s "
+                         "(fresh arrays, as before)")
+            # the batched evaluator at 1, 2, 4, 8 rows (games played together), in the auto precision
+            for k in rows:
+                rate = timed_eval(lambda: probe.evaluate_rows(k, repeat, list(range(k))))
+                stage(label, f"evaluator at {k} row{'s' if k > 1 else ''} ({auto.dtype}): {rate:.0f} frames/s")
+                if repeat:
+                    rows_rate[k].append(rate)
             if repeat:
                 for k, v in got.items():
                     rates[k].append(v)
@@ -366,9 +390,15 @@ def atari(args) -> int:
     print(f"(c)   raw single-env ALE + preprocessing, random acts: {med['c']:8.0f} frames/s")
     print(f"(d)   collector actor -> frame replay actor:           {med['d']:8.0f} frames/s  (epsilon "
           f"{cfg.algorithm.epsilon_end:g}; d/c = {med['d'] / med['c']:.2f})")
-    batch_s = statistics.median(sample_s[1:])
-    print(f"a batch of {cfg.algorithm.batch_size} from the frame replay actor (stacks rebuilt, shipped): "
-          f"{batch_s * 1e3:.1f} ms ({cfg.replay.prefetch} per call)")
+    rows_med = {k: statistics.median(v) for k, v in rows_rate.items()}
+    print(f"evaluator ({auto.dtype}, the auto choice) by rows played together: " + ", ".join(
+        f"{k}: {v:.0f}" for k, v in rows_med.items()) + " frames/s ("
+        + ", ".join(f"{k}: {v / k:.0f}" for k, v in rows_med.items()) + " per row)")
+    batch_s, fresh = statistics.median(sample_s[1:]), statistics.median(fresh_s[1:])
+    print(f"a batch of {cfg.algorithm.batch_size} from the frame replay actor (stacks rebuilt, shipped, "
+          f"{cfg.replay.prefetch} per call): {batch_s * 1e3:.2f} ms, {1 / batch_s:.0f} batches/s; in fresh "
+          f"arrays (before): {fresh * 1e3:.2f} ms, {1 / fresh:.0f} batches/s (x{fresh / batch_s:.2f}; "
+          "target >= 1,000 batches/s)")
     print(f"a/c = {med['a'] / med['c']:.2f}   a32/c = {med['a32'] / med['c']:.2f}   a/a32 = {med['a'] / med['a32']:.2f}"
           f"   a/b = {med['a'] / med['b']:.2f}   (target a/c >= 0.75)")
     share, n = _greedy_agreement(cfg, task_set, frames)
@@ -401,8 +431,10 @@ def atari(args) -> int:
         from emcluster_dist.costmodel import Rates
         from emcluster_dist.observe.files import write_json_atomic
 
-        write_json_atomic(Path(args.rates), asdict(Rates(str(path), med["a"] / skip, med["c"] / skip, med["d"] / skip,
-                                                         updates["cpu"], batch_s, updates.get("cuda"))))
+        auto_rate = med["a"] if auto.dtype == "bfloat16" else med["a32"]
+        write_json_atomic(Path(args.rates), asdict(Rates(str(path), auto_rate / skip, med["c"] / skip, med["d"] / skip,
+                                                         updates["cpu"], batch_s, updates.get("cuda"),
+                                                         {str(k): v / skip for k, v in rows_med.items()})))
         print(f"rates written to {args.rates} (emcluster bench plan CONFIG --rates {args.rates})")
     return 0
 

@@ -226,9 +226,17 @@ def cmd_eval(args) -> int:
 # ------------------------------------------------------------------ bench
 
 
+# bench atari's defaults keep it within 10 minutes on 2 cores with atari12's full-size IQN (emulated
+# bfloat16 acting is measured too, at about 40 agent steps/s on CPUs without native bfloat16)
+BENCH_DEFAULTS = {"atari": (1, 250)}
+
+
 def cmd_bench(args) -> int:
     from emcluster_dist import bench
 
+    repeats, steps = BENCH_DEFAULTS.get(args.what, (5, 3000))
+    args.repeats = repeats if args.repeats is None else args.repeats
+    args.steps = steps if args.steps is None else args.steps
     return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
             "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar, "colocation": bench.colocation,
             "walker": bench.walker}[args.what](args)
@@ -316,8 +324,10 @@ def parser() -> argparse.ArgumentParser:
                                             "envs: both bipedal configs; plan: atari12; minatar: minatar; walker: walker_stock; "
                                             "colocation: atari_smoke)")
     add_set(b)
-    b.add_argument("--repeats", type=int, default=5, help="estep: timed E-steps per setting; learner: repeats")
-    b.add_argument("--steps", type=int, default=3000, help="learner, atari, envs: timed env steps per measurement")
+    b.add_argument("--repeats", type=int, help="estep: timed E-steps per setting; learner and the others: "
+                                               "repeats (default 5; atari 1)")
+    b.add_argument("--steps", type=int, help="learner, atari, envs: timed env steps per measurement "
+                                             "(default 3000; atari 250 per game)")
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
     b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
     b.add_argument("--out", help="seeds, walker: directory for the runs (default runs/bench-<what>-<timestamp>)")

@@ -48,6 +48,20 @@ class Rates:
     updates_per_s: float           # one IQN update on one CPU core, its batch at hand
     sample_s: float                # one batch from the frame replay actor: stacks rebuilt there, shipped
     cuda_updates_per_s: float | None = None
+    rows_steps_per_s: dict[str, float] | None = None     # one evaluator by rows played together ("1", "2", ...)
+
+    def eval_rate(self, rows: int) -> float:
+        """Agent steps/s of one evaluator playing `rows` games together: measured at that count, else
+        at the nearest one measured below it scaled by rows (no better per row than measured), else
+        eval_steps_per_s (measured at the config's own batch)."""
+        measured = {int(k): v for k, v in (self.rows_steps_per_s or {}).items()}
+        if rows in measured:
+            return measured[rows]
+        below = [k for k in measured if k < rows]
+        if below:
+            k = max(below)
+            return measured[k] * rows / k
+        return self.eval_steps_per_s
 
     @classmethod
     def load(cls, path: str | Path) -> "Rates":
@@ -138,7 +152,14 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     n = policies_of(cfg.em, tasks)
     steps = pair_steps(cfg, layout.episode_steps)
     items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg), layout.evaluators)
-    jobs = [len(item_tasks) * steps / rates.eval_steps_per_s for _, item_tasks in items]
+    # an item plays its tasks in batches of eval_batch_size(cfg) rows (the last may be smaller)
+    per_batch = eval_batch_size(cfg)
+
+    def item_s(n_tasks: int) -> float:
+        full, rest = divmod(n_tasks, per_batch)
+        return sum(k * steps / rates.eval_rate(k) for k in [per_batch] * full + ([rest] if rest else []))
+
+    jobs = [item_s(len(item_tasks)) for _, item_tasks in items]
     by_evaluator = _makespan(jobs, layout.evaluators)
     by_cpus = sum(jobs) / layout.cpus
     e_step = max(by_evaluator, by_cpus)

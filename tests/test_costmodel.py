@@ -77,3 +77,16 @@ def test_the_footprint_counts_each_replays_memory_on_its_groups_node_and_batches
     one = footprint(cfg, 1, got)
     assert one.groups_per_node == 4 and one.memory_per_node == 4 * four.replay_bytes and one.batch_bytes_apart == 0
     assert footprint(cfg, 3, got).groups_per_node == 2
+
+
+def test_the_evaluator_rate_is_taken_at_the_rows_a_batch_plays():
+    rates = Rates("atari12", eval_steps_per_s=100.0, raw_steps_per_s=1000.0, collect_steps_per_s=50.0,
+                  updates_per_s=2.0, sample_s=0.1, rows_steps_per_s={"1": 30.0, "2": 50.0, "4": 80.0, "8": 100.0})
+    assert rates.eval_rate(2) == 50.0 and rates.eval_rate(8) == 100.0
+    assert rates.eval_rate(3) == 75.0 and rates.eval_rate(12) == 150.0      # scaled from the count below
+    assert Rates("x", 100.0, 1.0, 1.0, 1.0, 0.1).eval_rate(2) == 100.0     # no rows measured
+    # atari12 with envs_per_actor 2: 24 items of one batch of 2 games, each at the 2-row rate
+    cfg = C.load(CONFIGS / "atari12.yaml", ["runtime.envs_per_actor=2"])
+    got = predict(cfg, rates, Layout(cpus=256, evaluators=24, collectors_per_policy=16, learner_updates_per_s=990.0,
+                                     episode_steps=1))
+    assert got.e_step_s == pytest.approx(2 * 27_000 / 50.0)

@@ -18,19 +18,23 @@ from emcluster_dist.types import Collected, EvalResult, PolicyState
 
 class AtariProbe:
     """`bench atari`'s actors: a batched evaluator acting in bfloat16 (one CPU), the same in float32,
-    and a collector feeding a frame replay actor (no CPUs asked: they run one at a time)."""
+    an evaluator per row count of `by_rows` (its config: runtime.envs_per_actor set, the precision
+    auto), and a collector feeding a frame replay actor (no CPUs asked: they run one at a time)."""
 
-    def __init__(self, cfg: Config, cfg32: Config, task_set, state: PolicyState, acting: PolicyState):
+    def __init__(self, cfg: Config, cfg32: Config, task_set, state: PolicyState, acting: PolicyState,
+                 by_rows: dict[int, Config] | None = None):
         spec = replay_spec(cfg, task_set)
         self.cfg = cfg
         self.evaluators = {"bfloat16": EvaluatorActor.options(num_cpus=1).remote(cfg),
                            "float32": EvaluatorActor.options(num_cpus=0).remote(cfg32)}
+        self.by_rows = {k: EvaluatorActor.options(num_cpus=0).remote(c) for k, c in (by_rows or {}).items()}
         self.replay = replay_actor_class(spec.service).options(num_cpus=0).remote(*spec.args)
         self.collector = CollectorActor.options(num_cpus=0).remote(
             cfg, 0, 0, RemoteReplay(self.replay, spec.service, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
         self.started = [(Ask("evaluator", "bfloat16", {"CPU": 1}), self.evaluators["bfloat16"]),
                         (Ask("evaluator", "float32"), self.evaluators["float32"]),
-                        (Ask("replay", "0"), self.replay), (Ask("collector", "0"), self.collector)]
+                        (Ask("replay", "0"), self.replay), (Ask("collector", "0"), self.collector),
+                        *((Ask("evaluator", f"{k} rows"), e) for k, e in self.by_rows.items())]
         wait_started(self.started, start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
         self.state_ref, self.acting_ref = ray.put(state), ray.put(acting)
 
@@ -38,15 +42,23 @@ class AtariProbe:
         """Policy 0 (the state given) on `games`, by the evaluator acting in `dtype`."""
         return ray.get(self.evaluators[dtype].evaluate.remote(iteration, 0, self.state_ref, games))
 
+    def evaluate_rows(self, rows: int, iteration: int, games: list[int]) -> list[EvalResult]:
+        """Policy 0 on `games` by the evaluator that plays `rows` of them together."""
+        return ray.get(self.by_rows[rows].evaluate.remote(iteration, 0, self.state_ref, games))
+
     def collect(self, iteration: int, plan, steps: int) -> Collected:
         """A collector round of `steps` with the acting state given, until its chunks are in the replay."""
         got = ray.get(self.collector.collect.remote(iteration, plan, self.acting_ref, steps))
         ray.get(self.replay.size.remote())
         return got
 
-    def sample(self, game: int, seed: int) -> list | None:
-        """replay.prefetch batches for `game`'s head from the frame replay actor (stacks rebuilt there)."""
-        return ray.get(self.replay.sample.remote(self.cfg.replay.prefetch, self.cfg.algorithm.batch_size, game, seed))
+    def sample(self, game: int, seed: int, fresh: bool = False) -> list | None:
+        """replay.prefetch batches for `game`'s head from the frame replay actor (stacks rebuilt there),
+        as learners get them (built in arrays the actor reuses) or, `fresh`, in new arrays (draw)."""
+        n, size = self.cfg.replay.prefetch, self.cfg.algorithm.batch_size
+        if fresh:
+            return ray.get(self.replay.draw.remote(n, size, game, np.random.default_rng(seed)))
+        return ray.get(self.replay.sample.remote(n, size, game, seed))
 
     def close(self) -> None:
         kill_and_release(self.started)
