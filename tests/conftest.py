@@ -258,10 +258,19 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def ray_local():
-    """One real 2-CPU local Ray instance shared by the in-process Ray tests."""
+    """One real 2-CPU local Ray instance shared by the in-process Ray tests (one per pytest-xdist
+    worker). A start that fails (Ray's node start-up has a deadline, which a loaded 2-core machine
+    starting two instances at once can miss) is tried once more."""
     import ray
 
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    for attempt in range(2):
+        try:
+            ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+            break
+        except Exception:  # Ray raises a bare Exception when its node does not start in time  # noqa: BLE001
+            ray.shutdown()
+            if attempt:
+                raise
     yield ray
     ray.shutdown()
 
