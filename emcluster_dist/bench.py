@@ -363,14 +363,21 @@ def atari(args) -> int:
             stage(label, f"(d) collector -> frame replay actor: {got['d']:.0f} frames/s")
             # a learner's batches from the frame replay actor (stacks rebuilt there, shipped here): built in
             # arrays the actor reuses (sample, what learners get) and, as before, in fresh ones (draw)
-            start = time.perf_counter()
-            fetched = probe.sample(0, repeat)
-            sample_s.append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
-            start = time.perf_counter()
-            fetched = probe.sample(0, repeat, fresh=True)
-            fresh_s.append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
+            if repeat == 0:
+                # a ring of a run's size: up to 100,000 rows (700 MB at 84 x 84), not the few rows (d) played
+                filled = probe.fill_replay(min(cfg.algorithm.buffer_capacity, 100_000) - args.steps,
+                                           task_set.observation_space.shape[1:])
+                stage(label, f"frame replay filled to {filled:,} rows for the batches")
+            calls: dict[bool, list[float]] = {False: [], True: []}
+            for call in range(8):                          # alternating, the median of each
+                for fresh in (False, True):
+                    start = time.perf_counter()
+                    fetched = probe.sample(0, 100 * repeat + call, fresh=fresh)
+                    calls[fresh].append((time.perf_counter() - start) / cfg.replay.prefetch if fetched else math.nan)
+            sample_s.append(statistics.median(calls[False]))
+            fresh_s.append(statistics.median(calls[True]))
             stage(label, f"replay batches: {1 / sample_s[-1]:.0f}/s (reused arrays), {1 / fresh_s[-1]:.0f}/s "
-                         "(fresh arrays, as before)")
+                         "(fresh arrays, the allocation of before)")
             # the batched evaluator at 1, 2, 4, 8 rows (games played together), in the auto precision
             for k in rows:
                 rate = timed_eval(lambda: probe.evaluate_rows(k, repeat, list(range(k))))
@@ -396,8 +403,8 @@ def atari(args) -> int:
         + ", ".join(f"{k}: {v / k:.0f}" for k, v in rows_med.items()) + " per row)")
     batch_s, fresh = statistics.median(sample_s[1:]), statistics.median(fresh_s[1:])
     print(f"a batch of {cfg.algorithm.batch_size} from the frame replay actor (stacks rebuilt, shipped, "
-          f"{cfg.replay.prefetch} per call): {batch_s * 1e3:.2f} ms, {1 / batch_s:.0f} batches/s; in fresh "
-          f"arrays (before): {fresh * 1e3:.2f} ms, {1 / fresh:.0f} batches/s (x{fresh / batch_s:.2f}; "
+          f"{cfg.replay.prefetch} per call, median of 8 calls): {batch_s * 1e3:.2f} ms, {1 / batch_s:.0f} batches/s; "
+          f"in fresh arrays (the allocation of before): {fresh * 1e3:.2f} ms, {1 / fresh:.0f} batches/s (x{fresh / batch_s:.2f}; "
           "target >= 1,000 batches/s)")
     print(f"a/c = {med['a'] / med['c']:.2f}   a32/c = {med['a32'] / med['c']:.2f}   a/a32 = {med['a'] / med['a32']:.2f}"
           f"   a/b = {med['a'] / med['b']:.2f}   (target a/c >= 0.75)")

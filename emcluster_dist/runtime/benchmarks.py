@@ -52,6 +52,20 @@ class AtariProbe:
         ray.get(self.replay.size.remote())
         return got
 
+    def fill_replay(self, rows: int, frame_shape: tuple[int, int], game: int = 0) -> int:
+        """Add `rows` synthetic rows (random frames, episodes of 500 steps) to `game`'s ring, so batches
+        are drawn from a ring the size of a run's; its rows after."""
+        from emcluster_dist.frame_replay import FrameSteps
+
+        rng = np.random.default_rng(0)
+        for start in range(0, rows, 1000):
+            n = min(1000, rows - start)
+            frames = rng.integers(0, 256, (n, *frame_shape), dtype=np.uint8)
+            end = (np.arange(start, start + n) % 500) == 499
+            ray.get(self.replay.add.remote(FrameSteps(frames, np.zeros(n, np.int64), np.zeros(n, np.float32), frames,
+                                                      np.zeros(n, np.bool_), end, np.full(n, game, np.int64))))
+        return int(ray.get(self.replay.size.remote()))
+
     def sample(self, game: int, seed: int, fresh: bool = False) -> list | None:
         """replay.prefetch batches for `game`'s head from the frame replay actor (stacks rebuilt there),
         as learners get them (built in arrays the actor reuses) or, `fresh`, in new arrays (draw)."""
