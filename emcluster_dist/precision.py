@@ -6,7 +6,7 @@
 - on a CPU whose flags (/proc/cpuinfo) name native bfloat16 matrix or vector units, `amx_bf16`
   (Intel AMX) or `avx512_bf16` (AVX-512 BF16): bfloat16;
 - on any other CPU (AVX2-only ones, many cloud AMD and older Intel nodes), where torch emulates
-  bfloat16 and acting ran 6x slower than in float32 (docs/scaling.md): float32.
+  bfloat16 and acting ran 6.8x slower than in float32 (docs/scaling.md): float32.
 
 The choice is read from the flags, not timed, so the same machine kind always makes the same
 choice. An explicit `bfloat16`, `float16` or `float32` is used as given. Acting in another
