@@ -227,7 +227,7 @@ def cmd_eval(args) -> int:
 
 
 # bench atari's defaults keep it within 10 minutes on 2 cores with atari12's full-size IQN (emulated
-# bfloat16 acting is measured too, at about 40 agent steps/s on CPUs without native bfloat16)
+# bfloat16 acting is measured too, at about 50 agent steps/s on CPUs without native bfloat16)
 BENCH_DEFAULTS = {"atari": (1, 250)}
 
 

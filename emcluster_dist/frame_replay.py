@@ -317,8 +317,8 @@ class FrameReplayServer:
         """`n_batches` batches (draw) for a client in another process: the call's result is copied out
         (to Ray's object store) before the next call runs, so the stacks are built in arrays this
         server keeps and reuses. Fresh arrays each call cost a page fault per 4 KB (58 MB for atari12's
-        32 batches), more than the stacks' gather; reused ones make the same batches at 1.9x the rate
-        (docs/scaling.md). A caller in this process that keeps a result past its next call must copy it."""
+        32 batches), more than the stacks' gather: with a run-sized ring, reused ones made the same
+        batches at 2.4x the rate (docs/scaling.md). A caller in this process that keeps a result past its next call must copy it."""
         rng = np.random.default_rng(seed)
         shape = (n_batches, 2, batch_size, self.replay.stack, *self.replay.frame_shape)
         if getattr(self, "_out", None) is None or self._out.shape != shape:
