@@ -151,9 +151,10 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     tasks = len(make_task_set(cfg.tasks).names)
     n = policies_of(cfg.em, tasks)
     steps = pair_steps(cfg, layout.episode_steps)
-    items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg), layout.evaluators)
+    items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg, n_tasks=tasks),
+                       layout.evaluators)
     # an item plays its tasks in batches of eval_batch_size(cfg) rows (the last may be smaller)
-    per_batch = eval_batch_size(cfg)
+    per_batch = eval_batch_size(cfg, n_tasks=tasks)
 
     def item_s(n_tasks: int) -> float:
         full, rest = divmod(n_tasks, per_batch)

@@ -11,7 +11,7 @@ from itertools import groupby
 from emcluster_dist import precision, seeding
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.config import Config
-from emcluster_dist.em.rules import full_request
+from emcluster_dist.em.rules import full_request, policies_of
 from emcluster_dist.rollout import batch_groups, pairs_per_batch, play_greedy
 from emcluster_dist.tasks import envs_per_actor, make_task_set
 from emcluster_dist.tasks.batch import make_batch_env
@@ -25,11 +25,24 @@ def start_seed(root: int, iteration: int, task: int, episode: int, stream: str =
     return int(seeding.rng(root, stream, iteration, task, episode).integers(2**31))
 
 
-def eval_batch_size(cfg: Config, request: EvalRequest | None = None) -> int:
+def eval_envs(cfg: Config, n_tasks: int) -> int:
+    """Environments an evaluator steps at once: envs_per_actor, or with runtime.eval_batch pool (a
+    step-budget E-step: a batch is that many tasks) at most the full E-step's pairs over
+    runtime.evaluators, so that no work item is longer than the mean load where the pairs allow it.
+    From the config only (not the live pool), so the same config always batches the same way."""
+    n = envs_per_actor(cfg)
+    if cfg.runtime.eval_batch != "pool":
+        return n
+    pairs = policies_of(cfg.em, n_tasks) * n_tasks
+    return min(n, max(1, pairs // cfg.runtime.evaluators))
+
+
+def eval_batch_size(cfg: Config, request: EvalRequest | None = None, n_tasks: int | None = None) -> int:
     """How many tasks of a policy one batch of `request` (default the full E-step) plays together
     (`rollout.pairs_per_batch`)."""
     request = request or full_request(cfg.em)
-    return pairs_per_batch(envs_per_actor(cfg), None if request.steps is not None else request.episodes)
+    n_tasks = len(make_task_set(cfg.tasks).names) if n_tasks is None else n_tasks
+    return pairs_per_batch(eval_envs(cfg, n_tasks), None if request.steps is not None else request.episodes)
 
 
 def work_items(pairs: list[tuple[int, int]], per_batch: int, evaluators: int) -> list[tuple[int, list[int]]]:
@@ -70,7 +83,7 @@ class Evaluator:
         # the acting precision: runtime.inference_dtype, `auto` resolved for this actor's hardware
         self.acting = precision.choose(cfg.runtime.inference_dtype, device)
         self.algo = make_algorithm(cfg.algorithm, self.task_set, 0, device, self.acting.dtype)
-        self.n_envs = envs_per_actor(cfg)
+        self.n_envs = eval_envs(cfg, len(self.task_set.names))
         self.env = make_batch_env(self.task_set, "eval", self.n_envs)
 
     def evaluate(self, iteration: int, policy: int, state: PolicyState, tasks: list[int],
@@ -81,7 +94,7 @@ class Evaluator:
         request = request or self.full
         self.algo.set_state(state)
         results = []
-        for group in batch_groups(tasks, eval_batch_size(self.cfg, request)):
+        for group in batch_groups(tasks, eval_batch_size(self.cfg, request, len(self.task_set.names))):
             rng = seeding.rng(self.seed, request.stream, iteration, policy, group[0], *request.stream_index)
             try:
                 plays = play_greedy(self.algo, self.env, group,

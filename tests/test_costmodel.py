@@ -90,3 +90,32 @@ def test_the_evaluator_rate_is_taken_at_the_rows_a_batch_plays():
     got = predict(cfg, rates, Layout(cpus=256, evaluators=24, collectors_per_policy=16, learner_updates_per_s=990.0,
                                      episode_steps=1))
     assert got.e_step_s == pytest.approx(2 * 27_000 / 50.0)
+
+
+def test_pool_sized_batches_keep_every_item_within_an_evaluators_mean_load(tmp_path):
+    from emcluster_dist.evaluator import eval_batch_size, work_items
+    from emcluster_dist.observe.run_dir import prepare
+
+    pairs = [(p, t) for p in range(4) for t in range(12)]                   # atari12: 48 pairs
+    fixed = C.load(CONFIGS / "atari12.yaml")
+    assert eval_batch_size(fixed) == 8                                      # 8 items for 24 evaluators
+    assert len(work_items(pairs, 8, 24)) == 8
+    for evaluators, batch, items in ((24, 2, 24), (12, 4, 12), (96, 1, 48), (2, 8, 4)):
+        cfg = C.load(CONFIGS / "atari12.yaml", ["runtime.eval_batch=pool", f"runtime.evaluators={evaluators}"])
+        assert eval_batch_size(cfg) == batch, evaluators
+        got = work_items(pairs, batch, evaluators)
+        # no item longer than the mean load (48 / evaluators pairs), where one pair is not already longer
+        assert len(got) == items and max(len(tasks) for _, tasks in got) <= max(1, 48 / evaluators), evaluators
+    rates = Rates("atari12", eval_steps_per_s=315.0, raw_steps_per_s=1000.0, collect_steps_per_s=50.0,
+                  updates_per_s=2.0, sample_s=0.001, rows_steps_per_s={"1": 158.0, "2": 194.0, "4": 250.0, "8": 315.0})
+    pool = C.load(CONFIGS / "atari12.yaml", ["runtime.eval_batch=pool"])
+    layout = Layout(cpus=64, evaluators=24, collectors_per_policy=4, learner_updates_per_s=248.0, episode_steps=1)
+    assert predict(pool, rates, layout).e_step_s == pytest.approx(2 * 27_000 / 194.0)
+    assert predict(fixed, rates, layout).e_step_s == pytest.approx(8 * 27_000 / 315.0)     # the 8-game item
+    with pytest.raises(C.ConfigError, match="runtime.eval_batch: pool sizes step-budget E-steps"):
+        C.load(CONFIGS / "corner_grid.yaml", ["runtime.eval_batch=pool"])
+    # under pool the evaluator count sizes the batches: a resume may not change it
+    prepare(tmp_path / "run", pool, resume=False)
+    with pytest.raises(C.ConfigError, match="runtime.evaluators: is 12"):
+        prepare(tmp_path / "run", C.load(CONFIGS / "atari12.yaml", ["runtime.eval_batch=pool", "runtime.evaluators=12"]),
+                resume=True)

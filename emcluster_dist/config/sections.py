@@ -110,6 +110,8 @@ class RuntimeConfig:
     """GPUs per evaluator actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
     envs_per_actor: int | None = bounded(None, ge=1)
     """Environments an evaluator steps at once, with one forward pass per step for all of them; null: the task set's default (chain and corner grid 16, pendulum 140, Atari and the walkers 8). 1 plays one environment at a time."""
+    eval_batch: Literal["fixed", "pool"] = "fixed"
+    """How many tasks a step-budget E-step's batch (and so the smallest work item) plays together: fixed, envs_per_actor; pool, sized to the evaluators: at most envs_per_actor and at most the full E-step's pairs over runtime.evaluators (at least 1), so that no item is longer than an evaluator's mean load where the pairs allow it. A batch's size changes its scores, so under pool they depend on runtime.evaluators (a resume that changes it is refused). Needs em.eval_steps."""
     train_envs_per_actor: int = bounded(1, ge=1)
     """Environments a learner that plays its own episodes, or a collector, steps at once (one forward pass per step for all); the updates per env step stay the algorithm's. 1, the default, plays the paper's one environment at a time. With several, a frame replay (iqn) holds each environment's episode back until it ends, then stores it whole."""
     inference_dtype: Literal["auto", "float32", "bfloat16", "float16"] = "auto"

@@ -43,8 +43,10 @@ def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
         except ConfigError as e:
             raise ConfigError(f"{saved}: the saved config is invalid ({e})") from None
         a, b = flatten(old), flatten(to_dict(cfg))
+        pool = a.get("runtime.eval_batch") == "pool" or b.get("runtime.eval_batch") == "pool"
         for key in sorted(set(a) | set(b)):
-            if key.startswith(RESUMABLE_CHANGES):
+            # under runtime.eval_batch pool the evaluator count sizes the E-step's batches, and so its scores
+            if key.startswith(RESUMABLE_CHANGES) and not (pool and key in ("runtime.evaluators", "runtime.eval_batch")):
                 continue
             if a.get(key) != b.get(key):
                 raise ConfigError(f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}; "

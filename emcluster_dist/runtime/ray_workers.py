@@ -108,7 +108,9 @@ class RayWorkers:
         if cfg.replay.persist and replay_segments is None:
             raise ValueError("replay.persist needs replay_segments (where the segments go)")
         self.uses_replay_actors = placement.replays
-        self.replay_spec = replay_spec(cfg, make_task_set(cfg.tasks)) if self.uses_replay_actors else None
+        task_set = make_task_set(cfg.tasks)
+        self.n_tasks = len(task_set.names)
+        self.replay_spec = replay_spec(cfg, task_set) if self.uses_replay_actors else None
         # per policy, the placement group its learner and replay actor share (runtime.placement)
         self.groups = [self._make_group(p) for p in range(n_policies)] if placement.grouped else []
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
@@ -264,7 +266,7 @@ class RayWorkers:
     def work_items(self, pairs: list[tuple[int, int]],
                    request: EvalRequest | None = None) -> list[tuple[int, list[int]]]:
         """(policy, tasks) items (evaluator.work_items): whole fixed batches, about two items per evaluator."""
-        return work_items(pairs, eval_batch_size(self.cfg, request), len(self.pool.actors))
+        return work_items(pairs, eval_batch_size(self.cfg, request, self.n_tasks), len(self.pool.actors))
 
     def evaluate(self, iteration: int, pairs: list[tuple[int, int]],
                  request: EvalRequest | None = None) -> list[EvalResult]:
