@@ -80,8 +80,9 @@ def print_size(cfg, task_set, stream=sys.stdout) -> None:
 
     memory = replay_bytes(cfg)
     if memory:
-        print(f"replay: each policy's replay actor asks Ray for {memory / 2**30:.3g} GiB, on its learner's node",
-              file=stream)
+        holder = "replay actor" if cfg.replay.actor else "learner (it holds the replay, replay.actor false)"
+        print(f"replay: each policy's {holder} asks Ray for {memory / 2**30:.3g} GiB"
+              + (", on its learner's node" if cfg.replay.actor else ""), file=stream)
 
 
 def cmd_train(args) -> int:

@@ -291,3 +291,16 @@ def test_the_placement_plan_lists_every_actor_with_what_it_asks_and_where_it_goe
     assert plan.describe() == "2 learners, 3 evaluators, 4 collectors"
     tabular = placement.layout(C.load(CONFIGS / "corner_grid.yaml"), 4, 0.2, 0.2, 0.2)
     assert tabular.counts["replay"] == 0 and tabular.actors == 6                           # no replay actors
+    # the replay's memory: asked by the replay actor beside its learner, or by a learner holding its replay
+    mib = 2**20
+    node = [{"CPU": 2.0, "GPU": 0.0, "memory": 50.0 * mib}]
+    for actor, asker in (("true", "replay"), ("false", "learner")):
+        cfg = C.load(CONFIGS / "pendulum.yaml", [f"replay.actor={actor}"])
+        need = placement.replay_bytes(cfg)
+        assert need == 1_000_000 * 70                                  # 1e6 rows of 70 bytes
+        plan = placement.layout(cfg, 4, 0.2, 0.2, 0.2, replay_memory=need)
+        assert plan.slot(asker).options()["memory"] == need and plan.grouped == (actor == "true")
+        why = placement.group_misfit(plan, node)
+        assert why is not None and "(its replay 0.0652 GiB); no node has that (1 node: 2 CPU, 0.0488 GiB memory)" in why
+        assert placement.group_misfit(plan, [{**node[0], "memory": 100.0 * mib}]) is None
+    assert placement.group_misfit(tabular, node) is None

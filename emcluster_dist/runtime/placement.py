@@ -16,7 +16,8 @@ runtime section, and `emcluster bench plan` prints its memory per node. The layo
   batches the learner pulls never cross the network. Ray re-places a group whose node is lost
   (both bundles together, on a node that fits both); the replacements go into the same bundles.
 - the replay actor asks Ray for the memory its config implies (`replay.ReplaySpec.nbytes`:
-  capacity x row bytes x rings it can fill, docs/deploying.md), so Ray puts it where that fits.
+  capacity x row bytes x rings it can fill, docs/deploying.md), so Ray puts it where that fits;
+  with `replay.actor: false` the learner, which then holds the replay, asks for it.
   A local instance refuses a group that fits no node at once; on a cluster (nodes may still be
   coming) runtime.start_timeout_s reports it, naming the node sizes.
 - runtime.evaluators evaluator actors, spread over the nodes;
@@ -129,8 +130,9 @@ def actor_count(cfg: Config, n_policies: int) -> int:
 
 
 def replay_bytes(cfg: Config) -> int:
-    """The memory one policy's replay actor asks for: its ReplaySpec's (0 without replay actors)."""
-    if not replay_actors(cfg):
+    """The memory one policy's replay takes, and its holder asks Ray for: its ReplaySpec's (0 for an
+    algorithm without replay). The replay actor holds it, or with `replay.actor: false` the learner."""
+    if not algorithm_class(cfg.algorithm.kind).uses_replay:
         return 0
     from emcluster_dist.learner import replay_spec
     from emcluster_dist.tasks import make_task_set
@@ -146,7 +148,9 @@ def layout(cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: fl
     r = cfg.runtime
     grouped = replay_actors(cfg)
     return Placement(n_policies, r.evaluators, grouped, r.collectors, {
-        "learner": Slot(learner_cpus, r.learner_gpus, bundle=0 if grouped else None),
+        # a learner that holds its replay itself (replay.actor: false) asks for the replay's memory
+        "learner": Slot(learner_cpus, r.learner_gpus, memory=0 if grouped else replay_memory,
+                        bundle=0 if grouped else None),
         "replay": Slot(learner_cpus, memory=replay_memory, bundle=1 if grouped else None),
         "collector": Slot(collector_cpus, r.collector_gpus, spread=True),
         "evaluator": Slot(evaluator_cpus, r.evaluator_gpus, spread=True),
@@ -160,19 +164,25 @@ def plan(cfg: Config, n_policies: int) -> Placement:
     bare = layout(cfg, n_policies, 0.0, 0.0, 0.0).counts
     shares = plan_cpus(cfg.runtime, n_policies, bare["replay"], bare["collector"])
     placement = layout(cfg, n_policies, *shares, replay_memory=replay_bytes(cfg))
-    if placement.grouped and cfg.runtime.address is None:
+    if cfg.runtime.address is None:
         check_group_fits(placement, node_sizes())
     return placement
 
 
 def group_misfit(placement: Placement, nodes: list[dict[str, float]]) -> str | None:
-    """Why no node can hold one policy's learner and replay together, or None when one can."""
-    need = placement.group_needs()
+    """Why no node can hold one policy's learner and replay together (or a learner holding its
+    replay), or None when one can."""
+    if placement.grouped:
+        need, what = placement.group_needs(), "a policy's learner and replay actor share a node and need"
+        memory = placement.slot("replay").memory
+    else:
+        need, what = placement.slot("learner").resources(), "a learner holding its replay needs"
+        memory = placement.slot("learner").memory
+        if not memory:
+            return None
     if any(all(node.get(k, 0.0) + 1e-6 >= v for k, v in need.items()) for node in nodes):
         return None
-    return (f"a policy's learner and replay actor share a node and need {size_text(need)} there "
-            f"(its replay {gib(placement.slot('replay').memory)}); no node has that "
-            f"({describe_nodes(nodes)})")
+    return f"{what} {size_text(need)} there (its replay {gib(memory)}); no node has that ({describe_nodes(nodes)})"
 
 
 def check_group_fits(placement: Placement, nodes: list[dict[str, float]]) -> None:
