@@ -12,9 +12,11 @@ round; the M-step's last round (`finish`) plays them to their end, so every
 stored episode is whole, as when the learner plays them itself.
 
 Each collector draws its episodes from its own stream, derived from (seed,
-policy, iteration, collector index). The order in which the learner
-interleaves their data with its updates depends on timing, so a run with
-collectors is not bit-reproducible (docs/fault-tolerance.md).
+policy, iteration, collector index). Under runtime.collector_order arrival
+(the default) the order in which the learner interleaves their data with its
+updates depends on timing, so a run with collectors is not bit-reproducible;
+under fixed its replay client records its writes (replay_client.Tape) and the
+learner makes them, round by round in a fixed order (docs/fault-tolerance.md).
 """
 from __future__ import annotations
 
@@ -69,4 +71,4 @@ class Collector:
             raise NonFinite(f"policy {self.policy}, M-step of iteration {iteration}, collector {self.index}, {e}") from None
         self.replay.flush()
         return Collected(got.steps, got.task_steps, got.returns, got.skipped, time.perf_counter() - start,
-                         not self.player.in_progress)
+                         not self.player.in_progress, self.replay.recorded())

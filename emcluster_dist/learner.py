@@ -157,6 +157,8 @@ class Learner:
         while rounds.running or due:
             # the weights' version is the update count: a new ray.put only when a round starts after updates
             for got in rounds.poll(not due, self.algo.updates, self.algo.acting_state):
+                if got.calls:                   # runtime.collector_order fixed: the round's replay writes
+                    self.replay.forward(got.calls)
                 self.steps_done += got.steps
                 played += got.steps
                 returns += got.returns

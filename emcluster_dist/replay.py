@@ -136,6 +136,10 @@ class LocalReplay:
     def drain(self) -> None:
         pass
 
+    def recorded(self) -> list:
+        """Nothing: its writes are made at once (runtime.replay_client.RemoteReplay.recorded)."""
+        return []
+
 
 def bytes_per_transition(obs_shape: tuple[int, ...], act_shape: tuple[int, ...]) -> int:
     """Memory of one stored transition: obs and next obs, action, reward (float32), done flag, task id."""

@@ -135,6 +135,8 @@ class Collected:
     skipped: int                             # episodes cut at a non-finite step (skip mode)
     wall_s: float
     finished: bool                           # no episode left in progress (the collector's last round of an M-step)
+    # runtime.collector_order fixed: the round's replay calls (runtime.replay_client.Tape), for the learner to make
+    calls: list = field(default_factory=list)
 
 
 class RunError(RuntimeError):

@@ -19,8 +19,12 @@ from emcluster_dist.types import Collected, PolicyState, RunError
 
 
 class CollectorRounds:
-    def __init__(self, actors: list, sync_steps: int):
-        self.actors, self.sync_steps = actors, sync_steps
+    """`ordered` (runtime.collector_order fixed): rounds are taken in the order handed out, and only when
+    the learner waits (no updates owed), so which data each update sees and which weights each round
+    starts from are the same on every run; the rounds carry their replay writes for the learner to make."""
+
+    def __init__(self, actors: list, sync_steps: int, ordered: bool = False):
+        self.actors, self.sync_steps, self.ordered = actors, sync_steps, ordered
         self._running: dict[ray.ObjectRef, tuple[int, bool]] = {}    # round -> (collector, is its last)
 
     def __len__(self) -> int:
@@ -57,7 +61,12 @@ class CollectorRounds:
         """
         if not self._running:
             return []
-        ready, _ = ray.wait(list(self._running), num_returns=1, timeout=None if wait else 0)
+        if self.ordered:
+            if not wait:
+                return []
+            ready = [next(iter(self._running))]        # the oldest round handed out, waited for
+        else:
+            ready, _ = ray.wait(list(self._running), num_returns=1, timeout=None if wait else 0)
         out = []
         for ref in ready:
             index, last = self._running.pop(ref)
@@ -73,7 +82,7 @@ class CollectorRounds:
 
     def __getstate__(self):
         # Shipped to the learner actor before any use: the handles and the setting travel.
-        return {"actors": self.actors, "sync_steps": self.sync_steps}
+        return {"actors": self.actors, "sync_steps": self.sync_steps, "ordered": self.ordered}
 
     def __setstate__(self, state):
-        self.__init__(state["actors"], state["sync_steps"])
+        self.__init__(state["actors"], state["sync_steps"], state["ordered"])

@@ -23,7 +23,7 @@ from emcluster_dist.runtime.faults import FailureBudget
 from emcluster_dist.runtime import placement
 from emcluster_dist.runtime.placement import Placement
 from emcluster_dist.runtime.pool import ActorPool
-from emcluster_dist.runtime.replay_client import RemoteReplay
+from emcluster_dist.runtime.replay_client import RemoteReplay, Tape
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import EvalRequest, EvalResult, Plan, PolicyState, RunError, TrainResult
 
@@ -239,14 +239,20 @@ class RayWorkers:
     def _make_learner(self, policy: int):
         client = self._replay_client(policy) if self.uses_replay_actors else None
         collectors = self.collectors[policy]
-        rounds = CollectorRounds(collectors, self.cfg.runtime.collector_sync_steps) if collectors else None
+        rounds = (CollectorRounds(collectors, self.cfg.runtime.collector_sync_steps,
+                                  ordered=self.cfg.runtime.collector_order == "fixed") if collectors else None)
         return self._spawn(LearnerActor, "learner", policy, self.cfg, policy, client, rounds,
                            group=self._group_of(policy))
 
     def _make_collectors(self, policy: int) -> list:
-        """The placement's collector actors for `policy`."""
-        return [self._spawn(CollectorActor, "collector", f"{policy}.{i}", self.cfg, policy, i,
-                            self._replay_client(policy, stream=i))
+        """The placement's collector actors for `policy`; under runtime.collector_order fixed each writes
+        to a Tape, its rounds' writes made by the learner."""
+        def client(i: int) -> RemoteReplay:
+            if self.cfg.runtime.collector_order == "fixed":
+                return RemoteReplay(Tape(), self.replay_spec.service, self.cfg.replay.chunk, self.cfg.replay.prefetch, i)
+            return self._replay_client(policy, stream=i)
+
+        return [self._spawn(CollectorActor, "collector", f"{policy}.{i}", self.cfg, policy, i, client(i))
                 for i in range(self.placement.collectors_per_policy)]
 
     def _all_collectors(self) -> list:

@@ -28,6 +28,34 @@ from emcluster_dist.replay import stream_of
 from emcluster_dist.types import Transition
 
 
+class Tape:
+    """Stands in for a replay actor's handle in a collector under runtime.collector_order fixed: it
+    records the calls the collector's client makes (`actor.add.remote(...)` and the like) instead of
+    sending them; each round hands them to the learner (`take`), which makes them on the real actor
+    (RemoteReplay.forward) in the order the rounds were handed out, so the replay's contents at every
+    sample request do not depend on timing."""
+
+    def __init__(self):
+        self.calls: list[tuple[str, tuple, dict]] = []
+
+    def __getattr__(self, name: str):
+        if name.startswith("_") or name == "calls":
+            raise AttributeError(name)
+        return _Recorded(self.calls, name)
+
+    def take(self) -> list[tuple[str, tuple, dict]]:
+        calls, self.calls = self.calls, []
+        return calls
+
+
+class _Recorded:
+    def __init__(self, calls: list, name: str):
+        self.calls, self.name = calls, name
+
+    def remote(self, *args, **kwargs) -> None:
+        self.calls.append((self.name, args, kwargs))
+
+
 class RemoteReplay:
     """A client of the replay actor `actor`, which runs the replay service class `service`; `stream`
     names this writer when several write to one replay (collectors), so that a frame replay keeps each
@@ -55,6 +83,17 @@ class RemoteReplay:
         for stream, batch in self.service.pack(self._pending, self._stream_of):
             self.actor.add.remote(batch, stream=stream)
         self._pending = []
+
+    def forward(self, calls: list[tuple[str, tuple, dict]]) -> None:
+        """Make a collector's recorded calls (Tape) on the replay actor, after this client's own."""
+        self.flush()
+        for name, args, kwargs in calls:
+            getattr(self.actor, name).remote(*args, **kwargs)
+
+    def recorded(self) -> list[tuple[str, tuple, dict]]:
+        """The calls recorded since the last time, where this client writes to a Tape (else none)."""
+        self.flush()
+        return self.actor.take() if isinstance(self.actor, Tape) else []
 
     def abandon_episode(self, task: int, slot: int | None = None) -> None:
         """The episode in progress on `task` (in environment `slot`) was cut (a skipped non-finite step);
