@@ -4,6 +4,7 @@
     emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--vary K=V1,V2,...] [--set K=V ...]
                     [--out DIR] [--parallel K]
     emcluster plot RUN_DIR... [--out DIR] [--assignments all|none|RUN,...]
+    emcluster soak [CONFIG] [--seed S] [--kills N] [--set K=V ...] [--out DIR]
     emcluster tasks [CONFIG] [--set K=V ...]
     emcluster eval RUN_DIR [--episodes N]
     emcluster bench estep [CONFIG] [--set K=V ...] [--repeats N]
@@ -145,6 +146,23 @@ def cmd_sweep(args) -> int:
               "command again to retry them (finished runs are kept)", file=sys.stderr)
         return 1
     return 0
+
+
+def cmd_soak(args) -> int:
+    from emcluster_dist import chaos
+
+    if args.kills < len(chaos.KINDS):
+        raise UsageError(f"--kills: at least {len(chaos.KINDS)} (one of each kind: {', '.join(chaos.KINDS)})")
+    out = Path(args.out) if args.out else Path("runs") / f"soak-{time.strftime('%Y%m%d-%H%M%S')}"
+    if out.exists() and any(out.iterdir()):
+        raise UsageError(f"--out {out}: exists and is not empty; the soak writes into a new directory")
+    try:
+        soak = chaos.Soak(args.config, out, seed=args.seed, kills=args.kills, overrides=args.set)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    report = soak.run()
+    print(f"report: {out / 'report.json'}")
+    return 0 if report["passed"] else 1
 
 
 def cmd_plot(args) -> int:
@@ -292,6 +310,16 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--parallel", type=int, help="runs at a time (default: one per CPU of the cluster)")
     sw.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
     sw.set_defaults(func=cmd_sweep)
+
+    so = sub.add_parser("soak", help="the chaos soak: a run disturbed by kills, hangs and a SIGTERM against the "
+                                     "same run undisturbed; exit 0 when they end identical")
+    so.add_argument("config", nargs="?", default="chaos_soak",
+                    help="the run (default chaos_soak: replay on disk, collectors in fixed order)")
+    add_set(so)
+    so.add_argument("--seed", type=int, default=0, help="draws when each fault comes and whom it hits (default 0)")
+    so.add_argument("--kills", type=int, default=13, help="kills, spread over the four actor kinds (default 13)")
+    so.add_argument("--out", help="directory of both runs, their logs and report.json (default runs/soak-<timestamp>)")
+    so.set_defaults(func=cmd_soak)
 
     pl = sub.add_parser("plot", help="learning curves with 95%% CIs and assignment pictures (PNG) of runs")
     pl.add_argument("run_dirs", nargs="+", help="run directories, or sweep directories holding them")
