@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from emcluster_dist.observe.files import append_log, write_json_atomic
+
 # the titles of the actors' processes (ray::<class name>), per kind of actor
 TITLES = {"evaluator": ("Evaluator",), "learner": ("WatchedLearner", "Learner"),
           "replay": ("ReplayServer", "FrameReplayServer"), "collector": ("Collector",)}
@@ -170,7 +172,7 @@ class Driver:
             args += ["--set", o]
         if resume:
             args.append("--resume")
-        out = open(self.log, "a")
+        out = append_log(self.log)
         self.proc = subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
         out.close()
@@ -204,7 +206,6 @@ class Soak:
         print(f"soak: {elapsed}{text}", file=self.stream, flush=True)
 
     def run(self) -> dict:
-        self.out.mkdir(parents=True, exist_ok=True)
         quiet = Driver(self.config, self.out / "undisturbed", self.out / "undisturbed.log", self.overrides)
         hurt = Driver(self.config, self.out / "disturbed", self.out / "disturbed.log", self.overrides)
         for d in (quiet, hurt):
@@ -234,7 +235,7 @@ class Soak:
                     os.killpg(d.pid, signal.SIGKILL)
         report = self._compare(quiet.run_dir, hurt.run_dir)
         report["wall_s"] = time.monotonic() - start
-        (self.out / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+        write_json_atomic(self.out / "report.json", report)
         self.say(report["line"])
         return report
 

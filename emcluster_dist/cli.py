@@ -2,7 +2,7 @@
 
     emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
     emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--vary K=V1,V2,...] [--set K=V ...]
-                    [--out DIR] [--parallel K]
+                    [--out DIR] [--parallel K] [--run-timeout SECONDS]
     emcluster plot RUN_DIR... [--out DIR] [--assignments all|none|RUN,...]
     emcluster soak [CONFIG] [--seed S] [--kills N] [--set K=V ...] [--out DIR]
     emcluster tasks [CONFIG] [--set K=V ...]
@@ -128,6 +128,8 @@ def cmd_sweep(args) -> int:
         raise UsageError("--seeds: must be >= 1")
     if args.parallel is not None and args.parallel < 1:
         raise UsageError("--parallel: must be >= 1")
+    if args.run_timeout is not None and not args.run_timeout > 0:
+        raise UsageError("--run-timeout: must be > 0 (seconds)")
     strategies = [s for s in args.strategies.split(",") if s]
     overrides = list(args.set or [])
     if args.address is not None:
@@ -138,7 +140,8 @@ def cmd_sweep(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     cluster.connect(base.runtime)
     try:
-        result = sweep.run(args.config, overrides, strategies, args.seeds, out, args.parallel, vary=vary)
+        result = sweep.run(args.config, overrides, strategies, args.seeds, out, args.parallel, vary=vary,
+                           run_timeout_s=args.run_timeout)
     finally:
         cluster.shutdown()
     if result["failed"]:
@@ -308,6 +311,9 @@ def parser() -> argparse.ArgumentParser:
                          "combination), e.g. --vary em.n_policies=1,2,3,4,5,6")
     sw.add_argument("--out", help="directory of the runs and curves.parquet (default runs/sweep-<name>-<timestamp>)")
     sw.add_argument("--parallel", type=int, help="runs at a time (default: one per CPU of the cluster)")
+    sw.add_argument("--run-timeout", type=float, metavar="SECONDS",
+                    help="end a run still going this long after it started (its last checkpoint kept; run the "
+                         "sweep again to continue it) and report it failed (default: no bound)")
     sw.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
     sw.set_defaults(func=cmd_sweep)
 

@@ -28,6 +28,13 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
         make_algorithm(cfg.algorithm, task_set)
     except IncompatibleTasks as e:
         raise ConfigError(f"algorithm.kind: {e} (tasks.kind is {cfg.tasks.kind})") from None
+    n_tasks, n = len(task_set.names), cfg.em.n_policies
+    if cfg.em.strategy in ("em", "random_fixed") and n != "auto" and n > n_tasks:
+        # Policies past the task count can never all hold a task: each that wins none trains on all of
+        # them, a copy of the single policy at the cost of a learner (and its replay) per copy. (Under
+        # n_policies auto the loop retires such policies itself.)
+        raise ConfigError(f"em.n_policies: {n} policies for {n_tasks} tasks; at most {n_tasks} can each hold a "
+                          f"task, so use at most {n_tasks} (em.strategy per_task gives one per task)")
     return cfg, task_set
 
 

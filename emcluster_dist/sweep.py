@@ -14,15 +14,18 @@ cluster's CPUs (`runtime.*_cpus` set per run: the slice over the run's actor
 count), so any `parallel` runs fit together and none waits on another's
 resources. A run that has its `summary.json` already is not run again, so a
 sweep that stopped continues where it was; a run that fails is reported and
-the others go on (exit code 1).
+the others go on (exit code 1). `--run-timeout S` bounds each run's wall time
+in one invocation: past it the run is ended (its last checkpoint kept, so the
+next invocation continues it) and reported failed. Ctrl-C or SIGTERM ends the
+running runs the same way at once.
 """
 from __future__ import annotations
 
 import io
+import queue
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import replace
 from itertools import product
 from pathlib import Path
@@ -86,9 +89,15 @@ def plan(config: str, overrides: list[str], strategies: list[str], seeds: int,
 
 
 def run(config: str, overrides: list[str], strategies: list[str], seeds: int, out: Path,
-        parallel: int | None = None, stream=sys.stdout, vary: list[str] = ()) -> dict:
+        parallel: int | None = None, stream=sys.stdout, vary: list[str] = (),
+        run_timeout_s: float | None = None) -> dict:
     """Run the sweep on the connected Ray cluster; returns {"runs": [run directory names],
-    "failed": [(name, why)], "curves": path}."""
+    "failed": [(name, why)], "curves": path}.
+
+    Each run trains in a thread of its own (a daemon: an interrupted sweep never waits on one to
+    end by itself). A run still going `run_timeout_s` after it started has its workers closed, which
+    ends it with its last checkpoint kept, and is reported failed; on Ctrl-C or SIGTERM every running
+    run is ended the same way at once."""
     from emcluster_dist.runner import load_config, train
     from emcluster_dist.runtime import placement
     from emcluster_dist.runtime.ray_workers import RayWorkers
@@ -100,13 +109,16 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     out = Path(out)
     varied = "".join(f" x {k.rsplit('.', 1)[-1]} {','.join(v)}" for k, v in parse_vary(list(vary)))
     print(f"sweep: {len(runs)} runs ({', '.join(strategies)}{varied} x {seeds} seeds), {parallel} at a time on "
-          f"{total:g} CPUs, into {out}", file=stream, flush=True)
+          f"{total:g} CPUs, into {out}" + (f", each bounded to {run_timeout_s:g} s" if run_timeout_s else ""),
+          file=stream, flush=True)
     done, failed = [], []
     stopping = threading.Event()
+    live: dict[str, tuple[RayWorkers, float]] = {}          # running run -> (its workers, when it started)
+    timed_out: set[str] = set()
+    lock = threading.Lock()
+    finished: queue.Queue = queue.Queue()
 
     def one(name: str, extra: list[str]) -> dict:
-        if stopping.is_set():
-            raise RuntimeError("the sweep was interrupted")
         run_dir = out / name
         if (run_dir / "summary.json").exists():
             import json
@@ -118,24 +130,55 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         cfg = replace(cfg, runtime=replace(cfg.runtime, learner_cpus=share, evaluator_cpus=share,
                                            collector_cpus=share))
         workers = RayWorkers.start(cfg, n)
+        with lock:
+            live[name] = (workers, time.monotonic())
         try:
+            if stopping.is_set():
+                raise RuntimeError("the sweep was interrupted")
             return train(cfg, task_set, run_dir, resume=(run_dir / "config.yaml").exists(), stream=io.StringIO(),
                          workers=workers)
         finally:
+            with lock:
+                live.pop(name, None)
+            workers.close()
+
+    def thread(name: str, extra: list[str]) -> None:
+        try:
+            finished.put((name, one(name, extra), None))
+        except BaseException as e:  # reported by the main thread  # noqa: BLE001
+            finished.put((name, None, e))
+
+    def end(names) -> None:
+        """Close the workers of the running runs `names`: each ends at once, its last checkpoint kept."""
+        with lock:
+            chosen = [live[name][0] for name in names if name in live]
+        for workers in chosen:
             workers.close()
 
     start = time.perf_counter()
     width = max(len(name) for _, _, name, _ in runs)
-    pool = ThreadPoolExecutor(max_workers=parallel)
+    todo = [(name, extra) for _, _, name, extra in runs]
+    threads: list[threading.Thread] = []
     try:
-        futures = {pool.submit(one, name, extra): name for _, _, name, extra in runs}
-        for future in as_completed(futures):
-            name = futures[future]
+        while todo or any(t.is_alive() for t in threads) or not finished.empty():
+            while todo and sum(t.is_alive() for t in threads) < parallel and not stopping.is_set():
+                t = threading.Thread(target=thread, args=todo.pop(0), daemon=True)
+                t.start()
+                threads.append(t)
             try:
-                summary = future.result()
-            except Exception as e:  # a failed run is reported; the others go on  # noqa: BLE001
-                failed.append((name, f"{type(e).__name__}: {e}"))
-                why = str(e).splitlines()[0] if str(e) else type(e).__name__
+                name, summary, error = finished.get(timeout=0.5)
+            except queue.Empty:
+                if run_timeout_s:
+                    now = time.monotonic()
+                    with lock:
+                        late = [n for n, (_, began) in live.items() if now - began > run_timeout_s and n not in timed_out]
+                    timed_out.update(late)
+                    end(late)
+                continue
+            if error is not None:
+                why = (f"ran past --run-timeout {run_timeout_s:g} s; its last checkpoint is kept" if name in timed_out
+                       else (str(error).splitlines()[0] if str(error) else type(error).__name__))
+                failed.append((name, why if name in timed_out else f"{type(error).__name__}: {error}"))
                 print(f"  {name:<{width}} FAILED: {why}", file=stream, flush=True)
                 continue
             done.append(name)
@@ -144,13 +187,17 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
                   f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)
     except KeyboardInterrupt:
         stopping.set()
-        # Runs not started are dropped; the running ones stop when the caller shuts Ray down, and resume
+        # Runs not started are dropped; the running ones are ended now (their workers closed) and resume
         # from their last checkpoint when the same sweep is run again.
-        pool.shutdown(wait=False, cancel_futures=True)
+        with lock:
+            running = list(live)
+        end(running)
+        deadline = time.monotonic() + 30
+        for t in threads:
+            t.join(timeout=max(0.0, deadline - time.monotonic()))
         print(f"sweep: interrupted after {len(done)} of {len(runs)} runs; finished runs are kept, run the same "
               "command again to continue", file=stream, flush=True)
         raise
-    pool.shutdown()
     dirs = sorted(out / name for name in done)
     curves_path = out / "curves.parquet"
     if dirs:

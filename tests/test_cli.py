@@ -72,9 +72,12 @@ def test_tasks_lists_every_task_set():
     assert out.returncode == 0
     assert "chain: 10 tasks" in out.stdout and "corner_grid: 12 tasks" in out.stdout
     assert "goal_6_1" in out.stdout and "right_k16" in out.stdout
-    sized = emcluster("tasks", GRID, "--set", "tasks.goals=[[0,0],[2,2]]", "--set", "tasks.size=3",
-                      "--set", "tasks.start=null")
+    small = ["--set", "tasks.goals=[[0,0],[2,2]]", "--set", "tasks.size=3", "--set", "tasks.start=null"]
+    sized = emcluster("tasks", GRID, *small, "--set", "em.n_policies=2")
     assert sized.returncode == 0 and "corner_grid: 2 tasks" in sized.stdout
+    # more policies than tasks could never each hold one: refused with the key
+    too_many = emcluster("tasks", GRID, *small)
+    assert "em.n_policies: 4 policies for 2 tasks; at most 2 can each hold a task" in one_error_line(too_many)
 
 
 def test_console_script_is_the_same_program():
@@ -294,6 +297,8 @@ def test_a_config_file_that_is_not_utf8_or_too_large_is_one_line(tmp_path):
 
 @pytest.mark.ray
 def test_an_even_cpu_split_too_thin_for_the_host_is_refused(tmp_path):
-    line = one_error_line(emcluster("train", GRID, "--set", "em.n_policies=400", "--set", "runtime.num_cpus=2",
+    line = one_error_line(emcluster("train", GRID, "--set", "runtime.evaluators=200", "--set", "runtime.num_cpus=2",
                                     "--run-dir", tmp_path / "r", timeout=120))
-    assert "runtime: 402 actors (400 learners, 2 evaluators" in line and "below 0.02" in line
+    assert "runtime: 204 actors (4 learners, 200 evaluators" in line and "below 0.02" in line
+    line = one_error_line(emcluster("train", GRID, "--set", "em.n_policies=400", "--run-dir", tmp_path / "r"))
+    assert "em.n_policies: 400 policies for 12 tasks" in line

@@ -262,6 +262,29 @@ def test_a_replay_actor_hung_in_sample_is_detected_replaced_from_disk_and_the_m_
         np.testing.assert_array_equal(a.arrays["actor/layers.0.weight"], b.arrays["actor/layers.0.weight"])
 
 
+def test_a_replay_actor_hung_outside_the_m_steps_watch_stops_the_run_with_one_line_within_the_deadline(
+        ray_local, monkeypatch, tmp_path):
+    import ray
+
+    from conftest import hangs_once
+    from emcluster_dist.replay import ReplayServer
+    from emcluster_dist.runtime import ray_workers as rw
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=3"])
+    # alive, but stuck in the size the driver asks for after the M-step: before, the driver waited forever
+    monkeypatch.setattr(rw, "ReplayActor", ray.remote(hangs_once(ReplayServer, "size", lambda self, calls, args: True,
+                                                                 tmp_path / "hung")))
+    workers = ray_workers(cfg, 2)
+    try:
+        start = time.time()
+        with pytest.raises(rw.ActorHung, match=r"^a replay actor's size did not answer in 3 s "
+                                               r"\(faults.m_step_stall_s\): hung; continue with --resume"):
+            workers.train(0, np.array([0, 1]))
+        assert (tmp_path / "hung").exists() and time.time() - start < 60
+    finally:
+        workers.close()
+
+
 @pytest.mark.slow
 def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a_warning(ray_local, tmp_path,
                                                                                        monkeypatch, capfd):

@@ -70,3 +70,57 @@ def test_vary_errors_are_one_line_with_exit_code_2(tmp_path):
     assert out.returncode == 2 and "em.n_policies" in one_error_line(out)
     out = emcluster("sweep", CONFIGS / "chain.yaml", "--vary", "seed=1,2", "--out", tmp_path)
     assert out.returncode == 2 and "use --seeds and --strategies" in one_error_line(out)
+
+
+@pytest.mark.slow
+def test_a_run_past_run_timeout_is_ended_reported_and_continued_by_the_next_sweep(ray_local, tmp_path):
+    import json
+    import time
+
+    from emcluster_dist import sweep
+
+    grid = ["em.iterations=60", "runtime.evaluators=1", "observe.tensorboard=false"]
+    out = io.StringIO()
+    start = time.monotonic()
+    result = sweep.run(str(CONFIGS / "corner_grid.yaml"), grid, ["em"], 1, tmp_path, stream=out, run_timeout_s=4)
+    assert time.monotonic() - start < 60
+    assert result["runs"] == [] and [name for name, _ in result["failed"]] == ["em-seed0"]
+    assert "em-seed0 FAILED: ran past --run-timeout 4 s; its last checkpoint is kept" in out.getvalue()
+    run_dir = tmp_path / "em-seed0"
+    assert not (run_dir / "summary.json").exists() and list((run_dir / "checkpoints").glob("iter_*"))
+    assert not list((run_dir / "checkpoints").glob(".tmp-*"))
+    # the same sweep again, unbounded: the run continues from its checkpoint and finishes
+    again = sweep.run(str(CONFIGS / "corner_grid.yaml"), grid, ["em"], 1, tmp_path, stream=io.StringIO())
+    assert again["runs"] == ["em-seed0"] and json.loads((run_dir / "summary.json").read_text())["iterations"] == 60
+
+
+@pytest.mark.slow
+def test_ctrl_c_or_sigterm_ends_a_sweep_within_seconds_keeping_its_runs_checkpoints(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT
+
+    for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+        out = tmp_path / sig.name
+        proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "sweep", "corner_grid", "--seeds", "2",
+                                 "--strategies", "em", "--set", "em.iterations=2000", "--set", "runtime.evaluators=1",
+                                 "--set", "runtime.num_cpus=2", "--out", str(out)], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not all(list((out / f"em-seed{k}" / "checkpoints").glob("iter_*"))
+                                                       for k in (0, 1)):
+            time.sleep(0.1)
+        sent = time.monotonic()
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+        took = time.monotonic() - sent
+        assert proc.returncode == code, err[-2000:]
+        assert took < 20, f"{sig.name}: {took:.1f} s to stop"
+        assert "interrupted" in err or "SIGTERM" in err
+        for k in (0, 1):
+            checkpoints = out / f"em-seed{k}" / "checkpoints"
+            assert list(checkpoints.glob("iter_*")) and not list(checkpoints.glob(".tmp-*"))
+        assert "Traceback" not in err, err[-2000:]

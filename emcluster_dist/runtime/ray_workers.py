@@ -47,6 +47,11 @@ AFTER_LOSS = ("continue with --resume, from the last checkpoint (intact; a run s
               "checkpoint starts over)")
 
 
+class ActorHung(RunError):
+    """An actor did not answer a call outside the M-step's watch (a state load, a size) within
+    faults.m_step_stall_s."""
+
+
 class WorkerStartFailed(RunError):
     """An actor raised while starting (for example a GPU learner whose torch sees no CUDA device)."""
 
@@ -177,7 +182,8 @@ class RayWorkers:
         self.pool = ActorPool(self.evaluators, make_actor=self._make_evaluator, budget=self.budget,
                               timeout_s=cfg.faults.eval_timeout_s, name="evaluator",
                               start=lambda actor: self._wait_started([self._ask_of(actor)]))
-        self.states: list[PolicyState] = ray.get([learner.get_state.remote() for learner in self.learners])
+        self.states: list[PolicyState] = self._answer([learner.get_state.remote() for learner in self.learners],
+                                                      "a learner's first get_state")
         self._state_refs: list[ray.ObjectRef] | None = None
 
     @classmethod
@@ -214,8 +220,19 @@ class RayWorkers:
         def where(actor):
             return actor.__ray_call__.remote(lambda _: ray.get_runtime_context().get_node_id())
 
-        return {"learner": ray.get([where(a) for a in self.learners]),
-                "replay": ray.get([where(a) for a in self.replays])}
+        return {"learner": self._answer([where(a) for a in self.learners], "a learner"),
+                "replay": self._answer([where(a) for a in self.replays], "a replay actor")}
+
+    def _answer(self, refs, what: str):
+        """`ray.get(refs)` within faults.m_step_stall_s (null: no limit): the calls outside an M-step's
+        watch (state loads, sizes) wait no longer than a stalled M-step may; past it the run stops with
+        one line (ActorHung), its last checkpoint intact."""
+        deadline = self.cfg.faults.m_step_stall_s
+        try:
+            return ray.get(refs, timeout=deadline)
+        except ray.exceptions.GetTimeoutError:
+            raise ActorHung(f"{what} did not answer in {deadline:g} s (faults.m_step_stall_s): hung; "
+                            f"{AFTER_LOSS}") from None
 
     def _ask_of(self, handle) -> tuple[Ask, Any]:
         return next(pair for pair in reversed(self._spawned) if pair[1] is handle)
@@ -287,7 +304,8 @@ class RayWorkers:
                 actor_life.kill(old)
                 self.replays[policy] = self._make_replay(policy)
                 self._wait_started([self._ask_of(self.replays[policy])])
-                ray.get(self.replays[policy].restore.remote(replay_rows))
+                self._answer(self.replays[policy].restore.remote(replay_rows),
+                             f"the new replay actor of policy {policy}, restoring its rows from disk,")
             else:
                 stall = self.cfg.faults.m_step_stall_s
                 try:            # a replay that does not answer is as lost as a dead one (it may be hung)
@@ -301,7 +319,7 @@ class RayWorkers:
         self.learners[policy] = self._make_learner(policy)
         fresh = {id(h) for h in [self.learners[policy], *self.collectors[policy], *self.replays[policy:policy + 1]]}
         self._wait_started([pair for pair in self._spawned if id(pair[1]) in fresh])
-        ray.get(self.learners[policy].set_state.remote(state))
+        self._answer(self.learners[policy].set_state.remote(state), f"the new learner of policy {policy}'s set_state")
 
     def acting(self) -> dict[str, list]:
         """Each actor's acting precision (precision.Choice), by role: runtime.inference_dtype as each
@@ -310,7 +328,8 @@ class RayWorkers:
             return actor.__ray_call__.remote(lambda worker: worker.acting)
 
         roles = {"evaluator": self.pool.actors, "learner": self.learners, "collector": self._all_collectors()}
-        return {role: ray.get([choice(a) for a in actors]) for role, actors in roles.items() if actors}
+        return {role: self._answer([choice(a) for a in actors], f"a {role}") for role, actors in roles.items()
+                if actors}
 
     # ---------------------------------------------------------------- E-step
 
@@ -399,7 +418,8 @@ class RayWorkers:
                 running[policy] = submit(policy)
                 watch.started(policy)
         if self.replays:
-            for policy, size in zip(chosen, ray.get([self.replays[p].size.remote() for p in chosen])):
+            sizes = self._answer([self.replays[p].size.remote() for p in chosen], "a replay actor's size")
+            for policy, size in zip(chosen, sizes):
                 results[policy].metrics["replay_size"] = float(size)
         self.states = states
         self._state_refs = None
@@ -443,14 +463,15 @@ class RayWorkers:
             refs = [r.restore.remote(rows) for r, rows in zip(self.replays, wanted)]
             for policy, (ref, rows) in enumerate(zip(refs, wanted)):
                 try:
-                    ray.get(ref)
+                    self._answer(ref, f"the replay actor of policy {policy}, restoring its rows from disk,")
                 except RayTaskError as e:
                     raise ReplayLost(f"replay.persist: the replay of policy {policy} cannot be restored to the "
                                      f"{rows} rows its checkpoint names ({_failure(e)[1]}): its segments under "
                                      "the run directory's replay/ are missing or damaged; put them back, or start "
                                      "the run again in a new directory") from None
         states = [PolicyState(s.arrays, {k: v for k, v in s.counters.items() if k != "replay_rows"}) for s in states]
-        ray.get([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)])
+        self._answer([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)],
+                     "a learner's set_state")
         self.states = states
         self._state_refs = None
 
