@@ -59,3 +59,36 @@ def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_
     again = emcluster("train", GRID, "--run-dir", run, "--resume", "--set", f"em.iterations={done + 1}",
                       "--set", "runtime.num_cpus=2")
     assert again.returncode == 0 and "resuming" in again.stdout, again.stderr[-2000:]
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_start(tmp_path):
+    from emcluster_dist.runtime import cluster
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(GRID), "--set", "em.iterations=500",
+                             "--set", "runtime.num_cpus=2", "--run-dir", str(run_dir)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((run_dir / "checkpoints").glob("iter_*")):
+        time.sleep(0.1)
+    agents = [p for p in session_pids(proc.pid) if cluster.AGENTS.count(Path(f"/proc/{p}/cmdline").read_bytes()
+                                                                       .split(b"\0")[0].decode().strip())]
+    assert len(agents) == 2, agents
+    os.kill(proc.pid, signal.SIGKILL)          # the driver alone, as the OOM killer would
+    proc.wait()
+    deadline = time.time() + 30               # the raylet goes with its driver; its agents stay
+    while time.time() < deadline and sorted(set(agents) & set(cluster.orphaned_agents())) != sorted(agents):
+        time.sleep(0.2)
+    assert sorted(set(agents) & set(cluster.orphaned_agents())) == sorted(agents)
+    assert cluster.reap_orphaned_agents() >= 2
+    time.sleep(0.5)
+
+    def running(pid):             # a killed process may linger a moment as a zombie of init's
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+        except OSError:
+            return False
+
+    assert not [p for p in agents if running(p)] and not set(agents) & set(cluster.orphaned_agents())

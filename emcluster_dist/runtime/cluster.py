@@ -35,6 +35,51 @@ def _reachable(address: str, timeout_s: float = 5.0) -> str | None:
     return None
 
 
+AGENTS = ("ray::DashboardAgent", "ray::RuntimeEnvAgent")
+
+
+def orphaned_agents() -> list[int]:
+    """This user's Ray agent processes whose raylet is gone: their parent (the raylet that started
+    them) is no longer a raylet, they were handed to init. After a kill -9 of a driver that started
+    a local instance, Ray 2.61's agents notice their raylet's death and log that they exit, but stay
+    alive for a minute or two (measured: about 100 s)."""
+    out = []
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            title = open(f"/proc/{entry.name}/cmdline", "rb").read().split(b"\0")[0].decode(errors="replace").strip()
+            if title not in AGENTS or entry.stat().st_uid != os.getuid():
+                continue
+            ppid = int(open(f"/proc/{entry.name}/stat").read().rsplit(")", 1)[1].split()[1])
+        except OSError:                       # gone meanwhile
+            continue
+        if not _is_raylet(ppid):
+            out.append(int(entry.name))
+    return out
+
+
+def _is_raylet(pid: int) -> bool:
+    try:
+        return os.path.basename(open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")[0].decode()) == "raylet"
+    except OSError:
+        return False
+
+
+def reap_orphaned_agents() -> int:
+    """SIGKILL the orphaned agents (orphaned_agents); how many. Run before a local instance starts."""
+    import signal
+
+    count = 0
+    for pid in orphaned_agents():
+        try:
+            os.kill(pid, signal.SIGKILL)
+            count += 1
+        except OSError:
+            pass
+    return count
+
+
 def connect(rc: RuntimeConfig) -> None:
     """Start a local single-node Ray instance, or join the cluster at `rc.address`.
 
@@ -53,6 +98,7 @@ def connect(rc: RuntimeConfig) -> None:
         if rc.address:
             ray.init(address=rc.address, **common)
         else:
+            reap_orphaned_agents()          # a driver killed by kill -9 before this one left them
             memory = {"_memory": int(rc.memory_gib * 2**30)} if rc.memory_gib is not None else {}
             ray.init(address="local", num_cpus=rc.num_cpus or os.cpu_count() or 1,
                      include_dashboard=rc.include_dashboard, dashboard_host="127.0.0.1", **memory, **common)
