@@ -130,6 +130,7 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
 
             sinks.append(RayMetrics(cfg.name, task_set.names))
             workers.budget.listener = sinks[0].failure
+            workers.stall_listener = sinks[0].stalled
         observer = RunObserver(cfg, run_dir, task_set.names, n_policies,
                                checkpoint.loop if checkpoint else None, stream=stream, sinks=sinks)
         driver = Driver(cfg, task_set.names, workers, observer)

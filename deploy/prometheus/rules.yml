@@ -10,7 +10,7 @@ groups:
         for: 15m
         labels: {severity: warning}
         annotations:
-          summary: "run {{ $labels.run }}: no EM iteration in 3 h (last {{ $value }})"
+          summary: "run {{ $labels.run }}: no EM iteration in 3 h"
       - alert: EmclusterActorFailures
         # Each failure spends one of faults.max_failures; one more than that stops the run.
         expr: sum by (run, actor) (increase(ray_emcluster_actor_failures_total[15m])) > 0
@@ -24,6 +24,32 @@ groups:
         labels: {severity: warning}
         annotations:
           summary: "run {{ $labels.run }}, policy {{ $labels.policy }}: 0 env steps/s in its last M-step"
+      - alert: EmclusterLearnerStalled
+        # A learner's running M-step has made no progress (env steps, collector rounds, updates) for
+        # 5 min, as the driver's M-step watch reports it. At faults.m_step_stall_s (600 s by default)
+        # the run replaces the learner itself; this says so first, and keeps firing where the watch
+        # is off (m_step_stall_s: null) or the replacement hangs too.
+        expr: max by (run, policy) (ray_emcluster_learner_stalled_seconds) > 300
+        for: 1m
+        labels: {severity: warning}
+        annotations:
+          summary: "run {{ $labels.run }}, policy {{ $labels.policy }}: its M-step has made no progress for {{ $value }} s"
+      - alert: EmclusterEvaluationSlow
+        # The last E-step took over 4 times the run's median E-step of the past 6 hours: evaluators
+        # lost (fewer left than the run started with), starved or hung until their timeout.
+        expr: max by (run) (ray_emcluster_e_step_seconds) > 4 * max by (run) (quantile_over_time(0.5, ray_emcluster_e_step_seconds[6h]))
+        for: 10m
+        labels: {severity: warning}
+        annotations:
+          summary: "run {{ $labels.run }}: the last E-step took {{ $value }} s, over 4 times its median of 6 h"
+      - alert: RayNodeGone
+        # Fewer Ray metrics endpoints answer than did at any time in the past hour: a node left (a
+        # preempted worker) or stopped answering.
+        expr: count(up{job="ray"} == 1) < max_over_time(count(up{job="ray"} == 1)[1h:1m])
+        for: 2m
+        labels: {severity: warning}
+        annotations:
+          summary: "{{ $value }} Ray nodes answer, fewer than in the past hour"
       - alert: RayMetricsEndpointDown
         expr: up{job=~"ray.*"} == 0
         for: 5m

@@ -61,6 +61,9 @@ class RayMetrics:
         self.eval_saved = gauge("emcluster_eval_saved_share",
                                 "share of the full E-step's evaluation steps the last E-step did not play (em.e_step racing)")
         self.live = gauge("emcluster_live_policies", "policies scored at the last E-step (em.n_policies auto: not retired)")
+        self.stalled_s = gauge("emcluster_learner_stalled_seconds",
+                               "seconds a learner's running M-step has gone without progress (0 between M-steps)",
+                               "policy")
         self.failures = counter("emcluster_actor_failures", "actor failures (deaths, hangs)", "actor")
         self.restarts = counter("emcluster_actor_restarts", "actors replaced after a failure", "actor")
 
@@ -88,6 +91,10 @@ class RayMetrics:
                 self.updates_per_s.set(r.metrics.get("updates", 0.0) / r.wall_s, tags=tags)
             if "replay_size" in r.metrics:
                 self.replay_size.set(r.metrics["replay_size"], tags=tags)
+
+    def stalled(self, policy: int, seconds: float) -> None:
+        """The M-step watch's poll (runtime.ray_workers.StallWatch): seconds without progress."""
+        self.stalled_s.set(seconds, tags={"policy": str(policy)})
 
     def failure(self, actor: str, recovered: bool) -> None:
         self.failures.inc(1, tags={"actor": actor})

@@ -71,10 +71,13 @@ class StallWatch:
     """Which running M-steps made no progress (Learner.progress) for `stall_s` seconds; a learner that
     does not answer within a few seconds counts as making none."""
 
-    def __init__(self, stall_s: float | None):
+    def __init__(self, stall_s: float | None, listener: Callable[[int, float], None] | None = None):
         self.stall_s = stall_s
         self.poll_s = None if stall_s is None else min(30.0, max(0.2, stall_s / 4))
         self._seen: dict[int, tuple[int | None, float]] = {}     # policy -> (progress, when it last grew)
+        # told (policy, seconds since its progress last grew) at every poll: the Prometheus gauge
+        # emcluster_learner_stalled_seconds (runtime.metrics), 0 once the policy's M-step is over
+        self.listener = listener
 
     def started(self, policy: int) -> None:
         self._seen[policy] = (None, time.monotonic())
@@ -93,10 +96,19 @@ class StallWatch:
                     continue
                 if got != value:
                     self._seen[policy] = (got, now)
+                    self._tell(policy, 0.0)
                     continue
+            self._tell(policy, now - since)
             if now - since >= self.stall_s:
                 out.append(policy)
         return out
+
+    def ended(self, policy: int) -> None:
+        self._tell(policy, 0.0)
+
+    def _tell(self, policy: int, seconds: float) -> None:
+        if self.listener is not None:
+            self.listener(policy, seconds)
 EvaluatorActor = ray.remote(Evaluator)
 ReplayActor = ray.remote(ReplayServer)
 FrameReplayActor = ray.remote(FrameReplayServer)
@@ -157,6 +169,8 @@ class RayWorkers:
         # set by close(): an M-step still running in the driver's other thread (em.schedule overlap, an
         # interrupted driver) then fails instead of replacing the actors close() kills
         self._closing = False
+        # (policy, seconds its running M-step has gone without progress): runtime.metrics.RayMetrics.stalled
+        self.stall_listener: Callable[[int, float], None] | None = None
         # policy -> its replay's segment files (observe.replay_segments.segment_files_in), for replay.persist
         self.replay_segments = replay_segments
         if cfg.replay.persist and replay_segments is None:
@@ -381,7 +395,7 @@ class RayWorkers:
             return learner.train.remote(iteration, plan_ref), learner.get_state.remote()
 
         chosen = list(range(self.n_policies)) if policies is None else list(policies)
-        watch = StallWatch(self.cfg.faults.m_step_stall_s)
+        watch = StallWatch(self.cfg.faults.m_step_stall_s, self.stall_listener)
         running = {}
         for policy in chosen:
             running[policy] = submit(policy)
@@ -403,6 +417,7 @@ class RayWorkers:
                 continue
             policy = next(p for p, refs in running.items() if refs[1] == done[0])
             train_ref, state_ref = running.pop(policy)
+            watch.ended(policy)
             try:
                 results[policy], states[policy] = ray.get([train_ref, state_ref])
             except RayError as e:
