@@ -18,14 +18,21 @@ ARG VARIANT
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
 WORKDIR /home/ray/emcluster_dist
 COPY --chown=ray:users requirements/base.lock requirements/verify.py ./requirements/
-# CUDA: PyPI's torch==2.13.0 only (with the CPU index too, pip would prefer 2.13.0+cpu).
+# The lock carries every file's sha256 and pip installs it with --require-hashes: a package whose
+# bytes differ from the locked ones fails the build. CUDA: PyPI's torch==2.13.0 (with the CPU index
+# too, pip would prefer 2.13.0+cpu; its hashes are not the CPU build's, so it is installed on its
+# own), then the rest of the lock, hash-checked.
 RUN if [ "${VARIANT}" = "gpu" ]; then \
-        sed -i 's/^torch==\([0-9.]*\)+cpu$/torch==\1/' requirements/base.lock \
-        && pip install --no-cache-dir -r requirements/base.lock; \
+        torch="$(python requirements/verify.py --version-of torch requirements/base.lock)" \
+        && python requirements/verify.py --without torch requirements/base.lock > requirements/rest.lock \
+        && pip install --no-cache-dir "torch==${torch%+cpu}" \
+        && pip install --no-cache-dir --require-hashes -r requirements/rest.lock \
+        && python requirements/verify.py requirements/rest.lock \
+        && python -c "import torch, sys; sys.exit(torch.__version__.split('+')[0] != '${torch%+cpu}')"; \
     else \
-        pip install --no-cache-dir --extra-index-url "${TORCH_INDEX}" -r requirements/base.lock; \
-    fi \
-    && python requirements/verify.py requirements/base.lock
+        pip install --no-cache-dir --require-hashes --extra-index-url "${TORCH_INDEX}" -r requirements/base.lock \
+        && python requirements/verify.py requirements/base.lock; \
+    fi
 COPY --chown=ray:users pyproject.toml README.md ./
 COPY --chown=ray:users emcluster_dist ./emcluster_dist
 RUN pip install --no-cache-dir --no-deps . \

@@ -133,7 +133,7 @@ lock:
 	test -x $(LOCK_TOOL)/bin/pip-compile || { $(PY) -m venv $(LOCK_TOOL) && $(LOCK_TOOL)/bin/pip install -q $(PIP_TOOLS); }
 	$(COMPILE) $(UPGRADE) --extra dev --extra bench --extra minatar -c requirements/pins.in -o requirements/dev.lock pyproject.toml
 	rm -f requirements/base.lock
-	$(COMPILE) -c requirements/dev.lock -o requirements/base.lock pyproject.toml
+	$(COMPILE) --generate-hashes -c requirements/dev.lock -o requirements/base.lock pyproject.toml
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) runs .pytest_cache

@@ -2,6 +2,8 @@
 """Check that this interpreter's installed packages are the ones a lock file names.
 
     python requirements/verify.py requirements/dev.lock [--exact]
+    python requirements/verify.py --without NAME requirements/base.lock   (prints the lock less NAME)
+    python requirements/verify.py --version-of NAME requirements/base.lock
 
 Every `name==version` line of the lock must be installed at exactly that version. With
 `--exact`, nothing else may be installed either (pip and the project itself excepted), so that
@@ -36,6 +38,22 @@ def read_lock(path: Path) -> dict[str, str]:
     return pins
 
 
+def without(text: str, name: str) -> str:
+    """A lock's text less `name`'s entry: its pin line, the `--hash` lines continuing it and its
+    `# via` comment lines (the CUDA image installs PyPI's torch, whose hashes are not the CPU
+    build's, and the rest of the lock with its hashes)."""
+    out, skipping = [], False
+    for line in text.splitlines():
+        m = _PIN.match(line.strip())
+        if m:
+            skipping = canonical(m.group(1)) == canonical(name)
+        elif not line.startswith(" "):
+            skipping = False
+        if not skipping:
+            out.append(line)
+    return "\n".join(out) + "\n"
+
+
 def installed() -> dict[str, str]:
     """{canonical name: version} of what pip installed into this interpreter's site-packages (not
     whatever else is on sys.path: Ray, once imported, adds the packages it vendors there)."""
@@ -58,6 +76,17 @@ def differences(pins: dict[str, str], have: dict[str, str], exact: bool) -> list
 
 
 def main(argv: list[str]) -> int:
+    if len(argv) == 3 and argv[0] in ("--without", "--version-of"):
+        lock = Path(argv[2])
+        if argv[0] == "--without":
+            sys.stdout.write(without(lock.read_text(), argv[1]))
+            return 0
+        version = read_lock(lock).get(canonical(argv[1]))
+        if version is None:
+            print(f"{lock}: no pin of {argv[1]}", file=sys.stderr)
+            return 1
+        print(version)
+        return 0
     args = [a for a in argv if a != "--exact"]
     if len(args) != 1:
         print(__doc__.strip().splitlines()[2].strip(), file=sys.stderr)

@@ -81,7 +81,7 @@ def test_the_dockerfile_pins_ray_and_python_installs_the_lock_and_bakes_no_token
     ignored = (ROOT / ".dockerignore").read_text().split()
     assert "deploy/secrets" in ignored and ".venv" in ignored
     base = (ROOT / "requirements" / "base.lock").read_text()
-    assert f"\nray=={RAY_VERSION}\n" in base
+    assert re.search(rf"\nray=={re.escape(RAY_VERSION)}[ \n]", base)
 
 
 def test_the_image_takes_sudo_away_and_gives_runs_to_the_ray_user():

@@ -75,3 +75,56 @@ def test_make_installs_from_the_lock_and_make_lock_regenerates_it():
     lock_rule = make[make.index("\nlock:"):]
     assert "pip-tools==" in make and "-o requirements/dev.lock" in lock_rule and "-o requirements/base.lock" in lock_rule
     assert "constraints" not in (ROOT / ".ci" / "run").read_text()
+
+
+def _entries(text: str) -> dict[str, list[str]]:
+    """{name: its --hash values} of a hashed lock."""
+    out, name = {}, None
+    for line in text.splitlines():
+        m = verify._PIN.match(line.strip())
+        if m:
+            name = verify.canonical(m.group(1))
+            out[name] = []
+        elif name and line.strip().startswith("--hash=sha256:"):
+            out[name].append(line.strip().removeprefix("--hash=sha256:").rstrip(" \\"))
+        elif not line.startswith(" "):
+            name = None
+    return out
+
+
+def test_the_images_lock_carries_hashes_for_every_pin_and_the_cuda_image_drops_only_torch():
+    text = (REQ / "base.lock").read_text()
+    hashes = _entries(text)
+    assert set(hashes) == set(BASE) and all(len(h) >= 1 and all(len(x) == 64 for x in h) for h in hashes.values())
+    rest = verify.without(text, "torch")
+    assert set(_entries(rest)) == set(BASE) - {"torch"}
+    assert _entries(rest) == {k: v for k, v in hashes.items() if k != "torch"}
+    docker = (ROOT / "Dockerfile").read_text()
+    assert docker.count("pip install --no-cache-dir --require-hashes") == 2     # the CPU image, the CUDA image's rest
+    assert "--generate-hashes -c requirements/dev.lock -o requirements/base.lock" in (ROOT / "Makefile").read_text()
+
+
+def test_pip_checks_the_locked_hashes_at_install(tmp_path):
+    """A locked package downloads with --require-hashes against the lock's hashes; the same with one
+    hash changed is refused (what the image build does with every package)."""
+    import subprocess
+
+    text = (REQ / "base.lock").read_text()
+    hashes = _entries(text)["idna"]
+    good = tmp_path / "good.txt"
+    good.write_text(f"idna=={BASE['idna']} " + " ".join(f"--hash=sha256:{h}" for h in hashes) + "\n")
+    bad = tmp_path / "bad.txt"
+    bad.write_text(f"idna=={BASE['idna']} --hash=sha256:{'0' * 64}\n")
+    pip = [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "--require-hashes", "-d"]
+    ok = subprocess.run([*pip, str(tmp_path / "a"), "-r", str(good)], capture_output=True, text=True, timeout=300)
+    if ok.returncode != 0 and "hash" not in ok.stderr.lower() and ("connection" in ok.stderr.lower()
+                                                                   or "no matching distribution" in ok.stderr.lower()):
+        pytest.skip(f"no package index reachable: {ok.stderr.strip().splitlines()[-1]}")
+    assert ok.returncode == 0, ok.stderr
+    refused = subprocess.run([*pip, str(tmp_path / "b"), "-r", str(bad)], capture_output=True, text=True, timeout=300)
+    assert refused.returncode != 0 and "DO NOT MATCH THE HASHES" in refused.stderr, refused.stderr
+    wheel = next(Path("/opt/wheels").glob("torch-*.whl"), None) if Path("/opt/wheels").is_dir() else None
+    if wheel is not None and f"torch-{BASE['torch']}-" in wheel.name:     # the machine's own torch wheel
+        import hashlib
+
+        assert hashlib.sha256(wheel.read_bytes()).hexdigest() in _entries(text)["torch"]
