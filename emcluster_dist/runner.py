@@ -119,12 +119,12 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
                   f"(iteration {checkpoint.loop.iteration}, {checkpoint.loop.env_steps:,} env steps)", file=stream)
     own_workers = workers is None
     observer = None
+    sinks = []
     try:
         if own_workers:
             workers = start_workers(cfg, task_set, n_policies, run_dir, stream)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
-        sinks = []
         if own_workers:                       # on Ray: Prometheus metrics through ray.util.metrics
             from emcluster_dist.runtime.metrics import RayMetrics
 
@@ -138,5 +138,7 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
     finally:
         if observer is not None:
             observer.close()
+        for sink in sinks:
+            sink.close()
         if own_workers:
             stop_workers(workers)

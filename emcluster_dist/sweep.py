@@ -6,7 +6,10 @@ printed summary (observe.aggregate.summary_text).
 `--vary em.n_policies=1,2,3` runs every strategy and seed once per value (several
 `--vary` give every combination); the runs are named `<strategy>-<key><value>-seed<k>`
 and grouped by value in the table, the summary and the pictures (the ablations
-of docs/results.md).
+of docs/results.md). Each finished run's strategy, varied values and seed are
+written into its TensorBoard directory as HParams, with its final and held-out
+returns as metrics: `tensorboard --logdir SWEEP_DIR`'s HParams view compares the
+runs.
 
 Concurrency: `parallel` runs at a time (default: one per CPU of the cluster,
 at most the number of runs). Each run's actors share an equal slice of the
@@ -66,6 +69,16 @@ def parse_vary(items: list[str]) -> list[tuple[str, list[str]]]:
     return out
 
 
+def _value(text: str):
+    """A varied value as TensorBoard's HParams holds it: a number where it reads as one, else the text."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
 def _slug(key: str, value: str) -> str:
     return key.rsplit(".", 1)[-1] + "".join(c if c.isalnum() or c in "._" else "_" for c in value)
 
@@ -118,6 +131,14 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     lock = threading.Lock()
     finished: queue.Queue = queue.Queue()
 
+    axes = parse_vary(list(vary))
+    domains = {"strategy": list(strategies), "seed": list(range(seeds)),
+               **{key: [_value(v) for v in values] for key, values in axes}}
+    described = {name: {"strategy": strategy, "seed": seed,
+                        **{key: _value(e.split("=", 1)[1]) for key, _ in axes for e in extra
+                           if e.startswith(f"{key}=")}}
+                 for strategy, seed, name, extra in runs}
+
     def one(name: str, extra: list[str]) -> dict:
         run_dir = out / name
         if (run_dir / "summary.json").exists():
@@ -135,8 +156,16 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         try:
             if stopping.is_set():
                 raise RuntimeError("the sweep was interrupted")
-            return train(cfg, task_set, run_dir, resume=(run_dir / "config.yaml").exists(), stream=io.StringIO(),
-                         workers=workers)
+            summary = train(cfg, task_set, run_dir, resume=(run_dir / "config.yaml").exists(), stream=io.StringIO(),
+                            workers=workers)
+            if cfg.observe.tensorboard:     # the HParams view of the sweep's directory compares its runs
+                from emcluster_dist.observe.tensorboard import write_hparams
+
+                write_hparams(run_dir / "tb", described[name],
+                              {"hparams/final_return": summary["mean_return"],
+                               "hparams/held_out_return": summary["held_out_mean"]},
+                              summary["env_steps"], domains)
+            return summary
         finally:
             with lock:
                 live.pop(name, None)

@@ -132,6 +132,16 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
                                    f"--storage.tsdb.path={tmp_path / 'tsdb'}",
                                    f"--web.listen-address=127.0.0.1:{prom}"],
                                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / "prometheus.log", "w"))
+        deadline = time.monotonic() + 60
+        while True:                 # Prometheus answers once its storage and rules are loaded
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{prom}/-/ready", timeout=2) as r:
+                    if r.status == 200:
+                        break
+            except OSError:
+                pass
+            assert time.monotonic() < deadline and server.poll() is None, (tmp_path / "prometheus.log").read_text()
+            time.sleep(0.2)
         # a TD3 run with its replay actor (every panel has a series), a watch deadline long enough for
         # the alert to fire before the run replaces the hung learner
         run = "prom_job"
@@ -183,8 +193,8 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
         print(f"panel expressions: {len(answered)} evaluated, {len(answered) - len(empty)} returned series; "
               f"EmclusterLearnerStalled fired {fired - hung:.1f} s after the hang, {fired - crossed:.1f} s after "
               f"the scraped gauge crossed {threshold_s} s")
-        assert not empty, empty
-        assert all(s["metric"].get("run") == run for s in query(prom, f'{{__name__=~"ray_emcluster_.*", run=~".+"}}'))
+        assert not empty, (empty, driver.poll(), (tmp_path / "driver.log").read_text()[-3000:])
+        assert all(s["metric"].get("run") == run for s in query(prom, '{__name__=~"ray_emcluster_.*", run=~".+"}'))
     finally:
         if driver is not None and driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)

@@ -124,3 +124,33 @@ def test_ctrl_c_or_sigterm_ends_a_sweep_within_seconds_keeping_its_runs_checkpoi
             checkpoints = out / f"em-seed{k}" / "checkpoints"
             assert list(checkpoints.glob("iter_*")) and not list(checkpoints.glob(".tmp-*"))
         assert "Traceback" not in err, err[-2000:]
+
+
+@pytest.mark.slow
+def test_each_run_of_a_sweep_carries_its_hparams_and_returns_for_tensorboards_hparams_view(ray_local, tmp_path):
+    import json
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    from emcluster_dist import sweep
+
+    chain = ["em.iterations=2", "runtime.evaluators=1"]
+    result = sweep.run(str(CONFIGS / "chain.yaml"), chain, ["em", "single"], 1, tmp_path, parallel=2,
+                       stream=io.StringIO(), vary=["em.eval_episodes=1,2"])
+    assert len(result["runs"]) == 4 and not result["failed"]
+    for name in result["runs"]:
+        events = EventAccumulator(str(tmp_path / name / "tb"), size_guidance={"tensors": 0, "scalars": 0})
+        events.Reload()
+        content = events.PluginTagToContent("hparams")
+        start = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/session_start_info"])
+        hparams = {k: v.string_value or v.number_value for k, v in start.session_start_info.hparams.items()}
+        strategy, episodes, seed = name.split("-")
+        assert hparams == {"strategy": strategy, "em.eval_episodes": float(episodes.removeprefix("eval_episodes")),
+                           "seed": 0.0}
+        experiment = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
+        assert {m.name.tag for m in experiment.metric_infos} == {"hparams/final_return", "hparams/held_out_return"}
+        summary = json.loads((tmp_path / name / "summary.json").read_text())
+        final = events.Scalars("hparams/final_return")[-1]
+        assert final.value == pytest.approx(summary["mean_return"]) and final.step == summary["env_steps"]
+        assert events.Scalars("hparams/held_out_return")[-1].value == pytest.approx(summary["held_out_mean"])

@@ -107,3 +107,23 @@ class TensorBoardSink:
     def close(self) -> None:
         self.writer.flush()
         self.writer.close()
+
+
+def write_hparams(logdir: Path, hparams: dict, metrics: dict[str, float], step: int,
+                  domains: dict[str, list] | None = None) -> None:
+    """A run's hyperparameters (a sweep's strategy, varied values and seed) and its results as
+    TensorBoard HParams, in the run's own event directory, so that the HParams view of a sweep's
+    directory compares its runs. `metrics` are also written as scalars at `step` (the view reads
+    them from there); `domains` lists each discrete hyperparameter's values across the sweep."""
+    from torch.utils.tensorboard import SummaryWriter
+    from torch.utils.tensorboard.summary import hparams as hparams_summary
+
+    writer = SummaryWriter(str(logdir))
+    try:
+        for summary in hparams_summary(hparams, metrics, hparam_domain_discrete=domains):
+            writer.file_writer.add_summary(summary)
+        for key, value in metrics.items():
+            writer.add_scalar(key, value, step)
+    finally:
+        writer.flush()
+        writer.close()

@@ -10,6 +10,7 @@ carries a `run` tag (the config's name) so runs sharing a cluster stay apart.
 from __future__ import annotations
 
 import re
+import threading
 
 import numpy as np
 from ray.util import metrics
@@ -26,17 +27,39 @@ def _checked(name: str) -> str:
     return name
 
 
+class _HeldGauge:
+    """A gauge whose values are set again every `RayMetrics.refresh_s` until the run ends. Ray 2.61's
+    metrics agent drops a gauge value not re-reported within two export intervals (a few seconds):
+    measured with a real Prometheus, every gauge of a run vanished from the scrape a few seconds after
+    its last E-step or M-step, so an Atari job's panels would be empty for most of each iteration."""
+
+    def __init__(self, gauge: metrics.Gauge, held: dict, lock: threading.Lock):
+        self.gauge, self._held, self._lock = gauge, held, lock
+
+    def set(self, value: float, tags: dict | None = None) -> None:
+        key = (id(self), tuple(sorted((tags or {}).items())))
+        with self._lock:
+            self._held[key] = (self.gauge, value, tags)
+            self.gauge.set(value, tags=tags)
+
+
 class RayMetrics:
     """An observer sink (observe.observer.RunObserver's `sinks`) and the failure budget's listener."""
+
+    refresh_s = 2.0
 
     def __init__(self, run: str, task_names: tuple[str, ...]):
         self.task_names = task_names
         self._steps: dict[int, int] = {}
+        self._held: dict = {}
+        self._lock = threading.Lock()
+        self._closed = threading.Event()
+        threading.Thread(target=self._refresh, daemon=True, name="metrics-refresh").start()
 
-        def gauge(name: str, doc: str, *tags: str) -> metrics.Gauge:
+        def gauge(name: str, doc: str, *tags: str) -> _HeldGauge:
             g = metrics.Gauge(_checked(name), doc, tag_keys=("run", *tags))
             g.set_default_tags({"run": run})
-            return g
+            return _HeldGauge(g, self._held, self._lock)
 
         def counter(name: str, doc: str, *tags: str) -> metrics.Counter:
             c = metrics.Counter(_checked(name), doc, tag_keys=("run", *tags))
@@ -95,6 +118,16 @@ class RayMetrics:
     def stalled(self, policy: int, seconds: float) -> None:
         """The M-step watch's poll (runtime.ray_workers.StallWatch): seconds without progress."""
         self.stalled_s.set(seconds, tags={"policy": str(policy)})
+
+    def _refresh(self) -> None:
+        while not self._closed.wait(self.refresh_s):
+            with self._lock:
+                for gauge, value, tags in self._held.values():
+                    gauge.set(value, tags=tags)
+
+    def close(self) -> None:
+        """The run ended: its gauges are no longer re-reported (they leave the scrape shortly after)."""
+        self._closed.set()
 
     def failure(self, actor: str, recovered: bool) -> None:
         self.failures.inc(1, tags={"actor": actor})
