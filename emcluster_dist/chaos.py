@@ -193,6 +193,16 @@ class Soak:
         self.config, self.out, self.seed, self.stream = str(config), Path(out), seed, stream
         self.overrides = list(overrides)
         cfg = config_mod.load(self.config, self.overrides)
+        # every kind of actor must be there to be hurt, and the run must be one that ends identical
+        # after its faults (docs/fault-tolerance.md): replay actors with their rows on disk, collectors
+        # in fixed order
+        missing = [what for what, ok in (("replay.persist: true", cfg.replay.persist),
+                                         ("runtime.collectors >= 1", cfg.runtime.collectors >= 1),
+                                         ("runtime.collector_order: fixed", cfg.runtime.collector_order == "fixed"))
+                   if not ok]
+        if missing:
+            raise ValueError(f"{self.config}: the soak needs {', '.join(missing)} (every actor kind, and a run "
+                             "that a fault leaves identical); configs/chaos_soak.yaml has them")
         self.iterations = cfg.em.iterations
         self.hang_wait_s = (cfg.faults.m_step_stall_s or 600) + (cfg.faults.eval_timeout_s or 1800) + 60
         self.faults = plan(seed, self.iterations, kills)

@@ -163,7 +163,10 @@ def cmd_soak(args) -> int:
         soak = chaos.Soak(args.config, out, seed=args.seed, kills=args.kills, overrides=args.set)
     except ValueError as e:
         raise UsageError(str(e)) from None
-    report = soak.run()
+    try:
+        report = soak.run()
+    except (TimeoutError, RuntimeError) as e:     # the harness's own: a run failed, or the soak ran too long
+        return fail(f"soak: {e} (both runs' logs are in {out})", 1)
     print(f"report: {out / 'report.json'}")
     return 0 if report["passed"] else 1
 
