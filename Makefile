@@ -26,7 +26,7 @@ lint: $(STAMP)
 	$(BIN)/lint-imports --no-cache
 
 run: $(STAMP)
-	$(BIN)/emcluster train configs/corner_grid.yaml
+	$(BIN)/emcluster train configs/corner_grid.yaml $(ARGS)
 
 # The house rules held by tools first (README "Held by tools"): ruff, then the import contracts of
 # pyproject.toml ([tool.importlinter]); either failing fails the suite. pytest runs on TEST_JOBS
@@ -131,9 +131,9 @@ COMPILE = CUSTOM_COMPILE_COMMAND="make lock" $(LOCK_TOOL)/bin/pip-compile --quie
 	--strip-extras --no-emit-index-url --no-emit-find-links
 lock:
 	test -x $(LOCK_TOOL)/bin/pip-compile || { $(PY) -m venv $(LOCK_TOOL) && $(LOCK_TOOL)/bin/pip install -q $(PIP_TOOLS); }
-	$(COMPILE) $(UPGRADE) --extra dev --extra bench --extra minatar -c requirements/pins.in -o requirements/dev.lock pyproject.toml
+	$(COMPILE) $(UPGRADE) --extra dev --extra bench --extra minatar --extra wandb -c requirements/pins.in -o requirements/dev.lock pyproject.toml
 	rm -f requirements/base.lock
-	$(COMPILE) --generate-hashes -c requirements/dev.lock -o requirements/base.lock pyproject.toml
+	$(COMPILE) --extra wandb --generate-hashes -c requirements/dev.lock -o requirements/base.lock pyproject.toml
 
 clean:
 	rm -rf $(VENV) $(LOCK_TOOL) runs .pytest_cache

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from emcluster_dist import procs
 from emcluster_dist.observe.files import append_log, write_json_atomic
 
 # the titles of the actors' processes (ray::<class name>), per kind of actor
@@ -44,75 +45,29 @@ UNSTABLE = {"wall_time_s"}
 # ---------------------------------------------------------------- processes
 
 
-def _children() -> dict[int, list[int]]:
-    out: dict[int, list[int]] = {}
-    for entry in os.scandir("/proc"):
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = Path(entry.path, "stat").read_text()
-        except OSError:
-            continue
-        ppid = int(stat.rsplit(")", 1)[1].split()[1])
-        out.setdefault(ppid, []).append(int(entry.name))
-    return out
-
-
-def descendants(pid: int) -> list[int]:
-    children, out, todo = _children(), [], [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
-def title(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace").strip()
-    except OSError:
-        return ""
-
-
 def kind_of(pid: int) -> str | None:
-    name = title(pid)
+    name = procs.title(pid)
     if not name.startswith("ray::"):
         return None
     cls = name[5:].split()[0].split(".")[0]
     return next((kind for kind, titles in TITLES.items() if cls in titles), None)
 
 
-def cpu_ticks(pid: int) -> int | None:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return int(fields[11]) + int(fields[12])         # utime + stime
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def actors_of(driver: int) -> dict[str, list[int]]:
     """The driver's actor processes by kind, each kind's pids sorted."""
     out: dict[str, list[int]] = {kind: [] for kind in KINDS}
-    for pid in descendants(driver):
+    for pid in procs.descendants(driver):
         kind = kind_of(pid)
-        if kind is not None and alive(pid):
+        if kind is not None and procs.alive(pid):
             out[kind].append(pid)
     return {kind: sorted(pids) for kind, pids in out.items()}
 
 
 def busy(pids: list[int], window_s: float = 0.25) -> list[int]:
     """Those of `pids` whose CPU time grew over `window_s`: inside a call."""
-    before = {pid: cpu_ticks(pid) for pid in pids}
+    before = {pid: procs.cpu_ticks(pid) for pid in pids}
     time.sleep(window_s)
-    return [pid for pid in pids if before[pid] is not None and (cpu_ticks(pid) or 0) > before[pid]]
+    return [pid for pid in pids if before[pid] is not None and (procs.cpu_ticks(pid) or 0) > before[pid]]
 
 
 # ---------------------------------------------------------------- the plan
@@ -304,18 +259,18 @@ class Soak:
         os.kill(pid, signal.SIGSTOP)
         self.stopped.append(pid)
         began = time.monotonic()
-        while alive(pid) and time.monotonic() - began < self.hang_wait_s:
+        while procs.alive(pid) and time.monotonic() - began < self.hang_wait_s:
             self._check_deadline()
             if not driver.running():
                 self._unplanned(driver)
             time.sleep(0.2)
-        if alive(pid):
+        if procs.alive(pid):
             fault.done = f"hung {fault.kind} (pid {pid}) {where}: NOT replaced after {self.hang_wait_s:g} s"
         else:
             fault.done = f"hung {fault.kind} (pid {pid}) {where}: found and replaced in {time.monotonic() - began:.1f} s"
 
     def _sigterm(self, driver: Driver, fault: Fault) -> None:
-        ray_procs = descendants(driver.pid)
+        ray_procs = procs.descendants(driver.pid)
         began = time.monotonic()
         os.kill(driver.pid, signal.SIGTERM)
         try:
@@ -325,9 +280,9 @@ class Soak:
             driver.proc.wait()
             code = None
         stop_s = time.monotonic() - began
-        while any(alive(p) for p in ray_procs) and time.monotonic() - began < stop_s + 10:
+        while any(procs.alive(p) for p in ray_procs) and time.monotonic() - began < stop_s + 10:
             time.sleep(0.1)
-        left = [p for p in ray_procs if alive(p)]
+        left = [p for p in ray_procs if procs.alive(p)]
         temp = sorted(p.name for p in (driver.run_dir / "checkpoints").glob(".tmp-*"))
         lines = driver.log.read_text().splitlines()
         said_resume = any("--resume" in line for line in lines[-5:])
@@ -355,7 +310,7 @@ class Soak:
 
     def _release(self) -> None:
         for pid in self.stopped:
-            if alive(pid):
+            if procs.alive(pid):
                 try:
                     os.kill(pid, signal.SIGKILL)
                 except ProcessLookupError:

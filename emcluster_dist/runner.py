@@ -3,6 +3,7 @@ share. The CLI parses and prints; this module checks a config, connects to Ray, 
 workers and runs the loop into a run directory."""
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -35,6 +36,9 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
         # n_policies auto the loop retires such policies itself.)
         raise ConfigError(f"em.n_policies: {n} policies for {n_tasks} tasks; at most {n_tasks} can each hold a "
                           f"task, so use at most {n_tasks} (em.strategy per_task gives one per task)")
+    if cfg.observe.wandb.mode != "off" and importlib.util.find_spec("wandb") is None:
+        raise ConfigError(f"observe.wandb.mode: {cfg.observe.wandb.mode} needs the wandb package: "
+                          "pip install 'emcluster_dist[wandb]' (or observe.wandb.mode=off)")
     return cfg, task_set
 
 
@@ -72,9 +76,14 @@ def acting_text(by_role: dict[str, list]) -> str:
                      + f" ({c.why})" for c, counts in groups.items())
 
 
-def stop_workers(workers) -> None:
+def stop_workers(workers, interrupted: bool = False) -> None:
+    """Kill the run's actors and leave Ray. After Ctrl-C or SIGTERM the actors are killed inside
+    their calls, and what their processes print while dying (at times a native stack trace from
+    Ray's force exit) is not shown: the stop was asked for, and Ray's session logs keep it."""
     from emcluster_dist.runtime import cluster
 
+    if interrupted:
+        cluster.mute_worker_output()
     if workers is not None:
         workers.close()
     cluster.shutdown()
@@ -120,6 +129,7 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
     own_workers = workers is None
     observer = None
     sinks = []
+    interrupted = False
     try:
         if own_workers:
             workers = start_workers(cfg, task_set, n_policies, run_dir, stream)
@@ -135,10 +145,13 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
                                checkpoint.loop if checkpoint else None, stream=stream, sinks=sinks)
         driver = Driver(cfg, task_set.names, workers, observer)
         return driver.run(checkpoint.loop if checkpoint else LoopState())
+    except KeyboardInterrupt:              # Ctrl-C, or SIGTERM (stopping.Terminated)
+        interrupted = True
+        raise
     finally:
         if observer is not None:
             observer.close()
         for sink in sinks:
             sink.close()
         if own_workers:
-            stop_workers(workers)
+            stop_workers(workers, interrupted)

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from conftest import exported_names
+from emcluster_dist import procs
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]
 BIN = Path(sys.executable).parent
@@ -32,14 +33,7 @@ def free_ports(n):
 
 def stop_cluster(temp_dir: str) -> None:
     """Stop only this cluster's processes (found by its temp dir): `ray stop` would stop every Ray on the machine."""
-    mine = []
-    for proc in Path("/proc").iterdir():
-        if proc.name.isdigit():
-            try:
-                if temp_dir.encode() in (proc / "cmdline").read_bytes():
-                    mine.append(int(proc.name))
-            except OSError:
-                continue
+    mine = [pid for pid in procs.pids() if temp_dir in procs.title(pid)]
     for sig in (signal.SIGTERM, signal.SIGKILL):
         for pid in mine:
             try:

@@ -9,7 +9,7 @@ from conftest import ROOT
 
 def test_every_config_key_is_in_docs_configs():
     doc = (ROOT / "docs" / "configs.md").read_text()
-    classes = [C.Config, *C.TASK_CONFIGS.values(), *C.ALGORITHM_CONFIGS.values(), *C.SECTIONS.values()]
+    classes = [C.Config, *C.TASK_CONFIGS.values(), *C.ALGORITHM_CONFIGS.values(), *C.SECTIONS.values(), C.WandbConfig]
     for cls in classes:
         for f in dataclasses.fields(cls):
             if f.name in C.KINDED or f.name in C.SECTIONS:

@@ -91,7 +91,7 @@ def firing(port: int, name: str) -> bool:
 def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall_alert_on_a_hung_learner(tmp_path):
     import secrets
 
-    from emcluster_dist import chaos
+    from emcluster_dist import chaos, procs
     from test_cluster import free_ports, stop_cluster
 
     token = secrets.token_hex(16)
@@ -158,8 +158,7 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
             time.sleep(1)
         assert query(prom, f'ray_emcluster_iteration{{run="{run}"}}'), "Prometheus never saw the run's iteration"
         # hang a learner inside its M-step: SIGSTOP, alive and silent
-        raylet = next(p for p in chaos.descendants(1) if chaos.title(p).split(" ")[0].endswith("/raylet")
-                      and temp_dir in chaos.title(p))
+        raylet = next(p for p in procs.pids() if procs.program(p).endswith("/raylet") and temp_dir in procs.title(p))
         learners = chaos.actors_of(raylet)["learner"]
         assert learners, "no learner process under the head's raylet"
         while True:

@@ -4,26 +4,18 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from conftest import CONFIGS, ROOT, emcluster
+from emcluster_dist import procs
 
 GRID = CONFIGS / "corner_grid.yaml"
 
 
 def session_pids(sid: int) -> list[int]:
     """Processes of the session `sid` (the driver started one; Ray's processes it spawns are in it)."""
-    out = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[3]) == sid:          # after "pid (comm)": state, ppid, pgrp, session
-            out.append(int(stat.parent.name))
-    return out
+    return procs.in_session(sid)
 
 
 @pytest.mark.ray
@@ -73,8 +65,7 @@ def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_
     deadline = time.time() + 120
     while time.time() < deadline and not list((run_dir / "checkpoints").glob("iter_*")):
         time.sleep(0.1)
-    agents = [p for p in session_pids(proc.pid) if cluster.AGENTS.count(Path(f"/proc/{p}/cmdline").read_bytes()
-                                                                       .split(b"\0")[0].decode().strip())]
+    agents = [p for p in session_pids(proc.pid) if procs.program(p) in cluster.AGENTS]
     assert len(agents) == 2, agents
     os.kill(proc.pid, signal.SIGKILL)          # the driver alone, as the OOM killer would
     proc.wait()
@@ -85,10 +76,35 @@ def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_
     assert cluster.reap_orphaned_agents() >= 2
     time.sleep(0.5)
 
-    def running(pid):             # a killed process may linger a moment as a zombie of init's
-        try:
-            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-        except OSError:
-            return False
+    assert not [p for p in agents if procs.alive(p)] and not set(agents) & set(cluster.orphaned_agents())
 
-    assert not [p for p in agents if running(p)] and not set(agents) & set(cluster.orphaned_agents())
+
+@pytest.mark.ray
+def test_a_driver_that_mutes_worker_output_prints_no_more_of_it(ray_local, capfd):
+    """After Ctrl-C or SIGTERM the run's actors are killed inside their calls; what they print while
+    dying is not shown (runner.stop_workers). Before the mute an actor's line reaches the driver."""
+    import ray
+    from ray._private.ray_logging import global_worker_stdstream_dispatcher as dispatcher
+
+    from emcluster_dist.runtime import cluster
+
+    @ray.remote(num_cpus=0)
+    class Talker:
+        def say(self, word: str) -> None:
+            print(word, file=sys.stderr, flush=True)
+
+    talker, saved, seen = Talker.remote(), list(dispatcher.handlers), ""
+    try:
+        ray.get(talker.say.remote("heard-before-the-mute"))
+        deadline = time.time() + 30
+        while "heard-before-the-mute" not in seen and time.time() < deadline:
+            time.sleep(0.2)
+            seen += capfd.readouterr().err
+        assert "heard-before-the-mute" in seen
+        cluster.mute_worker_output()
+        ray.get(talker.say.remote("said-after-the-mute"))
+        time.sleep(3)                            # Ray's log monitor forwards within about a second
+        assert "said-after-the-mute" not in capfd.readouterr().err
+    finally:
+        dispatcher.handlers = saved
+        ray.kill(talker)

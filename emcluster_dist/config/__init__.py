@@ -29,7 +29,7 @@ import yaml
 from emcluster_dist.config.fields import ConfigError, build, check_bounds, coerce
 from emcluster_dist.config.rules import check_across
 from emcluster_dist.config.sections import (EMConfig, FaultsConfig, ObserveConfig, ReplayConfig, RuntimeConfig,
-                                            Strategy)
+                                            Strategy, WandbConfig)
 
 if TYPE_CHECKING:
     from emcluster_dist.algorithms.iqn import IQNConfig
@@ -169,8 +169,9 @@ def parse_override(item: str) -> tuple[list[str], Any]:
         raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. em.n_policies=4")
     key, _, raw = item.partition("=")
     parts = [p for p in key.strip().split(".")]
-    if not all(parts) or len(parts) > 2:
-        raise ConfigError(f"--set {item!r}: KEY is 'name', 'seed' or 'section.key'")
+    if not all(parts) or len(parts) > 3:
+        raise ConfigError(f"--set {item!r}: KEY is 'name', 'seed', 'section.key' or 'section.part.key' "
+                          "(observe.wandb.mode)")
     try:
         value = yaml.safe_load(raw) if raw.strip() else None
     except yaml.YAMLError as e:
@@ -186,13 +187,22 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
         if len(parts) == 1:
             out[parts[0]] = value
             continue
-        section, key = parts
+        section, key = parts[0], parts[-1]
         current = out.get(section)
         if current is None:
             current = {}
         if not isinstance(current, dict):
-            raise ConfigError(f"--set {section}.{key}: {section} is not a section")
+            raise ConfigError(f"--set {'.'.join(parts)}: {section} is not a section")
         current = dict(current)
+        if len(parts) == 3:                    # a part of a section (observe.wandb.mode)
+            part = current.get(parts[1])
+            if part is None:
+                part = {}
+            if not isinstance(part, dict):
+                raise ConfigError(f"--set {'.'.join(parts)}: {section}.{parts[1]} is not a section")
+            current[parts[1]] = {**part, key: value}
+            out[section] = current
+            continue
         if section in KINDED and key == "kind" and current.get("kind", DEFAULT_KINDS[section]) != value:
             # A new kind starts from that kind's defaults: the old kind's keys may not exist there.
             current = {}
@@ -253,6 +263,6 @@ def load(path: str | Path | None, overrides: list[str] = ()) -> Config:
 
 
 __all__ = ["ALGORITHM_CONFIGS", "BUILTIN_CONFIGS", "Config", "ConfigError", "DEFAULT_KINDS", "EMConfig", "FaultsConfig",
-           "KINDED", "ObserveConfig", "ReplayConfig", "RuntimeConfig", "SECTIONS", "Strategy", "TASK_CONFIGS",
+           "KINDED", "ObserveConfig", "WandbConfig", "ReplayConfig", "RuntimeConfig", "SECTIONS", "Strategy", "TASK_CONFIGS",
            "apply_overrides", "builtin_configs", "check", "from_dict", "load", "parse_override", "read_yaml",
            "resolve_config", "to_dict"]

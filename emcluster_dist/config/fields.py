@@ -90,6 +90,8 @@ def coerce(value: Any, tp: Any, path: str) -> Any:
         if not isinstance(value, str):
             raise bad
         return value
+    if dataclasses.is_dataclass(tp):          # a section inside a section (observe.wandb)
+        return build(tp, value, path)
     raise ConfigError(f"{path}: unsupported field type {tp!r}")  # a programming error in this module
 
 

@@ -3,7 +3,7 @@ runtime, faults, observe. The kinded sections (tasks, algorithm) live with their
 algorithm (tasks/*.py, algorithms/*.py); rules across sections are in config/rules.py."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 from emcluster_dist.config.fields import ConfigError, bounded
@@ -165,6 +165,22 @@ class FaultsConfig:
 
 
 @dataclass
+class WandbConfig:
+    """Weights & Biases (the `wandb` extra): the driver alone logs one W&B run per training run (observe/wandb.py)."""
+
+    mode: Literal["off", "offline", "online"] = "off"
+    """off: no W&B; offline: write the W&B run under the run directory's wandb/ (no network; `wandb sync` uploads it later); online: log to the W&B server as the run goes (needs WANDB_API_KEY or `wandb login`)."""
+    project: str = "emcluster_dist"
+    """The W&B project the run goes to."""
+    entity: str | None = None
+    """The W&B team or user; null: the account's default entity."""
+
+    def check(self) -> None:
+        if self.mode != "off" and not self.project.strip():
+            raise ConfigError("observe.wandb.project: must name a project (W&B logs every run into one)")
+
+
+@dataclass
 class ObserveConfig:
     """What the run writes to its directory."""
 
@@ -178,3 +194,8 @@ class ObserveConfig:
     """Seconds between progress lines when the console is not a terminal."""
     plot_every: int = bounded(100, ge=0)
     """Draw the learning curve and the assignment picture (as `emcluster plot`) into TensorBoard every this many E-steps, and at the last; 0 never."""
+    wandb: WandbConfig = field(default_factory=WandbConfig)
+    """Weights & Biases, off by default: observe.wandb.mode, .project, .entity."""
+
+    def check(self) -> None:
+        self.wandb.check()

@@ -28,17 +28,28 @@ class RunObserver:
                                     resume_iteration if resume_iteration is not None else 0)
         self.checkpoints = CheckpointStore(self.run_dir / "checkpoints", cfg.observe.keep_checkpoints)
         self.tb = None
+        self.wandb = None
         # normalised scores beside the raw ones, where the task set has reference scores (Atari, MinAtar)
         from emcluster_dist.tasks.scores import normaliser
 
         self.normalise = normaliser(cfg.tasks.kind)
+        writers = []
         if cfg.observe.tensorboard:
-            from emcluster_dist.observe.tensorboard import TensorBoardSink
+            from emcluster_dist.observe.tensorboard import tensorboard_writer
 
-            self.tb = TensorBoardSink(self.run_dir / "tb", task_names,
-                                      purge_step=resume_from.env_steps if resume_from else None,
-                                      normalise=self.normalise,
-                                      eval_steps=resume_from.eval_steps if resume_from else 0)
+            writers.append(tensorboard_writer(self.run_dir / "tb", resume_from.env_steps if resume_from else None))
+        if cfg.observe.wandb.mode != "off":
+            from emcluster_dist.config import to_dict
+            from emcluster_dist.observe.wandb import WandbWriter
+
+            self.wandb = WandbWriter(cfg.observe.wandb, self.run_dir, to_dict(cfg), resume=resume_from is not None,
+                                     stream=stream)
+            writers.append(self.wandb)
+        if writers:                 # the same scalars and pictures to each (observe/tensorboard.py)
+            from emcluster_dist.observe.tensorboard import ScalarSink
+
+            self.tb = ScalarSink(writers, task_names, normalise=self.normalise,
+                                 eval_steps=resume_from.eval_steps if resume_from else 0)
         self.progress = Progress(cfg.em.iterations, n_policies, cfg.observe.progress_interval_s,
                                  stream or sys.stdout)
         self._step = resume_from.env_steps if resume_from else 0
@@ -97,6 +108,8 @@ class RunObserver:
                 summary[f"{n.tag}_mean"] = float(np.mean(list(scores.values())))
                 summary[f"{n.tag}_median"] = float(np.median(list(scores.values())))
         write_summary(self.run_dir, summary)
+        if self.wandb is not None:
+            self.wandb.summary({k: v for k, v in summary.items() if isinstance(v, (int, float, str, bool))})
         self.close()
 
     def close(self) -> None:
@@ -104,3 +117,4 @@ class RunObserver:
         if self.tb:
             self.tb.close()
             self.tb = None
+            self.wandb = None

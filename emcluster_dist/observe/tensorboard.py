@@ -1,9 +1,10 @@
-"""TensorBoard events under tb/, with namespaced tags (glossary: docs/metrics.md).
+"""The run's scalars and pictures with namespaced tags (glossary: docs/metrics.md), written to
+TensorBoard's events under tb/ and, where observe.wandb is on, to Weights & Biases (observe/wandb.py).
 
 The x axis is env_steps: training steps summed over all policies. Every event
 of iteration k is written at the env_steps count when that iteration began,
-so on resume `purge_step` hides exactly the events of the iterations the
-checkpoint does not cover.
+so on resume `purge_step` hides exactly the TensorBoard events of the
+iterations the checkpoint does not cover.
 """
 from __future__ import annotations
 
@@ -36,25 +37,53 @@ def assignment_image(returns: np.ndarray, assignment: np.ndarray, cell: int = 12
     return (img * 255).astype(np.uint8)
 
 
-class TensorBoardSink:
-    def __init__(self, logdir: Path, task_names: tuple[str, ...], purge_step: int | None,
-                 normalise=None, eval_steps: int = 0):
-        from torch.utils.tensorboard import SummaryWriter  # heavy import: only when TensorBoard is on
+def tensorboard_writer(logdir: Path, purge_step: int | None):
+    from torch.utils.tensorboard import SummaryWriter  # heavy import: only when TensorBoard is on
 
+    return SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
+
+
+class Writers:
+    """SummaryWriter's add_scalar and add_image, fanned out to every writer (TensorBoard's, W&B's);
+    `flush` ends one E-step's or M-step's writing (W&B logs it as one row)."""
+
+    def __init__(self, writers: list):
+        self.writers = writers
+
+    def add_scalar(self, tag: str, value: float, step: int) -> None:
+        for w in self.writers:
+            w.add_scalar(tag, value, step)
+
+    def add_image(self, tag: str, rgb: np.ndarray, step: int, dataformats: str = "HWC") -> None:
+        for w in self.writers:
+            w.add_image(tag, rgb, step, dataformats=dataformats)
+
+    def flush(self) -> None:
+        for w in self.writers:
+            w.flush()
+
+    def close(self) -> None:
+        for w in self.writers:
+            w.close()
+
+
+class ScalarSink:
+    def __init__(self, writers: list, task_names: tuple[str, ...], normalise=None, eval_steps: int = 0):
         self.task_names = task_names
         self.normalise = normalise        # tasks.scores.Normaliser (Atari, MinAtar) or None
         self._eval_steps = eval_steps
-        self.writer = SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
+        self.writer = Writers(writers)
 
     def record(self, key: str, value, step: int) -> None:
         """A scalar at `key`, or a (n_policies, n_tasks) matrix as `key`/policy_P/TASK scalars."""
         value = np.asarray(value, dtype=float)
         if value.ndim == 0:
             self.writer.add_scalar(key, float(value), step)
-            return
-        for p in range(value.shape[0]):
-            for t, name in enumerate(self.task_names):
-                self.writer.add_scalar(f"{key}/policy_{p}/{name}", float(value[p, t]), step)
+        else:
+            for p in range(value.shape[0]):
+                for t, name in enumerate(self.task_names):
+                    self.writer.add_scalar(f"{key}/policy_{p}/{name}", float(value[p, t]), step)
+        self.writer.flush()
 
     def e_step(self, step: int, eval_steps: int, returns: np.ndarray, assignment: np.ndarray,
                changed: int, wall_s: float, cost: EvalCost) -> None:
@@ -86,6 +115,7 @@ class TensorBoardSink:
             if scores:
                 w.add_scalar(f"eval/{n.tag}_mean", float(np.mean(list(scores.values()))), step)
                 w.add_scalar(f"eval/{n.tag}_median", float(np.median(list(scores.values()))), step)
+        w.flush()
 
     def m_step(self, step: int, results: list[TrainResult], wall_s: float) -> None:
         w = self.writer
@@ -100,9 +130,11 @@ class TensorBoardSink:
             w.add_scalar(f"train/policy_{r.policy}/episodes", r.episodes, step)
             for k, v in r.metrics.items():
                 w.add_scalar(f"train/policy_{r.policy}/{k}", v, step)
+        w.flush()
 
     def image(self, tag: str, rgb: np.ndarray, step: int) -> None:
         self.writer.add_image(tag, rgb, step, dataformats="HWC")
+        self.writer.flush()
 
     def close(self) -> None:
         self.writer.flush()

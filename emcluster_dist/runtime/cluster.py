@@ -7,7 +7,7 @@ import socket
 
 import ray
 
-from emcluster_dist import stopping
+from emcluster_dist import procs, stopping
 from emcluster_dist.config import RuntimeConfig
 from emcluster_dist.types import RunError
 
@@ -43,27 +43,13 @@ def orphaned_agents() -> list[int]:
     them) is no longer a raylet, they were handed to init. After a kill -9 of a driver that started
     a local instance, Ray 2.61's agents notice their raylet's death and log that they exit, but stay
     alive for a minute or two (measured: about 100 s)."""
-    out = []
-    for entry in os.scandir("/proc"):
-        if not entry.name.isdigit():
-            continue
-        try:
-            title = open(f"/proc/{entry.name}/cmdline", "rb").read().split(b"\0")[0].decode(errors="replace").strip()
-            if title not in AGENTS or entry.stat().st_uid != os.getuid():
-                continue
-            ppid = int(open(f"/proc/{entry.name}/stat").read().rsplit(")", 1)[1].split()[1])
-        except OSError:                       # gone meanwhile
-            continue
-        if not _is_raylet(ppid):
-            out.append(int(entry.name))
-    return out
+    me = os.getuid()
+    return [pid for pid in procs.pids()
+            if procs.program(pid) in AGENTS and procs.owner(pid) == me and not _is_raylet(procs.parent(pid))]
 
 
-def _is_raylet(pid: int) -> bool:
-    try:
-        return os.path.basename(open(f"/proc/{pid}/cmdline", "rb").read().split(b"\0")[0].decode()) == "raylet"
-    except OSError:
-        return False
+def _is_raylet(pid: int | None) -> bool:
+    return pid is not None and os.path.basename(procs.program(pid)) == "raylet"
 
 
 def reap_orphaned_agents() -> int:
@@ -110,8 +96,39 @@ def connect(rc: RuntimeConfig) -> None:
     stopping.reinstall()        # ray.init installed a handler that aborts the process on SIGTERM
 
 
+# The longest stop waits for actor processes that Ray already reports dead to exit.
+EXIT_WAIT_S = 5.0
+
+
+def exiting_actors() -> list[int]:
+    """Actor processes of the local instance this process started (its descendants titled
+    `ray::ClassName`) that are still alive; the instance's idle workers and agents are not counted."""
+    return [pid for pid in procs.descendants(os.getpid())
+            if procs.program(pid).startswith("ray::") and procs.program(pid).split()[0] not in ("ray::IDLE", *AGENTS)
+            and procs.alive(pid)]
+
+
+def mute_worker_output() -> None:
+    """Stop printing the actors' stdout and stderr in this driver (Ray's log_to_driver); their log
+    files in Ray's session directory keep it. A no-op where Ray's dispatcher is not found."""
+    try:
+        from ray._private.ray_logging import global_worker_stdstream_dispatcher
+    except ImportError:
+        return
+    global_worker_stdstream_dispatcher.remove_handler("ray_print_logs")
+
+
 def shutdown() -> None:
+    """Disconnect; a local instance this process started stops with it.
+
+    Ray reports a killed actor dead at once, while its process takes a moment longer to exit
+    (measured: 0.15 s for four busy actors on 2 idle cores, longer under load). A local instance
+    stopped inside that moment takes the raylet from under an exiting worker, whose core worker may
+    then abort and print its native stack trace into this driver's output (seen once after SIGTERM).
+    So the stop first waits, at most EXIT_WAIT_S, for the killed actors' processes to be gone. On a
+    cluster (runtime.address) none are this process's descendants, and shutdown only disconnects."""
     if ray.is_initialized():
+        procs.wait_gone(exiting_actors(), EXIT_WAIT_S)
         ray.shutdown()
 
 
