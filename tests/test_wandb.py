@@ -85,8 +85,9 @@ def test_an_offline_w_and_b_run_holds_what_tensorboard_holds_and_resume_continue
     first = emcluster("train", GRID, *common, "--set", "em.iterations=3")
     assert first.returncode == 0, first.stderr[-3000:]
     (line,) = [l for l in first.stdout.splitlines() if l.startswith("W&B: run ")]
-    assert "offline in" in line and f"wandb sync {run / 'wandb'}" in line, line
     (seg,) = segments(run)
+    (segment,) = (run / "wandb").glob("offline-run-*")
+    assert line.endswith(f"offline in {segment}; upload with: wandb sync {segment}"), line
     assert line.startswith(f"W&B: run {seg['id']}, ") and seg["project"] == "emcluster_dist"
 
     # the resolved config is the W&B run's config
@@ -117,7 +118,10 @@ def test_an_offline_w_and_b_run_holds_what_tensorboard_holds_and_resume_continue
     # --resume continues the same W&B run, its steps going on from where the first segment stopped
     again = emcluster("train", GRID, *common, "--resume", "--set", "em.iterations=5")
     assert again.returncode == 0, again.stderr[-3000:]
-    assert f"W&B: run {seg['id']} (resumed), offline in" in again.stdout
+    (later,) = set((run / "wandb").glob("offline-run-*")) - {segment}
+    assert f"W&B: run {seg['id']} (resumed), offline in {later}; upload with: wandb sync --append {later}\n" \
+        in again.stdout
+    assert "wandb: WARNING" not in again.stdout + again.stderr
     first_seg, second = segments(run)
     assert first_seg["id"] == second["id"] == seg["id"]
     assert min(r["_step"] for r in second["rows"]) == max(steps) + 1

@@ -76,7 +76,10 @@ class WandbWriter:
         try:
             self.run = wandb.init(
                 project=cfg.project, entity=cfg.entity, mode=cfg.mode, dir=str(run_dir), id=self.id,
-                name=Path(run_dir).name, config=config, resume="allow", reinit="create_new",
+                # offline, W&B ignores (and warns about) resume: the segments share the id, and
+                # `wandb sync --append` joins them
+                name=Path(run_dir).name, config=config, resume="allow" if cfg.mode == "online" else None,
+                reinit="create_new",
                 settings=wandb.Settings(console="off", silent=True, save_code=False, disable_git=True,
                                         disable_job_creation=True))
         except Exception as e:  # W&B's own errors (no login, no network in online mode)  # noqa: BLE001
@@ -85,8 +88,9 @@ class WandbWriter:
         self.run.define_metric("env_steps")
         self.run.define_metric("*", step_metric="env_steps")
         self._save()
-        where = (f"offline in {self.run.dir.rsplit('/files', 1)[0]}; upload with: wandb sync {self.dir}"
-                 if cfg.mode == "offline" else f"online: {self.run.url}")
+        segment = Path(self.run.dir).parent           # wandb/offline-run-<time>-<id>/files
+        upload = f"wandb sync --append {segment}" if state else f"wandb sync {segment}"
+        where = f"offline in {segment}; upload with: {upload}" if cfg.mode == "offline" else f"online: {self.run.url}"
         print(f"W&B: run {self.id}{' (resumed)' if state else ''}, {where}", file=stream or sys.stdout)
 
     def _save(self) -> None:
