@@ -241,10 +241,10 @@ class Soak:
             self._check_deadline()
             if not driver.running():
                 self._unplanned(driver)
-            procs = actors_of(driver.pid)
-            candidates = procs[fault.kind]
-            hot = busy(candidates + (procs["learner"] if needs_m_step else []))
-            learner_busy = any(p in hot for p in procs["learner"])
+            by_kind = actors_of(driver.pid)
+            candidates = by_kind[fault.kind]
+            hot = busy(candidates + (by_kind["learner"] if needs_m_step else []))
+            learner_busy = any(p in hot for p in by_kind["learner"])
             ready = [p for p in candidates if p in hot and (learner_busy or not needs_m_step)]
             if ready or (candidates and time.monotonic() > give_up):
                 break

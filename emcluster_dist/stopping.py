@@ -20,9 +20,21 @@ class Terminated(KeyboardInterrupt):
     """The process was sent SIGTERM."""
 
 
+_received = False
+
+
 def _on_sigterm(signum, frame) -> None:
+    global _received
     signal.signal(signal.SIGTERM, signal.SIG_IGN)      # once: the clean-up runs undisturbed
+    _received = True
     raise Terminated()
+
+
+def terminated(interrupt: KeyboardInterrupt) -> bool:
+    """Whether the stop was SIGTERM's. Not only a Terminated: a SIGTERM that arrives while the main
+    thread is blocked in Ray (ray.get, ray.wait) reaches the caller as a plain KeyboardInterrupt,
+    because Ray turns whatever a signal handler raises there into one (measured with Ray 2.61)."""
+    return isinstance(interrupt, Terminated) or _received
 
 
 _installed = False
@@ -44,8 +56,8 @@ def reinstall() -> None:
 
 def exit_code(interrupt: KeyboardInterrupt) -> int:
     """143 for SIGTERM, 130 for Ctrl-C."""
-    return EXIT_TERMINATED if isinstance(interrupt, Terminated) else 130
+    return EXIT_TERMINATED if terminated(interrupt) else 130
 
 
 def what(interrupt: KeyboardInterrupt) -> str:
-    return "stopped by SIGTERM" if isinstance(interrupt, Terminated) else "interrupted"
+    return "stopped by SIGTERM" if terminated(interrupt) else "interrupted"

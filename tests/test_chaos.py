@@ -66,6 +66,7 @@ def test_the_soak_refuses_a_used_directory_and_too_few_kills(tmp_path):
 @pytest.mark.timeout(1500)       # about 5 minutes alone, 8 beside the rest of the suite on 2 cores
 def test_the_chaos_soak_survives_every_fault_and_ends_identical_to_the_undisturbed_run(tmp_path):
     out = emcluster("soak", "--out", tmp_path / "soak", timeout=1400)
+    assert (tmp_path / "soak" / "report.json").exists(), (out.returncode, out.stdout[-3000:], out.stderr[-3000:])
     report = json.loads((tmp_path / "soak" / "report.json").read_text())
     assert out.returncode == 0, (report["line"], out.stdout[-3000:])
     assert report["identical"] and report["iterations"] == 40
