@@ -112,21 +112,34 @@ def test_a_driver_that_mutes_worker_output_prints_no_more_of_it(ray_local, capfd
 
 @pytest.mark.ray
 @pytest.mark.slow
-def test_a_sigterm_that_arrives_inside_ray_get_still_counts_as_sigterm():
+def test_a_sigterm_that_arrives_inside_ray_get_still_counts_as_sigterm(tmp_path):
     """Ray turns what a signal handler raises inside a blocking ray.get into a plain KeyboardInterrupt:
     the stop must still say SIGTERM and exit 143 (the chaos soak caught exit 130 there)."""
     script = """
-import os, signal, threading, time, ray
+import os, pathlib, signal, sys, threading, time, ray
 from emcluster_dist import stopping
 ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
 stopping.install()
-slow = ray.remote(lambda: time.sleep(60))
-threading.Timer(2, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
+started = pathlib.Path(sys.argv[1])
+
+@ray.remote
+def slow():
+    started.write_text("running")
+    time.sleep(120)
+
+def terminate_once_inside_the_get():      # the main thread is blocked in ray.get by then
+    while not started.exists():
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+threading.Thread(target=terminate_once_inside_the_get, daemon=True).start()
 try:
     ray.get(slow.remote())
 except KeyboardInterrupt as e:
     print(type(e).__name__, stopping.exit_code(e), stopping.what(e))
 ray.shutdown()
 """
-    out = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=180)
-    assert out.stdout.strip().splitlines()[-1] == "KeyboardInterrupt 143 stopped by SIGTERM", (out.stdout, out.stderr[-2000:])
+    out = subprocess.run([sys.executable, "-c", script, str(tmp_path / "started")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=240)
+    assert out.stdout.strip().endswith("KeyboardInterrupt 143 stopped by SIGTERM"), (out.stdout, out.stderr[-2000:])
