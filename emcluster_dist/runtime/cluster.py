@@ -123,10 +123,9 @@ def shutdown() -> None:
 
     Ray reports a killed actor dead at once, while its process takes a moment longer to exit
     (measured: 0.15 s for four busy actors on 2 idle cores, longer under load). A local instance
-    stopped inside that moment takes the raylet from under an exiting worker, whose core worker may
-    then abort and print its native stack trace into this driver's output (seen once after SIGTERM).
-    So the stop first waits, at most EXIT_WAIT_S, for the killed actors' processes to be gone. On a
-    cluster (runtime.address) none are this process's descendants, and shutdown only disconnects."""
+    stopped inside that moment takes the raylet from under workers still exiting. So the stop first
+    waits, at most EXIT_WAIT_S, for the killed actors' processes to be gone. On a cluster
+    (runtime.address) none are this process's descendants, and shutdown only disconnects."""
     if ray.is_initialized():
         procs.wait_gone(exiting_actors(), EXIT_WAIT_S)
         ray.shutdown()
