@@ -118,7 +118,7 @@ def test_a_sigterm_that_arrives_inside_ray_get_still_counts_as_sigterm(tmp_path)
     script = """
 import os, pathlib, signal, sys, threading, time, ray
 from emcluster_dist import stopping
-ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)   # never a `ray start` cluster
 stopping.install()
 started = pathlib.Path(sys.argv[1])
 
