@@ -38,6 +38,12 @@ def _failure(e: RayError) -> tuple[str, str]:
     return ("failed" if isinstance(e, RayTaskError) else "died"), (lines[-1] if lines else type(e).__name__)
 
 
+
+# A restore reads every segment of a policy's replay from disk, so it takes longer the fuller the
+# buffer, and a loaded machine slows it further: it waits at least this long, whatever a short
+# faults.m_step_stall_s (made to find hung M-steps within seconds) says.
+RESTORE_FLOOR_S = 60.0
+
 class ReplayLost(RunError):
     """A replay actor died where its newest rows were not on disk yet."""
 
@@ -237,16 +243,17 @@ class RayWorkers:
         return {"learner": self._answer([where(a) for a in self.learners], "a learner"),
                 "replay": self._answer([where(a) for a in self.replays], "a replay actor")}
 
-    def _answer(self, refs, what: str):
-        """`ray.get(refs)` within faults.m_step_stall_s (null: no limit): the calls outside an M-step's
-        watch (state loads, sizes) wait no longer than a stalled M-step may; past it the run stops with
-        one line (ActorHung), its last checkpoint intact."""
-        deadline = self.cfg.faults.m_step_stall_s
+    def _answer(self, refs, what: str, floor_s: float = 0.0):
+        """`ray.get(refs)` within faults.m_step_stall_s (null: no limit), and at least `floor_s`: the
+        calls outside an M-step's watch (state loads, sizes) wait no longer than a stalled M-step may;
+        past it the run stops with one line (ActorHung), its last checkpoint intact."""
+        stall = self.cfg.faults.m_step_stall_s
+        deadline = None if stall is None else max(stall, floor_s)
         try:
             return ray.get(refs, timeout=deadline)
         except ray.exceptions.GetTimeoutError:
-            raise ActorHung(f"{what} did not answer in {deadline:g} s (faults.m_step_stall_s): hung; "
-                            f"{AFTER_LOSS}") from None
+            which = "faults.m_step_stall_s" + (f", at least {floor_s:g} s here" if deadline > stall else "")
+            raise ActorHung(f"{what} did not answer in {deadline:g} s ({which}): hung; {AFTER_LOSS}") from None
 
     def _ask_of(self, handle) -> tuple[Ask, Any]:
         return next(pair for pair in reversed(self._spawned) if pair[1] is handle)
@@ -319,7 +326,7 @@ class RayWorkers:
                 self.replays[policy] = self._make_replay(policy)
                 self._wait_started([self._ask_of(self.replays[policy])])
                 self._answer(self.replays[policy].restore.remote(replay_rows),
-                             f"the new replay actor of policy {policy}, restoring its rows from disk,")
+                             f"the new replay actor of policy {policy}, restoring its rows from disk,", RESTORE_FLOOR_S)
             else:
                 stall = self.cfg.faults.m_step_stall_s
                 try:            # a replay that does not answer is as lost as a dead one (it may be hung)
@@ -478,7 +485,8 @@ class RayWorkers:
             refs = [r.restore.remote(rows) for r, rows in zip(self.replays, wanted)]
             for policy, (ref, rows) in enumerate(zip(refs, wanted)):
                 try:
-                    self._answer(ref, f"the replay actor of policy {policy}, restoring its rows from disk,")
+                    self._answer(ref, f"the replay actor of policy {policy}, restoring its rows from disk,",
+                                 RESTORE_FLOOR_S)
                 except RayTaskError as e:
                     raise ReplayLost(f"replay.persist: the replay of policy {policy} cannot be restored to the "
                                      f"{rows} rows its checkpoint names ({_failure(e)[1]}): its segments under "
