@@ -119,3 +119,16 @@ def test_non_finite_config_values_are_refused_naming_the_field(override, message
         C.load(CONFIGS / "pendulum.yaml", [override])
     assert str(e.value) == message
 
+
+
+@pytest.mark.parametrize("override,message", [
+    ("observe.plot_every.x=1", "observe.plot_every: is not a section, expected int, got {'x': 1}"),
+    ("observe.wandb.mode=offline", None),
+])
+def test_a_three_part_key_on_a_plain_field_says_it_is_not_a_section(override, message):
+    if message is None:
+        assert C.load(CONFIGS / "corner_grid.yaml", [override]).observe.wandb.mode == "offline"
+        return
+    with pytest.raises(C.ConfigError) as e:
+        C.load(CONFIGS / "corner_grid.yaml", [override])
+    assert str(e.value) == message

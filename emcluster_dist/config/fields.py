@@ -44,7 +44,9 @@ def _type_name(tp: Any) -> str:
 def coerce(value: Any, tp: Any, path: str) -> Any:
     """Check `value` against the type hint `tp`; return it (ints widened to float where a float is asked)."""
     origin = typing.get_origin(tp)
-    bad = ConfigError(f"{path}: expected {_type_name(tp)}, got {value!r}")
+    # a mapping where a value is asked: `--set observe.plot_every.x=1`, or a YAML block at a scalar key
+    what = "is not a section, expected" if isinstance(value, dict) else "expected"
+    bad = ConfigError(f"{path}: {what} {_type_name(tp)}, got {value!r}")
     if origin is Literal:
         if value not in typing.get_args(tp):
             raise ConfigError(f"{path}: must be one of {_type_name(tp)}, got {value!r}")
