@@ -1,4 +1,4 @@
-"""`emcluster analyse`: figures of docs/results.md computed from finished runs' checkpoints.
+"""`emcluster analyse`: figures of docs/results.md computed from finished runs (their checkpoints or summaries).
 
 - `racing RUN...`: every policy of each run re-scored from its checkpoints on the full E-step
   (`--episodes` per pair, the E-step's own start states), and the racing rules of em/race_replay.py
@@ -6,6 +6,8 @@
 - `grid-ties RUN...` (corner grid, tabular Q): at the E-steps that followed the last `--last`
   checkpoints, each task below 95% of optimal and the greedy path of its policy's Q-table: how
   often a path bumps a wall (a move that leaves the cell) and misses its goal within the time limit.
+- `scores RUN...`: per task of finished runs, the held-out return, the selection return and the
+  normalised score (Atari, MinAtar), with the tasks at `--target` or above.
 """
 from __future__ import annotations
 
@@ -141,4 +143,45 @@ def grid_ties(args) -> int:
     print(f"  E-steps with a task below 95% of optimal:                                {100 * below_steps / e_steps:5.1f}%")
     print(f"  E-steps with a task whose greedy path bumps a wall and misses its goal:  {100 * bump_steps / e_steps:5.1f}%")
     print(f"  tasks below 95%: {below:,}; of them, greedy paths that bump a wall and miss: {bumps:,}")
+    return 0
+
+
+def scores(args) -> int:
+    """Per finished run, per task: the final assignment's held-out return, the last E-step's (selection)
+    return beside it, and the held-out normalised score where the task set has reference scores
+    (tasks.scores: Atari, MinAtar); the tasks at `--target` or above, per run."""
+    import json
+
+    from emcluster_dist.tasks.scores import normaliser
+
+    rows, tasks, norm = [], None, None
+    for run in map(Path, args.runs):
+        path = run / "summary.json"
+        if not path.is_file():
+            raise UsageError(f"{run}: not a finished run (no summary.json)")
+        summary = json.loads(path.read_text())
+        if "held_out_returns" not in summary:
+            raise UsageError(f"{run}: its summary has no held-out scores (a run from before they existed)")
+        cfg, _ = load_config(str(run / "config.yaml"), [])
+        if tasks not in (None, summary["tasks"]):
+            raise UsageError(f"{run}: other tasks than {args.runs[0]}'s ({', '.join(tasks)})")
+        tasks, norm = summary["tasks"], normaliser(cfg.tasks.kind)
+        rows.append((run.name, summary))
+    cell = 24 if norm else 16
+    print("per task, the final assignment's held-out return (the last E-step's selection return)"
+          + (f", and its {norm.words}" if norm else ""))
+    print(f"{'run':<24}" + "".join(f"{t:>{cell}}" for t in tasks) + (f"  tasks >= {args.target:g}" if norm else ""))
+    for name, s in rows:
+        line = f"{name:<24}"
+        reached = known = 0
+        for t, (held, chosen) in enumerate(zip(s["held_out_returns"], s["returns"])):
+            text = f"{held:.2f} ({chosen:.2f})"
+            score = norm.score(tasks[t], held) if norm else None
+            if score is not None:
+                text += f" {score:5.2f}"
+                reached, known = reached + (score >= args.target), known + 1
+            line += f"{text:>{cell}}"
+        if norm:
+            line += f"  {reached} of {known}"
+        print(line)
     return 0

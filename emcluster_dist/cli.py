@@ -271,7 +271,7 @@ def cmd_bench(args) -> int:
 def cmd_analyse(args) -> int:
     from emcluster_dist import analyse
 
-    return {"racing": analyse.racing, "grid-ties": analyse.grid_ties}[args.what](args)
+    return {"racing": analyse.racing, "grid-ties": analyse.grid_ties, "scores": analyse.scores}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -379,18 +379,21 @@ def parser() -> argparse.ArgumentParser:
                                                         "CPU figure, or CUDA's with runtime.learner_gpus)")
     b.set_defaults(func=cmd_bench)
 
-    a = sub.add_parser("analyse", help="docs/results.md's figures from finished runs' checkpoints")
-    a.add_argument("what", choices=["racing", "grid-ties"],
+    a = sub.add_parser("analyse", help="docs/results.md's figures from finished runs")
+    a.add_argument("what", choices=["racing", "grid-ties", "scores"],
                    help="racing: every policy re-scored from the runs' checkpoints on the full E-step, and the "
                         "racing rules (with and without the Bonferroni split and the margin) raced on those "
                         "tables: races decided as the full E-step, episodes played; grid-ties (corner grid): "
                         "tasks below 95%% of optimal at the E-steps after the checkpoints, and how many of their "
-                        "greedy paths bump a wall and miss the goal")
+                        "greedy paths bump a wall and miss the goal; scores: per task, finished runs' held-out "
+                        "and selection returns and their normalised scores (Atari, MinAtar)")
     a.add_argument("runs", nargs="+", metavar="RUN_DIR", help="finished runs (their checkpoints are re-scored)")
     a.add_argument("--episodes", type=int, default=20, help="racing: episodes per pair of the re-scored E-steps "
                                                              "(default 20)")
     a.add_argument("--every", type=int, default=1, help="every K-th checkpoint, counted back from the newest")
     a.add_argument("--last", type=int, help="only the N newest checkpoints of each run")
+    a.add_argument("--target", type=float, default=0.6, help="scores: count the tasks whose normalised "
+                                                                "score is at least this (default 0.6)")
     a.set_defaults(func=cmd_analyse)
     return p
 

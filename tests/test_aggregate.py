@@ -306,3 +306,22 @@ def test_the_e_step_from_which_the_final_clustering_held_by_hand():
     (line,) = [l for l in text.splitlines() if l.strip().startswith("em ") and "median" in l]
     assert line.split()[1:] == ["median", "1.5,", "range", "1-2:", "em-seed0", "1,", "em-seed1", "2"]
     assert not [l for l in text.splitlines() if l.strip().startswith("single") and "median" in l]
+
+
+def test_normalised_curves_score_each_return_and_drop_the_tasks_without_a_reference():
+    import pyarrow as pa
+
+    from emcluster_dist.observe.aggregate import CURVES_SCHEMA, normalised_curves, summary_text
+
+    rows = {"strategy": ["em"] * 4, "variant": [""] * 4, "seed": [0] * 4, "run": ["em-seed0"] * 4,
+            "iteration": [0, 0, 1, 1], "env_steps": [0, 0, 100, 100], "task": ["a", "b", "a", "b"],
+            "policy": [0, 1, 0, 0], "return": [1.0, 5.0, 3.0, math.nan]}
+    curves = pa.table(rows, schema=CURVES_SCHEMA)
+    scored = normalised_curves(curves, lambda task, r: (r - 1.0) / 2.0 if task == "a" else None)
+    assert scored.schema == CURVES_SCHEMA
+    assert scored["task"].to_pylist() == ["a", "a"] and scored["return"].to_pylist() == [0.0, 1.0]
+    both = normalised_curves(curves, lambda task, r: r / 10.0)
+    assert both["return"].to_pylist()[:3] == [0.1, 0.5, 0.3] and math.isnan(both["return"].to_pylist()[3])
+    text = summary_text(scored, quantity="mean score", held_out={"em-seed0": 0.75})
+    assert "final mean score (95% CI)" in text.splitlines()[0] and "held out" in text.splitlines()[0]
+    assert text.splitlines()[1].split()[2] == "1.000"        # the last E-step's mean score

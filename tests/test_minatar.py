@@ -6,7 +6,7 @@ import pytest
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
 
-from conftest import CONFIGS
+from conftest import CONFIGS, emcluster
 
 MINATAR = ["tasks.kind=minatar", "algorithm.kind=iqn", "algorithm.torso=minatar"]
 
@@ -97,3 +97,18 @@ def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path):
     assert summary["env_steps"] >= 2 * 600 and set(summary["dqn_normalised"]) == set(summary["tasks"])
     assert summary["dqn_normalised"]["breakout"] == pytest.approx(dqn_normalised("breakout", summary["returns"][1]))
     assert len(acc.Scalars("eval/dqnns/breakout")) == 2
+    held = summary["held_out_dqn_normalised"]
+    assert held["breakout"] == pytest.approx(dqn_normalised("breakout", summary["held_out_returns"][1]))
+    assert summary["held_out_dqnns_mean"] == pytest.approx(np.mean(list(held.values())))
+    # the results page's commands on the finished run: the normalised curves and the per-game table
+    plotted = emcluster("plot", tmp_path / "r", "--out", tmp_path / "png", "--assignments", "none", timeout=120)
+    assert plotted.returncode == 0, plotted.stderr
+    assert (tmp_path / "png" / "learning_curves_dqnns.png").is_file()
+    lines = plotted.stdout.splitlines()
+    at = lines.index("DQN-normalised score (MinAtar paper, 1M frames), mean over tasks:")
+    assert "final mean score (95% CI)" in lines[at + 1] and "held out (95% CI)" in lines[at + 1]
+    assert float(lines[at + 2].split()[8]) == pytest.approx(summary["held_out_dqnns_mean"], abs=5e-4)
+    table = emcluster("analyse", "scores", tmp_path / "r", "--target", "-100", timeout=120)
+    assert table.returncode == 0, table.stderr
+    (row,) = [line for line in table.stdout.splitlines() if line.startswith("r ")]
+    assert row.endswith("5 of 5") and f"{summary['held_out_returns'][1]:.2f} ({summary['returns'][1]:.2f})" in row

@@ -122,6 +122,18 @@ def _natural(text: str) -> list:
     return [(0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", text)]
 
 
+def normalised_curves(curves: pa.Table, score) -> pa.Table:
+    """`curves` with each return replaced by its normalised score, `score(task, return)` (a
+    tasks.scores.Normaliser's), and the rows of tasks without a reference score left out."""
+    values = [None if math.isnan(r) else score(t, r)
+              for t, r in zip(curves["task"].to_pylist(), curves["return"].to_pylist())]
+    known = {t for t, v in zip(curves["task"].to_pylist(), values) if v is not None}
+    keep = [t in known for t in curves["task"].to_pylist()]
+    table = curves.set_column(curves.schema.get_field_index("return"), "return",
+                              pa.array([math.nan if v is None else v for v in values], pa.float64()))
+    return table.filter(pa.array(keep))
+
+
 def run_curves(run_dir: Path, variant: str = "") -> pa.Table:
     """One run's learning curve, read from its directory."""
     run_dir = Path(run_dir)
@@ -314,13 +326,14 @@ def _pm(mean: float, half: float) -> str:
 
 
 def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None = None, fraction: float = 0.95,
-                 tail: float = 0.1, held_out: dict[str, float] | None = None) -> str:
+                 tail: float = 0.1, held_out: dict[str, float] | None = None, quantity: str = "mean return") -> str:
     """The printed summary of runs: per (strategy, variant), the final mean return and its mean over the
     last `tail` of the E-steps (95% CI over seeds), where every run has one the held-out mean return
     (`held_out`: run -> the final assignment on fresh start states), the env steps, and, where every run's
     optimal returns are known, the env steps to `fraction` of optimal (over the runs that reached it); then, for groups
     whose assignment moves, the E-step from which each run's final clustering held; then the return
-    gap of EM over fixed random assignment per variant, where both ran."""
+    gap of EM over fixed random assignment per variant, where both ran. `quantity` names what `curves`
+    holds in the header (normalised_curves: "mean score")."""
     stats = run_stats(curves, optimal, fraction, tail)
     groups = _groups(_per_run(curves))
     width = max([len("strategy")] + [len(label(*g)) for g in groups])
@@ -328,7 +341,7 @@ def summary_text(curves: pa.Table, optimal: dict[str, dict[str, float]] | None =
     pct = f"{fraction:.0%}"
     held = held_out or {}
     with_held = bool(stats) and all(r in held for r in stats)
-    head = (f"{'strategy':<{width}} {'runs':>4}  {'final mean return (95% CI)':>26}  "
+    head = (f"{'strategy':<{width}} {'runs':>4}  {f'final {quantity} (95% CI)':>26}  "
             f"{f'mean of the last {tail:.0%} (CI)':>26}  " + (f"{'held out (95% CI)':>26}  " if with_held else "")
             + f"{'env steps':>11}")
     if with_optimal:

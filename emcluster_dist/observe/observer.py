@@ -100,13 +100,14 @@ class RunObserver:
 
     def finish(self, summary: dict) -> None:
         n = self.normalise
-        if n is not None:                       # normalised scores next to the raw ones
-            scores = {name: n.score(name, r) for name, r in zip(summary["tasks"], summary["returns"])}
-            scores = {name: v for name, v in scores.items() if v is not None}
-            if scores:
-                summary[n.key] = scores
-                summary[f"{n.tag}_mean"] = float(np.mean(list(scores.values())))
-                summary[f"{n.tag}_median"] = float(np.median(list(scores.values())))
+        if n is not None:       # normalised scores next to the raw ones: the selection's and the held-out
+            for prefix, returns in (("", summary["returns"]), ("held_out_", summary["held_out_returns"])):
+                scores = {name: n.score(name, r) for name, r in zip(summary["tasks"], returns)}
+                scores = {name: v for name, v in scores.items() if v is not None}
+                if scores:
+                    summary[prefix + n.key] = scores
+                    summary[f"{prefix}{n.tag}_mean"] = float(np.mean(list(scores.values())))
+                    summary[f"{prefix}{n.tag}_median"] = float(np.median(list(scores.values())))
         write_summary(self.run_dir, summary)
         if self.wandb is not None:
             self.wandb.summary({k: v for k, v in summary.items() if isinstance(v, (int, float, str, bool))})

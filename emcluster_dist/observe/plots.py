@@ -27,8 +27,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from emcluster_dist.observe.aggregate import (collect_curves, e_step_curves, mean_return_curves, return_gaps,
-                                              run_stats, summary_text)
+from emcluster_dist.observe.aggregate import (collect_curves, e_step_curves, mean_return_curves, normalised_curves,
+                                              return_gaps, run_stats, summary_text)
 
 X_LABEL = "training env steps (summed over the run's policies; evaluation steps not counted)"
 
@@ -98,9 +98,10 @@ def colours(n: int) -> list:
     return [cmap(i % cmap.N) for i in range(n)]
 
 
-def learning_curves(curves: pa.Table, path, title: str | None = None, strategy: str | None = None):
-    """Mean return with a 95% band per (strategy, variant) group; only `strategy`'s groups if given. Each
-    group its own colour, each strategy its own line style."""
+def learning_curves(curves: pa.Table, path, title: str | None = None, strategy: str | None = None,
+                    ylabel: str = "mean greedy return over tasks (95% CI over seeds)"):
+    """Mean return (or what `curves` holds: normalised scores) with a 95% band per (strategy, variant)
+    group; only `strategy`'s groups if given. Each group its own colour, each strategy its own line style."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=100)
     groups = [(name, c) for name, c in mean_return_curves(curves).items()
@@ -111,7 +112,7 @@ def learning_curves(curves: pa.Table, path, title: str | None = None, strategy: 
               colour, LINE_STYLES[strategies.index(c["strategy"]) % len(LINE_STYLES)])
     ax.set_xlabel(X_LABEL, fontsize=8)
     steps_axis(ax)
-    ax.set_ylabel("mean greedy return over tasks (95% CI over seeds)")
+    ax.set_ylabel(ylabel)
     ax.set_title(title or (f"{strategy}: learning curves" if strategy else "learning curves"), fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -243,6 +244,18 @@ def setting(run_dirs, curves: pa.Table) -> str:
     return ", ".join([" / ".join(names), f"{tasks} tasks", *([f"by {', '.join(keys)}"] if keys else [])])
 
 
+def _normaliser(run_dirs):
+    """The normalised score of the runs' task set (tasks.scores), or None: where it has no reference
+    scores, or the runs are of more than one task set kind."""
+    import yaml
+
+    from emcluster_dist.tasks.scores import normaliser
+
+    kinds = {((yaml.safe_load((Path(d) / "config.yaml").read_text()) or {}).get("tasks") or {}).get("kind")
+             for d in run_dirs}
+    return normaliser(kinds.pop()) if len(kinds) == 1 else None
+
+
 def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) -> list[Path]:
     """Every picture of the runs in `paths` into `out`, the assignment pictures of every run or of those
     named in `assignments` (directory names); the paths written. With `stream`, the summary table of
@@ -257,12 +270,21 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
         if unknown:
             raise FileNotFoundError(f"--assignments: no run directory {unknown[0]!r} among the runs")
     curves = collect_curves(dirs)
+    norm = _normaliser(dirs)
     if stream is not None:
         print(summary_text(curves, optimal_returns(dirs), held_out=held_out_means(dirs)) + "\n", file=stream)
+        if norm is not None:
+            print(f"{norm.words}, mean over tasks:\n"
+                  + summary_text(normalised_curves(curves, norm.score), quantity="mean score",
+                                 held_out=held_out_means(dirs, norm.score)) + "\n", file=stream)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     where = setting(dirs, curves)
     written = [learning_curves(curves, out / "learning_curves.png", title=f"{where}: learning curves")]
+    if norm is not None:            # Atari, MinAtar: the returns' scales differ by game (paper Figure 6)
+        written.append(learning_curves(normalised_curves(curves, norm.score), out / f"learning_curves_{norm.tag}.png",
+                                       title=f"{where}: {norm.words}", ylabel=f"mean {norm.words.split(' (')[0]} "
+                                                                               "over tasks (95% CI over seeds)"))
     groups = mean_return_curves(curves)
     if any(c["variant"] for c in groups.values()):
         for strategy in dict.fromkeys(c["strategy"] for c in groups.values()):
