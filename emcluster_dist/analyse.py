@@ -8,6 +8,10 @@
   often a path bumps a wall (a move that leaves the cell) and misses its goal within the time limit.
 - `scores RUN...`: per task of finished runs, the held-out return, the selection return and the
   normalised score (Atari, MinAtar), with the tasks at `--target` or above.
+- `seeds RUN...`: `emcluster bench seeds`' table from finished runs (a sweep's), without training
+  again: per run the clustering against the true grouping, the tasks at 95% of optimal and the
+  tasks below it; per group of seeds the counts; with `--last N`, the share of each run's last N
+  E-steps at which every task was at 95% of optimal or above.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ import numpy as np
 
 from emcluster_dist.em import race_replay
 from emcluster_dist.em import rules as em_rules
+from emcluster_dist.em.clusters import is_exact, is_pure
 from emcluster_dist.runner import load_config
 from emcluster_dist.types import EvalRequest, UsageError
 
@@ -104,9 +109,18 @@ def greedy_path(q: np.ndarray, env) -> tuple[bool, bool]:
     return bumped, False
 
 
-def grid_ties(args) -> int:
-    import pyarrow.parquet as pq
+def assigned_returns(run_dir: Path, names) -> dict[tuple[int, int], tuple[int, float]]:
+    """(E-step, task index) -> (the policy the task was assigned to, that policy's return there), from
+    the run's metrics (returns.parquet holds every scored pair, assignments.parquet the choice)."""
+    from emcluster_dist.observe.aggregate import run_curves
 
+    curve = run_curves(run_dir).to_pydict()
+    index = {name: t for t, name in enumerate(names)}
+    return {(it, index[task]): (policy, ret) for it, task, policy, ret in
+            zip(curve["iteration"], curve["task"], curve["policy"], curve["return"])}
+
+
+def grid_ties(args) -> int:
     runs = [Path(p) for p in args.runs]
     e_steps = below_steps = bump_steps = below = bumps = 0
     for run in runs:
@@ -117,9 +131,7 @@ def grid_ties(args) -> int:
         names = list(task_set.names)
         envs = [task_set.make_env(t, "eval") for t in range(len(names))]
         goals = [0.95 * task_set.optimal_return(t) for t in range(len(names))]
-        table = pq.read_table(run / "metrics" / "returns.parquet").to_pydict()
-        scored = {(it, names.index(task)): (policy, ret) for it, task, policy, ret in
-                  zip(table["iteration"], table["task"], table["policy"], table["return"])}
+        scored = assigned_returns(run, names)
         for path in paths:
             checkpoint = store.load(path)
             it = checkpoint.loop.iteration
@@ -184,4 +196,98 @@ def scores(args) -> int:
         if norm:
             line += f"  {reached} of {known}"
         print(line)
+    return 0
+
+
+# ---- the seeds table: emcluster bench seeds (runs it trains) and emcluster analyse seeds (finished runs)
+
+SEED_HEADER = (f"{'strategy':<13} {'seed':>4} {'exact':>5} {'pure':>5} {'>=95% tasks':>11} {'min frac':>8} "
+               f"{'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7}  assignment")
+
+
+def seed_row(group: str, seed: int, summary: dict, optimal, truth) -> dict:
+    """One run of the seeds table from its summary: the clustering against the true grouping (None
+    where the task set has none), the final E-step's return per task as a fraction of the optimum
+    (NaN where the task set has no known optimum, as the pendulum), the held-out mean."""
+    returns = np.array(summary["returns"])
+    frac = returns / optimal if optimal is not None else np.full(len(returns), np.nan)
+    return dict(strategy=group, seed=seed,
+                exact=None if truth is None else is_exact(summary["assignment"], truth),
+                pure=None if truth is None else is_pure(summary["assignment"], truth),
+                near=float((frac >= 0.95).mean()), min_frac=float(frac.min()),
+                mean_return=summary["mean_return"], held_out=summary.get("held_out_mean", float("nan")),
+                env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
+                assignment=summary["assignment"], frac=frac.tolist())
+
+
+def seed_line(row: dict) -> str:
+    return (f"{row['strategy']:<13} {row['seed']:>4} {str(row['exact']):>5} {str(row['pure']):>5} "
+            f"{row['near']:>11.2f} {row['min_frac']:>8.3f} {row['mean_return']:>8.3f} {row['held_out']:>8.3f} "
+            f"{row['env_steps']:>10,} {row['wall_s']:>7.1f}  {row['assignment']}")
+
+
+def seed_table(rows: list[dict], truth) -> list[str]:
+    """Per group of rows: exact and pure clusterings, seeds with every task at 95% of optimal, the
+    share of (seed, task) pairs there, the mean fraction of optimal, mean and held-out return."""
+    lines = [f"{'strategy':<13} {'exact':>6} {'pure':>6} {'all>=95%':>8} {'(seed,task)>=95%':>16} "
+             f"{'mean frac':>9} {'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7}"]
+    for group in dict.fromkeys(r["strategy"] for r in rows):
+        rs = [r for r in rows if r["strategy"] == group]
+        per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
+        exact = f"{sum(bool(r['exact']) for r in rs):>3}/{len(rs):<2}" if truth is not None else f"{'-':>6}"
+        pure = f"{sum(bool(r['pure']) for r in rs):>3}/{len(rs):<2}" if truth is not None else f"{'-':>6}"
+        lines.append(f"{group:<13} {exact} {pure} "
+                     f"{sum(r['near'] == 1.0 for r in rs):>5}/{len(rs):<2} {np.mean([r['near'] for r in rs]):>16.2f} "
+                     f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
+                     f"{np.mean([r['held_out'] for r in rs]):>8.3f} "
+                     f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")
+    return lines
+
+
+def seeds(args) -> int:
+    import json
+    import re
+
+    if args.last is not None and args.last < 1:
+        raise UsageError("--last: must be >= 1")
+    runs, rows, below, streaks, tasks = [Path(p) for p in args.runs], [], [], [], None
+    optimal = truth = None
+    for run in runs:
+        path = run / "summary.json"
+        if not path.is_file():
+            raise UsageError(f"{run}: not a finished run (no summary.json)")
+        summary = json.loads(path.read_text())
+        cfg, task_set = load_config(str(run / "config.yaml"), [])
+        if tasks not in (None, summary["tasks"]):
+            raise UsageError(f"{run}: other tasks than {runs[0]}'s")
+        if tasks is None:
+            tasks = summary["tasks"]
+            known = [task_set.optimal_return(t) for t in range(len(tasks))]
+            optimal = None if any(v is None for v in known) else np.array(known)
+            truth = task_set.true_clusters()
+        group = re.sub(r"-seed\d+$", "", run.name)
+        row = seed_row(group, cfg.seed, summary, optimal, truth)
+        rows.append(row)
+        below.append([f"{tasks[t]} {f:.2f}" for t, f in enumerate(row["frac"]) if f < 0.95])
+        if args.last and optimal is not None:
+            scored = assigned_returns(run, tasks)
+            by_step: dict[int, np.ndarray] = {}
+            for (it, t), (_, ret) in scored.items():
+                by_step.setdefault(it, np.full(len(tasks), -np.inf))[t] = ret
+            last = [by_step[it] for it in sorted(by_step)[-args.last:]]
+            streaks.append(float(np.mean([(r / optimal >= 0.95).all() for r in last])))
+    print(f"{len(rows)} finished run{'s' if len(rows) > 1 else ''}, {len(tasks)} tasks; the final E-step's returns "
+          f"as fractions of the optimal return{'' if optimal is not None else ' (not known for this task set: NaN)'}")
+    print(SEED_HEADER)
+    for row in rows:
+        print(seed_line(row))
+    print()
+    print("\n".join(seed_table(rows, truth)))
+    if optimal is not None:
+        print()
+        print("tasks below 95% of optimal at the final E-step (fraction of optimal)"
+              + (f"; share of the last {args.last} E-steps with every task at >= 95%" if args.last else ""))
+        for k, (row, low) in enumerate(zip(rows, below)):
+            share = f"  [{100 * streaks[k]:.0f}% of the last {args.last}]" if args.last else ""
+            print(f"  {runs[k].name:<24} {', '.join(low) if low else '-'}{share}")
     return 0

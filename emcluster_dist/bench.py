@@ -33,7 +33,7 @@ from emcluster_dist import config as config_mod
 from emcluster_dist import precision
 from emcluster_dist.em import build_strategy, policies_of
 from emcluster_dist.em import STRATEGIES
-from emcluster_dist.em.clusters import is_exact, is_pure
+from emcluster_dist.analyse import SEED_HEADER, seed_line, seed_row, seed_table
 from emcluster_dist.runner import load_config
 from emcluster_dist.types import RunError, UsageError
 
@@ -126,8 +126,7 @@ def seeds(args) -> int:
     rows = []
     try:
         print(f"seeds benchmark: {task_set.kind}, {args.seeds} seeds, runs in {out}")
-        print(f"{'strategy':<13} {'seed':>4} {'exact':>5} {'pure':>5} {'>=95% tasks':>11} {'min frac':>8} "
-              f"{'mean ret':>8} {'env steps':>10} {'wall s':>7}  assignment")
+        print(SEED_HEADER)
         for strategy in strategies:
             extra = [f"em.strategy={strategy}"] if strategy else []
             for seed in range(args.seeds):
@@ -139,33 +138,11 @@ def seeds(args) -> int:
                                     stream=io.StringIO(), workers=workers)
                 finally:
                     workers.close()
-                # Task sets without a known optimum or grouping (pendulum) report NaN / None there.
-                frac = np.array(summary["returns"]) / optimal if optimal is not None \
-                    else np.full(len(task_set.names), np.nan)
-                row = dict(strategy=cfg.em.strategy, seed=seed,
-                           exact=None if truth is None else is_exact(summary["assignment"], truth),
-                           pure=None if truth is None else is_pure(summary["assignment"], truth),
-                           near=float((frac >= 0.95).mean()),
-                           min_frac=float(frac.min()), mean_return=summary["mean_return"],
-                           env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
-                           assignment=summary["assignment"], frac=frac.tolist())
+                row = seed_row(cfg.em.strategy, seed, summary, optimal, truth)
                 rows.append(row)
-                print(f"{row['strategy']:<13} {seed:>4} {str(row['exact']):>5} {str(row['pure']):>5} "
-                      f"{row['near']:>11.2f} {row['min_frac']:>8.3f} {row['mean_return']:>8.3f} "
-                      f"{row['env_steps']:>10,} {row['wall_s']:>7.1f}  {row['assignment']}", flush=True)
+                print(seed_line(row), flush=True)
         print()
-        print(f"{'strategy':<13} {'exact':>6} {'pure':>6} {'all>=95%':>8} {'(seed,task)>=95%':>16} "
-              f"{'mean frac':>9} {'mean ret':>8} {'env steps':>10} {'wall s':>7}")
-        for strategy in dict.fromkeys(r["strategy"] for r in rows):
-            rs = [r for r in rows if r["strategy"] == strategy]
-            per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
-            known = truth is not None
-            exact = f"{sum(bool(r['exact']) for r in rs):>3}/{len(rs):<2}" if known else f"{'-':>6}"
-            pure = f"{sum(bool(r['pure']) for r in rs):>3}/{len(rs):<2}" if known else f"{'-':>6}"
-            print(f"{strategy:<13} {exact} {pure} "
-                  f"{sum(r['near'] == 1.0 for r in rs):>5}/{len(rs):<2} {np.mean([r['near'] for r in rs]):>16.2f} "
-                  f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
-                  f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")
+        print("\n".join(seed_table(rows, truth)))
         write_json_atomic(out / "bench.json", rows)
         print(f"rows: {out / 'bench.json'}")
     finally:

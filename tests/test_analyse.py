@@ -1,5 +1,6 @@
 """emcluster analyse: figures of docs/results.md from finished runs' checkpoints."""
 import io
+import json
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -71,6 +72,24 @@ def test_rescoring_a_checkpoint_plays_the_e_step_that_followed_it(tmp_path):
     r = emcluster("analyse", "grid-ties", str(run), timeout=300)
     assert r.returncode == 0, r.stderr
     assert "each of their checkpoints (6 E-steps)" in r.stdout and "E-steps with a task below 95% of optimal" in r.stdout
+    # the tasks below 95% are judged on their assigned policy's return (every pair is in returns.parquet)
+    ts = make_task_set(cfg.tasks)
+    chosen = pq.read_table(run / "metrics" / "assignments.parquet").to_pydict()
+    low = {it: [] for it in range(1, 7)}
+    for it, task, policy in zip(chosen["iteration"], chosen["task"], chosen["policy"]):
+        if it in low and by_iteration[it][(task, policy)] < 0.95 * ts.optimal_return(names.index(task)):
+            low[it].append(task)
+    assert f"tasks below 95%: {sum(map(len, low.values())):,};" in r.stdout
+    share = sum(not low[it] for it in (3, 4, 5, 6)) / 4
+    r = emcluster("analyse", "seeds", str(run), "--last", "4", timeout=300)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((run / "summary.json").read_text())
+    final = [f"{t} " for t in names if t in low.get(6, [])]
+    (row,) = [line for line in r.stdout.splitlines() if line.startswith("em ") and " 0 " in line[:20]]
+    assert f"{summary['mean_return']:8.3f} {summary['held_out_mean']:8.3f}" in row
+    (below,) = [line for line in r.stdout.splitlines() if line.startswith("  em-seed0")]
+    assert below.endswith(f"[{100 * share:.0f}% of the last 4]") and all(t in below for t in final)
+    assert ("  -  [" in below) == (not final)
     bad = emcluster("analyse", "racing", str(tmp_path / "nothing"), timeout=60)
     assert bad.returncode == 2 and "not a run directory" in bad.stderr and "Traceback" not in bad.stderr
 
