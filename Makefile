@@ -61,6 +61,8 @@ results: $(STAMP)
 	$(SWEEP) configs/pendulum_multihead.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_multihead
 	$(SWEEP) configs/pendulum_pcgrad.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_pcgrad
 	$(BIN)/emcluster analyse grid-ties $(R)/grid/em-seed* --last 100 > $(R)/grid_ties.txt
+	$(BIN)/emcluster analyse seeds $(R)/chain/*-seed* --last 100 > $(R)/chain_seeds.txt
+	$(BIN)/emcluster analyse seeds $(R)/grid/*-seed* --last 100 > $(R)/grid_seeds.txt
 	$(BIN)/emcluster plot $(R)/chain --out docs/figures/chain --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid --out docs/figures/grid --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
