@@ -57,12 +57,15 @@ results: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(ALL) --out $(R)/grid
 	$(SWEEP) configs/corner_grid.yaml --seeds 5 --strategies em,random_fixed --vary em.n_policies=1,2,3,4,5,6 \
 		--out $(R)/grid_n
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set algorithm.bootstrap_truncated=true \
+		--out $(R)/grid_bootstrap
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,single,per_task --out $(R)/pendulum
 	$(SWEEP) configs/pendulum_multihead.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_multihead
 	$(SWEEP) configs/pendulum_pcgrad.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_pcgrad
 	$(BIN)/emcluster analyse grid-ties $(R)/grid/em-seed* --last 100 > $(R)/grid_ties.txt
 	$(BIN)/emcluster analyse seeds $(R)/chain/*-seed* --last 100 > $(R)/chain_seeds.txt
 	$(BIN)/emcluster analyse seeds $(R)/grid/*-seed* --last 100 > $(R)/grid_seeds.txt
+	$(BIN)/emcluster analyse seeds $(R)/grid_bootstrap/*-seed* > $(R)/grid_bootstrap_seeds.txt
 	$(BIN)/emcluster plot $(R)/chain --out docs/figures/chain --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid --out docs/figures/grid --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none
