@@ -390,7 +390,8 @@ def parser() -> argparse.ArgumentParser:
                         "greedy paths bump a wall and miss the goal; scores: per task, finished runs' held-out "
                         "and selection returns and their normalised scores (Atari, MinAtar); seeds: bench seeds' "
                         "table (clusters found, tasks at 95%% of optimal) from finished runs")
-    a.add_argument("runs", nargs="+", metavar="RUN_DIR", help="finished runs (their checkpoints are re-scored)")
+    a.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories (racing, grid-ties: their checkpoints "
+                                                             "are re-scored; scores, seeds: finished runs' summaries)")
     a.add_argument("--episodes", type=int, default=20, help="racing: episodes per pair of the re-scored E-steps "
                                                              "(default 20)")
     a.add_argument("--every", type=int, default=1, help="every K-th checkpoint, counted back from the newest")
