@@ -158,25 +158,35 @@ def grid_ties(args) -> int:
     return 0
 
 
-def scores(args) -> int:
-    """Per finished run, per task: the final assignment's held-out return, the last E-step's (selection)
-    return beside it, and the held-out normalised score where the task set has reference scores
-    (tasks.scores: Atari, MinAtar); the tasks at `--target` or above, per run."""
+def finished_runs(paths) -> list[tuple[Path, dict, object, object]]:
+    """(run directory, its summary, config, task set) of each finished run of `paths`, all of one task
+    list; a directory without summary.json, or with other tasks than the first's, is a usage error."""
     import json
 
-    from emcluster_dist.tasks.scores import normaliser
-
-    rows, tasks, norm = [], None, None
-    for run in map(Path, args.runs):
+    runs, tasks = [], None
+    for run in map(Path, paths):
         path = run / "summary.json"
         if not path.is_file():
             raise UsageError(f"{run}: not a finished run (no summary.json)")
         summary = json.loads(path.read_text())
+        cfg, task_set = load_config(str(run / "config.yaml"), [])
+        if tasks not in (None, summary["tasks"]):
+            raise UsageError(f"{run}: other tasks than {paths[0]}'s ({', '.join(tasks)})")
+        tasks = summary["tasks"]
+        runs.append((run, summary, cfg, task_set))
+    return runs
+
+
+def scores(args) -> int:
+    """Per finished run, per task: the final assignment's held-out return, the last E-step's (selection)
+    return beside it, and the held-out normalised score where the task set has reference scores
+    (tasks.scores: Atari, MinAtar); the tasks at `--target` or above, per run."""
+    from emcluster_dist.tasks.scores import normaliser
+
+    rows, tasks, norm = [], None, None
+    for run, summary, cfg, _ in finished_runs(args.runs):
         if "held_out_returns" not in summary:
             raise UsageError(f"{run}: its summary has no held-out scores (a run from before they existed)")
-        cfg, _ = load_config(str(run / "config.yaml"), [])
-        if tasks not in (None, summary["tasks"]):
-            raise UsageError(f"{run}: other tasks than {args.runs[0]}'s ({', '.join(tasks)})")
         tasks, norm = summary["tasks"], normaliser(cfg.tasks.kind)
         rows.append((run.name, summary))
     cell = 24 if norm else 16
@@ -203,6 +213,13 @@ def scores(args) -> int:
 
 SEED_HEADER = (f"{'strategy':<13} {'seed':>4} {'exact':>5} {'pure':>5} {'>=95% tasks':>11} {'min frac':>8} "
                f"{'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7}  assignment")
+
+
+def references(task_set) -> tuple[np.ndarray | None, object]:
+    """The task set's optimal return per task (None where one is not known, as on the pendulum) and
+    its true grouping (None where it has none): what the seeds table judges runs against."""
+    known = [task_set.optimal_return(t) for t in range(len(task_set.names))]
+    return (None if any(v is None for v in known) else np.array(known)), task_set.true_clusters()
 
 
 def seed_row(group: str, seed: int, summary: dict, optimal, truth) -> dict:
@@ -245,26 +262,15 @@ def seed_table(rows: list[dict], truth) -> list[str]:
 
 
 def seeds(args) -> int:
-    import json
     import re
 
     if args.last is not None and args.last < 1:
         raise UsageError("--last: must be >= 1")
-    runs, rows, below, streaks, tasks = [Path(p) for p in args.runs], [], [], [], None
-    optimal = truth = None
-    for run in runs:
-        path = run / "summary.json"
-        if not path.is_file():
-            raise UsageError(f"{run}: not a finished run (no summary.json)")
-        summary = json.loads(path.read_text())
-        cfg, task_set = load_config(str(run / "config.yaml"), [])
-        if tasks not in (None, summary["tasks"]):
-            raise UsageError(f"{run}: other tasks than {runs[0]}'s")
-        if tasks is None:
-            tasks = summary["tasks"]
-            known = [task_set.optimal_return(t) for t in range(len(tasks))]
-            optimal = None if any(v is None for v in known) else np.array(known)
-            truth = task_set.true_clusters()
+    finished = finished_runs(args.runs)
+    runs, rows, below, streaks = [run for run, *_ in finished], [], [], []
+    tasks = finished[0][1]["tasks"]
+    optimal, truth = references(finished[0][3])
+    for run, summary, cfg, _ in finished:
         group = re.sub(r"-seed\d+$", "", run.name)
         row = seed_row(group, cfg.seed, summary, optimal, truth)
         rows.append(row)

@@ -33,7 +33,7 @@ from emcluster_dist import config as config_mod
 from emcluster_dist import precision
 from emcluster_dist.em import build_strategy, policies_of
 from emcluster_dist.em import STRATEGIES
-from emcluster_dist.analyse import SEED_HEADER, seed_line, seed_row, seed_table
+from emcluster_dist.analyse import SEED_HEADER, references, seed_line, seed_row, seed_table
 from emcluster_dist.runner import load_config
 from emcluster_dist.types import RunError, UsageError
 
@@ -119,9 +119,7 @@ def seeds(args) -> int:
             raise UsageError(f"--strategies: unknown strategy {s!r} (known: {', '.join(STRATEGIES)})")
     base, task_set = load_config(args.config, args.set)
     out = Path(args.out) if args.out else Path("runs") / f"bench-seeds-{time.strftime('%Y%m%d-%H%M%S')}"
-    known = [task_set.optimal_return(t) for t in range(len(task_set.names))]
-    optimal = None if any(v is None for v in known) else np.array(known)
-    truth = task_set.true_clusters()
+    optimal, truth = references(task_set)
     cluster.connect(base.runtime)
     rows = []
     try:

@@ -276,7 +276,7 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
         if norm is not None:
             print(f"{norm.words}, mean over tasks:\n"
                   + summary_text(normalised_curves(curves, norm.score), quantity="mean score",
-                                 held_out=held_out_means(dirs, norm.score)) + "\n", file=stream)
+                                 held_out=held_out_means(dirs, f"held_out_{norm.tag}_mean")) + "\n", file=stream)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     where = setting(dirs, curves)

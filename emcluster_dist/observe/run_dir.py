@@ -5,7 +5,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from emcluster_dist.config import Config, ConfigError, from_dict, to_dict
@@ -119,24 +118,17 @@ def write_summary(run_dir: Path, summary: dict) -> None:
     write_json_atomic(run_dir / "summary.json", summary)
 
 
-def held_out_means(run_dirs, score=None) -> dict[str, float]:
+def held_out_means(run_dirs, key: str = "held_out_mean") -> dict[str, float]:
     """Per finished run directory (by name) whose summary has it: the held-out mean return (the final
-    assignment on fresh start states, after the last E-step); with `score` (a tasks.scores.Normaliser's),
-    the mean normalised score of the held-out returns over the tasks that have a reference."""
+    assignment on fresh start states, after the last E-step), or the summary's other held-out mean
+    `key`: `held_out_<tag>_mean`, the normalised score's (RunObserver.finish, Atari and MinAtar)."""
     out = {}
     for d in map(Path, run_dirs):
         path = d / "summary.json"
-        if not path.exists():
-            continue
-        summary = json.loads(path.read_text())
-        if summary.get("held_out_mean") is None:
-            continue
-        if score is None:
-            out[d.name] = float(summary["held_out_mean"])
-            continue
-        scores = [v for t, r in zip(summary["tasks"], summary["held_out_returns"]) if (v := score(t, r)) is not None]
-        if scores:
-            out[d.name] = float(np.mean(scores))
+        if path.exists():
+            held = json.loads(path.read_text()).get(key)
+            if held is not None:
+                out[d.name] = float(held)
     return out
 
 
