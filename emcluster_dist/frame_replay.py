@@ -12,7 +12,13 @@ transition: the n-step reward sum stops at the episode's end; the next state
 is the stack n steps on (or at the end of the episode); a stack never
 reaches back before its episode's first frame (those frames are zeros, as in
 the environment) and never into rows the ring has overwritten or not yet
-written. Numpy only: no Ray, no files.
+written.
+
+With `replay.persist` a FrameReplayServer logs every call that changes it
+(steps added under their stream, episodes abandoned, streams reset) as
+FrameLog rows, which observe.replay_segments puts on disk; replaying the log
+in order into a fresh server rebuilds it exactly: rings, cursors and the
+steps held back for unfinished episodes. Numpy only: no Ray, no files.
 """
 from __future__ import annotations
 
@@ -222,11 +228,13 @@ class FrameReplay:
         elif self.rings[task] is not None:
             self.rings[task].cut()
 
-    def reset_stream(self, stream) -> None:
+    def reset_stream(self, stream) -> int:
         """Drop what `stream` holds of an unfinished episode, and what its environments' streams
-        `(stream, slot)` hold (a writer that starts over)."""
-        for key in [k for k in self._held if k == stream or (isinstance(k, tuple) and k[0] == stream)]:
+        `(stream, slot)` hold (a writer that starts over); returns how many streams held something."""
+        keys = [k for k in self._held if k == stream or (isinstance(k, tuple) and k[0] == stream)]
+        for key in keys:
             del self._held[key]
+        return len(keys)
 
     def held_steps(self) -> int:
         """Steps held back for unfinished episodes, over all streams."""
@@ -253,6 +261,77 @@ class FrameSteps:
         return FrameSteps(*(getattr(self, f.name)[rows] for f in fields(self)))
 
 
+ADD, ABANDON, RESET = 0, 1, 2          # FrameLog.op: a step added, an episode abandoned, a stream reset
+_NO_SLOT = -2                            # FrameLog.stream[:, 1] of a stream that is not (writer, slot)
+
+
+def _stream_code(stream) -> tuple[int, int]:
+    """A stream key (None, a writer's index, or (writer or None, environment slot)) as two integers."""
+    if isinstance(stream, tuple):
+        base, slot = stream
+        code = (-1 if base is None else int(base), int(slot))
+    else:
+        code = (-1 if stream is None else int(stream), _NO_SLOT)
+    if code[0] < -1 or code[1] < _NO_SLOT or (isinstance(stream, tuple) and code[1] < 0):
+        raise ValueError(f"a frame replay stream must be None, an index >= 0 or (index, slot >= 0): {stream!r}")
+    return code
+
+
+def _stream_key(base: int, slot: int):
+    writer = None if base == -1 else int(base)
+    return writer if slot == _NO_SLOT else (writer, int(slot))
+
+
+@dataclass
+class FrameLog:
+    """Calls made on a FrameReplayServer, one row each, as `replay.persist` puts them on disk: a step
+    added (op ADD, with its frames, action, reward, flags and game), an episode abandoned (ABANDON, its
+    game) or a stream reset (RESET), each under its stream (`_stream_code`). A step's next frame is kept
+    only where the step ends an episode (zeros elsewhere): the only place a ring stores it."""
+
+    op: np.ndarray             # int8 [n]
+    stream: np.ndarray         # int64 [n, 2]
+    frame: np.ndarray          # uint8 [n, *frame_shape]
+    next_frame: np.ndarray
+    action: np.ndarray         # int64
+    reward: np.ndarray         # float32
+    terminated: np.ndarray     # bool
+    truncated: np.ndarray
+    task: np.ndarray           # int64
+
+    def __len__(self) -> int:
+        return len(self.op)
+
+    @staticmethod
+    def of_steps(steps: FrameSteps, stream) -> "FrameLog":
+        n = len(steps)
+        ends = np.asarray(steps.terminated, np.bool_) | np.asarray(steps.truncated, np.bool_)
+        next_frame = np.zeros(np.shape(steps.next_frame), np.uint8)       # untouched pages stay unallocated
+        next_frame[ends] = steps.next_frame[ends]
+        return FrameLog(np.full(n, ADD, np.int8), np.tile(np.array(_stream_code(stream), np.int64), (n, 1)),
+                        np.asarray(steps.frame, np.uint8), next_frame, np.asarray(steps.action, np.int64),
+                        np.asarray(steps.reward, np.float32), np.asarray(steps.terminated, np.bool_),
+                        np.asarray(steps.truncated, np.bool_), np.asarray(steps.task, np.int64))
+
+    @staticmethod
+    def of_call(op: int, task: int, stream, frame_shape: tuple[int, ...]) -> "FrameLog":
+        empty = np.zeros((1, *frame_shape), np.uint8)
+        return FrameLog(np.array([op], np.int8), np.array([_stream_code(stream)], np.int64), empty, empty.copy(),
+                        np.zeros(1, np.int64), np.zeros(1, np.float32), np.zeros(1, np.bool_),
+                        np.zeros(1, np.bool_), np.array([task], np.int64))
+
+    @staticmethod
+    def concat(logs: list["FrameLog"]) -> "FrameLog":
+        return FrameLog(*(np.concatenate([getattr(g, f.name) for g in logs]) for f in fields(FrameLog)))
+
+    def calls(self):
+        """(op, stream, rows) for each run of consecutive rows with the same op and stream, in order."""
+        key = np.concatenate([self.op[:, None].astype(np.int64), self.stream], axis=1)
+        cuts = np.flatnonzero((key[1:] != key[:-1]).any(axis=1)) + 1
+        for lo, hi in zip([0, *cuts.tolist()], [*cuts.tolist(), len(self)]):
+            yield int(self.op[lo]), _stream_key(*self.stream[lo].tolist()), slice(lo, hi)
+
+
 class FrameReplayServer:
     """A policy's FrameReplay as a replay service (replay.ReplayService): what its replay actor runs,
     or its learner's LocalReplay calls in-process.
@@ -268,6 +347,13 @@ class FrameReplayServer:
     environments of a batched player, runtime.train_envs_per_actor) each add
     under their own `stream`: a stream's steps are held back until its episode
     ends, and the whole episode is then written at once (FrameReplay.add).
+
+    With `segments` (observe.replay_segments.SegmentFiles, `replay.persist`)
+    every call that changes the replay is logged (FrameLog) and goes to disk
+    `segment_rows` rows at a time in the background; `persist` writes what is
+    pending and returns the number of rows logged, and `restore(rows)` replays
+    the log up to that count into a fresh replay, as ReplayServer does with
+    its rows.
     """
 
     keyed_by_task = True           # a batch is for one game's head
@@ -275,9 +361,12 @@ class FrameReplayServer:
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
                  gamma: float, reward_clip: float | None, segments=None, segment_rows: int = 50_000):
-        if segments is not None:       # config.py refuses replay.persist with iqn before a run starts
-            raise ValueError("replay.persist: not available for a frame replay yet")
-        self.replay = FrameReplay(capacity, frame_shape, stack, n_tasks, n_step, gamma, reward_clip)
+        self.args = (capacity, tuple(frame_shape), stack, n_tasks, n_step, gamma, reward_clip)
+        self.replay = FrameReplay(*self.args)
+        self.segments, self.segment_rows = segments, segment_rows
+        self.rows = 0                  # rows logged (with segments): steps added, episodes abandoned, streams reset
+        self._unwritten: list[FrameLog] = []
+        self._unwritten_rows = 0
 
     @property
     def rings(self) -> list[FrameRing | None]:
@@ -299,20 +388,43 @@ class FrameReplayServer:
                                     np.array([t.task for t in rows], np.int64)))
                 for stream, rows in by_stream.items()]
 
-    def add(self, steps: FrameSteps, stream=None) -> int:
+    def _log(self, entry: FrameLog) -> None:
+        if self.segments is None:
+            return
+        self.rows += len(entry)
+        self._unwritten.append(entry)
+        self._unwritten_rows += len(entry)
+        if self._unwritten_rows >= self.segment_rows:
+            self._write_segment()
+
+    def _write_segment(self) -> None:
+        if self._unwritten:
+            self.segments.write(self.rows - self._unwritten_rows, FrameLog.concat(self._unwritten))
+            self._unwritten, self._unwritten_rows = [], 0
+
+    def _add(self, steps: FrameSteps, stream) -> None:
         for i in range(len(steps)):
             self.replay.add(steps.frame[i][None], int(steps.action[i]), float(steps.reward[i]),
                             steps.next_frame[i][None], bool(steps.terminated[i]), bool(steps.truncated[i]),
                             int(steps.task[i]), stream)
+
+    def add(self, steps: FrameSteps, stream=None) -> int:
+        self._add(steps, stream)
+        self._log(FrameLog.of_steps(steps, stream))
         return len(self.replay)
 
     def abandon(self, task: int, stream=None) -> None:
         """The writer's episode in progress on `task` was cut (FrameReplay.abandon_episode)."""
         self.replay.abandon_episode(task, stream)
+        self._log(FrameLog.of_call(ABANDON, task, stream, self.replay.frame_shape))
 
     def reset_stream(self, stream) -> None:
-        """Drop what `stream` (and its environments' streams) holds of an unfinished episode."""
-        self.replay.reset_stream(stream)
+        """Drop what `stream` (and its environments' streams) holds of an unfinished episode. Logged only
+        where it dropped something: a writer that starts with nothing held (every new collector's client
+        resets its stream) leaves the log as it was, so a resumed run's row counts are the uninterrupted
+        run's."""
+        if self.replay.reset_stream(stream):
+            self._log(FrameLog.of_call(RESET, 0, stream, self.replay.frame_shape))
 
     def held_steps(self) -> int:
         return self.replay.held_steps()
@@ -346,7 +458,29 @@ class FrameReplayServer:
         return [0 if r is None else len(r) for r in self.replay.rings]
 
     def persist(self) -> int:
-        raise NotImplementedError("replay.persist: not available for a frame replay yet")
+        """Put every row logged so far on disk; returns how many there are."""
+        if self.segments is not None:
+            self._write_segment()
+            self.segments.flush()
+        return self.rows
 
     def restore(self, rows: int) -> int:
-        raise NotImplementedError("replay.persist: not available for a frame replay yet")
+        """Rebuild the replay from disk as it was after `rows` logged rows (the calls replayed in order);
+        later rows on disk are dropped."""
+        self.replay = FrameReplay(*self.args)
+        self._unwritten, self._unwritten_rows = [], 0
+        for log in self.segments.read_frames(rows, self.replay.frame_shape):
+            for op, stream, rows_of in log.calls():
+                if op == ADD:
+                    self._add(FrameSteps(log.frame[rows_of], log.action[rows_of], log.reward[rows_of],
+                                         log.next_frame[rows_of], log.terminated[rows_of], log.truncated[rows_of],
+                                         log.task[rows_of]), stream)
+                else:
+                    for task in log.task[rows_of].tolist():
+                        if op == ABANDON:
+                            self.replay.abandon_episode(task, stream)
+                        else:
+                            self.replay.reset_stream(stream)
+        self.segments.drop_from(rows)
+        self.rows = rows
+        return len(self.replay)

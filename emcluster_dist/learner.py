@@ -42,9 +42,12 @@ def replay_spec(cfg: Config, task_set) -> ReplaySpec | None:
     if kind == "frames":
         # a ring per game, allocated when the game is first played: a per-task policy fills one
         filled = len(em_rules.trainable_tasks(cfg.em, n_tasks, 0))
+        # with replay.persist, the log rows not yet on disk (up to replay.segment_rows of them, a frame and a
+        # next frame each) and their copy on the way there
+        pending = 4 * cfg.replay.segment_rows * int(np.prod(space.shape[1:])) if cfg.replay.persist else 0
         return ReplaySpec(FrameReplayServer, (a.buffer_capacity, space.shape[1:], space.shape[0], n_tasks, a.n_step,
                                               a.gamma, a.reward_clip),
-                          filled * frame_ring_bytes(a.buffer_capacity, space.shape[1:]))
+                          filled * frame_ring_bytes(a.buffer_capacity, space.shape[1:]) + pending)
     per_task = n_tasks if kind == "ring_per_task" else None
     return ReplaySpec(ReplayServer, (a.buffer_capacity, space.shape, task_set.action_space.shape, per_task),
                       a.buffer_capacity * (per_task or 1) * bytes_per_transition(space.shape, task_set.action_space.shape))

@@ -533,16 +533,26 @@ def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_previous_one(ra
 # ---------------------------------------------------------------- resume with the replay on disk
 
 
+# TD3's ring replay, and IQN's frame replay (MinAtar, two games) fed by a collector in fixed order, so that
+# its log holds steps of two streams (the learner's and the collector's) and each writer's stream reset
+PERSISTED = {"td3": ("pendulum.yaml", [*PENDULUM]),
+             "iqn": ("minatar_smoke.yaml", ["tasks.games=[breakout,freeway]", "em.steps_per_m_step=300",
+                                            "em.eval_steps=60", "algorithm.min_replay=100",
+                                            "algorithm.buffer_capacity=2000", "runtime.collector_sync_steps=100",
+                                            "runtime.collector_order=fixed"])}
+
+
 @pytest.mark.slow
-def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
+@pytest.mark.parametrize("kind", sorted(PERSISTED))
+def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path, kind):
     import io
 
     from emcluster_dist.runner import train
 
-    overrides = [*PENDULUM, "em.n_policies=1", "replay.persist=true", "replay.segment_rows=100",
-                 "em.iterations=3"]
-    cfg = C.load(CONFIGS / "pendulum.yaml", overrides)
-    short = C.load(CONFIGS / "pendulum.yaml", [*overrides[:-1], "em.iterations=2"])
+    config, base = PERSISTED[kind]
+    overrides = [*base, "em.n_policies=1", "replay.persist=true", "replay.segment_rows=100", "em.iterations=3"]
+    cfg = C.load(CONFIGS / config, overrides)
+    short = C.load(CONFIGS / config, [*overrides[:-1], "em.iterations=2"])
     ts = make_task_set(cfg.tasks)
     quiet = io.StringIO()
 

@@ -213,3 +213,89 @@ def test_a_learner_holding_its_frame_replay_draws_the_same_batches_into_reused_a
             np.testing.assert_array_equal(getattr(got, k), v, err_msg=k)
         first = first if first is not None else got.obs
         assert got.obs is first or np.shares_memory(got.obs, first)       # no allocation per update
+
+
+def _ring_state(server) -> list:
+    return [None if r is None else (r.size, r.cursor, r._episode_pos, r.frames.copy(), r.action.copy(),
+                                    r.reward.copy(), r.terminated.copy(), r.starts.copy(), r.pos.copy())
+            for r in server.rings]
+
+
+def _assert_same(a, b) -> None:
+    for x, y in zip(_ring_state(a), _ring_state(b), strict=True):
+        assert (x is None) == (y is None)
+        if x is not None:
+            assert x[:3] == y[:3]
+            for u, v in zip(x[3:], y[3:]):
+                np.testing.assert_array_equal(u, v)
+    assert {k: len(v) for k, v in a.replay._held.items()} == {k: len(v) for k, v in b.replay._held.items()}
+    for k, rows in a.replay._held.items():
+        for r, s in zip(rows, b.replay._held[k], strict=True):
+            ends = r[4] or r[5]                   # a held step's next frame is stored only at its episode's end
+            for i, (u, v) in enumerate(zip(r, s, strict=True)):
+                if i != 3 or ends:
+                    np.testing.assert_array_equal(u, v)
+
+
+def test_a_persisted_frame_replay_is_restored_exactly_held_episodes_and_later_calls_included(tmp_path):
+    """replay.persist for a frame replay: every call that changes it (steps under their streams, an
+    abandoned episode, a reset stream) is logged to disk; restore(rows) replays the log to that count into
+    a fresh server (rings, cursors and held-back steps as they were), drops the rows past it, and the
+    restored server then goes on exactly as the one that never stopped."""
+    from emcluster_dist.frame_replay import FrameReplayServer, FrameSteps
+    from emcluster_dist.observe.replay_segments import SegmentFiles
+
+    def calls(rng, n_calls):
+        for _ in range(n_calls):
+            kind = rng.random()
+            stream = [None, 0, 1, (0, 1), (None, 2)][int(rng.integers(5))]
+            if kind < 0.05:
+                yield "abandon", (int(rng.integers(3)), stream)
+            elif kind < 0.08:
+                yield "reset_stream", (stream,)
+            else:
+                n = int(rng.integers(1, 12))
+                frames = rng.integers(0, 255, (n, 3, 4), dtype=np.uint8)
+                end = rng.random(n) < 0.15
+                terminated = end & (rng.random(n) < 0.5)
+                yield "add", (FrameSteps(frames, rng.integers(0, 4, n), rng.normal(size=n).astype(np.float32),
+                                         rng.integers(0, 255, (n, 3, 4), dtype=np.uint8), terminated,
+                                         end & ~terminated, rng.integers(0, 3, n)), stream)
+
+    def server(root):
+        return FrameReplayServer(150, (3, 4), 2, 3, 2, 0.9, None, segments=SegmentFiles(root), segment_rows=37)
+
+    plain = FrameReplayServer(150, (3, 4), 2, 3, 2, 0.9, None)        # without segments: the same replay
+    whole, cut = server(tmp_path / "whole"), server(tmp_path / "cut")
+    first, later = list(calls(np.random.default_rng(0), 120)), list(calls(np.random.default_rng(1), 60))
+    for name, args in first:
+        for s in (plain, whole, cut):
+            getattr(s, name)(*args)
+    assert plain.rows == 0 and cut.held_steps() > 0              # episodes in progress at the checkpoint
+    rows = cut.persist()
+    assert rows == whole.persist() > 150
+    from emcluster_dist.frame_replay import ABANDON, RESET
+    ops = np.concatenate([log.op for log in SegmentFiles(tmp_path / "cut").read_frames(rows, (3, 4))])
+    assert (ops == ABANDON).any() and (ops == RESET).any()       # each kind of call is in the log
+    for name, args in later[:30]:                                # an attempt that is redone: its rows are dropped
+        getattr(cut, name)(*args)
+    cut.persist()
+    restored = server(tmp_path / "cut")
+    assert restored.restore(rows) == whole.size()
+    _assert_same(restored, whole)
+    _assert_same(plain, whole)
+    assert sum(e - s for s, e, _ in SegmentFiles(tmp_path / "cut").segments()) == rows
+    for name, args in later:
+        for s in (restored, whole):
+            getattr(s, name)(*args)
+    _assert_same(restored, whole)
+    assert restored.persist() == whole.persist()
+    for task in range(3):
+        a, b = restored.sample(2, 8, task, seed=task), whole.sample(2, 8, task, seed=task)
+        assert (a is None) == (b is None)
+        for x, y in zip(a or [], b or []):
+            for k, v in vars(x).items():
+                np.testing.assert_array_equal(v, getattr(y, k))
+    again = server(tmp_path / "cut")
+    again.restore(restored.rows)
+    _assert_same(again, whole)

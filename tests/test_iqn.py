@@ -98,9 +98,11 @@ def test_refuses_what_is_not_stacked_frames():
         IQN(IQNConfig(), spaces.Box(-1, 1, (3,), np.float32), spaces.Discrete(2), 1)
 
 
-def test_config_checks():
-    with pytest.raises(C.ConfigError, match="replay.persist: not available for iqn.s frame replay"):
-        C.from_dict({"tasks": {"kind": "atari"}, "algorithm": {"kind": "iqn"}, "replay": {"persist": True}})
+def test_a_frame_replay_persists_through_its_replay_actor():
+    atari = {"tasks": {"kind": "atari"}, "algorithm": {"kind": "iqn"}}
+    assert C.from_dict({**atari, "replay": {"persist": True}}).replay.persist
+    with pytest.raises(C.ConfigError, match="replay.persist: needs replay.actor"):
+        C.from_dict({**atari, "replay": {"persist": True, "actor": False}})
 
 
 def test_the_quantile_embedding_is_dopamines_cos_pi_i_tau_for_i_1_to_64():

@@ -9,13 +9,10 @@ if TYPE_CHECKING:
     from emcluster_dist.config import Config
 
 ONLINE = ("tabular_q",)          # algorithms that learn from each step as it comes: no replay, no torch
-FRAME_REPLAY = ("iqn",)          # algorithms with a stacked-frame replay
 
 
 def check_across(cfg: Config) -> None:
     a, r = cfg.algorithm, cfg.runtime
-    if cfg.replay.persist and a.kind in FRAME_REPLAY:
-        raise ConfigError(f"replay.persist: not available for {a.kind}'s frame replay yet")
     if r.learner_gpus > 0 and a.kind in ONLINE:
         raise ConfigError(f"runtime.learner_gpus: {a.kind} runs on the CPU; set it to 0")
     if r.collectors and not (cfg.replay.actor and a.kind not in ONLINE):

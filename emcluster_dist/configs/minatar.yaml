@@ -40,6 +40,10 @@ em:
   task_sampling: least_transitions
 runtime:
   evaluators: 1
+# a stopped run (make results-minatar continues it) resumes with its frame replays as they were: each
+# replay actor logs to RUN_DIR/replay/ (about 12 bytes per step, zstd; docs/fault-tolerance.md)
+replay:
+  persist: true
 observe:
   checkpoint_every: 1
   plot_every: 10

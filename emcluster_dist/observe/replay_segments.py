@@ -4,12 +4,16 @@ Layout of `replay/policy_000/`:
     seg_000000000000_000000050000.arrow   rows [0, 50000) of everything the buffer was given
     seg_000000050000_000000053120.arrow   ...
 
-A segment is one Arrow IPC file (one record batch: obs, action, next_obs as
-fixed-size float32 lists, reward, terminated, task), written under a
+A segment is one Arrow IPC file of one record batch, written under a
 temporary name, fsynced and renamed, on a background thread so that the
 replay actor keeps serving its learner while a large segment is written.
-Reading back replays the rows in order into a fresh buffer, which rebuilds
-its rings exactly (same rows, same cursors). Loading never unpickles.
+A ring replay's rows are transitions (obs, action, next_obs as fixed-size
+float32 lists, reward, terminated, task); a frame replay's are the calls of
+its log (frame_replay.FrameLog: op, stream, frame and next_frame as
+fixed-size uint8 lists, action, reward, terminated, truncated, task),
+compressed with zstd (frames are mostly zeros and repeats). Reading back
+replays the rows in order into a fresh buffer, which rebuilds its rings
+exactly (same rows, same cursors). Loading never unpickles.
 """
 from __future__ import annotations
 
@@ -24,6 +28,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.ipc as ipc
 
+from emcluster_dist.frame_replay import FrameLog
 from emcluster_dist.observe.files import fsync_dir
 from emcluster_dist.types import TransitionBatch
 
@@ -39,6 +44,28 @@ def _table(batch: TransitionBatch) -> pa.RecordBatch:
                             "next_obs": vectors(batch.next_obs),
                             "terminated": pa.array(np.asarray(batch.terminated, np.bool_)),
                             "task": pa.array(np.asarray(batch.task, np.int16))})
+
+
+def _frame_table(log: FrameLog) -> pa.RecordBatch:
+    def frames(x: np.ndarray) -> pa.Array:
+        flat = np.ascontiguousarray(x, np.uint8).reshape(len(x), -1)
+        return pa.FixedSizeListArray.from_arrays(pa.array(flat.reshape(-1)), flat.shape[1])
+    return pa.record_batch({"op": pa.array(log.op), "stream_writer": pa.array(log.stream[:, 0]),
+                            "stream_slot": pa.array(log.stream[:, 1]), "frame": frames(log.frame),
+                            "next_frame": frames(log.next_frame), "action": pa.array(log.action),
+                            "reward": pa.array(log.reward), "terminated": pa.array(log.terminated),
+                            "truncated": pa.array(log.truncated), "task": pa.array(log.task)})
+
+
+def _frame_log(rb: pa.RecordBatch, frame_shape: tuple) -> FrameLog:
+    def col(name: str) -> np.ndarray:
+        return rb.column(name).to_numpy(zero_copy_only=False)
+
+    def frames(name: str) -> np.ndarray:
+        return rb.column(name).flatten().to_numpy(zero_copy_only=False).reshape(len(rb), *frame_shape)
+    return FrameLog(col("op"), np.stack([col("stream_writer"), col("stream_slot")], axis=1), frames("frame"),
+                    frames("next_frame"), col("action"), col("reward"), col("terminated"), col("truncated"),
+                    col("task"))
 
 
 def _batch(rb: pa.RecordBatch, obs_shape: tuple, act_shape: tuple) -> TransitionBatch:
@@ -80,24 +107,27 @@ class SegmentFiles:
             finally:
                 self._queue.task_done()
 
-    def _write_now(self, start: int, batch: TransitionBatch) -> None:
+    def _write_now(self, start: int, batch: TransitionBatch | FrameLog) -> None:
         self.root.mkdir(parents=True, exist_ok=True)
-        self._write_segment(start, start + len(batch), _table(batch))
+        rb = _frame_table(batch) if isinstance(batch, FrameLog) else _table(batch)
+        self._write_segment(start, start + len(batch), rb)
         fsync_dir(self.root)
 
     def _write_segment(self, start: int, end: int, rb: pa.RecordBatch) -> None:
-        """Rows [start, end) as one IPC file: temporary name, fsync, rename (the caller fsyncs the directory)."""
+        """Rows [start, end) as one IPC file: temporary name, fsync, rename (the caller fsyncs the directory).
+        A frame log's segment is compressed (zstd); a transition segment is not."""
         final = self.root / f"seg_{start:012d}_{end:012d}.arrow"
         tmp = self.root / f".{final.name}.tmp"
+        options = ipc.IpcWriteOptions(compression="zstd" if "frame" in rb.schema.names else None)
         with open(tmp, "wb") as f:
-            with ipc.new_file(f, rb.schema) as writer:
+            with ipc.new_file(f, rb.schema, options=options) as writer:
                 writer.write_batch(rb)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, final)
 
-    def write(self, start: int, batch: TransitionBatch) -> None:
-        """Queue rows [start, start + len(batch)) for writing."""
+    def write(self, start: int, batch: TransitionBatch | FrameLog) -> None:
+        """Queue rows [start, start + len(batch)) for writing (transitions, or a frame replay's log)."""
         self._queue.put((start, batch))
 
     def flush(self) -> None:
@@ -117,7 +147,7 @@ class SegmentFiles:
                 found.append((int(m.group(1)), int(m.group(2)), p))
         return sorted(found)
 
-    def read(self, rows: int, obs_shape: tuple, act_shape: tuple) -> Iterator[TransitionBatch]:
+    def _record_batches(self, rows: int) -> Iterator[pa.RecordBatch]:
         """Rows [0, rows) in order, from the segments that hold them (a gap is an error)."""
         expected = 0
         for start, end, path in self.segments():
@@ -128,14 +158,22 @@ class SegmentFiles:
             with pa.memory_map(str(path)) as source:
                 reader = ipc.open_file(source)
                 for i in range(reader.num_record_batches):
-                    batch = _batch(reader.get_batch(i), obs_shape, act_shape)
                     lo, hi = max(expected - start, 0), min(end, rows) - start
                     if hi > lo:
-                        yield TransitionBatch(*(getattr(batch, f)[lo:hi] for f in
-                                                ("obs", "action", "reward", "next_obs", "terminated", "task")))
+                        yield reader.get_batch(i).slice(lo, hi - lo)
             expected = max(expected, min(end, rows))
         if expected < rows:
             raise OSError(f"{self.root}: replay holds {expected} rows on disk, {rows} were expected")
+
+    def read(self, rows: int, obs_shape: tuple, act_shape: tuple) -> Iterator[TransitionBatch]:
+        """A ring replay's transitions [0, rows) in order."""
+        for rb in self._record_batches(rows):
+            yield _batch(rb, obs_shape, act_shape)
+
+    def read_frames(self, rows: int, frame_shape: tuple) -> Iterator[FrameLog]:
+        """A frame replay's log rows [0, rows) in order."""
+        for rb in self._record_batches(rows):
+            yield _frame_log(rb, frame_shape)
 
     def drop_from(self, rows: int) -> None:
         """Delete what lies at or after row `rows` (rows of an attempt that is being redone);
