@@ -66,6 +66,8 @@ results: $(STAMP)
 	$(BIN)/emcluster analyse seeds $(R)/chain/*-seed* --last 100 > $(R)/chain_seeds.txt
 	$(BIN)/emcluster analyse seeds $(R)/grid/*-seed* --last 100 > $(R)/grid_seeds.txt
 	$(BIN)/emcluster analyse seeds $(R)/grid_bootstrap/*-seed* > $(R)/grid_bootstrap_seeds.txt
+	$(BIN)/emcluster analyse seeds $(R)/pendulum/*-seed* > $(R)/pendulum_seeds.txt
+	$(BIN)/emcluster analyse curves $(R)/pendulum/*-seed* > $(R)/pendulum_curves.txt
 	$(BIN)/emcluster plot $(R)/chain --out docs/figures/chain --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid --out docs/figures/grid --assignments em-seed0
 	$(BIN)/emcluster plot $(R)/grid_n --out docs/figures/grid_n --assignments none

@@ -8,6 +8,9 @@
   often a path bumps a wall (a move that leaves the cell) and misses its goal within the time limit.
 - `scores RUN...`: per task of finished runs, the held-out return, the selection return and the
   normalised score (Atari, MinAtar), with the tasks at `--target` or above.
+- `curves RUN...`: the numbers of `emcluster plot`'s learning_curves.png: per group of seeds, at every
+  `--every`-th E-step and the last, the env steps and the mean over seeds of the mean return over
+  tasks with its 95% half-width.
 - `seeds RUN...`: `emcluster bench seeds`' table from finished runs (a sweep's), without training
   again: per run the clustering against the true grouping, the tasks at 95% of optimal and the
   tasks below it; per group of seeds the counts; with `--last N`, the share of each run's last N
@@ -189,23 +192,47 @@ def scores(args) -> int:
             raise UsageError(f"{run}: its summary has no held-out scores (a run from before they existed)")
         tasks, norm = summary["tasks"], normaliser(cfg.tasks.kind)
         rows.append((run.name, summary))
-    cell = 24 if norm else 16
-    print("per task, the final assignment's held-out return (the last E-step's selection return)"
-          + (f", and its {norm.words}" if norm else ""))
-    print(f"{'run':<24}" + "".join(f"{t:>{cell}}" for t in tasks) + (f"  tasks >= {args.target:g}" if norm else ""))
+    table = []
     for name, s in rows:
-        line = f"{name:<24}"
-        reached = known = 0
+        cells, reached, known = [], 0, 0
         for t, (held, chosen) in enumerate(zip(s["held_out_returns"], s["returns"])):
             text = f"{held:.2f} ({chosen:.2f})"
             score = norm.score(tasks[t], held) if norm else None
             if score is not None:
                 text += f" {score:5.2f}"
                 reached, known = reached + (score >= args.target), known + 1
-            line += f"{text:>{cell}}"
-        if norm:
-            line += f"  {reached} of {known}"
-        print(line)
+            cells.append(text)
+        table.append((name, cells, f"  {reached} of {known}" if norm else ""))
+    # each column as wide as its widest cell, two spaces apart
+    cell = max(len(text) for _, cells, _ in table for text in [*cells, *tasks]) + 2
+    first = max(24, *(len(name) + 2 for name, _, _ in table))
+    print("per task, the final assignment's held-out return (the last E-step's selection return)"
+          + (f", and its {norm.words}" if norm else ""))
+    print(f"{'run':<{first}}" + "".join(f"{t:>{cell}}" for t in tasks) + (f"  tasks >= {args.target:g}" if norm else ""))
+    for name, cells, tail in table:
+        print(f"{name:<{first}}" + "".join(f"{text:>{cell}}" for text in cells) + tail)
+    return 0
+
+
+def curves(args) -> int:
+    """Per (strategy, variant) group of the runs: at every `--every`-th E-step (and the last) that every
+    seed reached, the env steps (the seeds' mean), the mean over seeds of the mean return over tasks (each
+    task by its assigned policy) and its 95% half-width, as learning_curves.png draws them."""
+    from emcluster_dist.observe.aggregate import collect_curves, mean_return_curves
+
+    if args.every < 1:
+        raise UsageError("--every: must be >= 1")
+    try:
+        groups = mean_return_curves(collect_curves(args.runs))
+    except (FileNotFoundError, ValueError) as e:
+        raise UsageError(str(e)) from None
+    print("mean over seeds of the mean return over tasks (each task by its assigned policy) at each E-step, "
+          "with its 95% half-width (learning_curves.png)")
+    for name, g in groups.items():
+        n = len(g["mean"])
+        print(f"{name} ({g['seeds'][0] if n else 0} seeds)\n{'E-step':>8} {'env steps':>11} {'return':>10} {'95% CI':>10}")
+        for i in sorted(set(range(0, n, args.every)) | ({n - 1} if n else set())):
+            print(f"{i:>8} {g['env_steps'][i]:>11,.0f} {g['mean'][i]:>10.2f} {'+- ' + format(g['ci95'][i], '.2f'):>10}")
     return 0
 
 
@@ -231,15 +258,18 @@ def seed_row(group: str, seed: int, summary: dict, optimal, truth) -> dict:
     return dict(strategy=group, seed=seed,
                 exact=None if truth is None else is_exact(summary["assignment"], truth),
                 pure=None if truth is None else is_pure(summary["assignment"], truth),
-                near=float((frac >= 0.95).mean()), min_frac=float(frac.min()),
+                near=float((frac >= 0.95).mean()) if optimal is not None else float("nan"), min_frac=float(frac.min()),
                 mean_return=summary["mean_return"], held_out=summary.get("held_out_mean", float("nan")),
                 env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
                 assignment=summary["assignment"], frac=frac.tolist())
 
 
 def seed_line(row: dict) -> str:
-    return (f"{row['strategy']:<13} {row['seed']:>4} {str(row['exact']):>5} {str(row['pure']):>5} "
-            f"{row['near']:>11.2f} {row['min_frac']:>8.3f} {row['mean_return']:>8.3f} {row['held_out']:>8.3f} "
+    def known(x) -> str:                 # "-" where there is nothing to judge against (no true grouping)
+        return "-" if x is None else str(x)
+    near = "-" if np.isnan(row["near"]) else f"{row['near']:.2f}"   # "-": no known optimum (the pendulum)
+    return (f"{row['strategy']:<13} {row['seed']:>4} {known(row['exact']):>5} {known(row['pure']):>5} "
+            f"{near:>11} {row['min_frac']:>8.3f} {row['mean_return']:>8.3f} {row['held_out']:>8.3f} "
             f"{row['env_steps']:>10,} {row['wall_s']:>7.1f}  {row['assignment']}")
 
 
@@ -253,8 +283,10 @@ def seed_table(rows: list[dict], truth) -> list[str]:
         per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
         exact = f"{sum(bool(r['exact']) for r in rs):>3}/{len(rs):<2}" if truth is not None else f"{'-':>6}"
         pure = f"{sum(bool(r['pure']) for r in rs):>3}/{len(rs):<2}" if truth is not None else f"{'-':>6}"
-        lines.append(f"{group:<13} {exact} {pure} "
-                     f"{sum(r['near'] == 1.0 for r in rs):>5}/{len(rs):<2} {np.mean([r['near'] for r in rs]):>16.2f} "
+        near = [r["near"] for r in rs]
+        judged = (f"{sum(n == 1.0 for n in near):>5}/{len(rs):<2} {np.mean(near):>16.2f}" if not np.isnan(near).any()
+                  else f"{'-':>8} {'-':>16}")
+        lines.append(f"{group:<13} {exact} {pure} {judged} "
                      f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
                      f"{np.mean([r['held_out'] for r in rs]):>8.3f} "
                      f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")

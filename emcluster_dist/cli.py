@@ -273,7 +273,7 @@ def cmd_analyse(args) -> int:
     from emcluster_dist import analyse
 
     return {"racing": analyse.racing, "grid-ties": analyse.grid_ties, "scores": analyse.scores,
-            "seeds": analyse.seeds}[args.what](args)
+            "seeds": analyse.seeds, "curves": analyse.curves}[args.what](args)
 
 
 # ------------------------------------------------------------------ main
@@ -382,19 +382,22 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     a = sub.add_parser("analyse", help="docs/results.md's figures from finished runs")
-    a.add_argument("what", choices=["racing", "grid-ties", "scores", "seeds"],
+    a.add_argument("what", choices=["racing", "grid-ties", "scores", "seeds", "curves"],
                    help="racing: every policy re-scored from the runs' checkpoints on the full E-step, and the "
                         "racing rules (with and without the Bonferroni split and the margin) raced on those "
                         "tables: races decided as the full E-step, episodes played; grid-ties (corner grid): "
                         "tasks below 95%% of optimal at the E-steps after the checkpoints, and how many of their "
                         "greedy paths bump a wall and miss the goal; scores: per task, finished runs' held-out "
                         "and selection returns and their normalised scores (Atari, MinAtar); seeds: bench seeds' "
-                        "table (clusters found, tasks at 95%% of optimal) from finished runs")
+                        "table (clusters found, tasks at 95%% of optimal) from finished runs; curves: the mean return "
+                        "over seeds at each E-step, with its 95%% interval (learning_curves.png's numbers)")
     a.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories (racing, grid-ties: their checkpoints "
-                                                             "are re-scored; scores, seeds: finished runs' summaries)")
+                                                             "are re-scored; scores, seeds: finished runs' summaries; "
+                                                             "curves: runs' metrics)")
     a.add_argument("--episodes", type=int, default=20, help="racing: episodes per pair of the re-scored E-steps "
                                                              "(default 20)")
-    a.add_argument("--every", type=int, default=1, help="every K-th checkpoint, counted back from the newest")
+    a.add_argument("--every", type=int, default=1, help="every K-th checkpoint, counted back from the newest; "
+                                                            "curves: every K-th E-step, and the last")
     a.add_argument("--last", type=int, help="only the N newest checkpoints of each run; seeds: the share of each "
                                              "run's last N E-steps with every task at 95%% of optimal")
     a.add_argument("--target", type=float, default=0.6, help="scores: count the tasks whose normalised "

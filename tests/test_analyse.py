@@ -90,6 +90,16 @@ def test_rescoring_a_checkpoint_plays_the_e_step_that_followed_it(tmp_path):
     (below,) = [line for line in r.stdout.splitlines() if line.startswith("  em-seed0")]
     assert below.endswith(f"[{100 * share:.0f}% of the last 4]") and all(t in below for t in final)
     assert ("  -  [" in below) == (not final)
+    # curves: each E-step's mean over tasks of the assigned policy's return, every 4th and the last
+    r = emcluster("analyse", "curves", str(run), "--every", "4", timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = [line.split() for line in r.stdout.splitlines()[3:]]
+    assert [int(x[0]) for x in rows] == [0, 4, 6]
+    for x in rows:
+        it = int(x[0])
+        mine = [by_iteration[it][(t, p)] for it_, t, p in zip(chosen["iteration"], chosen["task"], chosen["policy"])
+                if it_ == it]
+        assert float(x[2]) == pytest.approx(np.mean(mine), abs=5e-3)
     bad = emcluster("analyse", "racing", str(tmp_path / "nothing"), timeout=60)
     assert bad.returncode == 2 and "not a run directory" in bad.stderr and "Traceback" not in bad.stderr
 

@@ -112,3 +112,5 @@ def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path):
     assert table.returncode == 0, table.stderr
     (row,) = [line for line in table.stdout.splitlines() if line.startswith("r ")]
     assert row.endswith("5 of 5") and f"{summary['held_out_returns'][1]:.2f} ({summary['returns'][1]:.2f})" in row
+    import re
+    assert len(re.split(r"\s{2,}", row.strip())) == 1 + 5 + 1          # the run, a cell per game, the count: apart
