@@ -34,7 +34,7 @@ from emcluster_dist import precision
 from emcluster_dist.em import build_strategy, policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.analyse import SEED_HEADER, references, seed_line, seed_row, seed_table
-from emcluster_dist.runner import load_config
+from emcluster_dist.runner import load_config, replay_segments_of
 from emcluster_dist.types import RunError, UsageError
 
 
@@ -56,8 +56,10 @@ def estep(args) -> int:
     if args.repeats < 1:
         raise UsageError("--repeats: must be >= 1")
     args.config = args.config or "corner_grid"
-    cfg, task_set = load_config(args.config, [*args.set, "runtime.evaluators=5"])
-    single = config_mod.load(args.config, [*args.set, "runtime.evaluators=5", "runtime.envs_per_actor=1"])
+    # a benchmark keeps no run directory: nothing to resume, so no replay on disk (replay.persist)
+    cfg, task_set = load_config(args.config, [*args.set, "runtime.evaluators=5", "replay.persist=false"])
+    single = config_mod.load(args.config, [*args.set, "runtime.evaluators=5", "runtime.envs_per_actor=1",
+                                           "replay.persist=false"])
     strategy = build_strategy(cfg.em, len(task_set.names), cfg.seed)
     n, pairs = strategy.n_policies, strategy.pairs()
     cluster.connect(cfg.runtime)
@@ -130,9 +132,10 @@ def seeds(args) -> int:
             for seed in range(args.seeds):
                 cfg, _ = load_config(args.config, [*args.set, *extra, f"seed={seed}", "observe.tensorboard=false"])
                 n = policies_of(cfg.em, len(task_set.names))
-                workers = RayWorkers.start(cfg, n)
+                run_dir = out / f"{cfg.em.strategy}-seed{seed}"
+                workers = RayWorkers.start(cfg, n, replay_segments=replay_segments_of(cfg, run_dir))
                 try:
-                    summary = train(cfg, task_set, out / f"{cfg.em.strategy}-seed{seed}", resume=False,
+                    summary = train(cfg, task_set, run_dir, resume=False,
                                     stream=io.StringIO(), workers=workers)
                 finally:
                     workers.close()
@@ -183,7 +186,8 @@ def learner(args) -> int:
         have_sb3 = True
     except ImportError:
         have_sb3 = False
-    overrides = ["tasks.lengths=[1.0]", "em.strategy=single", "runtime.evaluators=1", *args.set]
+    overrides = ["tasks.lengths=[1.0]", "em.strategy=single", "runtime.evaluators=1", *args.set,
+                 "replay.persist=false"]                # no run directory: nothing on disk to resume
     cfg, _ = load_config(args.config or "pendulum", overrides)
     if cfg.algorithm.kind != "td3":
         raise UsageError(f"bench learner: needs algorithm.kind td3, got {cfg.algorithm.kind}")

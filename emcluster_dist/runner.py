@@ -42,6 +42,18 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
     return cfg, task_set
 
 
+def replay_segments_of(cfg: Config, run_dir: Path | None):
+    """With replay.persist, where each policy's replay puts its segments (RUN_DIR/replay/policy_NNN), for
+    RayWorkers; None without it."""
+    if not cfg.replay.persist:
+        return None
+    if run_dir is None:
+        raise ValueError("replay.persist needs a run directory for the replay segments")
+    from emcluster_dist.observe.replay_segments import segment_files_in
+
+    return segment_files_in(run_dir)
+
+
 def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None = None, stream=None):
     """Check the memory, connect to Ray and create the actors: where a run of the CLI starts the runtime."""
     from emcluster_dist.learner import replay_spec
@@ -51,11 +63,7 @@ def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None =
     spec = replay_spec(cfg, task_set)
     if spec is not None:
         cluster.check_replay_memory(spec.nbytes, n_policies, local=cfg.runtime.address is None)
-    segments = None
-    if cfg.replay.persist:
-        from emcluster_dist.observe.replay_segments import segment_files_in
-
-        segments = segment_files_in(run_dir)
+    segments = replay_segments_of(cfg, run_dir)
     print(f"starting Ray: {placement.layout(cfg, n_policies, 0.0, 0.0, 0.0).describe()}", file=stream or sys.stdout)
     cluster.connect(cfg.runtime)
     workers = RayWorkers(cfg, placement.plan(cfg, n_policies), replay_segments=segments)

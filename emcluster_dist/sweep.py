@@ -111,7 +111,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     end by itself). A run still going `run_timeout_s` after it started has its workers closed, which
     ends it with its last checkpoint kept, and is reported failed; on Ctrl-C or SIGTERM every running
     run is ended the same way at once."""
-    from emcluster_dist.runner import load_config, train
+    from emcluster_dist.runner import load_config, replay_segments_of, train
     from emcluster_dist.runtime import placement
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
@@ -150,7 +150,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         share = placement.floor_share(slice_cpus / placement.actor_count(cfg, n))
         cfg = replace(cfg, runtime=replace(cfg.runtime, learner_cpus=share, evaluator_cpus=share,
                                            collector_cpus=share))
-        workers = RayWorkers.start(cfg, n)
+        workers = RayWorkers.start(cfg, n, replay_segments=replay_segments_of(cfg, run_dir))
         with lock:
             live[name] = (workers, time.monotonic())
         try:

@@ -94,6 +94,24 @@ def test_a_run_past_run_timeout_is_ended_reported_and_continued_by_the_next_swee
     assert again["runs"] == ["em-seed0"] and json.loads((run_dir / "summary.json").read_text())["iterations"] == 60
 
 
+def test_a_sweep_of_a_config_that_persists_its_replay_puts_each_runs_replay_in_its_directory(ray_local, tmp_path):
+    """replay.persist in a swept config (configs/minatar.yaml has it, so that make results-minatar resumes its
+    runs with their replays): each run's replay actors write under its own run directory."""
+    from emcluster_dist import sweep
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+    from emcluster_dist.observe.replay_segments import SegmentFiles
+
+    from conftest import PENDULUM
+
+    grid = [*PENDULUM, "em.n_policies=1", "em.iterations=1", "replay.persist=true", "observe.tensorboard=false"]
+    result = sweep.run(str(CONFIGS / "pendulum.yaml"), grid, ["single"], 1, tmp_path, stream=io.StringIO())
+    assert result["runs"] == ["single-seed0"] and not result["failed"], result
+    run = tmp_path / "single-seed0"
+    (state,) = CheckpointStore(run / "checkpoints").latest().states
+    segments = SegmentFiles(run / "replay" / "policy_000").segments()
+    assert state.counters["replay_rows"] == segments[-1][1] >= 300        # the M-step's rows, all on disk
+
+
 @pytest.mark.slow
 def test_ctrl_c_or_sigterm_ends_a_sweep_within_seconds_keeping_its_runs_checkpoints(tmp_path):
     import signal
