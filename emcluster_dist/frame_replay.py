@@ -304,14 +304,16 @@ class FrameLog:
 
     @staticmethod
     def of_steps(steps: FrameSteps, stream) -> "FrameLog":
+        """The rows of `steps`, copied: a replay actor's FrameSteps are views of Ray's object store, which
+        a row kept until its segment is written would otherwise pin there."""
         n = len(steps)
         ends = np.asarray(steps.terminated, np.bool_) | np.asarray(steps.truncated, np.bool_)
         next_frame = np.zeros(np.shape(steps.next_frame), np.uint8)       # untouched pages stay unallocated
         next_frame[ends] = steps.next_frame[ends]
         return FrameLog(np.full(n, ADD, np.int8), np.tile(np.array(_stream_code(stream), np.int64), (n, 1)),
-                        np.asarray(steps.frame, np.uint8), next_frame, np.asarray(steps.action, np.int64),
-                        np.asarray(steps.reward, np.float32), np.asarray(steps.terminated, np.bool_),
-                        np.asarray(steps.truncated, np.bool_), np.asarray(steps.task, np.int64))
+                        np.array(steps.frame, np.uint8), next_frame, np.array(steps.action, np.int64),
+                        np.array(steps.reward, np.float32), np.array(steps.terminated, np.bool_),
+                        np.array(steps.truncated, np.bool_), np.array(steps.task, np.int64))
 
     @staticmethod
     def of_call(op: int, task: int, stream, frame_shape: tuple[int, ...]) -> "FrameLog":
