@@ -653,3 +653,10 @@ def test_a_resume_whose_replay_segments_are_gone_stops_with_one_line(ray_local, 
         assert "\n" not in str(e.value)
     finally:
         workers.close()
+
+
+def test_a_restore_is_waited_for_in_proportion_to_its_rows_and_never_forever():
+    from emcluster_dist.runtime.ray_workers import RESTORE_FLOOR_S, RESTORE_ROWS_PER_S, restore_floor_s
+
+    assert restore_floor_s(None) == restore_floor_s(0) == restore_floor_s(1000) == RESTORE_FLOOR_S
+    assert restore_floor_s(50_000_000) == 50_000_000 / RESTORE_ROWS_PER_S == 10_000.0

@@ -39,10 +39,19 @@ def _failure(e: RayError) -> tuple[str, str]:
 
 
 
-# A restore reads every segment of a policy's replay from disk, so it takes longer the fuller the
-# buffer, and a loaded machine slows it further: it waits at least this long, whatever a short
-# faults.m_step_stall_s (made to find hung M-steps within seconds) says.
+# A restore reads every segment of a policy's replay from disk, so it takes longer the longer the
+# run (segments are not pruned), and a loaded machine slows it further: it waits at least
+# RESTORE_FLOOR_S, and at least the rows to restore at RESTORE_ROWS_PER_S, whatever a short
+# faults.m_step_stall_s (made to find hung M-steps within seconds) says. The rate is a floor well
+# under what was measured (a MinAtar frame log: 118,000 rows/s on 2 loaded cores), so that a week's
+# log is still restored, and a hung replay actor is still found, in bounded time.
 RESTORE_FLOOR_S = 60.0
+RESTORE_ROWS_PER_S = 5_000.0
+
+
+def restore_floor_s(rows: int | None) -> float:
+    """The least a replay's restore of `rows` rows is waited for."""
+    return max(RESTORE_FLOOR_S, (rows or 0) / RESTORE_ROWS_PER_S)
 
 class ReplayLost(RunError):
     """A replay actor died where its newest rows were not on disk yet."""
@@ -326,7 +335,8 @@ class RayWorkers:
                 self.replays[policy] = self._make_replay(policy)
                 self._wait_started([self._ask_of(self.replays[policy])])
                 self._answer(self.replays[policy].restore.remote(replay_rows),
-                             f"the new replay actor of policy {policy}, restoring its rows from disk,", RESTORE_FLOOR_S)
+                             f"the new replay actor of policy {policy}, restoring its rows from disk,",
+                             restore_floor_s(replay_rows))
             else:
                 stall = self.cfg.faults.m_step_stall_s
                 try:            # a replay that does not answer is as lost as a dead one (it may be hung)
@@ -486,7 +496,7 @@ class RayWorkers:
             for policy, (ref, rows) in enumerate(zip(refs, wanted)):
                 try:
                     self._answer(ref, f"the replay actor of policy {policy}, restoring its rows from disk,",
-                                 RESTORE_FLOOR_S)
+                                 restore_floor_s(rows))
                 except RayTaskError as e:
                     raise ReplayLost(f"replay.persist: the replay of policy {policy} cannot be restored to the "
                                      f"{rows} rows its checkpoint names ({_failure(e)[1]}): its segments under "
