@@ -199,7 +199,7 @@ def scores(args) -> int:
             text = f"{held:.2f} ({chosen:.2f})"
             score = norm.score(tasks[t], held) if norm else None
             if score is not None:
-                text += f" {score:5.2f}"
+                text += f" {score:.2f}"
                 reached, known = reached + (score >= args.target), known + 1
             cells.append(text)
         table.append((name, cells, f"  {reached} of {known}" if norm else ""))
