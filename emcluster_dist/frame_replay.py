@@ -26,6 +26,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from emcluster_dist.replay import PendingSegments
+
 
 @dataclass
 class StackedBatch:
@@ -365,10 +367,13 @@ class FrameReplayServer:
                  gamma: float, reward_clip: float | None, segments=None, segment_rows: int = 50_000):
         self.args = (capacity, tuple(frame_shape), stack, n_tasks, n_step, gamma, reward_clip)
         self.replay = FrameReplay(*self.args)
-        self.segments, self.segment_rows = segments, segment_rows
-        self.rows = 0                  # rows logged (with segments): steps added, episodes abandoned, streams reset
-        self._unwritten: list[FrameLog] = []
-        self._unwritten_rows = 0
+        self.segments = segments
+        self.pending = PendingSegments(segments, segment_rows, FrameLog.concat)
+
+    @property
+    def rows(self) -> int:
+        """Rows logged (with segments): steps added, episodes abandoned, streams reset."""
+        return self.pending.rows
 
     @property
     def rings(self) -> list[FrameRing | None]:
@@ -390,20 +395,6 @@ class FrameReplayServer:
                                     np.array([t.task for t in rows], np.int64)))
                 for stream, rows in by_stream.items()]
 
-    def _log(self, entry: FrameLog) -> None:
-        if self.segments is None:
-            return
-        self.rows += len(entry)
-        self._unwritten.append(entry)
-        self._unwritten_rows += len(entry)
-        if self._unwritten_rows >= self.segment_rows:
-            self._write_segment()
-
-    def _write_segment(self) -> None:
-        if self._unwritten:
-            self.segments.write(self.rows - self._unwritten_rows, FrameLog.concat(self._unwritten))
-            self._unwritten, self._unwritten_rows = [], 0
-
     def _add(self, steps: FrameSteps, stream) -> None:
         for i in range(len(steps)):
             self.replay.add(steps.frame[i][None], int(steps.action[i]), float(steps.reward[i]),
@@ -412,21 +403,23 @@ class FrameReplayServer:
 
     def add(self, steps: FrameSteps, stream=None) -> int:
         self._add(steps, stream)
-        self._log(FrameLog.of_steps(steps, stream))
+        if self.segments is not None:          # the log (replay.persist); without one, nothing built
+            self.pending.add(FrameLog.of_steps(steps, stream))
         return len(self.replay)
 
     def abandon(self, task: int, stream=None) -> None:
         """The writer's episode in progress on `task` was cut (FrameReplay.abandon_episode)."""
         self.replay.abandon_episode(task, stream)
-        self._log(FrameLog.of_call(ABANDON, task, stream, self.replay.frame_shape))
+        if self.segments is not None:
+            self.pending.add(FrameLog.of_call(ABANDON, task, stream, self.replay.frame_shape))
 
     def reset_stream(self, stream) -> None:
         """Drop what `stream` (and its environments' streams) holds of an unfinished episode. Logged only
         where it dropped something: a writer that starts with nothing held (every new collector's client
         resets its stream) leaves the log as it was, so a resumed run's row counts are the uninterrupted
         run's."""
-        if self.replay.reset_stream(stream):
-            self._log(FrameLog.of_call(RESET, 0, stream, self.replay.frame_shape))
+        if self.replay.reset_stream(stream) and self.segments is not None:
+            self.pending.add(FrameLog.of_call(RESET, 0, stream, self.replay.frame_shape))
 
     def held_steps(self) -> int:
         return self.replay.held_steps()
@@ -461,16 +454,13 @@ class FrameReplayServer:
 
     def persist(self) -> int:
         """Put every row logged so far on disk; returns how many there are."""
-        if self.segments is not None:
-            self._write_segment()
-            self.segments.flush()
-        return self.rows
+        return self.pending.persist()
 
     def restore(self, rows: int) -> int:
         """Rebuild the replay from disk as it was after `rows` logged rows (the calls replayed in order);
         later rows on disk are dropped."""
         self.replay = FrameReplay(*self.args)
-        self._unwritten, self._unwritten_rows = [], 0
+        self.pending.restart(0)
         for log in self.segments.read_frames(rows, self.replay.frame_shape):
             for op, stream, rows_of in log.calls():
                 if op == ADD:
@@ -484,5 +474,5 @@ class FrameReplayServer:
                         else:
                             self.replay.reset_stream(stream)
         self.segments.drop_from(rows)
-        self.rows = rows
+        self.pending.restart(rows)
         return len(self.replay)

@@ -257,6 +257,43 @@ class ReplayStore:
         return _interleave(parts, n_batches, batch_size)
 
 
+class PendingSegments:
+    """The rows a replay service has added and not yet put on disk (replay.persist): handed to its
+    segment files (observe.replay_segments.SegmentFiles) `segment_rows` at a time, to be written in
+    the background, and all of them at `persist`, which waits for the disk. `rows` counts every row
+    added; `concat` joins the service's batches (transitions, or a frame replay's log)."""
+
+    def __init__(self, segments, segment_rows: int, concat: Callable[[list], Any]):
+        self.segments, self.segment_rows, self.concat = segments, segment_rows, concat
+        self.rows = 0
+        self._unwritten: list = []
+        self._unwritten_rows = 0
+
+    def add(self, batch) -> None:
+        self.rows += len(batch)
+        if self.segments is not None:
+            self._unwritten.append(batch)
+            self._unwritten_rows += len(batch)
+            if self._unwritten_rows >= self.segment_rows:
+                self._write()
+
+    def _write(self) -> None:
+        if self._unwritten:
+            self.segments.write(self.rows - self._unwritten_rows, self.concat(self._unwritten))
+            self._unwritten, self._unwritten_rows = [], 0
+
+    def persist(self) -> int:
+        """Every row added so far on disk; returns how many there are."""
+        if self.segments is not None:
+            self._write()
+            self.segments.flush()
+        return self.rows
+
+    def restart(self, rows: int) -> None:
+        """After a restore to `rows` rows: nothing pending, the count at `rows`."""
+        self._unwritten, self._unwritten_rows, self.rows = [], 0, rows
+
+
 class ReplayServer:
     """One policy's replay, served to its learner: chunked adds, several batches per sample call.
 
@@ -277,10 +314,13 @@ class ReplayServer:
                  n_tasks: int | None = None, segments=None, segment_rows: int = 50_000):
         self.args = (capacity, obs_shape, act_shape, n_tasks)
         self.store = ReplayStore(*self.args)
-        self.segments, self.segment_rows = segments, segment_rows
-        self.rows = 0                  # rows ever added
-        self._unwritten: list[TransitionBatch] = []
-        self._unwritten_rows = 0
+        self.segments = segments
+        self.pending = PendingSegments(segments, segment_rows, concat)
+
+    @property
+    def rows(self) -> int:
+        """Rows ever added."""
+        return self.pending.rows
 
     @staticmethod
     def pack(steps: list[Transition], stream_of: StreamOf) -> list[tuple[Any, TransitionBatch]]:
@@ -289,35 +329,22 @@ class ReplayServer:
 
     def add(self, batch: TransitionBatch, stream: Any = None) -> int:
         self.store.add(batch)
-        self.rows += len(batch)
-        if self.segments is not None:
-            self._unwritten.append(batch)
-            self._unwritten_rows += len(batch)
-            if self._unwritten_rows >= self.segment_rows:
-                self._write_segment()
+        self.pending.add(batch)
         return len(self.store)
-
-    def _write_segment(self) -> None:
-        if self._unwritten:
-            self.segments.write(self.rows - self._unwritten_rows, concat(self._unwritten))
-            self._unwritten, self._unwritten_rows = [], 0
 
     def persist(self) -> int:
         """Put every row added so far on disk; returns how many there are."""
-        if self.segments is not None:
-            self._write_segment()
-            self.segments.flush()
-        return self.rows
+        return self.pending.persist()
 
     def restore(self, rows: int) -> int:
         """Rebuild the buffer from disk as it was after `rows` rows; later rows on disk are dropped."""
         self.store = ReplayStore(*self.args)
-        self._unwritten, self._unwritten_rows = [], 0
+        self.pending.restart(0)
         _, obs_shape, act_shape, _ = self.args
         for batch in self.segments.read(rows, obs_shape, act_shape):
             self.store.add(batch)
         self.segments.drop_from(rows)
-        self.rows = rows
+        self.pending.restart(rows)
         return len(self.store)
 
     def draw(self, n_batches: int, batch_size: int, task: int | None,
