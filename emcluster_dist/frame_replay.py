@@ -269,14 +269,10 @@ _NO_SLOT = -2                            # FrameLog.stream[:, 1] of a stream tha
 
 def _stream_code(stream) -> tuple[int, int]:
     """A stream key (None, a writer's index, or (writer or None, environment slot)) as two integers."""
-    if isinstance(stream, tuple):
-        base, slot = stream
-        code = (-1 if base is None else int(base), int(slot))
-    else:
-        code = (-1 if stream is None else int(stream), _NO_SLOT)
-    if code[0] < -1 or code[1] < _NO_SLOT or (isinstance(stream, tuple) and code[1] < 0):
+    base, slot = stream if isinstance(stream, tuple) else (stream, None)
+    if (base is not None and int(base) < 0) or (slot is not None and int(slot) < 0):
         raise ValueError(f"a frame replay stream must be None, an index >= 0 or (index, slot >= 0): {stream!r}")
-    return code
+    return (-1 if base is None else int(base), _NO_SLOT if slot is None else int(slot))
 
 
 def _stream_key(base: int, slot: int):
@@ -401,25 +397,31 @@ class FrameReplayServer:
                             steps.next_frame[i][None], bool(steps.terminated[i]), bool(steps.truncated[i]),
                             int(steps.task[i]), stream)
 
+    # Each call's log row (replay.persist; without segments none is built) is made before the replay
+    # changes, so that a stream the log cannot hold is refused with the replay as it was.
+
     def add(self, steps: FrameSteps, stream=None) -> int:
+        log = FrameLog.of_steps(steps, stream) if self.segments is not None else None
         self._add(steps, stream)
-        if self.segments is not None:          # the log (replay.persist); without one, nothing built
-            self.pending.add(FrameLog.of_steps(steps, stream))
+        if log is not None:
+            self.pending.add(log)
         return len(self.replay)
 
     def abandon(self, task: int, stream=None) -> None:
         """The writer's episode in progress on `task` was cut (FrameReplay.abandon_episode)."""
+        log = FrameLog.of_call(ABANDON, task, stream, self.replay.frame_shape) if self.segments is not None else None
         self.replay.abandon_episode(task, stream)
-        if self.segments is not None:
-            self.pending.add(FrameLog.of_call(ABANDON, task, stream, self.replay.frame_shape))
+        if log is not None:
+            self.pending.add(log)
 
     def reset_stream(self, stream) -> None:
         """Drop what `stream` (and its environments' streams) holds of an unfinished episode. Logged only
         where it dropped something: a writer that starts with nothing held (every new collector's client
         resets its stream) leaves the log as it was, so a resumed run's row counts are the uninterrupted
         run's."""
-        if self.replay.reset_stream(stream) and self.segments is not None:
-            self.pending.add(FrameLog.of_call(RESET, 0, stream, self.replay.frame_shape))
+        log = FrameLog.of_call(RESET, 0, stream, self.replay.frame_shape) if self.segments is not None else None
+        if self.replay.reset_stream(stream) and log is not None:
+            self.pending.add(log)
 
     def held_steps(self) -> int:
         return self.replay.held_steps()

@@ -299,3 +299,7 @@ def test_a_persisted_frame_replay_is_restored_exactly_held_episodes_and_later_ca
     again = server(tmp_path / "cut")
     again.restore(restored.rows)
     _assert_same(again, whole)
+    size = whole.size()
+    with pytest.raises(ValueError, match="stream must be None, an index >= 0"):   # -1 would read back as None
+        whole.add(steps_of([1], end_at=[0]), stream=-1)
+    assert whole.size() == size and whole.persist() == restored.rows             # refused before any change
