@@ -235,51 +235,74 @@ def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_ste
             np.testing.assert_array_equal(a.arrays[key], b.arrays[key])
 
 
+def the_second_size():
+    """The driver's size call after the second M-step (it asks one after each)."""
+    return lambda self, calls, args: calls == 2
+
+
+# how a replay actor fails in the second M-step -> (its method, when, how, what the one failure says)
+FAILING_REPLAY = {
+    # hung (alive, stuck) in a learner's batch request: the M-step's watch sees the learner make no progress
+    "hung in sample": ("sample", the_second_m_step, "hangs",
+                       r"the learner of policy \d made no progress for 4 s during the M-step of iteration 1 "
+                       r"\(faults.m_step_stall_s\): hung"),
+    # hung in the size the driver asks once the learner is done: the watch has ended, the size has its own deadline
+    "hung in size": ("size", the_second_size, "hangs",
+                     r"the replay actor of policy \d did not answer its size in 4 s after the M-step of "
+                     r"iteration 1 \(faults.m_step_stall_s\): hung"),
+    "dead in size": ("size", the_second_size, "dies",
+                     r"the replay actor of policy \d died after the M-step of iteration 1 \("),
+}
+
+
 @pytest.mark.slow
-def test_a_replay_actor_hung_in_sample_is_detected_replaced_from_disk_and_the_m_step_redone(ray_local, tmp_path,
-                                                                                          monkeypatch):
+@pytest.mark.parametrize("case", list(FAILING_REPLAY))
+def test_a_failing_replay_actor_is_detected_replaced_from_disk_and_the_m_step_redone(ray_local, tmp_path, monkeypatch,
+                                                                                    case):
     import ray
 
-    from conftest import hangs_once
+    from conftest import dies_once, hangs_once
     from emcluster_dist.replay import ReplayServer
     from emcluster_dist.runtime import ray_workers as rw
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64",
                                              "em.steps_per_m_step=600", "faults.m_step_stall_s=4"])
     want, want_states, want_sizes, _ = train_pendulum(cfg, tmp_path / "a")
-    # alive, but stuck in a learner's batch request in the second M-step: before, the M-step waited forever
-    monkeypatch.setattr(rw, "ReplayActor", ray.remote(hangs_once(ReplayServer, "sample", the_second_m_step(),
-                                                                 tmp_path / "hung")))
+    method, when, how, failure = FAILING_REPLAY[case]
+    # before, a hang in sample made the M-step wait forever, one in size stopped the run (ActorHung), and a
+    # death in size let Ray's error out of train
+    failing = {"hangs": hangs_once, "dies": dies_once}[how](ReplayServer, method, when(), tmp_path / "failed")
+    monkeypatch.setattr(rw, "ReplayActor", ray.remote(failing))
     start = time.time()
     got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
-    assert (tmp_path / "hung").exists() and time.time() - start < 120
+    assert (tmp_path / "failed").exists() and time.time() - start < 120
     assert len(events) == 1, events
-    assert re.search(r"the learner of policy \d made no progress for 4 s during the M-step of iteration 1 "
-                     r"\(faults.m_step_stall_s\): hung", events[0]), events[0]
-    assert [(r.env_steps, r.mean_episode_return) for r in got] == [(r.env_steps, r.mean_episode_return) for r in want]
+    assert re.search(failure, events[0]), events[0]
+    assert [(r.env_steps, r.mean_episode_return, r.metrics["replay_size"]) for r in got] == \
+           [(r.env_steps, r.mean_episode_return, r.metrics["replay_size"]) for r in want]
     assert sizes == want_sizes
     for a, b in zip(states, want_states):
         np.testing.assert_array_equal(a.arrays["actor/layers.0.weight"], b.arrays["actor/layers.0.weight"])
 
 
-def test_a_replay_actor_hung_outside_the_m_steps_watch_stops_the_run_with_one_line_within_the_deadline(
+def test_a_learner_hung_outside_the_m_steps_watch_stops_the_run_with_one_line_within_the_deadline(
         ray_local, monkeypatch, tmp_path):
     import ray
 
     from conftest import hangs_once
-    from emcluster_dist.replay import ReplayServer
     from emcluster_dist.runtime import ray_workers as rw
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=3"])
-    # alive, but stuck in the size the driver asks for after the M-step: before, the driver waited forever
-    monkeypatch.setattr(rw, "ReplayActor", ray.remote(hangs_once(ReplayServer, "size", lambda self, calls, args: True,
-                                                                 tmp_path / "hung")))
+    # alive, but stuck loading the checkpoint's state (a resume): no M-step to redo, so the run stops
+    hung = hangs_once(rw.WatchedLearner, "set_state", lambda self, calls, args: True, tmp_path / "hung")
+    monkeypatch.setattr(rw, "LearnerActor", ray.remote(concurrency_groups={"watch": 1})(hung))
     workers = ray_workers(cfg, 2)
     try:
+        states = workers.get_states()
         start = time.time()
-        with pytest.raises(rw.ActorHung, match=r"^a replay actor's size did not answer in 3 s "
+        with pytest.raises(rw.ActorHung, match=r"^a learner's set_state did not answer in 3 s "
                                                r"\(faults.m_step_stall_s\): hung; continue with --resume"):
-            workers.train(0, np.array([0, 1]))
+            workers.set_states(states)
         assert (tmp_path / "hung").exists() and time.time() - start < 60
     finally:
         workers.close()

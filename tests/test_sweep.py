@@ -136,7 +136,9 @@ def test_ctrl_c_or_sigterm_ends_a_sweep_within_seconds_keeping_its_runs_checkpoi
         _, err = proc.communicate(timeout=120)
         took = time.monotonic() - sent
         assert proc.returncode == code, err[-2000:]
-        assert took < 20, f"{sig.name}: {took:.1f} s to stop"
+        # docs/fault-tolerance.md: the runs are ended at once, then at most 30 s for their threads (a
+        # loaded 2-core machine has taken 20.3 s)
+        assert took < 40, f"{sig.name}: {took:.1f} s to stop"
         assert "interrupted" in err or "SIGTERM" in err
         for k in (0, 1):
             checkpoints = out / f"em-seed{k}" / "checkpoints"

@@ -63,8 +63,8 @@ AFTER_LOSS = ("continue with --resume, from the last checkpoint (intact; a run s
 
 
 class ActorHung(RunError):
-    """An actor did not answer a call outside the M-step's watch (a state load, a size) within
-    faults.m_step_stall_s."""
+    """An actor did not answer a call outside the M-step and its redo (a state load, a restore, a node
+    query) within faults.m_step_stall_s."""
 
 
 class WorkerStartFailed(RunError):
@@ -401,36 +401,58 @@ class RayWorkers:
     # ---------------------------------------------------------------- M-step
 
     def train(self, iteration: int, plan: Plan | np.ndarray, policies: list[int] | None = None) -> list[TrainResult]:
-        """The M-steps of `policies` (default every learner), concurrently; a learner or replay that dies is
-        restarted and its M-step redone. Policies left out (retired, em.n_policies auto) keep their state."""
+        """The M-steps of `policies` (default every learner), concurrently. A learner that dies or hangs in
+        its M-step, or a replay that dies or hangs in it or in the size asked after it, is restarted and
+        that policy's M-step redone from the state and replay rows it started with, one failure each.
+        Policies left out (retired, em.n_policies auto) keep their state."""
         plan_ref = ray.put(Plan.of(plan))
         replay_rows = self._persist() if self.cfg.replay.persist else [None] * self.n_policies
         start_states = self.states
-
-        def submit(policy: int) -> tuple[ray.ObjectRef, ray.ObjectRef]:
-            learner = self.learners[policy]
-            return learner.train.remote(iteration, plan_ref), learner.get_state.remote()
-
         chosen = list(range(self.n_policies)) if policies is None else list(policies)
         watch = StallWatch(self.cfg.faults.m_step_stall_s, self.stall_listener)
-        running = {}
-        for policy in chosen:
-            running[policy] = submit(policy)
+        running: dict[int, tuple[ray.ObjectRef, ray.ObjectRef]] = {}
+
+        def submit(policy: int) -> None:
+            learner = self.learners[policy]
+            running[policy] = learner.train.remote(iteration, plan_ref), learner.get_state.remote()
             watch.started(policy)
+
+        def redo(policy: int, what: str) -> None:
+            """One failure (`what`) spent; the policy on new actors, its M-step submitted again."""
+            if self._closing:
+                raise RunError("the workers were closed during the M-step")
+            self.budget.spend(what, "learner")
+            self._restart_policy(policy, start_states[policy], replay_rows[policy])
+            submit(policy)
+
+        for policy in chosen:
+            submit(policy)
         results: list[TrainResult | None] = [None] * self.n_policies
         states: list[PolicyState | None] = list(self.states)
+        sizes: dict[int, int] = {}
+        while running:
+            self._run_m_steps(iteration, running, watch, results, states, redo)
+            if self.replays:
+                got, failed = self._replay_sizes(iteration, [p for p in chosen if p not in sizes])
+                sizes.update(got)
+                for policy, what in failed.items():
+                    redo(policy, what)
+        for policy, size in sizes.items():
+            results[policy].metrics["replay_size"] = float(size)
+        self.states = states
+        self._state_refs = None
+        return [results[policy] for policy in chosen]
+
+    def _run_m_steps(self, iteration: int, running: dict, watch: StallWatch, results: list, states: list,
+                     redo: Callable[[int, str], None]) -> None:
+        """Wait for the `running` M-steps (policy -> train and get_state refs) into `results` and `states`;
+        a learner past the watch's deadline, or one that died, is handed to `redo`, which submits it again."""
         while running:
             done, _ = ray.wait([refs[1] for refs in running.values()], num_returns=1, timeout=watch.poll_s)
             if not done:
                 for policy in watch.stalled({p: self.learners[p] for p in running}):
-                    if self._closing:
-                        raise RunError("the workers were closed during the M-step")
-                    self.budget.spend(f"the learner of policy {policy} made no progress for "
-                                      f"{watch.stall_s:g} s during the M-step of iteration {iteration} "
-                                      "(faults.m_step_stall_s): hung", "learner")
-                    self._restart_policy(policy, start_states[policy], replay_rows[policy])
-                    running[policy] = submit(policy)
-                    watch.started(policy)
+                    redo(policy, f"the learner of policy {policy} made no progress for {watch.stall_s:g} s during "
+                                 f"the M-step of iteration {iteration} (faults.m_step_stall_s): hung")
                 continue
             policy = next(p for p, refs in running.items() if refs[1] == done[0])
             train_ref, state_ref = running.pop(policy)
@@ -444,18 +466,29 @@ class RayWorkers:
                 if self._closing:
                     raise
                 verb, cause = _failure(e)
-                self.budget.spend(f"the learner of policy {policy} {verb} during the M-step of iteration "
-                                  f"{iteration} ({cause})", "learner")
-                self._restart_policy(policy, start_states[policy], replay_rows[policy])
-                running[policy] = submit(policy)
-                watch.started(policy)
-        if self.replays:
-            sizes = self._answer([self.replays[p].size.remote() for p in chosen], "a replay actor's size")
-            for policy, size in zip(chosen, sizes):
-                results[policy].metrics["replay_size"] = float(size)
-        self.states = states
-        self._state_refs = None
-        return [results[policy] for policy in chosen]
+                redo(policy, f"the learner of policy {policy} {verb} during the M-step of iteration {iteration} "
+                             f"({cause})")
+
+    def _replay_sizes(self, iteration: int, policies: list[int]) -> tuple[dict[int, int], dict[int, str]]:
+        """The replay sizes of `policies` after their M-steps, all waited for within faults.m_step_stall_s
+        (null: no limit); and what happened to each replay that did not answer in time (hung: the M-step's
+        watch ends with the learner's last batch, so a replay that hangs then is seen only here) or died."""
+        refs = {policy: self.replays[policy].size.remote() for policy in policies}
+        stall = self.cfg.faults.m_step_stall_s
+        ready, _ = ray.wait(list(refs.values()), num_returns=len(refs), timeout=stall)
+        sizes, failed = {}, {}
+        for policy, ref in refs.items():
+            which = f"the replay actor of policy {policy}"
+            after = f"after the M-step of iteration {iteration}"
+            if ref not in ready:
+                failed[policy] = f"{which} did not answer its size in {stall:g} s {after} (faults.m_step_stall_s): hung"
+                continue
+            try:
+                sizes[policy] = int(ray.get(ref))
+            except RayError as e:
+                verb, cause = _failure(e)
+                failed[policy] = f"{which} {verb} {after} ({cause})"
+        return sizes, failed
 
     def train_one(self, policy: int, iteration: int, plan: Plan | np.ndarray, budget: int) -> TrainResult:
         """One policy's M-step of `budget` env steps, without the failure handling of `train` (benchmarks)."""
