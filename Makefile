@@ -121,11 +121,13 @@ results-minatar: $(STAMP)
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
 # Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
-# started together; both checkpoint at every evaluation, so run it again to continue. Then the
+# started together, seeds 0 and 1; both checkpoint at every evaluation, so run it again to continue. Then the
 # reduced leg-set EM run (configs/bipedal_legs_reduced.yaml, about 3 hours on 2 cores).
 results-walker: $(STAMP)
 	$(BIN)/emcluster bench walker walker_stock --steps 300000 --out $(R)/walker
 	mkdir -p docs/figures/walker && cp $(R)/walker/walker.png docs/figures/walker/
+	$(BIN)/emcluster bench walker walker_stock --steps 300000 --set seed=1 --out $(R)/walker_seed1
+	cp $(R)/walker_seed1/walker.png docs/figures/walker/walker_seed1.png
 	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em --out $(R)/legs
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
 
