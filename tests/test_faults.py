@@ -215,14 +215,25 @@ def the_second_m_step():
     return lambda self, calls, args: self.rows >= 700
 
 
+# two M-steps of 600 steps of TD3 with persisted replays, a 4 s stall deadline (the deadline changes no result)
+TWO_M_STEPS = [*PENDULUM, "replay.persist=true", "replay.segment_rows=64", "em.steps_per_m_step=600",
+             "faults.m_step_stall_s=4"]
+
+
+@pytest.fixture(scope="module")
+def undisturbed(ray_local, tmp_path_factory):
+    """train_pendulum of TWO_M_STEPS with nothing failing: what every disturbed run of it must equal (run
+    once per test process)."""
+    return train_pendulum(C.load(CONFIGS / "pendulum.yaml", TWO_M_STEPS), tmp_path_factory.mktemp("undisturbed"))
+
+
 @pytest.mark.slow
-def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_step_redone(ray_local, tmp_path,
+def test_a_replay_actor_that_dies_mid_m_step_is_restored_from_disk_and_the_m_step_redone(undisturbed, tmp_path,
                                                                                         monkeypatch):
     from emcluster_dist.replay import ReplayServer
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64",
-                                             "em.steps_per_m_step=600"])
-    want, want_states, want_sizes, _ = train_pendulum(cfg, tmp_path / "a")
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*TWO_M_STEPS, "faults.m_step_stall_s=600"])
+    want, want_states, want_sizes, _ = undisturbed
     dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
     got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
     assert (tmp_path / "died").exists()
@@ -257,17 +268,16 @@ FAILING_REPLAY = {
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", list(FAILING_REPLAY))
-def test_a_failing_replay_actor_is_detected_replaced_from_disk_and_the_m_step_redone(ray_local, tmp_path, monkeypatch,
-                                                                                    case):
+def test_a_failing_replay_actor_is_detected_replaced_from_disk_and_the_m_step_redone(undisturbed, tmp_path,
+                                                                                    monkeypatch, case):
     import ray
 
     from conftest import dies_once, hangs_once
     from emcluster_dist.replay import ReplayServer
     from emcluster_dist.runtime import ray_workers as rw
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64",
-                                             "em.steps_per_m_step=600", "faults.m_step_stall_s=4"])
-    want, want_states, want_sizes, _ = train_pendulum(cfg, tmp_path / "a")
+    cfg = C.load(CONFIGS / "pendulum.yaml", TWO_M_STEPS)
+    want, want_states, want_sizes, _ = undisturbed
     method, when, how, failure = FAILING_REPLAY[case]
     # before, a hang in sample made the M-step wait forever, one in size stopped the run (ActorHung), and a
     # death in size let Ray's error out of train
