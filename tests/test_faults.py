@@ -285,7 +285,9 @@ def test_a_failing_replay_actor_is_detected_replaced_from_disk_and_the_m_step_re
     monkeypatch.setattr(rw, "ReplayActor", ray.remote(failing))
     start = time.time()
     got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
-    assert (tmp_path / "failed").exists() and time.time() - start < 120
+    # well short of the hour a hung call sleeps; the two M-steps and a redo beside the chaos soak on 2
+    # cores have taken 129 s
+    assert (tmp_path / "failed").exists() and time.time() - start < 400
     assert len(events) == 1, events
     assert re.search(failure, events[0]), events[0]
     assert [(r.env_steps, r.mean_episode_return, r.metrics["replay_size"]) for r in got] == \
