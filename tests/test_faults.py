@@ -217,7 +217,7 @@ def the_second_m_step():
 
 # two M-steps of 600 steps of TD3 with persisted replays, a 4 s stall deadline (the deadline changes no result)
 TWO_M_STEPS = [*PENDULUM, "replay.persist=true", "replay.segment_rows=64", "em.steps_per_m_step=600",
-             "faults.m_step_stall_s=4"]
+               "faults.m_step_stall_s=4"]
 
 
 @pytest.fixture(scope="module")
