@@ -283,8 +283,13 @@ def test_a_failing_replay_actor_is_detected_replaced_from_disk_and_the_m_step_re
     # death in size let Ray's error out of train
     failing = {"hangs": hangs_once, "dies": dies_once}[how](ReplayServer, method, when(), tmp_path / "failed")
     monkeypatch.setattr(rw, "ReplayActor", ray.remote(failing))
+    restarts, restart = [], rw.RayWorkers._restart_policy
+    monkeypatch.setattr(rw.RayWorkers, "_restart_policy",
+                        lambda self, *args: restarts.append(args[3:]) or restart(self, *args))
     start = time.time()
     got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
+    # a replay that failed its size is handed over as lost (not asked again); one hung in sample is not known
+    assert restarts == [(method == "size",)]
     # well short of the hour a hung call sleeps; the two M-steps and a redo beside the chaos soak on 2
     # cores have taken 129 s
     assert (tmp_path / "failed").exists() and time.time() - start < 400
@@ -316,6 +321,39 @@ def test_a_learner_hung_outside_the_m_steps_watch_stops_the_run_with_one_line_wi
                                                r"\(faults.m_step_stall_s\): hung; continue with --resume"):
             workers.set_states(states)
         assert (tmp_path / "hung").exists() and time.time() - start < 60
+    finally:
+        workers.close()
+
+
+def test_a_replay_known_lost_is_replaced_empty_without_being_asked_again(ray_local, monkeypatch, tmp_path, capfd):
+    import ray
+
+    from conftest import hangs_once
+    from emcluster_dist.replay import ReplayServer
+    from emcluster_dist.runtime import ray_workers as rw
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=30"])
+    hung = hangs_once(ReplayServer, "size", lambda self, calls, args: True, tmp_path / "hung")
+    monkeypatch.setattr(rw, "ReplayActor", ray.remote(hung))
+    workers = ray_workers(cfg, 2)
+    try:
+        state, old = workers.get_states()[0], workers.replays[0]
+        old.size.remote()                                   # replay 0 is now stuck in it
+        deadline = time.time() + 60
+        while not (tmp_path / "hung").exists() and time.time() < deadline:
+            time.sleep(0.1)
+        asked = []
+        monkeypatch.setattr(rw.RayWorkers, "_replay_answers", lambda self, replay: asked.append(replay) or True)
+        # known lost (it failed its size after the M-step): replaced without the probe's wait of up to 30 s
+        workers._restart_policy(0, state, None, replay_lost=True)
+        assert asked == [] and workers.replays[0] is not old
+        assert ray.get(workers.replays[0].size.remote(), timeout=30) == 0
+        # not known lost (a learner failed): the replay is asked, and kept where it answers
+        kept = workers.replays[1]
+        workers._restart_policy(1, workers.get_states()[1], None)
+        assert asked == [kept] and workers.replays[1] is kept
+        assert warnings_in(capfd.readouterr().err) == [
+            "warning: the replay of policy 0 was lost and starts empty (replay.persist keeps it on disk)"]
     finally:
         workers.close()
 

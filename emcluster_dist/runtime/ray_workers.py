@@ -322,9 +322,11 @@ class RayWorkers:
         self._spawned = [pair for pair in self._spawned if not any(pair[1] is h for h in handles)]
         actor_life.kill_and_release(gone)
 
-    def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None) -> None:
+    def _restart_policy(self, policy: int, state: PolicyState, replay_rows: int | None,
+                        replay_lost: bool = False) -> None:
         """A new learner (and replay actor and collectors, where needed) for `policy`, restored to
-        `state` and `replay_rows`."""
+        `state` and `replay_rows`. `replay_lost`: the replay is already known hung or dead (it failed
+        its size after the M-step), so it is replaced without being asked again."""
         actor_life.kill(self.learners[policy])
         for collector in self.collectors[policy]:
             actor_life.kill(collector)
@@ -337,20 +339,26 @@ class RayWorkers:
                 self._answer(self.replays[policy].restore.remote(replay_rows),
                              f"the new replay actor of policy {policy}, restoring its rows from disk,",
                              restore_floor_s(replay_rows))
-            else:
-                stall = self.cfg.faults.m_step_stall_s
-                try:            # a replay that does not answer is as lost as a dead one (it may be hung)
-                    ray.get(old.size.remote(), timeout=min(60.0, stall) if stall else 60.0)
-                except (RayError, ray.exceptions.GetTimeoutError):
-                    actor_life.kill(old)
-                    self.replays[policy] = self._make_replay(policy)
-                    print(f"warning: the replay of policy {policy} was lost and starts empty "
-                          "(replay.persist keeps it on disk)", file=self.budget.stream or sys.stderr)
+            elif replay_lost or not self._replay_answers(old):
+                actor_life.kill(old)
+                self.replays[policy] = self._make_replay(policy)
+                print(f"warning: the replay of policy {policy} was lost and starts empty "
+                      "(replay.persist keeps it on disk)", file=self.budget.stream or sys.stderr)
         self.collectors[policy] = self._make_collectors(policy)
         self.learners[policy] = self._make_learner(policy)
         fresh = {id(h) for h in [self.learners[policy], *self.collectors[policy], *self.replays[policy:policy + 1]]}
         self._wait_started([pair for pair in self._spawned if id(pair[1]) in fresh])
         self._answer(self.learners[policy].set_state.remote(state), f"the new learner of policy {policy}'s set_state")
+
+    def _replay_answers(self, replay) -> bool:
+        """Whether `replay` answers its size within min(60 s, faults.m_step_stall_s): one that does not is
+        as lost as a dead one (it may be hung)."""
+        stall = self.cfg.faults.m_step_stall_s
+        try:
+            ray.get(replay.size.remote(), timeout=min(60.0, stall) if stall else 60.0)
+        except (RayError, ray.exceptions.GetTimeoutError):
+            return False
+        return True
 
     def acting(self) -> dict[str, list]:
         """Each actor's acting precision (precision.Choice), by role: runtime.inference_dtype as each
@@ -417,12 +425,13 @@ class RayWorkers:
             running[policy] = learner.train.remote(iteration, plan_ref), learner.get_state.remote()
             watch.started(policy)
 
-        def redo(policy: int, what: str) -> None:
-            """One failure (`what`) spent; the policy on new actors, its M-step submitted again."""
+        def redo(policy: int, what: str, replay_lost: bool = False) -> None:
+            """One failure (`what`) spent; the policy on new actors, its M-step submitted again.
+            `replay_lost`: its replay failed its size, so it is not asked again (_restart_policy)."""
             if self._closing:
                 raise RunError("the workers were closed during the M-step")
             self.budget.spend(what, "learner")
-            self._restart_policy(policy, start_states[policy], replay_rows[policy])
+            self._restart_policy(policy, start_states[policy], replay_rows[policy], replay_lost)
             submit(policy)
 
         for policy in chosen:
@@ -436,7 +445,7 @@ class RayWorkers:
                 got, failed = self._replay_sizes(iteration, [p for p in chosen if p not in sizes])
                 sizes.update(got)
                 for policy, what in failed.items():
-                    redo(policy, what)
+                    redo(policy, what, replay_lost=True)
         for policy, size in sizes.items():
             results[policy].metrics["replay_size"] = float(size)
         self.states = states
