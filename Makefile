@@ -80,6 +80,8 @@ results: $(STAMP)
 results-ablations: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,random_fixed --vary em.n_policies=1,2,4,6 \
 		--out $(R)/pendulum_n
+	$(BIN)/emcluster analyse seeds $(R)/pendulum_n/*-seed* > $(R)/pendulum_n_seeds.txt
+	$(BIN)/emcluster analyse curves $(R)/pendulum_n/*-seed* > $(R)/pendulum_n_curves.txt
 	$(BIN)/emcluster plot $(R)/pendulum_n --out docs/figures/pendulum_n --assignments none
 
 # docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 3 hours
