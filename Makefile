@@ -112,13 +112,19 @@ results-beyond: $(STAMP)
 # PPT and SP (one policy, a head per game), 2 seeds; T_M = 50,000, so EM runs 40 iterations, PPT 20
 # and SP 80 to the same total frames. Many hours on 2 cores (docs/results.md says how many): a
 # session's processes end when it stops, so run it again to continue; every run checkpoints each
-# iteration and a finished one is kept.
+# iteration and a finished one is kept. Seed 0 of every strategy comes first, so that one whole
+# comparison is in as early as it can be: PPT (4 learners) and EM (2) each have the 2 cores to
+# themselves, SP (1 learner) runs its two seeds side by side; then seed 1 of PPT and EM.
 M := $(R)/minatar
-MINATAR := configs/minatar.yaml --seeds 2 --set 'tasks.games=[asterix,breakout,freeway,space_invaders]'
+MINATAR := configs/minatar.yaml --set 'tasks.games=[asterix,breakout,freeway,space_invaders]'
+MINATAR_PPT := --strategies per_task --set em.iterations=20 --out $(M)/per_task
+MINATAR_EM := --strategies em --set em.iterations=40 --out $(M)/em
 results-minatar: $(STAMP)
-	$(SWEEP) $(MINATAR) --strategies per_task --set em.iterations=20 --out $(M)/per_task
-	$(SWEEP) $(MINATAR) --strategies em --set em.iterations=40 --out $(M)/em
-	$(SWEEP) $(MINATAR) --strategies single --set em.iterations=80 --out $(M)/single
+	$(SWEEP) $(MINATAR) --seeds 1 $(MINATAR_PPT)
+	$(SWEEP) $(MINATAR) --seeds 1 $(MINATAR_EM)
+	$(SWEEP) $(MINATAR) --seeds 2 --strategies single --set em.iterations=80 --out $(M)/single
+	$(SWEEP) $(MINATAR) --seeds 2 $(MINATAR_PPT)
+	$(SWEEP) $(MINATAR) --seeds 2 $(MINATAR_EM)
 	$(BIN)/emcluster plot $(M)/per_task $(M)/em $(M)/single --out docs/figures/minatar --assignments em-seed0
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
