@@ -76,7 +76,8 @@ results: $(STAMP)
 	$(BIN)/emcluster plot $(R)/pendulum_pcgrad --out docs/figures/pendulum_pcgrad --assignments none
 
 # docs/results.md's pendulum halves of Figures 7 and 8: EM and fixed random assignment with n = 1, 2,
-# 4, 6 policies at the reduced budget, 3 seeds (about 1.5 hours on 2 cores; finished runs are kept).
+# 4, 6 policies at the reduced budget, 3 seeds (about 4 hours on 2 cores, EM's half 1.9 of them;
+# finished runs are kept and a stopped one resumes from its checkpoint).
 results-ablations: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,random_fixed --vary em.n_policies=1,2,4,6 \
 		--out $(R)/pendulum_n
