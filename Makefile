@@ -45,23 +45,29 @@ bench: $(STAMP)
 	$(BIN)/emcluster bench envs --repeats 5 --steps 3000
 
 # docs/results.md's sweeps and pictures: about 2.5 hours on 2 cores. Finished runs are kept in
-# runs/results, so a stopped `make results` continues where it was.
+# runs/results, so a stopped `make results` continues where it was. A session's processes end when it
+# stops, and runs/ may not outlive it, so every results sweep also keeps each run's record (config,
+# summary, metrics: what the tables and pictures are printed from) in docs/records as the run
+# finishes, and restores the records kept there first: commit docs/records, and a later session's
+# `make results-*` goes on with the runs not finished yet (a run stopped part-way starts again).
 R := runs/results
+KEPT := docs/records
 SWEEP := $(BIN)/emcluster sweep
+OUT = --out $(R)/$(1) --records $(KEPT)/$(1)
 ALL := --strategies em,single,per_task,random_fixed
 # configs/pendulum_reduced.yaml's budget for the multi-head and PCGrad configs (their headers)
 PENDULUM_REDUCED := --set em.steps_per_m_step=5000 --set em.iterations=10 --set algorithm.warmup_steps=2000 \
 	--set algorithm.buffer_capacity=200000 --set em.eval_episodes=5
 results: $(STAMP)
-	$(SWEEP) configs/chain.yaml --seeds 10 $(ALL) --out $(R)/chain
-	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(ALL) --out $(R)/grid
+	$(SWEEP) configs/chain.yaml --seeds 10 $(ALL) $(call OUT,chain)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(ALL) $(call OUT,grid)
 	$(SWEEP) configs/corner_grid.yaml --seeds 5 --strategies em,random_fixed --vary em.n_policies=1,2,3,4,5,6 \
-		--out $(R)/grid_n
+		$(call OUT,grid_n)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set algorithm.bootstrap_truncated=true \
-		--out $(R)/grid_bootstrap
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,single,per_task --out $(R)/pendulum
-	$(SWEEP) configs/pendulum_multihead.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_multihead
-	$(SWEEP) configs/pendulum_pcgrad.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) --out $(R)/pendulum_pcgrad
+		$(call OUT,grid_bootstrap)
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,single,per_task $(call OUT,pendulum)
+	$(SWEEP) configs/pendulum_multihead.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) $(call OUT,pendulum_multihead)
+	$(SWEEP) configs/pendulum_pcgrad.yaml --seeds 3 --strategies single $(PENDULUM_REDUCED) $(call OUT,pendulum_pcgrad)
 	$(BIN)/emcluster analyse grid-ties $(R)/grid/em-seed* --last 100 > $(R)/grid_ties.txt
 	$(BIN)/emcluster analyse seeds $(R)/chain/*-seed* --last 100 > $(R)/chain_seeds.txt
 	$(BIN)/emcluster analyse seeds $(R)/grid/*-seed* --last 100 > $(R)/grid_seeds.txt
@@ -81,7 +87,7 @@ results: $(STAMP)
 # config does not persist replays, so a stopped run is a different run from there).
 results-ablations: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,random_fixed --vary em.n_policies=1,2,4,6 \
-		--out $(R)/pendulum_n
+		$(call OUT,pendulum_n)
 	$(BIN)/emcluster analyse seeds $(R)/pendulum_n/*-seed* > $(R)/pendulum_n_seeds.txt
 	$(BIN)/emcluster analyse curves $(R)/pendulum_n/*-seed* > $(R)/pendulum_n_curves.txt
 	$(BIN)/emcluster plot $(R)/pendulum_n --out docs/figures/pendulum_n --assignments none
@@ -91,43 +97,50 @@ results-ablations: $(STAMP)
 B := $(R)/beyond
 results-beyond: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.e_step=full,racing \
-		--set em.eval_episodes=20 --out $(B)/grid_race20
+		--set em.eval_episodes=20 $(call OUT,beyond/grid_race20)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.e_step=full,racing \
-		--set em.racing_confidence=0.75 --out $(B)/grid_race3
+		--set em.racing_confidence=0.75 $(call OUT,beyond/grid_race3)
 	$(SWEEP) configs/atari_smoke.yaml --seeds 1 --strategies em --vary em.e_step=full,racing \
-		--set em.eval_steps=1000 --out $(B)/atari_race1000
+		--set em.eval_steps=1000 $(call OUT,beyond/atari_race1000)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.e_step=full,racing \
-		--set em.eval_episodes=20 --out $(B)/pendulum_race20
-	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.assignment=hard,soft --out $(B)/grid_soft
-	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto --out $(B)/grid_auto
+		--set em.eval_episodes=20 $(call OUT,beyond/pendulum_race20)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.assignment=hard,soft $(call OUT,beyond/grid_soft)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto $(call OUT,beyond/grid_auto)
 	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em --set em.n_policies=auto --set em.max_policies=6 \
-		--out $(B)/chain_auto
+		$(call OUT,beyond/chain_auto)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.assignment=hard,soft \
-		--out $(B)/pendulum_soft
-	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto --out $(B)/pendulum_auto
+		$(call OUT,beyond/pendulum_soft)
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto $(call OUT,beyond/pendulum_auto)
 	$(BIN)/emcluster analyse racing $(B)/pendulum_race20/em-e_stepfull-seed* > $(B)/racing_replay_pendulum.txt
 	$(BIN)/emcluster analyse racing $(B)/grid_race20/em-e_stepfull-seed* --every 20 > $(B)/racing_replay_grid.txt
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
-# docs/results.md's MinAtar runs: 4 games, 1M frames per game (4M in all) for each of EM (n = 2),
-# PPT and SP (one policy, a head per game), 2 seeds; T_M = 50,000, so EM runs 40 iterations, PPT 20
-# and SP 80 to the same total frames. Many hours on 2 cores (docs/results.md says how many): a
-# session's processes end when it stops, so run it again to continue; every run checkpoints each
-# iteration and a finished one is kept. Seed 0 of every strategy comes first, so that one whole
-# comparison is in as early as it can be: PPT (4 learners) and EM (2) each have the 2 cores to
-# themselves, SP (1 learner) runs its two seeds side by side; then seed 1 of PPT and EM.
-M := $(R)/minatar
+# docs/results.md's MinAtar runs, 4 games, in runs that each fit a session (records above):
+# 1. PPT at 1M frames per game: one run per game, two at a time (each PPT policy trains on its own game
+#    only, so a 4-game PPT run is these 4 runs but for their seeds); about 85 minutes per pair.
+# 2. Figure 6 at the same total frames, 1M over the 4 games (250k per game; T_M = 50,000): EM with
+#    n = 2 (10 iterations), SP (one policy, a head per game: 20) and PPT (4 policies: 5), 2 seeds each;
+#    about 40, 80 and 45 minutes per seed on 2 cores (EM and PPT a seed at a time, SP's side by side).
+# Each run checkpoints every iteration and persists its frame replays, so where runs/ survives a
+# stopped run continues as it would have gone on.
+M := minatar
 MINATAR := configs/minatar.yaml --set 'tasks.games=[asterix,breakout,freeway,space_invaders]'
-MINATAR_PPT := --strategies per_task --set em.iterations=20 --out $(M)/per_task
-MINATAR_EM := --strategies em --set em.iterations=40 --out $(M)/em
 results-minatar: $(STAMP)
-	$(SWEEP) $(MINATAR) --seeds 1 $(MINATAR_PPT)
-	$(SWEEP) $(MINATAR) --seeds 1 $(MINATAR_EM)
-	$(SWEEP) $(MINATAR) --seeds 2 --strategies single --set em.iterations=80 --out $(M)/single
-	$(SWEEP) $(MINATAR) --seeds 2 $(MINATAR_PPT)
-	$(SWEEP) $(MINATAR) --seeds 2 $(MINATAR_EM)
-	$(BIN)/emcluster plot $(M)/per_task $(M)/em $(M)/single --out docs/figures/minatar --assignments em-seed0
+	$(SWEEP) configs/minatar.yaml --seeds 1 --strategies per_task --set em.iterations=20 --parallel 2 \
+		--vary 'tasks.games=[asterix],[breakout],[freeway],[space_invaders]' $(call OUT,$(M)/ppt_by_game)
+	$(SWEEP) $(MINATAR) --seeds 2 --strategies em --set em.iterations=10 --parallel 1 $(call OUT,$(M)/em)
+	$(SWEEP) $(MINATAR) --seeds 2 --strategies single --set em.iterations=20 --parallel 2 $(call OUT,$(M)/single)
+	$(SWEEP) $(MINATAR) --seeds 2 --strategies per_task --set em.iterations=5 --parallel 1 $(call OUT,$(M)/per_task)
+	$(BIN)/emcluster analyse scores $(R)/$(M)/ppt_by_game/*-seed* > $(R)/$(M)/ppt_by_game_scores.txt
+	$(BIN)/emcluster analyse curves $(R)/$(M)/ppt_by_game/*-seed* > $(R)/$(M)/ppt_by_game_curves.txt
+	$(BIN)/emcluster analyse scores $(R)/$(M)/per_task/*-seed* $(R)/$(M)/em/*-seed* $(R)/$(M)/single/*-seed* \
+		> $(R)/$(M)/same_frames_scores.txt
+	$(BIN)/emcluster analyse curves $(R)/$(M)/per_task/*-seed* $(R)/$(M)/em/*-seed* $(R)/$(M)/single/*-seed* \
+		> $(R)/$(M)/same_frames_curves.txt
+	$(BIN)/emcluster plot $(R)/$(M)/ppt_by_game --out docs/figures/minatar_ppt --assignments none
+	$(BIN)/emcluster plot $(R)/$(M)/per_task $(R)/$(M)/em $(R)/$(M)/single --out docs/figures/minatar \
+		--assignments em-seed0
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
 # Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
@@ -138,7 +151,7 @@ results-walker: $(STAMP)
 	mkdir -p docs/figures/walker && cp $(R)/walker/walker.png docs/figures/walker/
 	$(BIN)/emcluster bench walker walker_stock --steps 300000 --set seed=1 --out $(R)/walker_seed1
 	cp $(R)/walker_seed1/walker.png docs/figures/walker/walker_seed1.png
-	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em --out $(R)/legs
+	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em $(call OUT,legs)
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).

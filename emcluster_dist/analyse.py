@@ -161,9 +161,10 @@ def grid_ties(args) -> int:
     return 0
 
 
-def finished_runs(paths) -> list[tuple[Path, dict, object, object]]:
+def finished_runs(paths, same_tasks: bool = True) -> list[tuple[Path, dict, object, object]]:
     """(run directory, its summary, config, task set) of each finished run of `paths`, all of one task
-    list; a directory without summary.json, or with other tasks than the first's, is a usage error."""
+    list unless not `same_tasks`; a directory without summary.json, or (with `same_tasks`) with other
+    tasks than the first's, is a usage error."""
     import json
 
     runs, tasks = [], None
@@ -173,7 +174,7 @@ def finished_runs(paths) -> list[tuple[Path, dict, object, object]]:
             raise UsageError(f"{run}: not a finished run (no summary.json)")
         summary = json.loads(path.read_text())
         cfg, task_set = load_config(str(run / "config.yaml"), [])
-        if tasks not in (None, summary["tasks"]):
+        if same_tasks and tasks not in (None, summary["tasks"]):
             raise UsageError(f"{run}: other tasks than {paths[0]}'s ({', '.join(tasks)})")
         tasks = summary["tasks"]
         runs.append((run, summary, cfg, task_set))
@@ -183,34 +184,42 @@ def finished_runs(paths) -> list[tuple[Path, dict, object, object]]:
 def scores(args) -> int:
     """Per finished run, per task: the final assignment's held-out return, the last E-step's (selection)
     return beside it, and the held-out normalised score where the task set has reference scores
-    (tasks.scores: Atari, MinAtar); the tasks at `--target` or above, per run."""
+    (tasks.scores: Atari, MinAtar); the tasks at `--target` or above, per run. Runs of different task
+    lists (PPT run a game at a time) get a table per task list, and a line over them all."""
     from emcluster_dist.tasks.scores import normaliser
 
-    rows, tasks, norm = [], None, None
-    for run, summary, cfg, _ in finished_runs(args.runs):
+    groups: dict[tuple, list] = {}
+    norm = None
+    for run, summary, cfg, _ in finished_runs(args.runs, same_tasks=False):
         if "held_out_returns" not in summary:
             raise UsageError(f"{run}: its summary has no held-out scores (a run from before they existed)")
-        tasks, norm = summary["tasks"], normaliser(cfg.tasks.kind)
-        rows.append((run.name, summary))
-    table = []
-    for name, s in rows:
-        cells, reached, known = [], 0, 0
-        for t, (held, chosen) in enumerate(zip(s["held_out_returns"], s["returns"])):
-            text = f"{held:.2f} ({chosen:.2f})"
-            score = norm.score(tasks[t], held) if norm else None
-            if score is not None:
-                text += f" {score:.2f}"
-                reached, known = reached + (score >= args.target), known + 1
-            cells.append(text)
-        table.append((name, cells, f"  {reached} of {known}" if norm else ""))
-    # each column as wide as its widest cell, two spaces apart
-    cell = max(len(text) for _, cells, _ in table for text in [*cells, *tasks]) + 2
-    first = max(24, *(len(name) + 2 for name, _, _ in table))
+        norm = normaliser(cfg.tasks.kind)
+        groups.setdefault(tuple(summary["tasks"]), []).append((run.name, summary))
     print("per task, the final assignment's held-out return (the last E-step's selection return)"
           + (f", and its {norm.words}" if norm else ""))
-    print(f"{'run':<{first}}" + "".join(f"{t:>{cell}}" for t in tasks) + (f"  tasks >= {args.target:g}" if norm else ""))
-    for name, cells, tail in table:
-        print(f"{name:<{first}}" + "".join(f"{text:>{cell}}" for text in cells) + tail)
+    reached_all, known_all = 0, 0
+    for tasks, rows in groups.items():
+        table = []
+        for name, s in rows:
+            cells, reached, known = [], 0, 0
+            for t, (held, chosen) in enumerate(zip(s["held_out_returns"], s["returns"])):
+                text = f"{held:.2f} ({chosen:.2f})"
+                score = norm.score(tasks[t], held) if norm else None
+                if score is not None:
+                    text += f" {score:.2f}"
+                    reached, known = reached + (score >= args.target), known + 1
+                cells.append(text)
+            reached_all, known_all = reached_all + reached, known_all + known
+            table.append((name, cells, f"  {reached} of {known}" if norm else ""))
+        # each column as wide as its widest cell, two spaces apart
+        cell = max(len(text) for _, cells, _ in table for text in [*cells, *tasks]) + 2
+        first = max(24, *(len(name) + 2 for name, _, _ in table))
+        print(f"{'run':<{first}}" + "".join(f"{t:>{cell}}" for t in tasks)
+              + (f"  tasks >= {args.target:g}" if norm else ""))
+        for name, cells, tail in table:
+            print(f"{name:<{first}}" + "".join(f"{text:>{cell}}" for text in cells) + tail)
+    if norm and len(groups) > 1:
+        print(f"over the {len(groups)} task lists: {reached_all} of {known_all} (run, task) pairs at >= {args.target:g}")
     return 0
 
 

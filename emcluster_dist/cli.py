@@ -2,7 +2,7 @@
 
     emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
     emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--vary K=V1,V2,...] [--set K=V ...]
-                    [--out DIR] [--parallel K] [--run-timeout SECONDS]
+                    [--out DIR] [--parallel K] [--run-timeout SECONDS] [--records DIR]
     emcluster plot RUN_DIR... [--out DIR] [--assignments all|none|RUN,...]
     emcluster soak [CONFIG] [--seed S] [--kills N] [--set K=V ...] [--out DIR]
     emcluster tasks [CONFIG] [--set K=V ...]
@@ -15,6 +15,7 @@
     emcluster analyse racing RUN_DIR... [--episodes N] [--every K] [--last N]
     emcluster analyse grid-ties RUN_DIR... [--last N]
     emcluster analyse seeds RUN_DIR... [--last N]
+    emcluster records save RUNS_DIR RECORDS_DIR | restore RECORDS_DIR RUNS_DIR
 
 Usage and config errors print one line and exit with status 2.
 """
@@ -136,13 +137,15 @@ def cmd_sweep(args) -> int:
     if args.address is not None:
         overrides.append(f"runtime.address={json.dumps(args.address)}")
     vary = list(args.vary or [])
+    if args.records is not None and Path(args.records).exists() and not Path(args.records).is_dir():
+        raise UsageError(f"--records {args.records}: not a directory")
     sweep.plan(args.config, overrides, strategies, args.seeds, vary)    # every run's config checked first
     base, _ = load_config(args.config, overrides)
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.name}-{time.strftime('%Y%m%d-%H%M%S')}"
     cluster.connect(base.runtime)
     try:
         result = sweep.run(args.config, overrides, strategies, args.seeds, out, args.parallel, vary=vary,
-                           run_timeout_s=args.run_timeout)
+                           run_timeout_s=args.run_timeout, records=args.records)
     finally:
         cluster.shutdown()
     if result["failed"]:
@@ -276,6 +279,21 @@ def cmd_analyse(args) -> int:
             "seeds": analyse.seeds, "curves": analyse.curves}[args.what](args)
 
 
+def cmd_records(args) -> int:
+    from emcluster_dist.observe import records
+
+    src, dst = Path(args.source), Path(args.dest)
+    if args.what == "save":
+        kept, changed = records.save(src, dst)
+        print(f"records: {kept} finished run{'s' if kept != 1 else ''} under {src} kept in {dst} ({changed} new or changed)")
+    else:
+        restored, left = records.restore(src, dst)
+        print(f"records: {restored} finished run{'s' if restored != 1 else ''} restored from {src} into {dst}")
+        for run in left:
+            print(f"records: {run} is there unfinished and is left as it is (its kept record is not restored)")
+    return 0
+
+
 # ------------------------------------------------------------------ main
 
 
@@ -320,6 +338,10 @@ def parser() -> argparse.ArgumentParser:
                     help="end a run still going this long after it started (its last checkpoint kept; run the "
                          "sweep again to continue it) and report it failed (default: no bound)")
     sw.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
+    sw.add_argument("--records", metavar="DIR",
+                    help="keep each finished run's record (config, summary, metrics) in DIR as it finishes, and "
+                         "first restore the records kept there whose run directories are missing from --out, so "
+                         "those runs are not run again (make results-* keep theirs in docs/records)")
     sw.set_defaults(func=cmd_sweep)
 
     so = sub.add_parser("soak", help="the chaos soak: a run disturbed by kills, hangs and a SIGTERM against the "
@@ -403,6 +425,16 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument("--target", type=float, default=0.6, help="scores: count the tasks whose normalised "
                                                                 "score is at least this (default 0.6)")
     a.set_defaults(func=cmd_analyse)
+
+    r = sub.add_parser("records", help="keep finished runs' records (config, summary, metrics) in a directory of "
+                                       "the repository, and restore them into a runs directory")
+    r.add_argument("what", choices=["save", "restore"],
+                   help="save: copy each finished run's record under SOURCE (a runs directory) into DEST, new or "
+                        "changed ones only; restore: copy each record under SOURCE into DEST (a runs directory) "
+                        "where its run directory is missing, so that a sweep skips the finished run")
+    r.add_argument("source")
+    r.add_argument("dest")
+    r.set_defaults(func=cmd_records)
     return p
 
 

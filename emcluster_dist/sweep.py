@@ -36,6 +36,7 @@ from pathlib import Path
 from emcluster_dist import config as config_mod
 from emcluster_dist.em import policies_of
 from emcluster_dist.em import STRATEGIES
+from emcluster_dist.observe import records as observe_records
 from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
 from emcluster_dist.observe.run_dir import held_out_means, optimal_returns
 
@@ -103,7 +104,7 @@ def plan(config: str, overrides: list[str], strategies: list[str], seeds: int,
 
 def run(config: str, overrides: list[str], strategies: list[str], seeds: int, out: Path,
         parallel: int | None = None, stream=sys.stdout, vary: list[str] = (),
-        run_timeout_s: float | None = None) -> dict:
+        run_timeout_s: float | None = None, records: Path | None = None) -> dict:
     """Run the sweep on the connected Ray cluster; returns {"runs": [run directory names],
     "failed": [(name, why)], "curves": path}.
 
@@ -124,6 +125,14 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     print(f"sweep: {len(runs)} runs ({', '.join(strategies)}{varied} x {seeds} seeds), {parallel} at a time on "
           f"{total:g} CPUs, into {out}" + (f", each bounded to {run_timeout_s:g} s" if run_timeout_s else ""),
           file=stream, flush=True)
+    if records is not None:
+        records = Path(records)
+        restored, left = observe_records.restore(records, out) if records.is_dir() else (0, [])
+        print(f"sweep: {restored} finished run{'s' if restored != 1 else ''} restored from {records}; each run's "
+              f"record is kept there when it finishes", file=stream, flush=True)
+        for run_dir in left:
+            print(f"sweep: {run_dir} is there unfinished and continues (its kept record is not restored)",
+                  file=stream, flush=True)
     done, failed = [], []
     stopping = threading.Event()
     live: dict[str, tuple[RayWorkers, float]] = {}          # running run -> (its workers, when it started)
@@ -211,6 +220,8 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
                 print(f"  {name:<{width}} FAILED: {why}", file=stream, flush=True)
                 continue
             done.append(name)
+            if records is not None:
+                observe_records.keep(out / name, records / name)
             print(f"  {name:<{width}} mean return {summary['mean_return']:9.3f}  "
                   f"env steps {summary['env_steps']:>11,}  ({len(done) + len(failed)}/{len(runs)}, "
                   f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)

@@ -114,3 +114,34 @@ def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path):
     assert row.endswith("5 of 5") and f"{summary['held_out_returns'][1]:.2f} ({summary['returns'][1]:.2f})" in row
     import re
     assert len(re.split(r"\s{2,}", row.strip())) == 1 + 5 + 1          # the run, a cell per game, the count: apart
+
+
+def test_analyse_scores_gives_runs_of_other_games_a_table_each_and_counts_over_all(tmp_path):
+    """PPT a game at a time (make results-minatar): runs of different task lists, a table per list."""
+    import json
+
+    import yaml
+
+    from emcluster_dist import config as C
+    from emcluster_dist.tasks.minatar import REFERENCE_SCORES
+
+    from conftest import emcluster
+
+    runs = []
+    for game, held, chosen in (("asterix", 11.0, 12.5), ("breakout", 2.0, 3.0), ("breakout", 9.0, 8.0)):
+        run = tmp_path / f"per_task-games_{game}_-seed{len(runs)}"
+        run.mkdir()
+        cfg = C.load("minatar", [f"tasks.games=[{game}]", "em.strategy=per_task"])
+        (run / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg)))
+        (run / "summary.json").write_text(json.dumps({"tasks": [game], "returns": [chosen],
+                                                      "held_out_returns": [held]}))
+        runs.append(run)
+    out = emcluster("analyse", "scores", *runs, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    headers = [i for i, line in enumerate(lines) if line.startswith("run ")]
+    assert len(headers) == 2 and lines[headers[0]].split()[1] == "asterix" and lines[headers[1]].split()[1] == "breakout"
+    random, dqn, _ = REFERENCE_SCORES["asterix"]
+    assert f"11.00 (12.50) {(11.0 - random) / (dqn - random):.2f}" in lines[headers[0] + 1]
+    assert lines[headers[0] + 1].endswith("1 of 1") and lines[headers[1] + 1].endswith("0 of 1")
+    assert lines[-1] == "over the 2 task lists: 2 of 3 (run, task) pairs at >= 0.6"

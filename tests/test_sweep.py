@@ -14,8 +14,9 @@ CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]
 def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_local, tmp_path):
     from emcluster_dist import sweep
 
-    out = io.StringIO()
-    result = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2, stream=out)
+    out, kept = io.StringIO(), tmp_path / "kept"
+    result = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2, stream=out,
+                       records=kept)
     assert result["runs"] == ["em-seed0", "em-seed1", "single-seed0", "single-seed1"] and not result["failed"]
     text = out.getvalue()
     assert "4 runs (em, single x 2 seeds), 2 at a time" in text and "final mean return (95% CI)" in text
@@ -29,6 +30,14 @@ def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_lo
     again = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2,
                       stream=io.StringIO())
     assert pq.read_table(again["curves"]).equals(table)
+    # a new session without the runs: their kept records are restored and nothing runs (no checkpoints)
+    assert sorted(p.name for p in kept.iterdir()) == ["em-seed0", "em-seed1", "single-seed0", "single-seed1"]
+    log = io.StringIO()
+    fresh = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path / "fresh", parallel=2,
+                      stream=log, records=kept)
+    assert "4 finished runs restored from" in log.getvalue()
+    assert not list((tmp_path / "fresh").glob("*/checkpoints")) and not list((tmp_path / "fresh").glob("*/tb"))
+    assert pq.read_table(fresh["curves"]).equals(table)
 
 
 def test_sweep_usage_errors_are_one_line_with_exit_code_2(tmp_path):
@@ -38,6 +47,10 @@ def test_sweep_usage_errors_are_one_line_with_exit_code_2(tmp_path):
     assert out.returncode == 2 and "--seeds: must be >= 1" in one_error_line(out)
     out = emcluster("sweep", CONFIGS / "chain.yaml", "--set", "em.iterations=-1")
     assert out.returncode == 2 and "em.iterations" in one_error_line(out)
+    (tmp_path / "a_file").write_text("")
+    out = emcluster("sweep", CONFIGS / "chain.yaml", "--records", tmp_path / "a_file", "--out", tmp_path / "o")
+    assert "--records" in one_error_line(out) and "not a directory" in one_error_line(out)
+    assert not (tmp_path / "o").exists()
 
 
 def test_plot_usage_errors_are_one_line_with_exit_code_2(tmp_path):
