@@ -4,9 +4,9 @@ A finished run's record is its resolved config, its summary and its metrics tabl
 summary.json, metrics/*.parquet): everything `emcluster analyse`, `emcluster plot` and a sweep's
 table read, and a few hundred kB at most. Checkpoints, replays and TensorBoard files stay in the run
 directory. A results run can span sessions whose `runs/` does not survive (each machine's processes
-and files end with it), so `make results-*` restores the kept records into `runs/results` first (a
-sweep does not run again a run that has its summary.json) and keeps each newly finished run's
-record after its sweep:
+and files end with it), so `make results-*` sweeps (`--records`) restore the kept records into
+`runs/results` first (a sweep does not run again a run that has its summary.json) and keep each run's
+record as soon as it finishes. By hand:
 
     emcluster records save runs/results docs/records      # finished runs' records, new or changed
     emcluster records restore docs/records runs/results   # records whose run directory is not there
@@ -33,8 +33,8 @@ def finished_runs(root: Path) -> list[Path]:
 
 
 def keep(src_run: Path, dst_run: Path) -> bool:
-    """Copy finished run `src_run`'s record into `dst_run`; True when a file changed. summary.json goes last, so a
-    copy stopped half-way leaves no summary behind and is not taken for a finished run."""
+    """Copy finished run `src_run`'s record into `dst_run`; True when a file changed. summary.json goes
+    last, so a copy stopped half-way leaves no summary behind and is not taken for a finished run."""
     files = record_files(src_run)
     changed = False
     for rel in sorted(files, key=lambda p: p.name == "summary.json"):
