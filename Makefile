@@ -83,8 +83,7 @@ results: $(STAMP)
 
 # docs/results.md's pendulum halves of Figures 7 and 8: EM and fixed random assignment with n = 1, 2,
 # 4, 6 policies at the reduced budget, 3 seeds (about 4 hours on 2 cores, EM's half 1.9 of them;
-# finished runs are kept and a stopped one resumes from its checkpoint, with an empty replay: the
-# config does not persist replays, so a stopped run is a different run from there).
+# finished runs are kept and a stopped one resumes from its checkpoint and its persisted replays).
 results-ablations: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em,random_fixed --vary em.n_policies=1,2,4,6 \
 		$(call OUT,pendulum_n)

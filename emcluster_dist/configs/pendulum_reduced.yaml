@@ -23,3 +23,8 @@ em:
   iterations: 10
 runtime:
   evaluators: 2
+# a stopped run resumes with its replays as they were (each replay actor logs to RUN_DIR/replay/, about
+# 40 bytes per step): an uninterrupted run is the same with it as without it, bit for bit (checked on
+# 2026-12-22: returns, assignments and E-step tables equal), and a resumed one goes on as it would have
+replay:
+  persist: true
