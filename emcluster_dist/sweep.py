@@ -17,14 +17,14 @@ cluster's CPUs (`runtime.*_cpus` set per run: the slice over the run's actor
 count), so any `parallel` runs fit together and none waits on another's
 resources. A run that has its `summary.json` already is not run again, so a
 sweep that stopped continues where it was; a run that fails is reported and
-the others go on (exit code 1). `--run-timeout S` bounds each run's wall time
-in one invocation: past it the run is ended (its last checkpoint kept, so the
-next invocation continues it) and reported failed. Ctrl-C or SIGTERM ends the
+the others go on (exit code 1). Each run's progress lines go to
+`OUT/logs/<run>.log`. `--run-timeout S` bounds each run's wall time in one
+invocation: past it the run is ended (its last checkpoint kept, so the next
+invocation continues it) and reported failed. Ctrl-C or SIGTERM ends the
 running runs the same way at once.
 """
 from __future__ import annotations
 
-import io
 import queue
 import sys
 import threading
@@ -38,6 +38,7 @@ from emcluster_dist.em import policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.observe import records as observe_records
 from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
+from emcluster_dist.observe.files import append_log
 from emcluster_dist.observe.run_dir import held_out_means, optimal_returns
 
 
@@ -165,8 +166,9 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         try:
             if stopping.is_set():
                 raise RuntimeError("the sweep was interrupted")
-            summary = train(cfg, task_set, run_dir, resume=(run_dir / "config.yaml").exists(), stream=io.StringIO(),
-                            workers=workers)
+            with append_log(out / "logs" / f"{name}.log") as log:     # `tail -f` it to follow the run
+                summary = train(cfg, task_set, run_dir, resume=(run_dir / "config.yaml").exists(), stream=log,
+                                workers=workers)
             if cfg.observe.tensorboard:     # the HParams view of the sweep's directory compares its runs
                 from emcluster_dist.observe.tensorboard import write_hparams
 

@@ -24,6 +24,8 @@ def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_lo
     assert em_row.split()[1] == "2" and em_row.endswith("/2")    # 2 seeds; steps to 95% of the chain's optima
     for name in ("em-seed0", "em-seed1", "single-seed0", "single-seed1"):
         assert (tmp_path / name / "summary.json").exists()
+        log = (tmp_path / "logs" / f"{name}.log").read_text()     # the run's progress lines, to follow it
+        assert "iter 0/3 " in log and "iter 3/3 " in log, log
     table = pq.read_table(result["curves"])
     assert table.num_rows == 4 * 4 * 10 and set(table.column("strategy").to_pylist()) == {"em", "single"}
     # the same sweep again: every run is finished, nothing runs twice, the table is the same

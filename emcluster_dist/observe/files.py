@@ -46,6 +46,7 @@ def write_json_atomic(path: Path, obj: Any) -> None:
 
 
 def append_log(path: Path):
-    """`path` opened for appending text (a child process's output, `emcluster bench walker`)."""
+    """`path` opened for appending text, a line at a time (a child process's output, `emcluster bench
+    walker`; a sweep's run's progress lines)."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    return open(path, "a")  # noqa: SIM115 (the caller closes it)
+    return open(path, "a", buffering=1)  # noqa: SIM115 (the caller closes it)
