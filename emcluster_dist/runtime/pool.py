@@ -27,17 +27,11 @@ class NoLiveActors(RunError):
     """Every actor of the pool has died and none can be replaced."""
 
 
-class PoolClosed(RunError):
-    """The pool's actors were killed on purpose (its owner closed them): none is replaced."""
-
-
 class ActorPool:
     def __init__(self, actors: Sequence[Any], max_in_flight: int = 2, make_actor: Callable[[], Any] | None = None,
                  budget: FailureBudget | None = None, timeout_s: float | None = None, name: str = "actor",
-                 start: Callable[[Any], None] | None = None, closed: Callable[[], bool] = lambda: False):
+                 start: Callable[[Any], None] | None = None):
         self.actors = list(actors)
-        # whether the owner has killed the actors (RayWorkers.close): a death then is no failure to mend
-        self.closed = closed
         # waits until a replacement has started, raising past its deadline (RayWorkers: runtime.start_timeout_s)
         self.start = start or (lambda actor: ray.get(actor.__ray_ready__.remote(), timeout=300))
         self.alive = [True] * len(self.actors)
@@ -49,8 +43,6 @@ class ActorPool:
         self.failures = 0
 
     def _fail(self, actor: int, what: str) -> None:
-        if self.closed():                   # killed by its owner: neither charged nor replaced
-            raise PoolClosed(f"the {self.name}s were closed while {self.name} {actor} had work")
         self.failures += 1
         self.budget.spend(f"{self.name} {actor} {what}", self.name)
         kill(self.actors[actor])
