@@ -73,4 +73,3 @@ def restore(records_root: Path, runs_root: Path) -> tuple[int, list[Path]]:
         keep(record, dst)
         restored += 1
     return restored, left
-
