@@ -188,12 +188,13 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         except BaseException as e:  # reported by the main thread  # noqa: BLE001
             finished.put((name, None, e))
 
-    def end(names) -> None:
-        """Close the workers of the running runs `names`: each ends at once, its last checkpoint kept."""
+    def end(names, wait: bool = True) -> None:
+        """Close the workers of the running runs `names`: each ends at once, its last checkpoint kept;
+        with `wait`, until Ray has their resources back for the runs to come."""
         with lock:
             chosen = [live[name][0] for name in names if name in live]
         for workers in chosen:
-            workers.close()
+            workers.close(wait)
 
     start = time.perf_counter()
     width = max(len(name) for _, _, name, _ in runs)
@@ -233,7 +234,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         # from their last checkpoint when the same sweep is run again.
         with lock:
             running = list(live)
-        end(running)
+        end(running, wait=False)           # no run starts after this one: nothing waits for the resources
         deadline = time.monotonic() + 30
         for t in threads:
             t.join(timeout=max(0.0, deadline - time.monotonic()))

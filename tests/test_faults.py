@@ -5,6 +5,7 @@ non-finite data, a full disk, the failure budget and what it prints."""
 import re
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -96,6 +97,33 @@ def test_an_items_timeout_counts_from_when_it_starts_running_not_from_its_submis
     pool = ActorPool([actor], max_in_flight=2, make_actor=Steady.remote, timeout_s=2.5, name="steady")
     assert pool.map(lambda actor, x: actor.work.remote(x), [1, 2, 3, 4]) == [2, 4, 6, 8]
     assert pool.failures == 0 and pool.budget.events == []
+
+
+def test_a_pool_whose_owner_closed_it_replaces_no_actor_but_still_counts_the_death(ray_local):
+    """An interrupted sweep closes its runs' workers while an E-step waits on them: the pool stops at
+    once with PoolClosed, instead of starting a replacement and waiting for it (about 30 s, past the
+    sweep's deadline for its threads). The death is counted all the same: it may be another's kill
+    landing then (the chaos soak counts every one)."""
+    import ray
+
+    from emcluster_dist.runtime.pool import ActorPool, PoolClosed
+
+    @ray.remote(num_cpus=0)
+    class Slow:
+        def work(self, x):
+            time.sleep(30)
+            return x
+
+    made, closed = [], []
+    actor = Slow.remote()
+    ray.get(actor.__ray_ready__.remote())
+    pool = ActorPool([actor], make_actor=lambda: made.append(1) or Slow.remote(), name="slow",
+                     closed=lambda: bool(closed))
+    threading.Timer(1.0, lambda: (closed.append(1), ray.kill(actor, no_restart=True))).start()
+    start = time.monotonic()
+    with pytest.raises(PoolClosed, match="the slows were closed while slow 0 had work"):
+        pool.map(lambda a, x: a.work.remote(x), [1, 2])
+    assert time.monotonic() - start < 10 and made == [] and pool.failures == 1 and len(pool.budget.events) == 1
 
 
 @pytest.mark.slow

@@ -131,6 +131,15 @@ def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_T
     """
     if not actors and not groups:
         return
+    if timeout_s <= 0:                          # nothing waits for the resources: kill and go
+        for _, handle in actors:
+            kill(handle)
+        for group, _ in groups:
+            try:
+                remove_placement_group(group)
+            except Exception:  # already removed  # noqa: BLE001
+                pass
+        return
     # Which actors hold resources: those placed and idle answer at once (a busy one's resources are
     # not waited for; an unplaced one holds none). An actor in a group holds the group's.
     probes = {handle.__ray_ready__.remote(): ask for ask, handle in actors}

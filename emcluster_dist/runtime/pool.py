@@ -27,11 +27,17 @@ class NoLiveActors(RunError):
     """Every actor of the pool has died and none can be replaced."""
 
 
+class PoolClosed(RunError):
+    """The pool's owner closed it (killed its actors) while it had work: no actor is replaced."""
+
+
 class ActorPool:
     def __init__(self, actors: Sequence[Any], max_in_flight: int = 2, make_actor: Callable[[], Any] | None = None,
                  budget: FailureBudget | None = None, timeout_s: float | None = None, name: str = "actor",
-                 start: Callable[[Any], None] | None = None):
+                 start: Callable[[Any], None] | None = None, closed: Callable[[], bool] = lambda: False):
         self.actors = list(actors)
+        # whether the owner has killed the actors (RayWorkers.close): a death then is not mended
+        self.closed = closed
         # waits until a replacement has started, raising past its deadline (RayWorkers: runtime.start_timeout_s)
         self.start = start or (lambda actor: ray.get(actor.__ray_ready__.remote(), timeout=300))
         self.alive = [True] * len(self.actors)
@@ -46,6 +52,11 @@ class ActorPool:
         self.failures += 1
         self.budget.spend(f"{self.name} {actor} {what}", self.name)
         kill(self.actors[actor])
+        # Charged all the same (a death then may be its owner's kill or another's: it is not told
+        # apart, and every death is counted once), but once the owner has closed the pool nothing
+        # waits for a replacement: the work ends at once.
+        if self.closed():
+            raise PoolClosed(f"the {self.name}s were closed while {self.name} {actor} had work")
         if self.make_actor is None:
             self.alive[actor] = False
             return

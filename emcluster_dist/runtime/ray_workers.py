@@ -210,7 +210,8 @@ class RayWorkers:
             raise
         self.pool = ActorPool(self.evaluators, make_actor=self._make_evaluator, budget=self.budget,
                               timeout_s=cfg.faults.eval_timeout_s, name="evaluator",
-                              start=lambda actor: self._wait_started([self._ask_of(actor)]))
+                              start=lambda actor: self._wait_started([self._ask_of(actor)]),
+                              closed=lambda: self._closing)
         self.states: list[PolicyState] = self._answer([learner.get_state.remote() for learner in self.learners],
                                                       "a learner's first get_state")
         self._state_refs: list[ray.ObjectRef] | None = None
@@ -550,12 +551,14 @@ class RayWorkers:
         self.states = states
         self._state_refs = None
 
-    def close(self) -> None:
-        """Kill every actor this object made (replacements and ones a caller took over included) and
-        wait until Ray has their resources back."""
+    def close(self, wait: bool = True) -> None:
+        """Kill every actor this object made (replacements and ones a caller took over included) and,
+        with `wait`, wait until Ray has their resources back (what actors asked for next need; an
+        interrupted sweep, which starts none, does not wait)."""
         self._closing = True
         spawned, self._spawned = self._spawned, []
         groups, self.groups = self.groups, []
         needs = self.placement.group_needs() if groups else {}
-        actor_life.kill_and_release(spawned, groups=[(g, needs) for g in groups])
+        actor_life.kill_and_release(spawned, groups=[(g, needs) for g in groups],
+                                    **({} if wait else {"timeout_s": 0.0}))
 
