@@ -61,26 +61,41 @@ def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported
     env = {k: v for k, v in os.environ.items() if not k.startswith("RAY_ADDRESS")}
     env.update(RAY_AUTH_MODE="token", RAY_AUTH_TOKEN=token, RAY_USAGE_STATS_ENABLED="0",
                PATH=f"{BIN}:{env.get('PATH', '')}", PYTHONUNBUFFERED="1")
-    temp_dir = tempfile.mkdtemp(prefix="rt", dir="/tmp")        # short: Ray's socket paths must fit 107 bytes
-    gcs, dash, m_head, m_worker, client, *agents = free_ports(11)
 
     def ray(*args, timeout=120):
         return subprocess.run([str(BIN / "ray"), *map(str, args)], env=env, capture_output=True, text=True,
                               timeout=timeout, cwd=tmp_path)
 
-    try:
+    def start(temp_dir: str) -> tuple[subprocess.CompletedProcess | None, list[int]]:
+        """The two nodes on fresh free ports (the head first): the `ray start` that failed, or None; the ports."""
+        ports = free_ports(11)
+        gcs, dash, m_head, m_worker, client, *agents = ports
         # The head keeps no CPUs, so every actor of the job runs on the worker node; the driver on the head.
         head = ray("start", "--head", f"--port={gcs}", "--node-ip-address=127.0.0.1", "--num-cpus=0",
                    f"--dashboard-port={dash}", "--dashboard-host=127.0.0.1", "--include-dashboard=true",
                    f"--metrics-export-port={m_head}", f"--ray-client-server-port={client}",
                    f"--dashboard-agent-listen-port={agents[0]}", f"--dashboard-agent-grpc-port={agents[1]}",
                    f"--runtime-env-agent-port={agents[2]}", f"--temp-dir={temp_dir}", "--disable-usage-stats")
-        assert head.returncode == 0, head.stdout[-2000:] + head.stderr[-2000:]
+        if head.returncode != 0:
+            return head, ports
         worker = ray("start", f"--address=127.0.0.1:{gcs}", "--node-ip-address=127.0.0.1", "--num-cpus=2",
                      f"--metrics-export-port={m_worker}", f"--dashboard-agent-listen-port={agents[3]}",
                      f"--dashboard-agent-grpc-port={agents[4]}", f"--runtime-env-agent-port={agents[5]}",
                      "--disable-usage-stats")
-        assert worker.returncode == 0, worker.stdout[-2000:] + worker.stderr[-2000:]
+        return (worker if worker.returncode != 0 else None), ports
+
+    temp_dir = tempfile.mkdtemp(prefix="rt", dir="/tmp")        # short: Ray's socket paths must fit 107 bytes
+    try:
+        # A free port found here can be taken before Ray binds it (another Ray on the machine, e.g. a
+        # second test worker's): such a start is tried again on other ports, any other failure is one.
+        for _ in range(3):
+            failed, ports = start(temp_dir)
+            said = "" if failed is None else failed.stdout + failed.stderr
+            if not ("already occupied" in said or "in use" in said):
+                break
+            stop_cluster(temp_dir)
+        assert failed is None, said[-4000:]
+        dash, m_head = ports[1], ports[2]
 
         run_dir = tmp_path / "grid"
         # `ray job submit` as users run it: it waits for the job, streams its output, exits 0 or 1

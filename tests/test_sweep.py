@@ -136,12 +136,18 @@ def test_ctrl_c_or_sigterm_ends_a_sweep_within_seconds_keeping_its_runs_checkpoi
 
     from conftest import ROOT
 
+    def as_at_a_terminal():
+        # A shell's background job (`make test &`, as a CI script may start the suite) ignores SIGINT, and
+        # a Python started with SIGINT ignored installs no KeyboardInterrupt for it: the sweep would not
+        # see the Ctrl-C that this test stands for.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
         out = tmp_path / sig.name
         proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "sweep", "corner_grid", "--seeds", "2",
                                  "--strategies", "em", "--set", "em.iterations=2000", "--set", "runtime.evaluators=1",
                                  "--set", "runtime.num_cpus=2", "--out", str(out)], cwd=ROOT,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=as_at_a_terminal)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not all(list((out / f"em-seed{k}" / "checkpoints").glob("iter_*"))
                                                        for k in (0, 1)):
