@@ -154,7 +154,17 @@ def test_ctrl_c_or_sigterm_ends_a_sweep_within_seconds_keeping_its_runs_checkpoi
             time.sleep(0.1)
         sent = time.monotonic()
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=120)
+        try:
+            _, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            # not left running past the test (2,000 iterations): SIGTERM takes its local Ray with it
+            proc.send_signal(signal.SIGTERM)
+            try:
+                _, err = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                _, err = proc.communicate()
+            pytest.fail(f"{sig.name}: no exit within 120 s; {err[-2000:]}")
         took = time.monotonic() - sent
         assert proc.returncode == code, err[-2000:]
         # docs/fault-tolerance.md: the runs are ended at once, then at most 30 s for their threads (a
