@@ -117,8 +117,8 @@ results-beyond: $(STAMP)
 
 # docs/results.md's MinAtar runs, 4 games, in runs that each fit a session (records above):
 # 1. PPT at 1M frames per game: one run per game, two at a time (each PPT policy trains on its own game
-#    only, so a 4-game PPT run is these 4 runs but for their seeds); about 85 minutes a pair (4.1 to
-#    4.4 minutes an iteration, measured 2026-12-22).
+#    only, so a 4-game PPT run is these 4 runs but for their seeds); 85 to 90 minutes a pair (3.7 to
+#    5 minutes an iteration, measured 2026-12-22).
 # 2. Figure 6 at the same total frames, 1M over the 4 games (250k per game; T_M = 50,000): EM with
 #    n = 2 (10 iterations), SP (one policy, a head per game: 20) and PPT (4 policies: 5), 2 seeds each;
 #    EM and PPT a seed at a time on the 2 cores, SP's two seeds side by side (one learner each).
