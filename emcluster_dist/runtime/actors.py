@@ -118,6 +118,16 @@ def kill(handle) -> None:
         pass
 
 
+def _kill_all(actors: list[tuple[Ask, Any]], groups: list[tuple[Any, dict[str, float]]]) -> None:
+    for _, handle in actors:
+        kill(handle)
+    for group, _ in groups:
+        try:
+            remove_placement_group(group)
+        except Exception:  # already removed  # noqa: BLE001
+            pass
+
+
 def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_TIMEOUT_S,
                      groups: list[tuple[Any, dict[str, float]]] = ()) -> None:
     """Kill the actors, remove the placement `groups` (each with the resources of its bundles) and
@@ -132,13 +142,7 @@ def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_T
     if not actors and not groups:
         return
     if timeout_s <= 0:                          # nothing waits for the resources: kill and go
-        for _, handle in actors:
-            kill(handle)
-        for group, _ in groups:
-            try:
-                remove_placement_group(group)
-            except Exception:  # already removed  # noqa: BLE001
-                pass
+        _kill_all(actors, groups)
         return
     # Which actors hold resources: those placed and idle answer at once (a busy one's resources are
     # not waited for; an unplaced one holds none). An actor in a group holds the group's.
@@ -156,13 +160,7 @@ def kill_and_release(actors: list[tuple[Ask, Any]], timeout_s: float = RELEASE_T
         if group.wait(timeout_seconds=0):
             held.update({k: v for k, v in resources.items() if v})
     free_before, total = ray.available_resources(), ray.cluster_resources()
-    for _, handle in actors:
-        kill(handle)
-    for group, _ in groups:
-        try:
-            remove_placement_group(group)
-        except Exception:  # already removed  # noqa: BLE001
-            pass
+    _kill_all(actors, groups)
     deadline = time.monotonic() + timeout_s
     for _, handle in actors:
         try:
