@@ -2,7 +2,7 @@
 # single task through this system: a learner and its replay actor on Ray, the E-step as the learning
 # curve. The RL Baselines3 Zoo's TD3 settings for that environment (hyperparams/td3.yml), so that
 # `emcluster bench walker` compares it with Stable-Baselines3 at one budget (make results-walker).
-# One difference from the Zoo: it updates after each episode (train_freq [1, episode], gradient_steps
+# One difference: the Zoo updates after each episode (train_freq [1, episode], gradient_steps
 # -1); this system updates once per env step, and the benchmark runs SB3 the same way.
 name: walker_stock
 seed: 0
