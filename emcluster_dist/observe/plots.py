@@ -164,8 +164,11 @@ def assignment_picture(curves: pa.Table, run: str, path, title: str | None = Non
     returns = np.array(d["return"], dtype=np.float64)
     finite = returns[np.isfinite(returns)]
     lo, hi = (finite.min(), finite.max()) if len(finite) else (0.0, 1.0)
-    fig, axes = plt.subplots(1, n, figsize=(2.2 * n + 1.5, 0.25 * len(tasks) + 1.8), dpi=100, sharex=True,
-                             sharey=True, squeeze=False)
+    # at least 3.4 inches high, the top 0.5 of them for the title: with a few tasks the title ran into the
+    # panels' titles and the colour bar's label was longer than the bar
+    height = max(0.25 * len(tasks) + 1.8, 3.4)
+    fig, axes = plt.subplots(1, n, figsize=(2.2 * n + 1.5, height), dpi=100, sharex=True, sharey=True, squeeze=False)
+    fig.subplots_adjust(top=1 - 0.5 / height)
     scatter = None
     for p in range(n):
         ax = axes[0, p]
