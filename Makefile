@@ -121,7 +121,8 @@ results-beyond: $(STAMP)
 #    5 minutes an iteration, measured 2026-12-22).
 # 2. Figure 6 at the same total frames, 1M over the 4 games (250k per game; T_M = 50,000): EM with
 #    n = 2 (10 iterations), SP (one policy, a head per game: 20) and PPT (4 policies: 5), 2 seeds each;
-#    EM and PPT a seed at a time on the 2 cores, SP's two seeds side by side (one learner each).
+#    EM and PPT a seed at a time on the 2 cores, SP's two seeds side by side (one learner each); EM took
+#    43 and 51 minutes a seed (measured 2026-12-23).
 # Each run checkpoints every iteration and persists its frame replays, so where runs/ survives a
 # stopped run continues as it would have gone on.
 M := minatar
@@ -140,7 +141,7 @@ results-minatar: $(STAMP)
 		> $(R)/$(M)/same_frames_curves.txt
 	$(BIN)/emcluster plot $(R)/$(M)/ppt_by_game --out docs/figures/minatar_ppt --assignments none
 	$(BIN)/emcluster plot $(R)/$(M)/per_task $(R)/$(M)/em $(R)/$(M)/single --out docs/figures/minatar \
-		--assignments em-seed0
+		--assignments em-seed0,em-seed1
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
 # Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
