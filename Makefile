@@ -145,15 +145,18 @@ results-minatar: $(STAMP)
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
 # Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
-# started together, seeds 0 and 1; both checkpoint at every evaluation, so run it again to continue. Then the
-# reduced leg-set EM run (configs/bipedal_legs_reduced.yaml, about 3 hours on 2 cores).
+# started together, seeds 0 and 1 (about 2.5 hours a seed); both checkpoint at every evaluation, so
+# where runs/ survives, running it again continues. A comparison whose picture is kept in
+# docs/figures/walker is not run again (runs/ does not outlive a session). Then the reduced leg-set
+# EM run (configs/bipedal_legs_reduced.yaml, sized for one session: about 95 minutes on 2 cores).
+WALKER_FIGURES := docs/figures/walker
+WALKER = test -f $(WALKER_FIGURES)/$(2).png || { $(BIN)/emcluster bench walker walker_stock --steps 300000 $(3) \
+	--out $(R)/$(1) && mkdir -p $(WALKER_FIGURES) && cp $(R)/$(1)/walker.png $(WALKER_FIGURES)/$(2).png; }
 results-walker: $(STAMP)
-	$(BIN)/emcluster bench walker walker_stock --steps 300000 --out $(R)/walker
-	mkdir -p docs/figures/walker && cp $(R)/walker/walker.png docs/figures/walker/
-	$(BIN)/emcluster bench walker walker_stock --steps 300000 --set seed=1 --out $(R)/walker_seed1
-	cp $(R)/walker_seed1/walker.png docs/figures/walker/walker_seed1.png
+	$(call WALKER,walker,walker)
 	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em $(call OUT,legs)
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
+	$(call WALKER,walker_seed1,walker_seed1,--set seed=1)
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest

@@ -1,12 +1,18 @@
-# A reduced leg length x obstacles run (paper A.3's 9 tasks, configs/bipedal_legs.yaml's tasks) that
-# finishes in a few hours on 2 cores: n = 3 policies, T_M = 50,000 steps per policy, 8 iterations
-# (400,000 steps per policy, 1.2M in all, against the paper's 2e7), 5 greedy evaluation episodes per
-# pair. TD3 with the settings shown to learn stock BipedalWalker-v3 on this machine
-# (configs/walker_stock.yaml, the RL Baselines3 Zoo's: [400, 300], lr 1e-3, batch 256, an update
-# per step, policy delay 2, gamma 0.98, 10,000 random steps first) instead of the paper's Table 2
-# (batch 1,000, an update every 3 steps): 4x cheaper per update, and at this budget an update per
-# step matters more than the batch. About 1.2M updates of batch 256: 3 hours of 2 cores at the
-# measured 55 updates/s per core. `make results-walker` runs it after the comparison.
+# A reduced leg length x obstacles run (paper A.3's 9 tasks, configs/bipedal_legs.yaml's tasks) sized
+# to finish inside one session on 2 cores (a session's processes end when it stops): n = 3
+# policies, T_M = 20,000 steps per policy, 7 iterations (140,000 steps per policy, 420,000 in all,
+# against the paper's 2e7), 5 greedy evaluation episodes per pair. TD3 with the settings shown to
+# learn stock BipedalWalker-v3 on this machine (configs/walker_stock.yaml, the RL Baselines3 Zoo's:
+# [400, 300], lr 1e-3, batch 256, an update per step, policy delay 2, gamma 0.98, 10,000 random
+# steps first) instead of the paper's Table 2 (batch 1,000, an update every 3 steps): 4x cheaper
+# per update, and at this budget an update per step matters more than the batch. 420,000 updates
+# of batch 256 at the 90 updates/s that 2 cores give three such learners (55 a core alone, 43-45
+# env steps/s a learner beside another process): about 78 minutes, plus 8 E-steps of up to 135
+# episodes of 2,000 steps and the held-out scoring, about 95 minutes in all (an estimate from those
+# rates; docs/results.md has the measured time). At 140,000 steps stock BipedalWalker-v3 is still
+# learning here (docs/results.md: seed 0 at -75.0 after 149k steps, seed 1 first above 200 at 137k),
+# so this run shows learning and clusters, not walkers that have finished learning.
+# `make results-walker` runs it.
 name: bipedal_legs_reduced
 seed: 0
 tasks:
@@ -36,8 +42,8 @@ algorithm:
 em:
   strategy: em
   n_policies: 3
-  steps_per_m_step: 50000
+  steps_per_m_step: 20000
   eval_episodes: 5
-  iterations: 8
+  iterations: 7
 runtime:
   evaluators: 1
