@@ -92,17 +92,23 @@ results-ablations: $(STAMP)
 	$(BIN)/emcluster plot $(R)/pendulum_n --out docs/figures/pendulum_n --assignments none
 
 # docs/results.md's "Beyond the paper": racing E-step, automatic n, soft assignments (about 3 hours
-# on 2 cores; finished runs are kept in runs/results/beyond).
+# on 2 cores; finished runs are kept in runs/results/beyond and their records in docs/records/beyond).
+# The racing replays re-score the full E-step runs' checkpoints, which records do not keep, so each
+# runs right after its sweep and its output is kept in docs/records/beyond; a kept one is not redone.
 B := $(R)/beyond
+RACING = test -f $(KEPT)/beyond/$(1).txt || { $(BIN)/emcluster analyse racing $(2) > $(B)/$(1).txt \
+	&& cp $(B)/$(1).txt $(KEPT)/beyond/$(1).txt; }
 results-beyond: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.e_step=full,racing \
 		--set em.eval_episodes=20 $(call OUT,beyond/grid_race20)
+	$(call RACING,racing_replay_grid,$(B)/grid_race20/em-e_stepfull-seed* --every 20)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.e_step=full,racing \
 		--set em.racing_confidence=0.75 $(call OUT,beyond/grid_race3)
 	$(SWEEP) configs/atari_smoke.yaml --seeds 1 --strategies em --vary em.e_step=full,racing \
 		--set em.eval_steps=1000 $(call OUT,beyond/atari_race1000)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.e_step=full,racing \
 		--set em.eval_episodes=20 $(call OUT,beyond/pendulum_race20)
+	$(call RACING,racing_replay_pendulum,$(B)/pendulum_race20/em-e_stepfull-seed*)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --vary em.assignment=hard,soft $(call OUT,beyond/grid_soft)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em --set em.n_policies=auto $(call OUT,beyond/grid_auto)
 	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em --set em.n_policies=auto --set em.max_policies=6 \
@@ -110,8 +116,6 @@ results-beyond: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --vary em.assignment=hard,soft \
 		$(call OUT,beyond/pendulum_soft)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto $(call OUT,beyond/pendulum_auto)
-	$(BIN)/emcluster analyse racing $(B)/pendulum_race20/em-e_stepfull-seed* > $(B)/racing_replay_pendulum.txt
-	$(BIN)/emcluster analyse racing $(B)/grid_race20/em-e_stepfull-seed* --every 20 > $(B)/racing_replay_grid.txt
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
 
