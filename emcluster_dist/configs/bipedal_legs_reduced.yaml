@@ -6,12 +6,13 @@
 # [400, 300], lr 1e-3, batch 256, an update per step, policy delay 2, gamma 0.98, 10,000 random
 # steps first) instead of the paper's Table 2 (batch 1,000, an update every 3 steps): 4x cheaper
 # per update, and at this budget an update per step matters more than the batch. 420,000 updates
-# of batch 256 at the 90 updates/s that 2 cores give three such learners (55 a core alone, 43-45
-# env steps/s a learner beside another process): about 78 minutes, plus 8 E-steps of up to 135
-# episodes of 2,000 steps and the held-out scoring, about 95 minutes in all (an estimate from those
-# rates; docs/results.md has the measured time). At 140,000 steps stock BipedalWalker-v3 is still
-# learning here (docs/results.md: seed 0 at -75.0 after 149k steps, seed 1 first above 200 at 137k),
-# so this run shows learning and clusters, not walkers that have finished learning.
+# of batch 256 at an estimated 90 updates/s for three such learners on 2 cores (measured: 55 a
+# core alone, 43-45 env steps/s a learner beside another process): about 78 minutes, plus 8
+# E-steps of up to 135 episodes of 2,000 steps and the held-out scoring, about 95 minutes in all
+# (an estimate; the run's own time goes on docs/results.md). At 140,000 steps stock
+# BipedalWalker-v3 is still learning here (docs/results.md: seed 0 at -75.0 after 149k steps, seed 1
+# first above 200 at 137k), so this run shows learning and clusters, not walkers that have finished
+# learning.
 # `make results-walker` runs it.
 name: bipedal_legs_reduced
 seed: 0
