@@ -126,7 +126,7 @@ results-beyond: $(STAMP)
 # 2. Figure 6 at the same total frames, 1M over the 4 games (250k per game; T_M = 50,000): EM with
 #    n = 2 (10 iterations), SP (one policy, a head per game: 20) and PPT (4 policies: 5), 2 seeds each;
 #    EM and PPT a seed at a time on the 2 cores, SP's two seeds side by side (one learner each); EM took
-#    43 and 51 minutes a seed (measured 2026-12-23).
+#    43 and 51 minutes a seed, PPT 43 and 44, SP 88 and 93 side by side (measured 2026-12-23 and 24).
 # Each run checkpoints every iteration and persists its frame replays, so where runs/ survives a
 # stopped run continues as it would have gone on.
 M := minatar
