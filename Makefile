@@ -159,6 +159,8 @@ WALKER = test -f $(WALKER_FIGURES)/$(2).png || { $(BIN)/emcluster bench walker w
 results-walker: $(STAMP)
 	$(call WALKER,walker,walker)
 	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em $(call OUT,legs)
+	$(BIN)/emcluster analyse seeds $(R)/legs/*-seed* > $(R)/legs_seeds.txt
+	$(BIN)/emcluster analyse curves $(R)/legs/*-seed* --by-task > $(R)/legs_tasks.txt
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
 	$(call WALKER,walker_seed1,walker_seed1,--set seed=1)
 

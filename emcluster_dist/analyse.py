@@ -232,9 +232,12 @@ def curves(args) -> int:
     if args.every < 1:
         raise UsageError("--every: must be >= 1")
     try:
-        groups = mean_return_curves(collect_curves(args.runs))
+        table = collect_curves(args.runs)
     except (FileNotFoundError, ValueError) as e:
         raise UsageError(str(e)) from None
+    if args.by_task:
+        return task_curves(table, args.every)
+    groups = mean_return_curves(table)
     print("mean over seeds of the mean return over tasks (each task by its assigned policy) at each E-step, "
           "with its 95% half-width (learning_curves.png)")
     for name, g in groups.items():
@@ -242,6 +245,26 @@ def curves(args) -> int:
         print(f"{name} ({g['seeds'][0] if n else 0} seeds)\n{'E-step':>8} {'env steps':>11} {'return':>10} {'95% CI':>10}")
         for i in sorted(set(range(0, n, args.every)) | ({n - 1} if n else set())):
             print(f"{i:>8} {g['env_steps'][i]:>11,.0f} {g['mean'][i]:>10.2f} {'+- ' + format(g['ci95'][i], '.2f'):>10}")
+    return 0
+
+
+def task_curves(table, every: int) -> int:
+    """`curves --by-task`: per group, a row per task, at every `every`-th E-step (and the last) the mean
+    over seeds of the task's assigned policy's return; with one seed, the policy it was assigned to."""
+    from emcluster_dist.observe.aggregate import task_return_curves
+
+    print("per task, the mean over seeds of its assigned policy's return at each E-step (one seed: "
+          "and that policy)")
+    for name, g in task_return_curves(table).items():
+        n = len(g["env_steps"])
+        cols = sorted(set(range(0, n, every)) | ({n - 1} if n else set()))
+        first = max([9] + [len(t) for t in g["tasks"]]) + 2
+        print(f"{name} ({g['seeds']} seeds)\n{'E-step':<{first}}" + "".join(f"{i:>13}" for i in cols))
+        print(f"{'env steps':<{first}}" + "".join(f"{g['env_steps'][i]:>13,.0f}" for i in cols))
+        for k, task in enumerate(g["tasks"]):
+            cells = [f"{g['returns'][i, k]:.1f}" + ("" if g["policies"] is None else f" p{g['policies'][i, k]}")
+                     for i in cols]
+            print(f"{task:<{first}}" + "".join(f"{c:>13}" for c in cells))
     return 0
 
 

@@ -15,6 +15,7 @@
     emcluster analyse racing RUN_DIR... [--episodes N] [--every K] [--last N]
     emcluster analyse grid-ties RUN_DIR... [--last N]
     emcluster analyse seeds RUN_DIR... [--last N]
+    emcluster analyse curves RUN_DIR... [--every K] [--by-task]
     emcluster records save RUNS_DIR RECORDS_DIR | restore RECORDS_DIR RUNS_DIR
 
 Usage and config errors print one line and exit with status 2.
@@ -422,6 +423,9 @@ def parser() -> argparse.ArgumentParser:
                                                             "curves: every K-th E-step, and the last")
     a.add_argument("--last", type=int, help="only the N newest checkpoints of each run; seeds: the share of each "
                                              "run's last N E-steps with every task at 95%% of optimal")
+    a.add_argument("--by-task", action="store_true", help="curves: a row per task (each task's assigned policy's "
+                                                           "return, and with one seed which policy) instead of "
+                                                           "the mean over tasks")
     a.add_argument("--target", type=float, default=0.6, help="scores: count the tasks whose normalised "
                                                                 "score is at least this (default 0.6)")
     a.set_defaults(func=cmd_analyse)

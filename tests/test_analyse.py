@@ -100,6 +100,18 @@ def test_rescoring_a_checkpoint_plays_the_e_step_that_followed_it(tmp_path):
         mine = [by_iteration[it][(t, p)] for it_, t, p in zip(chosen["iteration"], chosen["task"], chosen["policy"])
                 if it_ == it]
         assert float(x[2]) == pytest.approx(np.mean(mine), abs=5e-3)
+    # curves --by-task: a row per task, each cell the assigned policy's return and (one seed) that policy
+    r = emcluster("analyse", "curves", str(run), "--every", "4", "--by-task", timeout=300)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[2].split()[1:] == ["0", "4", "6"] and lines[3].split()[2:] == [x[1] for x in rows]
+    by_task = {x.split()[0]: x.split()[1:] for x in lines[4:]}
+    assert sorted(by_task) == sorted(names)
+    for it_, task, policy in zip(chosen["iteration"], chosen["task"], chosen["policy"]):
+        if it_ in (0, 4, 6):
+            cell = (0, 4, 6).index(it_)
+            ret, pol = by_task[task][2 * cell: 2 * cell + 2]
+            assert pol == f"p{policy}" and float(ret) == pytest.approx(by_iteration[it_][(task, policy)], abs=0.05)
     bad = emcluster("analyse", "racing", str(tmp_path / "nothing"), timeout=60)
     assert bad.returncode == 2 and "not a run directory" in bad.stderr and "Traceback" not in bad.stderr
 

@@ -264,6 +264,27 @@ def mean_return_curves(curves: pa.Table) -> dict[str, dict[str, np.ndarray]]:
     return out
 
 
+def task_return_curves(curves: pa.Table) -> dict[str, dict]:
+    """Per (strategy, variant) group, by its label, over the E-steps every seed reached: env steps (the
+    seeds' mean) and, per task (in the runs' order), the mean over seeds of its assigned policy's return
+    (`returns`, E-steps x tasks): mean_return_curves' numbers before the mean over tasks. A group of one
+    seed also has the policy each task was assigned to (`policies`, E-steps x tasks; otherwise None)."""
+    runs = _per_run(curves)
+    out: dict[str, dict] = {}
+    for (strategy, variant), members in _groups(runs).items():
+        its = sorted(set.intersection(*(set(runs[r]["returns"]) for r in members)))
+        tasks = list(runs[members[0]]["returns"][its[0]]) if its else []
+        rows = [[float(np.mean([runs[r]["returns"][it][t] for r in members])) for t in tasks] for it in its]
+        one = runs[members[0]] if len(members) == 1 else None
+        out[label(strategy, variant)] = {
+            "tasks": tasks, "seeds": len(members),
+            "env_steps": np.array([float(np.mean([runs[r]["steps"][it] for r in members])) for it in its]),
+            "returns": np.array(rows).reshape(len(its), len(tasks)),
+            "policies": None if one is None else np.array([[one["policies"][it][t] for t in tasks] for it in its],
+                                                          dtype=np.int64).reshape(len(its), len(tasks))}
+    return out
+
+
 def run_stats(curves: pa.Table, optimal: dict[str, dict[str, float]] | None = None, fraction: float = 0.95,
               tail: float = 0.1) -> dict[str, dict]:
     """Per run: its final mean return over tasks, the mean of that over the last `tail` of its E-steps (at
