@@ -152,7 +152,8 @@ results-minatar: $(STAMP)
 # started together, seeds 0 and 1 (about 2.5 hours a seed); both checkpoint at every evaluation, so
 # where runs/ survives, running it again continues. A comparison whose picture is kept in
 # docs/figures/walker is not run again (runs/ does not outlive a session). Then the reduced leg-set
-# EM run (configs/bipedal_legs_reduced.yaml, sized for one session: about 95 minutes on 2 cores).
+# EM run (configs/bipedal_legs_reduced.yaml, sized for one session: 82 minutes on 2 cores, measured
+# 2026-12-24).
 WALKER_FIGURES := docs/figures/walker
 WALKER = test -f $(WALKER_FIGURES)/$(2).png || { $(BIN)/emcluster bench walker walker_stock --steps 300000 $(3) \
 	--out $(R)/$(1) && mkdir -p $(WALKER_FIGURES) && cp $(R)/$(1)/walker.png $(WALKER_FIGURES)/$(2).png; }

@@ -9,7 +9,8 @@
 # of batch 256 at an estimated 90 updates/s for three such learners on 2 cores (measured: 55 a
 # core alone, 43-45 env steps/s a learner beside another process): about 78 minutes, plus 8
 # E-steps of up to 135 episodes of 2,000 steps and the held-out scoring, about 95 minutes in all
-# (an estimate; the run's own time goes on docs/results.md). At 140,000 steps stock
+# (an estimate; measured 2026-12-24: 82 minutes, 4,896 s, with three of its M-steps beside another
+# run; docs/results.md). At 140,000 steps stock
 # BipedalWalker-v3 is still learning here (docs/results.md: seed 0 at -75.0 after 149k steps, seed 1
 # first above 200 at 137k), so this run shows learning and clusters, not walkers that have finished
 # learning.
