@@ -243,9 +243,14 @@ def curves(args) -> int:
     for name, g in groups.items():
         n = len(g["mean"])
         print(f"{name} ({g['seeds'][0] if n else 0} seeds)\n{'E-step':>8} {'env steps':>11} {'return':>10} {'95% CI':>10}")
-        for i in sorted(set(range(0, n, args.every)) | ({n - 1} if n else set())):
+        for i in shown_e_steps(n, args.every):
             print(f"{i:>8} {g['env_steps'][i]:>11,.0f} {g['mean'][i]:>10.2f} {'+- ' + format(g['ci95'][i], '.2f'):>10}")
     return 0
+
+
+def shown_e_steps(n: int, every: int) -> list[int]:
+    """The E-step indices `curves` prints of n: every `every`-th, and the last."""
+    return sorted(set(range(0, n, every)) | ({n - 1} if n else set()))
 
 
 def task_curves(table, every: int) -> int:
@@ -257,7 +262,7 @@ def task_curves(table, every: int) -> int:
           "and that policy)")
     for name, g in task_return_curves(table).items():
         n = len(g["env_steps"])
-        cols = sorted(set(range(0, n, every)) | ({n - 1} if n else set()))
+        cols = shown_e_steps(n, every)
         first = max([9] + [len(t) for t in g["tasks"]]) + 2
         print(f"{name} ({g['seeds']} seeds)\n{'E-step':<{first}}" + "".join(f"{i:>13}" for i in cols))
         print(f"{'env steps':<{first}}" + "".join(f"{g['env_steps'][i]:>13,.0f}" for i in cols))
