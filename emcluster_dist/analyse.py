@@ -298,6 +298,7 @@ def seed_row(group: str, seed: int, summary: dict, optimal, truth) -> dict:
                 near=float((frac >= 0.95).mean()) if optimal is not None else float("nan"), min_frac=float(frac.min()),
                 mean_return=summary["mean_return"], held_out=summary.get("held_out_mean", float("nan")),
                 env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
+                eval_steps=summary.get("eval_steps", float("nan")), saved=summary.get("eval_saved_share", float("nan")),
                 assignment=summary["assignment"], frac=frac.tolist())
 
 
@@ -312,9 +313,12 @@ def seed_line(row: dict) -> str:
 
 def seed_table(rows: list[dict], truth) -> list[str]:
     """Per group of rows: exact and pure clusterings, seeds with every task at 95% of optimal, the
-    share of (seed, task) pairs there, the mean fraction of optimal, mean and held-out return."""
+    share of (seed, task) pairs there, the mean fraction of optimal, mean and held-out return, and per
+    run the env steps, wall time, evaluation steps (the held-out scoring not counted) and the share of
+    the full E-step's evaluation steps not played (racing, automatic n; 0 for the full E-step)."""
     lines = [f"{'strategy':<13} {'exact':>6} {'pure':>6} {'all>=95%':>8} {'(seed,task)>=95%':>16} "
-             f"{'mean frac':>9} {'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7}"]
+             f"{'mean frac':>9} {'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7} "
+             f"{'eval steps':>11} {'saved':>6}"]
     for group in dict.fromkeys(r["strategy"] for r in rows):
         rs = [r for r in rows if r["strategy"] == group]
         per_task_mean = np.mean([r["frac"] for r in rs], axis=0)
@@ -326,8 +330,17 @@ def seed_table(rows: list[dict], truth) -> list[str]:
         lines.append(f"{group:<13} {exact} {pure} {judged} "
                      f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
                      f"{np.mean([r['held_out'] for r in rs]):>8.3f} "
-                     f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f}")
+                     f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f} "
+                     f"{_mean_count([r['eval_steps'] for r in rs]):>11} {_mean_share([r['saved'] for r in rs]):>6}")
     return lines
+
+
+def _mean_count(xs) -> str:
+    return "-" if np.isnan(xs).any() else f"{np.mean(xs):,.0f}"      # "-": runs from before the field
+
+
+def _mean_share(xs) -> str:
+    return "-" if np.isnan(xs).any() else f"{100 * np.mean(xs):.1f}%"
 
 
 def seeds(args) -> int:

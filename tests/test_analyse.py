@@ -87,6 +87,9 @@ def test_rescoring_a_checkpoint_plays_the_e_step_that_followed_it(tmp_path):
     final = [f"{t} " for t in names if t in low.get(6, [])]
     (row,) = [line for line in r.stdout.splitlines() if line.startswith("em ") and " 0 " in line[:20]]
     assert f"{summary['mean_return']:8.3f} {summary['held_out_mean']:8.3f}" in row
+    out = r.stdout.splitlines()
+    group = out[next(i for i, line in enumerate(out) if line.split()[1:2] == ["exact"]) + 1]
+    assert group.split()[-2:] == [f"{summary['eval_steps']:,}", f"{100 * summary['eval_saved_share']:.1f}%"]
     (below,) = [line for line in r.stdout.splitlines() if line.startswith("  em-seed0")]
     assert below.endswith(f"[{100 * share:.0f}% of the last 4]") and all(t in below for t in final)
     assert ("  -  [" in below) == (not final)
