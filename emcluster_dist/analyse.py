@@ -315,7 +315,7 @@ def seed_table(rows: list[dict], truth) -> list[str]:
     """Per group of rows: exact and pure clusterings, seeds with every task at 95% of optimal, the
     share of (seed, task) pairs there, the mean fraction of optimal, mean and held-out return, and per
     run the env steps, wall time, evaluation steps (the held-out scoring not counted) and the share of
-    the full E-step's evaluation steps not played (racing, automatic n; 0 for the full E-step)."""
+    the full E-step's evaluation steps not played (a racing E-step's; 0 for the full one)."""
     lines = [f"{'strategy':<13} {'exact':>6} {'pure':>6} {'all>=95%':>8} {'(seed,task)>=95%':>16} "
              f"{'mean frac':>9} {'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7} "
              f"{'eval steps':>11} {'saved':>6}"]
