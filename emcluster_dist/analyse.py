@@ -331,16 +331,14 @@ def seed_table(rows: list[dict], truth) -> list[str]:
                      f"{per_task_mean.mean():>9.3f} {np.mean([r['mean_return'] for r in rs]):>8.3f} "
                      f"{np.mean([r['held_out'] for r in rs]):>8.3f} "
                      f"{int(np.mean([r['env_steps'] for r in rs])):>10,} {np.mean([r['wall_s'] for r in rs]):>7.1f} "
-                     f"{_mean_count([r['eval_steps'] for r in rs]):>11} {_mean_share([r['saved'] for r in rs]):>6}")
+                     f"{_mean_or_dash([r['eval_steps'] for r in rs], '{:,.0f}'):>11} "
+                     f"{_mean_or_dash([100 * r['saved'] for r in rs], '{:.1f}%'):>6}")
     return lines
 
 
-def _mean_count(xs) -> str:
-    return "-" if np.isnan(xs).any() else f"{np.mean(xs):,.0f}"      # "-": runs from before the field
-
-
-def _mean_share(xs) -> str:
-    return "-" if np.isnan(xs).any() else f"{100 * np.mean(xs):.1f}%"
+def _mean_or_dash(xs, spec: str) -> str:
+    """The mean of `xs` formatted by `spec`, or "-" where a run has no value (runs from before the field)."""
+    return "-" if np.isnan(xs).any() else spec.format(np.mean(xs))
 
 
 def seeds(args) -> int:
