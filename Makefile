@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test lint install bench results results-ablations results-beyond results-minatar results-walker lock clean
+.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-minatar results-walker lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -29,14 +29,32 @@ run: $(STAMP)
 	$(BIN)/emcluster train configs/corner_grid.yaml $(ARGS)
 
 # The house rules held by tools first (README "Held by tools"): ruff, then the import contracts of
-# pyproject.toml ([tool.importlinter]); either failing fails the suite. pytest runs on TEST_JOBS
-# worker processes (pytest-xdist, work stealing): one per core, at most 4 (each worker starts its
-# own local Ray instance for the tests that share one); `make test TEST_JOBS=1` runs it serially.
+# pyproject.toml ([tool.importlinter]); either failing fails the suite. The tests come in tiers, by
+# folder (README "Tests", tests/conftest.py TIERS): `make test`, the gate, runs tests/unit (in-process),
+# tests/ray (on a shared local Ray per worker) and tests/system (one end-to-end CLI run per promise);
+# `make test-full` runs the gate, then tests/full, then the chaos soak on its own. pytest runs on
+# TEST_JOBS worker processes (pytest-xdist; a module's shared fixtures stay on one worker: loadgroup),
+# one per core, at most 4; `make test TEST_JOBS=1` runs it serially. PYTEST_ARGS is passed on
+# (e.g. PYTEST_ARGS=--record-durations keeps each test's seconds in tests/durations.json).
 TEST_JOBS ?= $(shell n=$$(nproc 2>/dev/null || echo 1); echo $$(( n < 4 ? n : 4 )))
+PYTEST = $(BIN)/python -m pytest $(if $(filter 1,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist loadgroup) $(PYTEST_ARGS)
+GATE := tests/unit tests/ray tests/system
+SOAK := tests/full/test_chaos_soak.py
 test: $(STAMP)
 	$(BIN)/ruff check emcluster_dist tests
 	$(BIN)/lint-imports --no-cache
-	$(BIN)/python -m pytest $(if $(filter 1,$(TEST_JOBS)),,-n $(TEST_JOBS) --dist worksteal)
+	$(PYTEST) $(GATE)
+
+# the tests outside the gate (.ci/run runs them after `make test`): the chaos soak alone, on both cores
+test-rest: $(STAMP)
+	$(PYTEST) tests/full --ignore=$(SOAK)
+	$(BIN)/python -m pytest $(SOAK) $(PYTEST_ARGS)
+
+test-full: test test-rest
+
+# each tier's seconds and its slowest tests, from tests/durations.json
+test-durations:
+	$(PY) tests/tools/durations.py --jobs $(TEST_JOBS)
 
 bench: $(STAMP)
 	$(BIN)/emcluster bench estep

@@ -44,12 +44,13 @@ def _checkpoints(run_dir: Path, every: int, last: int | None):
     return store, paths[::-1][::every][::-1]            # every `every`-th, counted back from the newest
 
 
-def rescore(run_dir: Path, episodes: int, every: int = 1, last: int | None = None, stream=sys.stdout) -> list[np.ndarray]:
+def rescore(run_dir: Path, episodes: int, every: int = 1, last: int | None = None, stream=None) -> list[np.ndarray]:
     """Per kept checkpoint of `run_dir` (every `every`-th of the `last` newest): the returns of every
     policy the run's rules score at that E-step on every task, (n_policies, n_tasks, episodes), NaN
     rows for policies not scored (em.n_policies auto: retired or suspended). Episode j of task t starts
     where E-step i's did (evaluator.start_seed), i the checkpoint's iteration: the E-step that
     followed it."""
+    stream = sys.stdout if stream is None else stream
     from emcluster_dist.runtime.inline import InlineWorkers
 
     store, paths = _checkpoints(run_dir, every, last)

@@ -142,7 +142,8 @@ class Driver:
 
 class Soak:
     def __init__(self, config: str, out: Path, seed: int = 0, kills: int = 13, overrides: list[str] = (),
-                 stream=sys.stdout, deadline_s: float = 1800.0):
+                 stream=None, deadline_s: float = 1800.0):
+        stream = sys.stdout if stream is None else stream
         from emcluster_dist import config as config_mod
 
         self.config, self.out, self.seed, self.stream = str(config), Path(out), seed, stream

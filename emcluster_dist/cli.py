@@ -51,7 +51,8 @@ def fail(message: str, code: int = EXIT_USAGE) -> int:
 # ------------------------------------------------------------------ train
 
 
-def print_clusters(summary: dict, stream=sys.stdout) -> None:
+def print_clusters(summary: dict, stream=None) -> None:
+    stream = sys.stdout if stream is None else stream
     names = summary["tasks"]
     for p, tasks in enumerate(summary["clusters"]):
         returns = [summary["returns"][names.index(t)] for t in tasks]
@@ -70,7 +71,8 @@ def agent_parameters(cfg, task_set, algorithm) -> tuple[int, int] | None:
     return n, sum(count(em_rules.trainable_tasks(cfg.em, n_tasks, p)) for p in range(n))
 
 
-def print_size(cfg, task_set, stream=sys.stdout) -> None:
+def print_size(cfg, task_set, stream=None) -> None:
+    stream = sys.stdout if stream is None else stream
     algorithm = make_algorithm(cfg.algorithm, task_set)
     size = getattr(algorithm, "size", None)
     if size:

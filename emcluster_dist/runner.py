@@ -97,8 +97,9 @@ def stop_workers(workers, interrupted: bool = False) -> None:
     cluster.shutdown()
 
 
-def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=sys.stdout, workers=None) -> dict:
+def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=None, workers=None) -> dict:
     """One run, from config to summary.json. `workers` defaults to Ray actors."""
+    stream = sys.stdout if stream is None else stream
     from emcluster_dist.observe.run_dir import RunLock, check
 
     run_dir = Path(run_dir)

@@ -104,7 +104,7 @@ def plan(config: str, overrides: list[str], strategies: list[str], seeds: int,
 
 
 def run(config: str, overrides: list[str], strategies: list[str], seeds: int, out: Path,
-        parallel: int | None = None, stream=sys.stdout, vary: list[str] = (),
+        parallel: int | None = None, stream=None, vary: list[str] = (),
         run_timeout_s: float | None = None, records: Path | None = None) -> dict:
     """Run the sweep on the connected Ray cluster; returns {"runs": [run directory names],
     "failed": [(name, why)], "curves": path}.
@@ -113,6 +113,7 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
     end by itself). A run still going `run_timeout_s` after it started has its workers closed, which
     ends it with its last checkpoint kept, and is reported failed; on Ctrl-C or SIGTERM every running
     run is ended the same way at once."""
+    stream = sys.stdout if stream is None else stream
     from emcluster_dist.runner import load_config, replay_segments_of, train
     from emcluster_dist.runtime import placement
     from emcluster_dist.runtime.ray_workers import RayWorkers

@@ -23,6 +23,16 @@ from emcluster_dist.tasks import make_task_set
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 
+# Every wall-clock deadline of the suite is a figure measured on an idle 2-core machine times this one
+# factor: a slower or shared machine sets EMCLUSTER_TEST_DEADLINES=2 (or more) instead of each test's
+# literal growing by itself. A deadline is a bound on a hang, not a speed test (those are benches).
+DEADLINE_SCALE = float(os.environ.get("EMCLUSTER_TEST_DEADLINES", "1"))
+
+
+def deadline_s(seconds: float) -> float:
+    """A test's deadline of `seconds` (as measured on an idle 2-core machine), scaled by DEADLINE_SCALE."""
+    return seconds * DEADLINE_SCALE
+
 
 class RecordingObserver:
     """Keeps what the driver reports, writes nothing."""
@@ -245,20 +255,89 @@ def optimal(task_set) -> np.ndarray:
 
 
 def emcluster(*args, timeout=300, cwd=ROOT):
-    """Run the CLI as a user does, in a subprocess."""
+    """Run the CLI as a user does, in a subprocess. A unit-tier test may not start one that trains,
+    sweeps, soaks or benches (cli(...) runs a refusal in-process)."""
+    if _TIER[0] == "unit" and args and str(args[0]) in STARTS_RAY and "--help" not in map(str, args):
+        raise UnitTierError(f"a unit-tier test ran `emcluster {args[0]}` in a subprocess: call cli(capfd, ...) "
+                            "in-process, or move the test to tests/system or tests/full")
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.run([sys.executable, "-m", "emcluster_dist", *map(str, args)], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=deadline_s(timeout))
+
+
+def fake_cluster(monkeypatch, *nodes: dict[str, float]) -> None:
+    """In-process CLI runs see a Ray cluster of these alive `nodes` (each its CPU, GPU and `memory` in
+    bytes, as cluster.node_sizes gives them) without starting one: for refusals that need no more of
+    Ray than its node sizes (placement.plan)."""
+    from emcluster_dist.runtime import cluster, placement
+
+    monkeypatch.setattr(cluster, "connect", lambda rc: None)
+    monkeypatch.setattr(cluster, "shutdown", lambda: None)
+    monkeypatch.setattr(placement, "node_sizes", lambda: [dict(n) for n in nodes])
+
+
+def cli(capfd, *args, cwd=None) -> subprocess.CompletedProcess:
+    """The CLI called in-process (`cli.main`), as `emcluster` would run it: its exit code and what it
+    printed (the SIGTERM handler it installs is put back afterwards)."""
+    import signal
+
+    from emcluster_dist import cli as cli_mod
+
+    handler = signal.getsignal(signal.SIGTERM)
+    before = os.getcwd()
+    capfd.readouterr()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        try:
+            code = cli_mod.main([str(a) for a in args])
+        except SystemExit as e:          # argparse's usage errors
+            code = e.code if isinstance(e.code, int) else 2
+    finally:
+        os.chdir(before)
+        signal.signal(signal.SIGTERM, handler)
+    out, err = capfd.readouterr()
+    return subprocess.CompletedProcess(["emcluster", *map(str, args)], code, out, err)
+
+
+# The tiers, by the folder a test lives in (docs: README "Tests"). `make test` (the gate) runs
+# unit/, ray/ and system/; `make test-full` runs the gate, then full/. The folder sets the marks, so
+# a new test cannot drift into the wrong tier: tests/unit/test_layout.py holds the rest (a unit test
+# starts no Ray and no training subprocess; every module lives in a tier).
+TIERS: dict[str, tuple[str, ...]] = {
+    "unit": (),                     # in-process: no Ray, no `emcluster train|sweep|soak|bench` subprocess
+    "ray": ("ray",),                # on the shared local Ray of its xdist worker (ray_local), in-process
+    "system": ("ray", "system"),    # end to end, one subprocess run (or a multi-node cluster) per promise
+    "full": ("full",),              # the rest: soaks, variants, learning thresholds, real services
+}
+
+
+def tier_of(path) -> str | None:
+    """The tier folder `path` (a test module) lives in, or None outside every tier."""
+    try:
+        part = Path(path).resolve().relative_to(ROOT / "tests").parts[0]
+    except (ValueError, IndexError):
+        return None
+    return part if part in TIERS else None
+
+
+# module-scoped fixtures that run a whole training: the tests that share one go to one xdist worker
+# (`--dist loadgroup`), or each worker that steals one of them would run it again
+PINNED = {"undisturbed", "short_run"}
 
 
 def pytest_collection_modifyitems(config, items):
-    """Markers that stay true by themselves: every test on the shared local Ray is `ray` (tests that
-    start Ray in a subprocess carry the mark by hand), and `gpu` tests are skipped where torch sees
-    no CUDA device."""
+    """Marks that stay true by themselves: each test takes its tier's marks (TIERS), every test on the shared local Ray is `ray`, and `gpu` tests are skipped where torch sees no CUDA
+    device."""
     cuda = None
     for item in items:
+        tier = tier_of(item.path)
+        for mark in TIERS.get(tier, ()):
+            item.add_marker(mark)
         if "ray_local" in item.fixturenames:
             item.add_marker(pytest.mark.ray)
+        for fixture in PINNED & set(item.fixturenames):      # a module fixture is made once: its tests on one worker
+            item.add_marker(pytest.mark.xdist_group(f"{item.path.stem}:{fixture}"))
         if item.get_closest_marker("gpu"):
             if cuda is None:
                 import torch
@@ -266,6 +345,36 @@ def pytest_collection_modifyitems(config, items):
                 cuda = torch.cuda.is_available()
             if not cuda:
                 item.add_marker(pytest.mark.skip(reason="needs a CUDA device (torch.cuda.is_available() is False)"))
+
+
+# The tier of the test now running (set by _tier_guard), for the helpers below.
+_TIER: list[str | None] = [None]
+STARTS_RAY = ("train", "sweep", "soak", "bench")
+
+
+class UnitTierError(AssertionError):
+    pass
+
+
+@pytest.fixture(autouse=True)
+def _tier_guard(request, monkeypatch):
+    """In the unit tier, starting Ray fails the test at once, naming the tier it belongs in; and a unit
+    test neither sees nor stops the shared local Ray (ray_local) that a Ray-tier test run earlier on
+    the same xdist worker left up (an in-process CLI refusal calls cluster.shutdown on its way out)."""
+    tier = tier_of(request.node.path)
+    _TIER[0] = tier
+    if tier == "unit":
+        import ray
+
+        def refuse(*args, **kwargs):
+            raise UnitTierError("a unit-tier test started Ray (ray.init): it belongs in tests/ray, tests/system "
+                                "or tests/full (tests/conftest.py TIERS)")
+
+        monkeypatch.setattr(ray, "init", refuse)
+        monkeypatch.setattr(ray, "is_initialized", lambda: False)
+        monkeypatch.setattr(ray, "shutdown", lambda *args, **kwargs: None)
+    yield
+    _TIER[0] = None
 
 
 @pytest.fixture(scope="session")
@@ -287,6 +396,15 @@ def ray_local():
     ray.shutdown()
 
 
+@pytest.fixture(scope="module")
+def undisturbed(ray_local, tmp_path_factory):
+    """replay_faults.train_pendulum of TWO_M_STEPS with nothing failing: what every disturbed run of it must
+    equal (run once per module; its tests share one xdist worker, PINNED)."""
+    from replay_faults import TWO_M_STEPS, train_pendulum
+
+    return train_pendulum(config_mod.load(CONFIGS / "pendulum.yaml", TWO_M_STEPS), tmp_path_factory.mktemp("undisturbed"))
+
+
 def smoke_run(config: str, run_dir: Path, steps: int = 600):
     """One iteration (E-step, M-step, final E-step) of a shipped smoke config on a local 2-CPU Ray, with
     M-steps of `steps` (past its min_replay of 500, so each collector feeds its frame replay and each
@@ -306,3 +424,89 @@ def smoke_run(config: str, run_dir: Path, steps: int = 600):
         assert frames >= steps, (p, frames)                    # a frame per step played, one more per episode
         assert updates >= (steps - 500) // 4, (p, updates)     # one per 4 steps past min_replay
     return out, json.loads((run_dir / "summary.json").read_text()), acc
+
+
+def scalar_steps(run_dir, tag):
+    """(step, value) of every TensorBoard scalar `tag` a run directory holds."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0})
+    acc.Reload()
+    return [(e.step, e.value) for e in acc.Scalars(tag)]
+
+
+def kill_9_and_resume(tmp_path, config, args, kill_after):
+    """`emcluster train config args` killed with SIGKILL once it has `kill_after` checkpoints, then
+    resumed, ends with the uninterrupted run's assignments, returns, summary and TensorBoard steps."""
+    import json
+    import signal
+    import time
+
+    import pyarrow.parquet as pq
+
+    # The uninterrupted run and the run to be killed start together (each its own local Ray): most of a
+    # short run is Ray's start-up, which overlaps.
+    straight = tmp_path / "straight"
+    whole = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
+                              "--run-dir", str(straight)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
+                             "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + deadline_s(240)
+    while time.time() < deadline:
+        done = list((run_dir / "checkpoints").glob("iter_*")) if (run_dir / "checkpoints").exists() else []
+        if len(done) >= kill_after:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert len(done) >= kill_after, f"the run wrote {len(done)} checkpoints in {deadline_s(240):.0f} s"
+    assert not (run_dir / "summary.json").exists()
+    _, err = whole.communicate(timeout=deadline_s(300))
+    assert whole.returncode == 0, err[-3000:]
+    out = emcluster("train", config, *args, "--run-dir", run_dir, "--resume")
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "resuming" in out.stdout
+
+    a = pq.read_table(straight / "metrics" / "assignments.parquet").to_pydict()
+    b = pq.read_table(run_dir / "metrics" / "assignments.parquet").to_pydict()
+    assert a == b                                   # same seed: same assignments, every iteration once
+    ra = pq.read_table(straight / "metrics" / "returns.parquet").to_pydict()
+    rb = pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict()
+    assert ra == rb
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (straight, run_dir))
+    assert (sa["assignment"], sa["returns"], sa["env_steps"], sa["eval_steps"]) == \
+           (sb["assignment"], sb["returns"], sb["env_steps"], sb["eval_steps"])
+    steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
+    assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
+    np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])
+
+
+# ------------------------------------------------------------------ durations
+# `pytest --record-durations` keeps each test's seconds (setup, call and teardown together) in
+# tests/durations.json, merged into what is there: the figures `make test-durations` sums per tier
+# (tests/tools/durations.py). Recorded from clean runs of both tiers; README "Tests" says when.
+DURATIONS = ROOT / "tests" / "durations.json"
+_durations: dict[str, float] = {}
+
+
+def pytest_addoption(parser):
+    parser.addoption("--record-durations", action="store_true",
+                     help=f"merge each test's seconds into {DURATIONS.relative_to(ROOT)}")
+
+
+def pytest_runtest_logreport(report):
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session, exitstatus):
+    import json
+
+    config = session.config
+    if not config.getoption("--record-durations") or hasattr(config, "workerinput"):   # xdist's controller writes
+        return
+    kept = json.loads(DURATIONS.read_text()) if DURATIONS.exists() else {}
+    kept.update({k: round(v, 2) for k, v in _durations.items()})
+    DURATIONS.write_text(json.dumps(dict(sorted(kept.items())), indent=0) + "\n")

@@ -1,5 +1,5 @@
 # promtool unit tests of rules.yml (`promtool test rules deploy/prometheus/rules.test.yml`; the suite
-# runs them, tests/test_prometheus.py): every alert fires on a series that should trip it and stays
+# runs them, tests/unit/test_promtool.py): every alert fires on a series that should trip it and stays
 # silent on a healthy one.
 rule_files:
   - rules.yml

@@ -158,15 +158,18 @@ def layout(cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: fl
     })
 
 
-def plan(cfg: Config, n_policies: int) -> Placement:
-    """The plan sized to the connected cluster, refusing CPU and GPU asks it cannot meet (and, on a
-    local instance, a policy's group that fits no node)."""
-    check_gpus(cfg.runtime, n_policies)
+def plan(cfg: Config, n_policies: int, nodes: list[dict[str, float]] | None = None) -> Placement:
+    """The plan sized to the cluster's alive `nodes` (each its CPU, GPU and memory, as
+    cluster.node_sizes gives them; by default the connected cluster's), refusing CPU and GPU asks
+    they cannot meet (and, on a local instance, a policy's group that fits no node)."""
+    nodes = node_sizes() if nodes is None else nodes
+    check_gpus(cfg.runtime, n_policies, nodes)
     bare = layout(cfg, n_policies, 0.0, 0.0, 0.0).counts
-    shares = plan_cpus(cfg.runtime, n_policies, bare["replay"], bare["collector"])
+    shares = plan_cpus(cfg.runtime, n_policies, bare["replay"], bare["collector"],
+                       total=sum(n.get("CPU", 0.0) for n in nodes))
     placement = layout(cfg, n_policies, *shares, replay_memory=replay_bytes(cfg))
     if cfg.runtime.address is None:
-        check_group_fits(placement, node_sizes())
+        check_group_fits(placement, nodes)
     return placement
 
 
@@ -212,13 +215,13 @@ def floor_share(cpus: float) -> float:
 MIN_CPU_SHARE = 0.02
 
 
-def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0,
-              n_collectors: int = 0) -> tuple[float, float, float]:
+def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0, n_collectors: int = 0,
+              total: float | None = None) -> tuple[float, float, float]:
     """Logical CPUs per learner, per evaluator and per collector actor: unset shares split the
-    cluster's CPUs evenly over all actors (at most 1 each; a replay actor gets a learner's share);
+    cluster's `total` CPUs (by default the connected cluster's) evenly over all actors (at most 1 each; a replay actor gets a learner's share);
     explicit shares that do not fit are refused with the figures, and so is an even split below
     MIN_CPU_SHARE."""
-    total = total_cpus()
+    total = total_cpus() if total is None else total
     n_actors = n_learners + rc.evaluators + n_replay + n_collectors
     even = min(1.0, floor_share(total / n_actors)) if total > 0 else 0.0
     unset = [rc.learner_cpus, rc.evaluator_cpus, rc.collector_cpus]
@@ -240,26 +243,26 @@ def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0,
     return learner, evaluator, collector
 
 
-def check_gpus(rc: RuntimeConfig, n_learners: int) -> None:
-    """Refuse learner, evaluator and collector GPU requests the cluster cannot meet, naming what is missing.
+def check_gpus(rc: RuntimeConfig, n_learners: int, nodes: list[dict[str, float]] | None = None) -> None:
+    """Refuse learner, evaluator and collector GPU requests the cluster's alive `nodes` (by default
+    the connected cluster's) cannot meet, naming what is missing.
 
     Ray would otherwise leave the actors pending forever. An actor asking
     for whole GPUs needs them on one node.
     """
-    import ray
-
     asks = [("learner_gpus", "learners", n_learners, rc.learner_gpus),
             ("evaluator_gpus", "evaluators", rc.evaluators, rc.evaluator_gpus),
             ("collector_gpus", "collectors", n_learners * rc.collectors, rc.collector_gpus)]
     asks = [a for a in asks if a[2] and a[3] > 0]
     if not asks:
         return
-    total = float(ray.cluster_resources().get("GPU", 0.0))
+    nodes = node_sizes() if nodes is None else nodes
+    total = sum(n.get("GPU", 0.0) for n in nodes)
     need = sum(n * gpus for _, _, n, gpus in asks)
     if need > total + 1e-9:
         what = " + ".join(f"{n} {name} x {gpus:g} GPU" for _, name, n, gpus in asks)
         raise ClusterError(f"runtime.{asks[0][0]}: {what} need {need:g} GPUs; the cluster has {total:g}")
-    per_node = max((n["Resources"].get("GPU", 0.0) for n in ray.nodes() if n.get("Alive")), default=0.0)
+    per_node = max((n.get("GPU", 0.0) for n in nodes), default=0.0)
     for key, name, _, gpus in asks:
         if gpus > per_node + 1e-9:
             raise ClusterError(f"runtime.{key}: one of the {name} asks for {gpus:g} GPUs; "

@@ -1,0 +1,136 @@
+"""`emcluster bench walker`: this system's TD3 (learner and replay actors on Ray) and Stable-Baselines3's
+with the same settings on the same environment, started together, both curves on one picture."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from emcluster_dist.runner import load_config
+from emcluster_dist.types import UsageError
+
+
+def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int, stream) -> list[tuple[int, float]]:
+    """Stable-Baselines3 TD3 with `cfg`'s settings (the RL Zoo's for BipedalWalker-v3) on the task's own
+    environment, evaluated greedily on `episodes` episodes every `every` steps; checkpointed (model and
+    replay buffer) at each evaluation into `out`, so a stopped run continues where it was."""
+    import io as io_
+
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.logger import configure as configure_sb3_logger
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
+
+    a, env_id = cfg.algorithm, cfg.tasks.envs[0]
+    torch.set_num_threads(a.torch_threads)
+    env, evaluation = gym.make(env_id), gym.make(env_id)
+    half = float(env.action_space.high[0])
+    n_act = env.action_space.shape[0]
+    curve_path, model_path, buffer_path = out / "curve.json", out / "model.zip", out / "replay.pkl"
+    curve: list[tuple[int, float]] = []
+    if curve_path.exists() and model_path.exists() and buffer_path.exists():
+        curve = [tuple(p) for p in json.loads(curve_path.read_text())]
+        model = SB3TD3.load(model_path, env=env, device="cpu")
+        model.load_replay_buffer(buffer_path)
+        print(f"  sb3: continuing from {model.num_timesteps:,} steps", file=stream, flush=True)
+    else:
+        model = SB3TD3("MlpPolicy", env, learning_rate=a.lr, buffer_size=a.buffer_capacity, batch_size=a.batch_size,
+                       learning_starts=a.warmup_steps, tau=a.tau, gamma=a.gamma, train_freq=1,
+                       gradient_steps=max(1, round(a.update_rate)), policy_delay=a.policy_delay,
+                       target_policy_noise=a.target_noise * half, target_noise_clip=a.noise_clip * half,
+                       action_noise=NormalActionNoise(np.zeros(n_act), np.full(n_act, a.exploration_noise * half)),
+                       policy_kwargs={"net_arch": list(a.hidden)}, seed=seed, device="cpu", verbose=0)
+    # SB3 otherwise makes a new logger folder in the system's temp directory at every learn() call
+    model.set_logger(configure_sb3_logger(str(out / "log"), []))
+    rng = np.random.default_rng(seed)
+    while model.num_timesteps < steps:
+        start = time.perf_counter()
+        model.learn(min(every, steps - model.num_timesteps), reset_num_timesteps=False)
+        returns = []
+        for _ in range(episodes):
+            obs, _ = evaluation.reset(seed=int(rng.integers(2**31)))
+            total, done = 0.0, False
+            while not done:
+                action, _ = model.predict(obs, deterministic=True)
+                obs, reward, term, trunc, _ = evaluation.step(action)
+                total, done = total + float(reward), term or trunc
+            returns.append(total)
+        curve.append((int(model.num_timesteps), float(np.mean(returns))))
+        for path, save in ((model_path, model.save), (buffer_path, model.save_replay_buffer)):
+            buf = io_.BytesIO()
+            save(buf)
+            write_bytes_atomic(path, buf.getvalue())
+        write_json_atomic(curve_path, curve)
+        print(f"  sb3: {curve[-1][0]:>9,} steps  mean return {curve[-1][1]:9.2f}  "
+              f"({time.perf_counter() - start:.0f} s)", file=stream, flush=True)
+    return curve
+
+
+def walker(args) -> int:
+    """This system's TD3 (learner and replay actors on Ray, `emcluster train`) and Stable-Baselines3's TD3
+    with the same settings on the same environment, started together, each for --steps env steps and
+    evaluated every T_M steps on em.eval_episodes greedy episodes; both curves on one picture. A run that
+    stopped continues where it was (both sides checkpoint at each evaluation)."""
+    import subprocess
+    import sys
+
+    from emcluster_dist.observe import plots
+    from emcluster_dist.observe.files import append_log
+
+    cfg, task_set = load_config(args.config or "walker_stock", args.set)
+    if cfg.tasks.kind != "gym" or cfg.algorithm.kind != "td3" or len(task_set.names) != 1:
+        raise UsageError("bench walker: needs a single-task tasks.kind gym config with algorithm.kind td3")
+    if args.steps < cfg.em.steps_per_m_step:
+        raise UsageError(f"--steps: at least em.steps_per_m_step ({cfg.em.steps_per_m_step:,})")
+    iterations = args.steps // cfg.em.steps_per_m_step
+    out = Path(args.out) if args.out else Path("runs") / f"bench-walker-{time.strftime('%Y%m%d-%H%M%S')}"
+    ours_dir, sb3_dir = out / "emcluster", out / "sb3"
+    command = [sys.executable, "-m", "emcluster_dist", "train", args.config or "walker_stock", *[
+        x for item in args.set for x in ("--set", item)], "--set", f"em.iterations={iterations}",
+        "--set", "observe.progress_interval_s=60", "--run-dir", str(ours_dir)]
+    if (ours_dir / "summary.json").exists():
+        command = None
+    elif (ours_dir / "config.yaml").exists():
+        command.append("--resume")
+    print(f"walker benchmark: {task_set.names[0]}, TD3 {cfg.algorithm.hidden}, {iterations * cfg.em.steps_per_m_step:,} "
+          f"env steps each, evaluated every {cfg.em.steps_per_m_step:,} on {cfg.em.eval_episodes} greedy episodes; "
+          f"this system's run in {ours_dir}, Stable-Baselines3's in {sb3_dir}", flush=True)
+    log = append_log(out / "emcluster.log") if command else None
+    child = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT) if command else None
+    try:
+        sb3 = _sb3_walker(cfg, iterations * cfg.em.steps_per_m_step, cfg.em.steps_per_m_step, cfg.em.eval_episodes,
+                          sb3_dir, cfg.seed, sys.stdout)
+        if child is not None and child.wait() != 0:
+            raise UsageError(f"bench walker: this system's run failed (exit {child.returncode}); see {out / 'emcluster.log'}")
+    finally:
+        if child is not None and child.poll() is None:
+            child.terminate()
+        if log is not None:
+            log.close()
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(ours_dir / "metrics" / "returns.parquet").to_pydict()
+    ours = list(zip(table["env_steps"], table["return"]))[1:]        # after each M-step (E-step 0: untrained)
+    ours = [(int(s), float(r)) for s, r in ours]
+    held = json.loads((ours_dir / "summary.json").read_text())
+    # an M-step ends with a whole episode, so this system's E-steps fall a little past SB3's round
+    # counts: each row is one evaluation of each, at its own env steps
+    print(f"{'emcluster_dist':>26} {'stable-baselines3':>26}\n{'env steps':>12} {'return':>13} {'env steps':>12} {'return':>13}")
+    for (s_ours, r_ours), (s_sb3, r_sb3) in zip(ours, sb3):
+        print(f"{s_ours:>12,} {r_ours:>13.2f} {s_sb3:>12,} {r_sb3:>13.2f}")
+    budget = sb3[-1][0]
+    at = next(((s, r) for s, r in ours if s >= budget), ours[-1])     # the first E-step at or past the budget
+    print(f"at the budget: emcluster_dist {at[1]:.2f} at {at[0]:,} steps against Stable-Baselines3 {sb3[-1][1]:.2f} at "
+          f"{budget:,}; this system's last E-step {ours[-1][1]:.2f} at {ours[-1][0]:,} steps (held out on fresh start "
+          f"states {held['held_out_mean']:.2f}); wall time {held['wall_time_s']:.0f} s (this system's run)")
+    path = plots.compare_curves({"emcluster_dist TD3 (Ray actors)": ([s for s, _ in ours], [r for _, r in ours]),
+                                 "Stable-Baselines3 TD3": ([s for s, _ in sb3], [r for _, r in sb3])},
+                                out / "walker.png", f"TD3 on {task_set.names[0]}, RL Zoo settings, seed {cfg.seed}")
+    print(f"picture: {path}")
+    return 0

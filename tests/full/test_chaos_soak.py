@@ -1,0 +1,26 @@
+"""The chaos soak (emcluster_dist/chaos.py, `emcluster soak`): its seeded plan, its verdict, and the
+soak itself: a 40-iteration run hurt by kills and hangs of every actor kind and a SIGTERM of its
+driver ends identical to the same run undisturbed."""
+
+import json
+import shutil
+
+import pytest
+from conftest import emcluster
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+@pytest.mark.timeout(1500)       # about 5 minutes alone; make test-full runs it alone, not beside the rest
+def test_the_chaos_soak_survives_every_fault_and_ends_identical_to_the_undisturbed_run(tmp_path):
+    out = emcluster("soak", "--out", tmp_path / "soak", timeout=1400)
+    assert (tmp_path / "soak" / "report.json").exists(), (out.returncode, out.stdout[-3000:], out.stderr[-3000:])
+    report = json.loads((tmp_path / "soak" / "report.json").read_text())
+    assert out.returncode == 0, (report["line"], out.stdout[-3000:])
+    assert report["identical"] and report["iterations"] == 40
+    assert sum(report["kills"].values()) >= 12 and all(n >= 3 for n in report["kills"].values())
+    assert report["kills_inside_a_call"] >= 6
+    assert report["hangs"] == report["hangs_found"] == 4
+    assert report["sigterm"]["exit"] == 143 and report["sigterm_clean"] and not report["unplanned_stops"]
+    assert report["failures_counted"] >= 17          # every kill and hang counted once (and none missed)
+    shutil.rmtree(tmp_path / "soak")

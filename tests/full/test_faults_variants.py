@@ -1,0 +1,129 @@
+"""Failures on real Ray beyond the gate's cases (tests/ray/test_faults_ray.py): a replay actor
+that fails its size call, one known lost, one lost without persistence or between M-steps, a learner
+that died between M-steps, skipped non-finite losses, and the persisted frame replay's resume."""
+
+import re
+import time
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, PENDULUM, dying, ray_workers, run_on_ray
+from emcluster_dist import config as C
+from replay_faults import (FAILING_REPLAY, check_failing_replay, check_persisted_resume, the_second_m_step,
+                           train_pendulum, warnings_in)
+
+GRID = CONFIGS / "corner_grid.yaml"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [c for c in FAILING_REPLAY if c != "hung in sample"])
+def test_a_failing_replay_actor_is_detected_replaced_from_disk_and_the_m_step_redone(undisturbed, tmp_path,
+                                                                                    monkeypatch, case):
+    check_failing_replay(undisturbed, tmp_path, monkeypatch, case)
+
+
+@pytest.mark.slow
+def test_a_learner_that_died_between_m_steps_is_restarted_by_the_next_one_with_the_same_result(ray_local):
+    import ray
+
+    cfg = C.load(GRID, ["runtime.evaluators=1"])
+    assignment = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 3, 3, 3])
+    results = []
+    for kill in (False, True):
+        workers = ray_workers(cfg, 4)
+        try:
+            workers.train(0, assignment)
+            if kill:
+                ray.kill(workers.learners[1], no_restart=True)
+            results.append([(r.env_steps, r.mean_episode_return) for r in workers.train(1, assignment)])
+            events = list(workers.budget.events)
+        finally:
+            workers.close()
+    assert results[0] == results[1]
+    assert len(events) == 1 and "the learner of policy 1 died during the M-step of iteration 1" in events[0]
+
+
+def test_a_replay_known_lost_is_replaced_empty_without_being_asked_again(ray_local, monkeypatch, tmp_path, capfd):
+    import ray
+
+    from conftest import hangs_once
+    from emcluster_dist.replay import ReplayServer
+    from emcluster_dist.runtime import ray_workers as rw
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=30"])
+    hung = hangs_once(ReplayServer, "size", lambda self, calls, args: True, tmp_path / "hung")
+    monkeypatch.setattr(rw, "ReplayActor", ray.remote(hung))
+    workers = ray_workers(cfg, 2)
+    try:
+        state, old = workers.get_states()[0], workers.replays[0]
+        old.size.remote()                                   # replay 0 is now stuck in it
+        deadline = time.time() + 60
+        while not (tmp_path / "hung").exists() and time.time() < deadline:
+            time.sleep(0.1)
+        asked = []
+        monkeypatch.setattr(rw.RayWorkers, "_replay_answers", lambda self, replay: asked.append(replay) or True)
+        # known lost (it failed its size after the M-step): replaced without the probe's wait of up to 30 s
+        workers._restart_policy(0, state, None, replay_lost=True)
+        assert asked == [] and workers.replays[0] is not old
+        assert ray.get(workers.replays[0].size.remote(), timeout=30) == 0
+        # not known lost (a learner failed): the replay is asked, and kept where it answers
+        kept = workers.replays[1]
+        workers._restart_policy(1, workers.get_states()[1], None)
+        assert asked == [kept] and workers.replays[1] is kept
+        assert warnings_in(capfd.readouterr().err) == [
+            "warning: the replay of policy 0 was lost and starts empty (replay.persist keeps it on disk)"]
+    finally:
+        workers.close()
+
+
+@pytest.mark.slow
+def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a_warning(ray_local, tmp_path,
+                                                                                       monkeypatch, capfd):
+    from emcluster_dist.replay import ReplayServer
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.steps_per_m_step=600"])
+    dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
+    got, _, sizes, events = train_pendulum(cfg, tmp_path)
+    assert (tmp_path / "died").exists() and len(events) == 1
+    lost = int(re.search(r"the learner of policy (\d) failed", events[0])[1])
+    # the new, empty buffer holds the redone M-step's rows only; the other buffer both M-steps'
+    assert sizes[lost] == [got[lost].env_steps] and sizes[1 - lost] == [1200]
+    lines = warnings_in(capfd.readouterr().err)
+    assert len(lines) == 2, lines
+    assert lines[0].startswith(f"warning: the learner of policy {lost} failed during the M-step of iteration 1")
+    assert lines[1] == (f"warning: the replay of policy {lost} was lost and starts empty (replay.persist keeps it "
+                        "on disk)")
+
+
+@pytest.mark.slow
+def test_a_persisted_replay_actor_that_dies_between_m_steps_stops_the_run_with_replay_lost(ray_local, tmp_path):
+    import ray
+
+    from emcluster_dist.runtime.ray_workers import ReplayLost
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64"])
+    workers = ray_workers(cfg, 2, run_dir=tmp_path)
+    try:
+        workers.train(0, np.array([0, 1]))
+        ray.kill(workers.replays[1], no_restart=True)       # between M-steps: its rows not yet on disk are gone
+        with pytest.raises(ReplayLost, match=r"the replay actor of policy 1 died between M-steps .*; continue with "
+                                             r"--resume, from the last checkpoint \(intact; a run stopped before its "
+                                             r"first checkpoint starts over\)") as e:
+            workers.train(1, np.array([0, 1]))
+        assert "\n" not in str(e.value)
+    finally:
+        workers.close()
+
+
+@pytest.mark.slow
+def test_skip_mode_drops_non_finite_losses_and_counts_them(ray_local):
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1",
+                                             "faults.on_nonfinite=skip", "em.iterations=1"])
+    obs = run_on_ray(cfg, 1)[1]
+    metrics = obs.m_steps[0][1][0].metrics
+    assert metrics["nonfinite_skipped"] > 0 and metrics["nonfinite_loss"] == 1.0
+
+
+@pytest.mark.slow
+def test_resume_with_a_persisted_frame_replay_fed_by_a_collector_reproduces_an_uninterrupted_run(ray_local, tmp_path):
+    check_persisted_resume(tmp_path, "iqn")

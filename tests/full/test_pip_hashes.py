@@ -1,0 +1,60 @@
+"""The environment is the lock: every package pinned, the installed versions equal to it, the
+image's lock a subset of the dev lock, and the pins that keep the system working (torch's CPU
+build, the OpenTelemetry SDK paired with its Prometheus exporter) in place."""
+
+import sys
+from pathlib import Path
+import pytest
+from conftest import ROOT
+
+
+sys.path.insert(0, str(ROOT / "requirements"))
+
+
+import verify  # noqa: E402
+
+
+REQ = ROOT / "requirements"
+
+DEV, BASE = verify.read_lock(REQ / "dev.lock"), verify.read_lock(REQ / "base.lock")
+
+
+def _entries(text: str) -> dict[str, list[str]]:
+    """{name: its --hash values} of a hashed lock."""
+    out, name = {}, None
+    for line in text.splitlines():
+        m = verify._PIN.match(line.strip())
+        if m:
+            name = verify.canonical(m.group(1))
+            out[name] = []
+        elif name and line.strip().startswith("--hash=sha256:"):
+            out[name].append(line.strip().removeprefix("--hash=sha256:").rstrip(" \\"))
+        elif not line.startswith(" "):
+            name = None
+    return out
+
+
+def test_pip_checks_the_locked_hashes_at_install(tmp_path):
+    """A locked package downloads with --require-hashes against the lock's hashes; the same with one
+    hash changed is refused (what the image build does with every package)."""
+    import subprocess
+
+    text = (REQ / "base.lock").read_text()
+    hashes = _entries(text)["idna"]
+    good = tmp_path / "good.txt"
+    good.write_text(f"idna=={BASE['idna']} " + " ".join(f"--hash=sha256:{h}" for h in hashes) + "\n")
+    bad = tmp_path / "bad.txt"
+    bad.write_text(f"idna=={BASE['idna']} --hash=sha256:{'0' * 64}\n")
+    pip = [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "--require-hashes", "-d"]
+    ok = subprocess.run([*pip, str(tmp_path / "a"), "-r", str(good)], capture_output=True, text=True, timeout=300)
+    if ok.returncode != 0 and "hash" not in ok.stderr.lower() and ("connection" in ok.stderr.lower()
+                                                                   or "no matching distribution" in ok.stderr.lower()):
+        pytest.skip(f"no package index reachable: {ok.stderr.strip().splitlines()[-1]}")
+    assert ok.returncode == 0, ok.stderr
+    refused = subprocess.run([*pip, str(tmp_path / "b"), "-r", str(bad)], capture_output=True, text=True, timeout=300)
+    assert refused.returncode != 0 and "DO NOT MATCH THE HASHES" in refused.stderr, refused.stderr
+    wheel = next(Path("/opt/wheels").glob("torch-*.whl"), None) if Path("/opt/wheels").is_dir() else None
+    if wheel is not None and f"torch-{BASE['torch']}-" in wheel.name:     # the machine's own torch wheel
+        import hashlib
+
+        assert hashlib.sha256(wheel.read_bytes()).hexdigest() in _entries(text)["torch"]

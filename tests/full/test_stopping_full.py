@@ -1,0 +1,79 @@
+"""SIGTERM (docker stop, a pod's deletion, a spot node's notice) stops a run as cleanly as Ctrl-C."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import pytest
+from conftest import CONFIGS, ROOT
+from emcluster_dist import procs
+
+
+GRID = CONFIGS / "corner_grid.yaml"
+
+
+def session_pids(sid: int) -> list[int]:
+    """Processes of the session `sid` (the driver started one; Ray's processes it spawns are in it)."""
+    return procs.in_session(sid)
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_start(tmp_path):
+    from emcluster_dist.runtime import cluster
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(GRID), "--set", "em.iterations=500",
+                             "--set", "runtime.num_cpus=2", "--run-dir", str(run_dir)], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list((run_dir / "checkpoints").glob("iter_*")):
+        time.sleep(0.1)
+    agents = [p for p in session_pids(proc.pid) if procs.program(p) in cluster.AGENTS]
+    assert len(agents) == 2, agents
+    os.kill(proc.pid, signal.SIGKILL)          # the driver alone, as the OOM killer would
+    proc.wait()
+    deadline = time.time() + 30               # the raylet goes with its driver; its agents stay
+    while time.time() < deadline and sorted(set(agents) & set(cluster.orphaned_agents())) != sorted(agents):
+        time.sleep(0.2)
+    assert sorted(set(agents) & set(cluster.orphaned_agents())) == sorted(agents)
+    assert cluster.reap_orphaned_agents() >= 2
+    time.sleep(0.5)
+
+    assert not [p for p in agents if procs.alive(p)] and not set(agents) & set(cluster.orphaned_agents())
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_a_sigterm_that_arrives_inside_ray_get_still_counts_as_sigterm(tmp_path):
+    """Ray turns what a signal handler raises inside a blocking ray.get into a plain KeyboardInterrupt:
+    the stop must still say SIGTERM and exit 143 (the chaos soak caught exit 130 there)."""
+    script = """
+import os, pathlib, signal, sys, threading, time, ray
+from emcluster_dist import stopping
+ray.init(address="local", num_cpus=1, include_dashboard=False, log_to_driver=False)   # never a `ray start` cluster
+stopping.install()
+started = pathlib.Path(sys.argv[1])
+
+@ray.remote
+def slow():
+    started.write_text("running")
+    time.sleep(120)
+
+def terminate_once_inside_the_get():      # the main thread is blocked in ray.get by then
+    while not started.exists():
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.kill(os.getpid(), signal.SIGTERM)
+
+threading.Thread(target=terminate_once_inside_the_get, daemon=True).start()
+try:
+    ray.get(slow.remote())
+except KeyboardInterrupt as e:
+    print(type(e).__name__, stopping.exit_code(e), stopping.what(e))
+ray.shutdown()
+"""
+    out = subprocess.run([sys.executable, "-c", script, str(tmp_path / "started")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=240)
+    assert out.stdout.strip().endswith("KeyboardInterrupt 143 stopped by SIGTERM"), (out.stdout, out.stderr[-2000:])

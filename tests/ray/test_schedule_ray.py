@@ -1,0 +1,63 @@
+"""em.schedule overlap: the E-step on a snapshot beside the next M-step, one iteration stale."""
+
+import time
+import numpy as np
+import pytest
+from emcluster_dist import config as C
+from emcluster_dist.driver import Driver
+from emcluster_dist.runtime.inline import InlineWorkers
+from emcluster_dist.tasks import make_task_set
+from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, ray_workers)
+
+
+GRID = CONFIGS / "corner_grid.yaml"
+
+OVERLAP = "em.schedule=overlap"
+
+
+class Watched:
+    """Workers that pass every call on and note each train call's plan and each call's interval."""
+
+    def __init__(self, workers):
+        self.workers = workers
+        self.plans, self.intervals, self.snapshots = [], [], 0
+
+    def __getattr__(self, name):
+        return getattr(self.workers, name)
+
+    def _timed(self, kind, iteration, call):
+        start = time.perf_counter()
+        out = call()
+        self.intervals.append((kind, iteration, start, time.perf_counter()))
+        return out
+
+    def evaluate(self, iteration, pairs, request=None, snapshot=None):
+        return self._timed("e", iteration, lambda: self.workers.evaluate(iteration, pairs, request, snapshot))
+
+    def train(self, iteration, plan, policies=None):
+        self.plans.append((iteration, np.array(plan.assignment), None if policies is None else list(policies)))
+        return self._timed("m", iteration, lambda: self.workers.train(iteration, plan, policies))
+
+    def snapshot(self):
+        self.snapshots += 1
+        return self.workers.snapshot()
+
+
+@pytest.mark.slow
+def test_on_ray_the_halves_run_at_once_and_score_what_the_in_process_run_scores(ray_local):
+    cfg = C.load(GRID, ["em.iterations=6", OVERLAP])
+    names = make_task_set(cfg.tasks).names
+    inline = RecordingObserver()
+    Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
+    workers = Watched(ray_workers(cfg, 4))
+    try:
+        on_ray = RecordingObserver()
+        Driver(cfg, names, workers, on_ray).run()
+    finally:
+        workers.close()
+    assert_same_e_steps(inline, on_ray)
+    spans = {(kind, it): (start, end) for kind, it, start, end in workers.intervals}
+    for it in range(1, 6):           # each overlapped E-step runs while its M-step does
+        (e0, e1), (m0, m1) = spans["e", it], spans["m", it]
+        assert e0 < m1 and m0 < e1, (it, spans["e", it], spans["m", it])
+    assert spans["e", 1][0] > spans["m", 0][1]          # iteration 0 as in sync: E-step 1 waits for M-step 0

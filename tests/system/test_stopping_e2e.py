@@ -1,0 +1,53 @@
+"""SIGTERM (docker stop, a pod's deletion, a spot node's notice) stops a run as cleanly as Ctrl-C."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import pytest
+from conftest import CONFIGS, ROOT, emcluster
+from emcluster_dist import procs
+
+
+GRID = CONFIGS / "corner_grid.yaml"
+
+
+def session_pids(sid: int) -> list[int]:
+    """Processes of the session `sid` (the driver started one; Ray's processes it spawns are in it)."""
+    return procs.in_session(sid)
+
+
+@pytest.mark.ray
+@pytest.mark.slow
+def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_ray_left(tmp_path):
+    run = tmp_path / "run"
+    args = [str(GRID), "--run-dir", str(run), "--set", "em.iterations=300", "--set", "runtime.num_cpus=2"]
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.time() + 180
+        while time.time() < deadline and len(list((run / "checkpoints").glob("iter_*"))) < 3:
+            time.sleep(0.05)
+        assert len(list((run / "checkpoints").glob("iter_*"))) >= 3, "no 3 checkpoints in 180 s"
+        assert len(session_pids(proc.pid)) > 3                       # the driver and its local Ray
+        start = time.time()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 143, err[-3000:]
+    assert time.time() - start < 60
+    assert "Traceback" not in err and "Aborted" not in err, err[-3000:]
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("stopped by SIGTERM; continue with: emcluster train ") and last.endswith("--resume"), last
+    assert not list((run / "checkpoints").glob(".tmp-*"))
+    deadline = time.time() + 20
+    while session_pids(proc.pid) and time.time() < deadline:
+        time.sleep(0.2)
+    assert session_pids(proc.pid) == [], "Ray processes of the run outlived it"
+    done = max(int(p.name.split("_")[1]) for p in (run / "checkpoints").glob("iter_*"))
+    again = emcluster("train", GRID, "--run-dir", run, "--resume", "--set", f"em.iterations={done + 1}",
+                      "--set", "runtime.num_cpus=2")
+    assert again.returncode == 0 and "resuming" in again.stdout, again.stderr[-2000:]

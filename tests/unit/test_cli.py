@@ -1,0 +1,172 @@
+"""The command line, called in-process (cli.main) as `emcluster` runs it: parsing, refusals and
+their one-line errors. Refusals that a run meets once it has joined Ray see fake node sizes
+(conftest.fake_cluster); tests/system runs the CLI as a subprocess."""
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+import numpy as np
+import pytest
+from conftest import cli, fake_cluster, CONFIGS, emcluster, one_error_line
+
+
+GRID = CONFIGS / "corner_grid.yaml"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["train", GRID, "--set", "em.n_policy=3"], "em.n_policy: unknown key"),
+    (["train", GRID, "--set", "em.iterations=-1"], "em.iterations: must be >= 1"),
+    (["train", GRID, "--set", "tasks.goals=[[0,0],[9,9]]"], "tasks.goals[1]: [9, 9] lies outside"),
+    (["train", GRID, "--set", "seed"], "expected KEY=VALUE"),
+    (["train", "configs/missing.yaml"], "no such config file"),
+    (["train", GRID, "--resume"], "--resume needs --run-dir"),
+    (["train", GRID, "--address", "auto", "--set", "runtime.num_cpus=2"], "runtime.num_cpus"),
+    (["eval", "/nonexistent/run"], "not a run directory"),
+    (["bench", "plan", "atari_smoke"], "bench plan: --rates FILE is needed"),
+    (["bench", "plan", "atari_smoke", "--rates", "/nonexistent.json"], "bench plan: --rates /nonexistent.json:"),
+    (["bench", "plan", GRID, "--rates", CONFIGS / "chain.yaml"], "bench plan: --rates"),
+    (["bench", "plan", "atari_smoke", "--rates", CONFIGS / "chain.yaml", "--nodes", "0"], "bench plan: --nodes 0"),
+    (["train", GRID, "--address", "auto", "--set", "runtime.memory_gib=4"], "runtime.memory_gib: sets the memory"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, message, capfd):
+    assert message in one_error_line(cli(capfd, *args))
+
+
+@pytest.mark.parametrize("args,message", [
+    (["train"], "train: the following arguments are required: config (see emcluster train --help)"),
+    (["frobnicate"], "argument command: invalid choice: 'frobnicate'"),
+    (["sweep", "chain", "--seeds", "x"], "sweep: argument --seeds: invalid int value: 'x'"),
+    (["bench", "nope"], "bench: argument what: invalid choice: 'nope'"),
+    (["train", "chain", "--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+])
+def test_usage_errors_are_one_line_and_exit_2(args, message, capfd):
+    assert message in one_error_line(cli(capfd, *args))
+
+
+def test_bench_plan_prints_the_cost_models_loop_from_a_rates_file(tmp_path, capfd):
+    from dataclasses import asdict
+
+    from emcluster_dist.costmodel import Rates
+    from emcluster_dist.observe.files import write_json_atomic
+
+    write_json_atomic(tmp_path / "rates.json", asdict(Rates("atari_smoke", 100.0, 1000.0, 50.0, 2.0, 0.1)))
+    out = cli(capfd, "bench", "plan", "atari_smoke", "--rates", tmp_path / "rates.json", "--cpus", "2",
+                    "--episode-steps", "250")
+    assert out.returncode == 0, out.stderr
+    # the hand-computed case of tests/unit/test_costmodel.py
+    assert "E-step: 1,000 greedy steps, 10.0 s" in out.stdout and "M-step of iteration 1: 170.0 s" in out.stdout
+    assert "predicted loop, em.schedule sync: 295.0 s for 2 iterations" in out.stdout
+    assert "predicted loop, em.schedule overlap: 290.0 s for 2 iterations" in out.stdout
+
+
+def test_help_is_still_argparse_help(capfd):
+    out = cli(capfd, "train", "--help")
+    assert out.returncode == 0 and out.stdout.startswith("usage: emcluster train") and "--resume" in out.stdout
+
+
+def test_tasks_lists_every_task_set():
+    out = emcluster("tasks")
+    assert out.returncode == 0
+    assert "chain: 10 tasks" in out.stdout and "corner_grid: 12 tasks" in out.stdout
+    assert "goal_6_1" in out.stdout and "right_k16" in out.stdout
+    small = ["--set", "tasks.goals=[[0,0],[2,2]]", "--set", "tasks.size=3", "--set", "tasks.start=null"]
+    sized = emcluster("tasks", GRID, *small, "--set", "em.n_policies=2")
+    assert sized.returncode == 0 and "corner_grid: 2 tasks" in sized.stdout
+    # more policies than tasks could never each hold one: refused with the key
+    too_many = emcluster("tasks", GRID, *small)
+    assert "em.n_policies: 4 policies for 2 tasks; at most 2 can each hold a task" in one_error_line(too_many)
+
+
+def test_console_script_is_the_same_program():
+    script = shutil.which("emcluster", path=os.path.dirname(sys.executable))
+    assert script, "the emcluster console script is not installed next to this Python"
+    out = subprocess.run([script, "tasks"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout == emcluster("tasks").stdout
+
+
+@pytest.mark.slow
+def test_a_run_that_cannot_fit_the_cluster_is_refused(tmp_path, capfd, monkeypatch):
+    fake_cluster(monkeypatch, {"CPU": 2.0, "GPU": 0.0, "memory": 4 * 2**30})
+    out = cli(capfd, "train", GRID, "--set", "runtime.learner_cpus=4", "--run-dir", tmp_path / "r")
+    assert "the cluster has 2" in one_error_line(out)
+
+
+@pytest.mark.slow
+def test_more_gpus_than_the_cluster_has_are_refused_with_one_line(tmp_path, capfd, monkeypatch):
+    fake_cluster(monkeypatch, {"CPU": 2.0, "GPU": 0.0, "memory": 4 * 2**30})
+    out = cli(capfd, "train", CONFIGS / "pendulum.yaml", "--set", "runtime.learner_gpus=64",
+              "--run-dir", tmp_path / "r")
+    assert out.returncode == 2
+    assert "runtime.learner_gpus: 4 learners x 64 GPU need 256 GPUs; the cluster has" in one_error_line(out)
+
+
+def test_an_unreachable_cluster_is_refused_in_seconds(tmp_path, capfd):
+    start = time.time()
+    out = cli(capfd, "train", GRID, "--address", "127.0.0.1:1", "--run-dir", tmp_path / "r")
+    assert "runtime.address: cannot reach a Ray cluster at 127.0.0.1:1" in one_error_line(out)
+    assert time.time() - start < 30
+
+
+def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp_path, capfd):
+    start = time.time()
+    out = cli(capfd, "train", CONFIGS / "pendulum.yaml", "--set", "algorithm.buffer_capacity=100000000000",
+                    "--run-dir", tmp_path / "r")
+    line = one_error_line(out)
+    assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this node has" in line
+    assert time.time() - start < 20
+
+
+@pytest.mark.slow
+def test_a_replay_that_fits_no_node_is_refused_at_start_with_the_node_sizes(tmp_path, capfd, monkeypatch):
+    # pendulum's replay (1e6 rows, 65 MiB) asked of a local instance that hands out 10 MiB
+    fake_cluster(monkeypatch, {"CPU": 2.0, "GPU": 0.0, "memory": 0.01 * 2**30})
+    out = cli(capfd, "train", CONFIGS / "pendulum.yaml", "--set", "runtime.memory_gib=0.01", "--run-dir", tmp_path / "r")
+    line = one_error_line(out)
+    assert ("algorithm.buffer_capacity: a policy's learner and replay actor share a node and need 0.4 CPU, "
+            "0.0652 GiB memory there (its replay 0.0652 GiB); no node has that (1 node: 2 CPU, 0.01 GiB memory)") in line
+
+
+def test_eval_of_an_automatic_n_run_scores_what_the_runs_own_last_e_step_scored(tmp_path):
+    """emcluster eval restores the run's rules from its checkpoint: retired policies (em.n_policies auto)
+    are neither scored nor assigned, and the returns and assignment are the run's summary's."""
+    import io
+
+    from emcluster_dist import runner
+    from emcluster_dist.em import policies_of
+    from emcluster_dist.runtime.inline import InlineWorkers
+
+    cfg, task_set = runner.load_config(str(GRID), ["em.n_policies=auto", "em.max_policies=6", "em.iterations=12",
+                                                   "observe.tensorboard=false"])
+    run_dir = tmp_path / "auto"
+    summary = runner.train(cfg, task_set, run_dir, resume=False, stream=io.StringIO(),
+                           workers=InlineWorkers(cfg, policies_of(cfg.em, len(task_set.names))))
+    assert summary["live_policies"] < 6                     # some retired: the case the eval used to miss
+    out = emcluster("eval", run_dir)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines() if line.split() and line.split()[0] in task_set.names]
+    assert [r[0] for r in rows] == list(task_set.names)
+    assert [int(r[1]) for r in rows] == summary["assignment"]
+    np.testing.assert_allclose([float(r[2]) for r in rows], summary["returns"], atol=5e-4)
+    scored = [sum(v != "-" for v in r[4:]) for r in rows]
+    assert scored == [summary["live_policies"]] * len(rows)  # only the live policies have a score
+
+
+def test_a_config_file_that_is_not_utf8_or_too_large_is_one_line(tmp_path, capfd):
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes("name: caf\xe9\n".encode("latin-1"))
+    assert f"{bad}: not UTF-8 text" in one_error_line(cli(capfd, "train", bad))
+    big = tmp_path / "big.yaml"
+    big.write_text("tasks:\n  kind: pendulum\n  lengths: [" + ", ".join(["1.0"] * 300_000) + "]\n")
+    start = time.time()
+    assert "a config file is at most 1,048,576" in one_error_line(cli(capfd, "train", big))
+    assert time.time() - start < 20
+
+
+def test_an_even_cpu_split_too_thin_for_the_host_is_refused(tmp_path, capfd, monkeypatch):
+    fake_cluster(monkeypatch, {"CPU": 2.0, "GPU": 0.0, "memory": 4 * 2**30})
+    line = one_error_line(cli(capfd, "train", GRID, "--set", "runtime.evaluators=200", "--run-dir", tmp_path / "r"))
+    assert "runtime: 204 actors (4 learners, 200 evaluators" in line and "below 0.02" in line
+    line = one_error_line(cli(capfd, "train", GRID, "--set", "em.n_policies=400", "--run-dir", tmp_path / "r"))
+    assert "em.n_policies: 400 policies for 12 tasks" in line

@@ -1,0 +1,131 @@
+import pytest
+from emcluster_dist import config as C
+from emcluster_dist.config import ConfigError
+from conftest import CONFIGS
+
+
+def test_shipped_configs_load_with_paper_settings():
+    grid = C.load(CONFIGS / "corner_grid.yaml")
+    assert grid.tasks.kind == "corner_grid" and grid.tasks.size == 7 and len(grid.tasks.goals) == 12
+    assert grid.tasks.eval_max_steps == 7 and grid.tasks.train_max_steps == 50
+    assert (grid.algorithm.alpha, grid.algorithm.gamma, grid.algorithm.epsilon0) == (0.2, 0.9, 0.2)
+    assert grid.algorithm.epsilon_decay == 1e-6
+    assert (grid.em.n_policies, grid.em.steps_per_m_step, grid.em.eval_episodes) == (4, 500, 3)
+    chain = C.load(CONFIGS / "chain.yaml")
+    assert chain.tasks.kind == "chain" and chain.tasks.length == 51 and chain.tasks.start == 25
+    assert chain.tasks.reward_periods == [16, 0, 2, 4, 8]
+
+
+def test_every_shipped_config_loads_and_the_pendulum_baselines_share_table_1():
+    configs = {p.stem: C.load(p) for p in sorted(CONFIGS.glob("*.yaml"))}
+    assert {"chain", "corner_grid", "pendulum", "pendulum_multihead", "pendulum_pcgrad"} <= set(configs)
+    em = configs["pendulum"].algorithm
+    for name, kind, hidden in (("pendulum_multihead", "multihead_td3", [96, 64]),
+                               ("pendulum_pcgrad", "pcgrad_td3", [128, 128])):
+        cfg = configs[name]
+        assert (cfg.algorithm.kind, cfg.algorithm.hidden, cfg.em.strategy) == (kind, hidden, "single")
+        for key in ("lr", "batch_size", "update_rate", "policy_delay", "exploration_noise", "target_noise", "gamma",
+                    "tau", "warmup_steps", "buffer_capacity"):
+            assert getattr(cfg.algorithm, key) == getattr(em, key), key
+
+
+def test_set_overrides_parse_yaml_values():
+    cfg = C.load(CONFIGS / "corner_grid.yaml",
+                 ["tasks.goals=[[0,0],[8,8]]", "tasks.size=9", "em.n_policies=2", "seed=7", "name=x"])
+    assert cfg.tasks.goals == [[0, 0], [8, 8]] and cfg.tasks.size == 9
+    assert cfg.em.n_policies == 2 and cfg.seed == 7 and cfg.name == "x"
+
+
+def test_set_kind_switches_to_that_kinds_defaults():
+    cfg = C.load(CONFIGS / "corner_grid.yaml", ["tasks.kind=chain"])
+    assert cfg.tasks.kind == "chain" and cfg.tasks.length == 51
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["em.n_policy=3"], "em.n_policy: unknown key"),
+    (["bogus=1"], "bogus: unknown key"),
+    (["em.n_policies=two"], "em.n_policies: expected int"),
+    (["em.n_policies=2.5"], "em.n_policies: expected int"),
+    (["em.n_policies=0"], "em.n_policies: must be >= 1"),
+    (["em.strategy=best"], "em.strategy: must be one of"),
+    (["algorithm.alpha=0"], "algorithm.alpha: must be > 0.0"),
+    (["algorithm.gamma=1.5"], "algorithm.gamma: must be <= 1.0"),
+    (["algorithm.kind=ppo"], "algorithm.kind: unknown algorithm kind 'ppo'"),
+    (["tasks.kind=atari_100"], "tasks.kind: unknown tasks kind"),
+    (["tasks.goals=[[0,0],[9,9]]"], "tasks.goals[1]: [9, 9] lies outside the 7x7 grid"),
+    (["tasks.goals=[[3,3]]"], "tasks.goals[0]: [3, 3] is the start cell"),
+    (["tasks.goals=[[0,0],[0,0]]"], "tasks.goals[1]: [0, 0] repeats tasks.goals[0]"),
+    (["tasks.goals=[[0,0,0]]"], "tasks.goals[0]: a cell is [x, y]"),
+    (["tasks.start=[7,0]"], "tasks.start: [7, 0] lies outside"),
+    (["runtime.address=auto", "runtime.num_cpus=2"], "runtime.num_cpus: sets the CPUs of a local instance"),
+    (["runtime.evaluators=0"], "runtime.evaluators: must be >= 1"),
+    (["observe.tensorboard=yes please"], "observe.tensorboard: expected bool"),
+    (["em.iterations"], "expected KEY=VALUE"),
+    (["a.b.c.d=1"], "KEY is 'name', 'seed', 'section.key' or 'section.part.key'"),
+    (["a.b.c=1"], "a: unknown key"),
+    (["em=3"], "em: expected a mapping"),
+    ([f"seed={2**63}"], "seed: must be < 9223372036854775808"),
+    (["name=../.."], "name: '../..' is not a plain name"),
+    (["name=.hidden"], "name: '.hidden' is not a plain name"),
+    (["tasks.goals=[[0,0],[1,1],[0,0]]"], "tasks.goals[2]: [0, 0] repeats tasks.goals[0]"),
+    (["tasks.kind=pendulum", "algorithm.kind=td3", "tasks.lengths=[0.8,1.2,0.8]"],
+     "tasks.lengths[2]: 0.8 repeats tasks.lengths[0]"),
+    (["tasks.kind=chain", "tasks.reward_periods=[2,4,2]"], "tasks.reward_periods[2]: 2 repeats tasks.reward_periods[0]"),
+    (["tasks.kind=chain", f"tasks.reward_periods={list(range(1001))}"],
+     "tasks.reward_periods: 1,001 entries; a task set takes at most 1,000"),
+])
+def test_bad_values_are_refused_naming_the_field(overrides, message):
+    with pytest.raises(ConfigError) as err:
+        C.load(CONFIGS / "corner_grid.yaml", overrides)
+    assert message in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_chain_start_must_lie_between_the_goals():
+    with pytest.raises(ConfigError, match="tasks.start: must lie strictly between"):
+        C.load(CONFIGS / "chain.yaml", ["tasks.start=50"])
+
+
+def test_missing_file_and_bad_yaml(tmp_path):
+    with pytest.raises(ConfigError, match="no such config file"):
+        C.load(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("em: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        C.load(bad)
+
+
+def test_resolved_config_round_trips():
+    cfg = C.load(CONFIGS / "chain.yaml", ["em.iterations=3"])
+    assert C.from_dict(C.to_dict(cfg)) == cfg
+
+
+def test_float_fields_accept_yaml_exponent_strings():
+    # PyYAML reads 1e-6 (no dot) as a string.
+    assert C.load(None, ["algorithm.epsilon_decay=1e-6"]).algorithm.epsilon_decay == 1e-6
+
+
+@pytest.mark.parametrize("override,message", [
+    ("algorithm.lr=.nan", "algorithm.lr: must be a finite number, got nan"),
+    ("algorithm.tau=-.inf", "algorithm.tau: must be a finite number, got -inf"),
+    ("tasks.lengths=[1.0, .inf]", "tasks.lengths[1]: must be a finite number, got inf"),
+    ("em.eval_episodes=.nan", "em.eval_episodes: expected int, got nan"),
+    ("faults.eval_timeout_s=.inf", "faults.eval_timeout_s: expected float or null, got inf"),
+])
+def test_non_finite_config_values_are_refused_naming_the_field(override, message):
+    with pytest.raises(C.ConfigError) as e:
+        C.load(CONFIGS / "pendulum.yaml", [override])
+    assert str(e.value) == message
+
+
+@pytest.mark.parametrize("override,message", [
+    ("observe.plot_every.x=1", "observe.plot_every: is not a section, expected int, got {'x': 1}"),
+    ("observe.wandb.mode=offline", None),
+])
+def test_a_three_part_key_on_a_plain_field_says_it_is_not_a_section(override, message):
+    if message is None:
+        assert C.load(CONFIGS / "corner_grid.yaml", [override]).observe.wandb.mode == "offline"
+        return
+    with pytest.raises(C.ConfigError) as e:
+        C.load(CONFIGS / "corner_grid.yaml", [override])
+    assert str(e.value) == message

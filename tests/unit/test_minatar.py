@@ -1,0 +1,112 @@
+"""MinAtar as a task set (tasks/minatar.py): the games through the package's gymnasium environments,
+one padded frame per state, IQN's MinAtar torso, the normalised scores, and the smoke job on Ray."""
+
+import numpy as np
+import pytest
+from emcluster_dist import config as C
+from emcluster_dist.tasks import make_task_set
+from conftest import CONFIGS, emcluster
+
+
+MINATAR = ["tasks.kind=minatar", "algorithm.kind=iqn", "algorithm.torso=minatar"]
+
+
+def test_the_five_games_keep_their_minimal_action_sets_and_share_one_padded_frame():
+    ts = make_task_set(C.load(None, MINATAR).tasks)
+    assert ts.names == ("asterix", "breakout", "freeway", "seaquest", "space_invaders")
+    assert ts.action_counts == (5, 3, 3, 6, 4) and ts.action_space.n == 6
+    assert ts.observation_space.shape == (1, 100, 10)              # Seaquest's 10 channels of 10 x 10
+    obs, _ = ts.make_env(1, "train").reset(seed=3)                  # Breakout: 4 channels
+    assert obs.dtype == np.uint8 and set(np.unique(obs)) <= {0, 255}
+    assert obs[0, 40:].max() == 0 and obs[0, :40].max() == 255     # channels 4..9 are padding
+    only = make_task_set(C.load(None, [*MINATAR, "tasks.games=[breakout]"]).tasks)
+    assert only.observation_space.shape == (1, 40, 10)
+
+
+def test_an_episode_is_fixed_by_its_seed_and_cut_at_the_cap():
+    ts = make_task_set(C.load(None, [*MINATAR, "tasks.max_episode_steps=30"]).tasks)
+
+    def play(seed):
+        env, out = ts.make_env(0, "eval"), []
+        obs, _ = env.reset(seed=seed)
+        for step in range(40):
+            obs, reward, term, trunc, _ = env.step(step % ts.action_counts[0])
+            out.append((obs.copy(), reward, term, trunc))
+            if term or trunc:
+                break
+        return out
+
+    a, b, c = play(5), play(5), play(6)
+    assert len(a) == len(b) and all((x[0] == y[0]).all() and x[1:] == y[1:] for x, y in zip(a, b))
+    assert any((x[0] != y[0]).any() for x, y in zip(a, c))
+    assert a[-1][3] or a[-1][2]
+    if not a[-1][2]:
+        assert len(a) == 30                                         # truncated at the cap, not terminated
+
+
+def test_bad_minatar_configs_are_refused_naming_the_field():
+    with pytest.raises(C.ConfigError, match="tasks.games: unknown MinAtar game 'pong'"):
+        C.load(None, [*MINATAR, "tasks.games=[pong]"])
+    with pytest.raises(C.ConfigError, match="algorithm.torso: nature does not fit tasks.kind minatar"):
+        C.load(None, ["tasks.kind=minatar", "algorithm.kind=iqn"])
+    with pytest.raises(C.ConfigError, match="algorithm.torso: minatar does not fit tasks.kind atari"):
+        C.load(CONFIGS / "atari_smoke.yaml", ["algorithm.torso=minatar"])
+
+
+def test_the_minatar_torso_sees_each_channel_as_its_own_plane():
+    import torch
+
+    from emcluster_dist.algorithms.iqn import IQNNetwork
+
+    net = IQNNetwork((1, 40, 10), (3,), embed=8, torso="minatar")
+    conv = net.torso[2]
+    assert isinstance(conv, torch.nn.Conv2d) and conv.in_channels == 4 and conv.out_channels == 16
+    frame = torch.zeros(1, 1, 40, 10)
+    frame[0, 0, 20 + 4, 5] = 255.0                                  # channel 2, row 4, column 5
+    planes = torch.zeros(1, 4, 10, 10)
+    planes[0, 2, 4, 5] = 255.0
+    with torch.no_grad():
+        np.testing.assert_allclose(net.torso(frame), torch.flatten(torch.relu(conv(planes)), 1))
+    assert net.fc.out_features == 128
+
+
+def test_scores_are_normalised_against_random_play_and_the_minatar_papers_dqn():
+    from emcluster_dist.tasks.minatar import REFERENCE_SCORES, dqn_normalised
+    from emcluster_dist.tasks.scores import normaliser
+
+    random, dqn, _ = REFERENCE_SCORES["breakout"]
+    assert dqn_normalised("breakout", random) == 0.0 and dqn_normalised("breakout", dqn) == pytest.approx(1.0)
+    assert dqn_normalised("pong", 3.0) is None
+    n = normaliser("minatar")
+    assert n.tag == "dqnns" and n.score("freeway", 48.0) == pytest.approx(1.0)
+    assert normaliser("atari").tag == "hns" and normaliser("corner_grid") is None
+
+
+def test_analyse_scores_gives_runs_of_other_games_a_table_each_and_counts_over_all(tmp_path):
+    """PPT a game at a time (make results-minatar): runs of different task lists, a table per list."""
+    import json
+
+    import yaml
+
+    from emcluster_dist import config as C
+    from emcluster_dist.tasks.minatar import REFERENCE_SCORES
+
+
+    runs = []
+    for game, held, chosen in (("asterix", 11.0, 12.5), ("breakout", 2.0, 3.0), ("breakout", 9.0, 8.0)):
+        run = tmp_path / f"per_task-games_{game}_-seed{len(runs)}"
+        run.mkdir()
+        cfg = C.load("minatar", [f"tasks.games=[{game}]", "em.strategy=per_task"])
+        (run / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg)))
+        (run / "summary.json").write_text(json.dumps({"tasks": [game], "returns": [chosen],
+                                                      "held_out_returns": [held]}))
+        runs.append(run)
+    out = emcluster("analyse", "scores", *runs, timeout=120)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    headers = [i for i, line in enumerate(lines) if line.startswith("run ")]
+    assert len(headers) == 2 and lines[headers[0]].split()[1] == "asterix" and lines[headers[1]].split()[1] == "breakout"
+    random, dqn, _ = REFERENCE_SCORES["asterix"]
+    assert f"11.00 (12.50) {(11.0 - random) / (dqn - random):.2f}" in lines[headers[0] + 1]
+    assert lines[headers[0] + 1].endswith("1 of 1") and lines[headers[1] + 1].endswith("0 of 1")
+    assert lines[-1] == "over the 2 task lists: 2 of 3 (run, task) pairs at >= 0.6"

@@ -1,0 +1,55 @@
+"""The Ray runtime for real: a local 2-CPU instance, actors, the object store."""
+
+import pytest
+from emcluster_dist import config as C
+from emcluster_dist.config import RuntimeConfig
+from conftest import (CONFIGS)
+
+
+def test_a_gpu_ask_larger_than_the_largest_node_is_refused_though_the_cluster_has_enough(monkeypatch):
+    """Two nodes of one GPU each: 2 GPUs in all, but no actor can get 2 on one node (Ray would leave it
+    pending forever). The cluster's figures are Ray's, as a two-node GPU cluster reports them."""
+    import ray
+
+    from emcluster_dist.runtime.cluster import ClusterError
+    from emcluster_dist.runtime.placement import check_gpus
+
+    monkeypatch.setattr(ray, "cluster_resources", lambda: {"CPU": 16.0, "GPU": 2.0})
+    monkeypatch.setattr(ray, "nodes", lambda: [{"Alive": True, "Resources": {"CPU": 8.0, "GPU": 1.0}},
+                                               {"Alive": True, "Resources": {"CPU": 8.0, "GPU": 1.0}},
+                                               {"Alive": False, "Resources": {"CPU": 8.0, "GPU": 4.0}}])
+    with pytest.raises(ClusterError, match=r"^runtime.learner_gpus: one of the learners asks for 2 GPUs; "
+                                           r"the largest node has 1$"):
+        check_gpus(RuntimeConfig(learner_gpus=2.0), 1)
+    with pytest.raises(ClusterError, match=r"runtime.collector_gpus: one of the collectors asks for 2 GPUs"):
+        check_gpus(RuntimeConfig(collectors=1, collector_gpus=2.0), 1)
+    check_gpus(RuntimeConfig(learner_gpus=1.0), 2)                 # one per node fits
+    check_gpus(RuntimeConfig(learner_gpus=0.5), 4)
+
+
+def test_the_placement_plan_lists_every_actor_with_what_it_asks_and_where_it_goes():
+    from emcluster_dist.runtime import placement
+
+    cfg = C.load(CONFIGS / "atari_smoke.yaml", ["runtime.collectors=2", "runtime.evaluators=3"])
+    plan = placement.layout(cfg, 2, 0.25, 0.5, 0.125)
+    assert plan.counts == {"learner": 2, "replay": 2, "collector": 4, "evaluator": 3} and plan.actors == 11
+    assert placement.actor_count(cfg, 2) == 11
+    assert plan.slot("replay").options() == {"num_cpus": 0.25, "num_gpus": 0.0}            # a learner's share
+    assert plan.slot("evaluator").options() == {"num_cpus": 0.5, "num_gpus": 0.0, "scheduling_strategy": "SPREAD"}
+    assert plan.slot("collector").options()["scheduling_strategy"] == "SPREAD"
+    assert plan.describe() == "2 learners, 3 evaluators, 4 collectors"
+    tabular = placement.layout(C.load(CONFIGS / "corner_grid.yaml"), 4, 0.2, 0.2, 0.2)
+    assert tabular.counts["replay"] == 0 and tabular.actors == 6                           # no replay actors
+    # the replay's memory: asked by the replay actor beside its learner, or by a learner holding its replay
+    mib = 2**20
+    node = [{"CPU": 2.0, "GPU": 0.0, "memory": 50.0 * mib}]
+    for actor, asker in (("true", "replay"), ("false", "learner")):
+        cfg = C.load(CONFIGS / "pendulum.yaml", [f"replay.actor={actor}"])
+        need = placement.replay_bytes(cfg)
+        assert need == 1_000_000 * 70                                  # 1e6 rows of 70 bytes
+        plan = placement.layout(cfg, 4, 0.2, 0.2, 0.2, replay_memory=need)
+        assert plan.slot(asker).options()["memory"] == need and plan.grouped == (actor == "true")
+        why = placement.group_misfit(plan, node)
+        assert why is not None and "(its replay 0.0652 GiB); no node has that (1 node: 2 CPU, 0.0488 GiB memory)" in why
+        assert placement.group_misfit(plan, [{**node[0], "memory": 100.0 * mib}]) is None
+    assert placement.group_misfit(tabular, node) is None

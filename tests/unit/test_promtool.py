@@ -1,0 +1,51 @@
+"""The monitoring stack against a real Prometheus (Debian's `prometheus` package: .ci/run installs
+it): promtool's checks of deploy/prometheus/ (config, rules, the rules' unit tests), and a
+Prometheus server scraping a real Ray head with the cluster token while a job runs on it. Every
+query of every Grafana panel must return series of the job's run, and the stalled-learner alert
+must fire on a learner made to hang (SIGSTOP), within its `for:` plus one scrape interval."""
+
+import shutil
+import subprocess
+from pathlib import Path
+import pytest
+import yaml
+from conftest import ROOT
+
+
+PROMETHEUS, PROMTOOL = shutil.which("prometheus"), shutil.which("promtool")
+
+needs_prometheus = pytest.mark.skipif(
+    not (PROMETHEUS and PROMTOOL), reason="no prometheus/promtool binary (Debian's `prometheus` package; .ci/run "
+                                          "installs it with apt-get)")
+
+DEPLOY = ROOT / "deploy" / "prometheus"
+
+
+def mounted(tmp_path: Path, token_file: Path) -> Path:
+    """deploy/prometheus/prometheus.yml with the paths docker-compose.yml mounts pointed at files here."""
+    text = (DEPLOY / "prometheus.yml").read_text()
+    shutil.copy(DEPLOY / "rules.yml", tmp_path / "rules.yml")
+    text = text.replace("/etc/prometheus/rules.yml", str(tmp_path / "rules.yml"))
+    text = text.replace("/run/secrets/ray_token", str(token_file))
+    out = tmp_path / "prometheus.yml"
+    out.write_text(text)
+    return out
+
+
+@needs_prometheus
+def test_promtool_passes_the_deploy_config_the_rules_and_every_alerts_unit_tests(tmp_path):
+    token = tmp_path / "token"
+    token.write_text("x")
+    checked = subprocess.run([PROMTOOL, "check", "config", mounted(tmp_path, token)], capture_output=True, text=True)
+    assert checked.returncode == 0 and "SUCCESS" in checked.stdout, checked.stdout + checked.stderr
+    rules = subprocess.run([PROMTOOL, "check", "rules", DEPLOY / "rules.yml"], capture_output=True, text=True)
+    assert rules.returncode == 0 and "SUCCESS: 7 rules found" in rules.stdout, rules.stdout + rules.stderr
+    tested = subprocess.run([PROMTOOL, "test", "rules", "rules.test.yml"], capture_output=True, text=True,
+                            cwd=DEPLOY)
+    assert tested.returncode == 0 and "SUCCESS" in tested.stdout, tested.stdout + tested.stderr
+    # every alert of rules.yml has a unit test that sees it fire, and one of a healthy series
+    alerts = {r["alert"] for g in yaml.safe_load((DEPLOY / "rules.yml").read_text())["groups"] for r in g["rules"]}
+    cases = yaml.safe_load((DEPLOY / "rules.test.yml").read_text())["tests"]
+    fired = {t["alertname"] for c in cases for t in c["alert_rule_test"] if t["exp_alerts"]}
+    assert fired == alerts
+    assert all(len(c["input_series"]) >= 2 or any(not t["exp_alerts"] for t in c["alert_rule_test"]) for c in cases)
