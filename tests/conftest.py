@@ -10,6 +10,9 @@ from pathlib import Path
 # Atari pipeline's small matmuls gain nothing from threads, and spinning BLAS threads on a loaded
 # 2-core machine made them 10-400x slower (measured).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# What runtime/cluster.connect sets for a run's local Ray, for the tests' own (ray_local, Cluster): no
+# idle workers prestarted (runs make actors only).
+os.environ.setdefault("RAY_prestart_worker_first_driver", "0")
 
 import numpy as np
 import pytest
@@ -482,6 +485,52 @@ def kill_9_and_resume(tmp_path, config, args, kill_after):
     steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
     assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
     np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])
+
+
+def stop_a_sweep(tmp_path, sig, code: int) -> None:
+    """`emcluster sweep` of two grid runs sent `sig` once both have a checkpoint: it exits `code` within
+    seconds, saying why, and each run keeps its checkpoints (no temporary ones, no traceback)."""
+    import signal
+    import time
+
+    def as_at_a_terminal():
+        # A shell's background job (`make test &`, as a CI script may start the suite) ignores SIGINT, and
+        # a Python started with SIGINT ignored installs no KeyboardInterrupt for it: the sweep would not
+        # see the Ctrl-C that this test stands for.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    out = tmp_path / sig.name
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "sweep", "corner_grid", "--seeds", "2",
+                             "--strategies", "em", "--set", "em.iterations=2000", "--set", "runtime.evaluators=1",
+                             "--set", "runtime.num_cpus=2", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=as_at_a_terminal)
+    deadline = time.monotonic() + deadline_s(120)
+    while time.monotonic() < deadline and not all(list((out / f"em-seed{k}" / "checkpoints").glob("iter_*"))
+                                                   for k in (0, 1)):
+        time.sleep(0.1)
+    sent = time.monotonic()
+    proc.send_signal(sig)
+    try:
+        _, err = proc.communicate(timeout=deadline_s(120))
+    except subprocess.TimeoutExpired:
+        # not left running past the test (2,000 iterations): SIGTERM takes its local Ray with it
+        proc.send_signal(signal.SIGTERM)
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        pytest.fail(f"{sig.name}: no exit within {deadline_s(120):.0f} s; {err[-2000:]}")
+    took = time.monotonic() - sent
+    assert proc.returncode == code, err[-2000:]
+    # docs/fault-tolerance.md: the runs are ended at once, then at most 30 s for their threads (a
+    # loaded 2-core machine has taken 20.3 s)
+    assert took < deadline_s(40), f"{sig.name}: {took:.1f} s to stop"
+    assert "interrupted" in err or "SIGTERM" in err
+    for k in (0, 1):
+        checkpoints = out / f"em-seed{k}" / "checkpoints"
+        assert list(checkpoints.glob("iter_*")) and not list(checkpoints.glob(".tmp-*"))
+    assert "Traceback" not in err, err[-2000:]
 
 
 # ------------------------------------------------------------------ durations

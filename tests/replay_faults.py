@@ -22,12 +22,14 @@ def warnings_in(err: str) -> list[str]:
 
 
 def train_pendulum(cfg, tmp_path):
-    """Two M-steps of TD3; (results of the second, states, replay sizes, failures)."""
+    """Two M-steps of TD3 on the two pendulums of PENDULUM (with two policies one each, with one both);
+    (results of the second, states, replay sizes, failures)."""
     import ray
 
-    workers = ray_workers(cfg, 2, run_dir=tmp_path if cfg.replay.persist else None)
+    n = cfg.em.n_policies
+    workers = ray_workers(cfg, n, run_dir=tmp_path if cfg.replay.persist else None)
     try:
-        assignment = np.array([0, 1])
+        assignment = np.arange(2) % n
         workers.train(0, assignment)
         results = workers.train(1, assignment)
         states = workers.get_states()
@@ -44,8 +46,9 @@ def the_second_m_step():
 
 
 # two M-steps of 600 steps of TD3 with persisted replays, a 4 s stall deadline (the deadline changes no result)
-TWO_M_STEPS = [*PENDULUM, "replay.persist=true", "replay.segment_rows=64", "em.steps_per_m_step=600",
-               "faults.m_step_stall_s=4"]
+# one policy (a learner, its replay actor and an evaluator: as few actor starts as a replay failure needs)
+TWO_M_STEPS = [*PENDULUM, "em.n_policies=1", "replay.persist=true", "replay.segment_rows=64",
+               "em.steps_per_m_step=600", "faults.m_step_stall_s=4"]
 
 
 def the_second_size():

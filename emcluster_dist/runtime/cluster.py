@@ -75,6 +75,10 @@ def connect(rc: RuntimeConfig) -> None:
     RAY_AUTH_TOKEN_PATH (docs/deploying.md).
     """
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    # A run makes actors only, each in a worker process of its own; the workers Ray prestarts for tasks
+    # when a driver connects sit idle and cost CPU to start (a local start with six actors on 2 cores:
+    # 11.5 CPU-s without them against 15.8 with, measured). Read by the raylet a local start launches.
+    os.environ.setdefault("RAY_prestart_worker_first_driver", "0")
     common = dict(logging_level=logging.WARNING, log_to_driver=True)
     if rc.address:
         why = _reachable(rc.address)

@@ -1,8 +1,15 @@
-"""How many actor failures a run survives, and the one line it stops with after that."""
+"""How many actor failures a run survives, and the one line it stops with after that; how a failure is
+named, the errors that stop a run, the M-step's stall watch and how long a replay's restore is waited for."""
 from __future__ import annotations
 
+import re
 import sys
 import threading
+import time
+from typing import Any, Callable
+
+import ray
+from ray.exceptions import RayError, RayTaskError
 
 from emcluster_dist.types import RunError
 
@@ -40,3 +47,99 @@ class FailureBudget:
                                   "(continue with --resume)")
         print(f"warning: {what}; recovering (failure {count} of {self.limit} survivable)",
               file=self.stream or sys.stderr, flush=True)
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def failure_of(e: RayError) -> tuple[str, str]:
+    """('died', cause) for a dead actor, ('failed', cause) for an exception raised inside it (a
+    dead replay actor among them); the cause is the last line of Ray's report."""
+    lines = [l.strip() for l in _ANSI.sub("", str(e)).splitlines() if l.strip()]
+    return ("failed" if isinstance(e, RayTaskError) else "died"), (lines[-1] if lines else type(e).__name__)
+
+
+# A restore reads every segment of a policy's replay from disk (segments are not pruned), so it
+# takes longer the longer the run, and it reports no progress while it reads: faults.m_step_stall_s,
+# a deadline on an M-step's progress (seconds where a test wants hung M-steps found fast, minutes on
+# a cluster), says nothing about it. So a restore waits at least RESTORE_FLOOR_S, and at least its
+# rows at RESTORE_ROWS_PER_S: a floor far under the rate measured (a MinAtar frame log, 118,000
+# rows/s on 2 busy cores), so that a week's log on a slow network disk is still restored and a hung
+# replay actor is still found in bounded time. (It was added when a 4 s stall deadline in the chaos
+# soak cut a restore short; the reason to keep it is the one above, which holds on any cluster.)
+RESTORE_FLOOR_S = 60.0
+RESTORE_ROWS_PER_S = 5_000.0
+
+
+def restore_floor_s(rows: int | None) -> float:
+    """The least a replay's restore of `rows` rows is waited for."""
+    return max(RESTORE_FLOOR_S, (rows or 0) / RESTORE_ROWS_PER_S)
+
+class ReplayLost(RunError):
+    """A replay actor died where its newest rows were not on disk yet."""
+
+
+# what a stopped run keeps: a stop before the first checkpoint has none to resume from
+AFTER_LOSS = ("continue with --resume, from the last checkpoint (intact; a run stopped before its first "
+              "checkpoint starts over)")
+
+
+class ActorHung(RunError):
+    """An actor did not answer a call outside the M-step and its redo (a state load, a restore, a node
+    query) within faults.m_step_stall_s."""
+
+
+class WorkerStartFailed(RunError):
+    """An actor raised while starting (for example a GPU learner whose torch sees no CUDA device)."""
+
+
+class StallWatch:
+    """Which running M-steps made no progress (Learner.progress) for `stall_s` seconds; a learner that
+    does not answer within a few seconds counts as making none."""
+
+    def __init__(self, stall_s: float | None, listener: Callable[[int, float], None] | None = None):
+        self.stall_s = stall_s
+        self.poll_s = None if stall_s is None else min(30.0, max(0.2, stall_s / 4))
+        self._seen: dict[int, tuple[int | None, float]] = {}     # policy -> (progress, when it last grew)
+        # told (policy, seconds since its progress last grew) at every poll: the Prometheus gauge
+        # emcluster_learner_stalled_seconds (runtime.metrics), 0 once the policy's M-step is over
+        self.listener = listener
+
+    def started(self, policy: int) -> None:
+        self._seen[policy] = (None, time.monotonic())
+
+    def stalled(self, learners: dict[int, Any]) -> list[int]:
+        """The policies of `learners` (policy -> actor) past the deadline."""
+        refs = {policy: actor.progress.remote() for policy, actor in learners.items()}
+        ready, _ = ray.wait(list(refs.values()), num_returns=len(refs), timeout=min(10.0, self.poll_s))
+        now, out = time.monotonic(), []
+        for policy, ref in refs.items():
+            value, since = self._seen[policy]
+            if ref in ready:
+                try:
+                    got = int(ray.get(ref))
+                except RayError:                      # dead: the M-step's own call reports it
+                    continue
+                if got != value:
+                    self._seen[policy] = (got, now)
+                    self._tell(policy, 0.0)
+                    continue
+            self._tell(policy, now - since)
+            if now - since >= self.stall_s:
+                out.append(policy)
+        return out
+
+    def ended(self, policy: int) -> None:
+        self._tell(policy, 0.0)
+
+    def _tell(self, policy: int, seconds: float) -> None:
+        if self.listener is not None:
+            self.listener(policy, seconds)
+
+
+def run_error_inside(e: RayError) -> RunError | None:
+    """The RunError an actor raised (non-finite data, a GPU it cannot use): retrying cannot help."""
+    cause = getattr(e, "cause", None)
+    if isinstance(e, RayTaskError) and isinstance(cause, RunError):
+        return type(cause)(str(cause))
+    return None

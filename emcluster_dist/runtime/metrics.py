@@ -116,7 +116,7 @@ class RayMetrics:
                 self.replay_size.set(r.metrics["replay_size"], tags=tags)
 
     def stalled(self, policy: int, seconds: float) -> None:
-        """The M-step watch's poll (runtime.ray_workers.StallWatch): seconds without progress."""
+        """The M-step watch's poll (runtime.faults.StallWatch): seconds without progress."""
         self.stalled_s.set(seconds, tags={"policy": str(policy)})
 
     def _refresh(self) -> None:

@@ -1,9 +1,7 @@
 """The workers as Ray actors: one learner per policy, a pool of evaluators."""
 from __future__ import annotations
 
-import re
 import sys
-import time
 from typing import Any, Callable
 
 import numpy as np
@@ -19,56 +17,14 @@ from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime import actors as actor_life
 from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
-from emcluster_dist.runtime.faults import FailureBudget
+from emcluster_dist.runtime.faults import (AFTER_LOSS, ActorHung, FailureBudget, ReplayLost, StallWatch,
+                                          WorkerStartFailed, failure_of, restore_floor_s, run_error_inside)
 from emcluster_dist.runtime import placement
 from emcluster_dist.runtime.placement import Placement
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteReplay, Tape
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import EvalRequest, EvalResult, Plan, PolicyState, RunError, TrainResult
-
-
-_ANSI = re.compile(r"\x1b\[[0-9;]*m")
-
-
-def _failure(e: RayError) -> tuple[str, str]:
-    """('died', cause) for a dead actor, ('failed', cause) for an exception raised inside it (a
-    dead replay actor among them); the cause is the last line of Ray's report."""
-    lines = [l.strip() for l in _ANSI.sub("", str(e)).splitlines() if l.strip()]
-    return ("failed" if isinstance(e, RayTaskError) else "died"), (lines[-1] if lines else type(e).__name__)
-
-
-
-# A restore reads every segment of a policy's replay from disk, so it takes longer the longer the
-# run (segments are not pruned), and a loaded machine slows it further: it waits at least
-# RESTORE_FLOOR_S, and at least the rows to restore at RESTORE_ROWS_PER_S, whatever a short
-# faults.m_step_stall_s (made to find hung M-steps within seconds) says. The rate is a floor well
-# under what was measured (a MinAtar frame log: 118,000 rows/s on 2 loaded cores), so that a week's
-# log is still restored, and a hung replay actor is still found, in bounded time.
-RESTORE_FLOOR_S = 60.0
-RESTORE_ROWS_PER_S = 5_000.0
-
-
-def restore_floor_s(rows: int | None) -> float:
-    """The least a replay's restore of `rows` rows is waited for."""
-    return max(RESTORE_FLOOR_S, (rows or 0) / RESTORE_ROWS_PER_S)
-
-class ReplayLost(RunError):
-    """A replay actor died where its newest rows were not on disk yet."""
-
-
-# what a stopped run keeps: a stop before the first checkpoint has none to resume from
-AFTER_LOSS = ("continue with --resume, from the last checkpoint (intact; a run stopped before its first "
-              "checkpoint starts over)")
-
-
-class ActorHung(RunError):
-    """An actor did not answer a call outside the M-step and its redo (a state load, a restore, a node
-    query) within faults.m_step_stall_s."""
-
-
-class WorkerStartFailed(RunError):
-    """An actor raised while starting (for example a GPU learner whose torch sees no CUDA device)."""
 
 
 class WatchedLearner(Learner):
@@ -82,48 +38,6 @@ class WatchedLearner(Learner):
 LearnerActor = ray.remote(concurrency_groups={"watch": 1})(WatchedLearner)
 
 
-class StallWatch:
-    """Which running M-steps made no progress (Learner.progress) for `stall_s` seconds; a learner that
-    does not answer within a few seconds counts as making none."""
-
-    def __init__(self, stall_s: float | None, listener: Callable[[int, float], None] | None = None):
-        self.stall_s = stall_s
-        self.poll_s = None if stall_s is None else min(30.0, max(0.2, stall_s / 4))
-        self._seen: dict[int, tuple[int | None, float]] = {}     # policy -> (progress, when it last grew)
-        # told (policy, seconds since its progress last grew) at every poll: the Prometheus gauge
-        # emcluster_learner_stalled_seconds (runtime.metrics), 0 once the policy's M-step is over
-        self.listener = listener
-
-    def started(self, policy: int) -> None:
-        self._seen[policy] = (None, time.monotonic())
-
-    def stalled(self, learners: dict[int, Any]) -> list[int]:
-        """The policies of `learners` (policy -> actor) past the deadline."""
-        refs = {policy: actor.progress.remote() for policy, actor in learners.items()}
-        ready, _ = ray.wait(list(refs.values()), num_returns=len(refs), timeout=min(10.0, self.poll_s))
-        now, out = time.monotonic(), []
-        for policy, ref in refs.items():
-            value, since = self._seen[policy]
-            if ref in ready:
-                try:
-                    got = int(ray.get(ref))
-                except RayError:                      # dead: the M-step's own call reports it
-                    continue
-                if got != value:
-                    self._seen[policy] = (got, now)
-                    self._tell(policy, 0.0)
-                    continue
-            self._tell(policy, now - since)
-            if now - since >= self.stall_s:
-                out.append(policy)
-        return out
-
-    def ended(self, policy: int) -> None:
-        self._tell(policy, 0.0)
-
-    def _tell(self, policy: int, seconds: float) -> None:
-        if self.listener is not None:
-            self.listener(policy, seconds)
 EvaluatorActor = ray.remote(Evaluator)
 ReplayActor = ray.remote(ReplayServer)
 FrameReplayActor = ray.remote(FrameReplayServer)
@@ -134,14 +48,6 @@ def replay_actor_class(service: type):
     """The Ray actor class of a replay service class (read from the module when called, so that a test
     can swap one in)."""
     return {ReplayServer: ReplayActor, FrameReplayServer: FrameReplayActor}[service]
-
-
-def _run_error_inside(e: RayError) -> RunError | None:
-    """The RunError an actor raised (non-finite data, a GPU it cannot use): retrying cannot help."""
-    cause = getattr(e, "cause", None)
-    if isinstance(e, RayTaskError) and isinstance(cause, RunError):
-        return type(cause)(str(cause))
-    return None
 
 
 class RayWorkers:
@@ -204,7 +110,7 @@ class RayWorkers:
             self._wait_started(self._spawned)
         except RayError as e:
             self.close()
-            raise WorkerStartFailed(f"an actor failed to start: {_failure(e)[1]}") from None
+            raise WorkerStartFailed(f"an actor failed to start: {failure_of(e)[1]}") from None
         except actor_life.ActorsNotPlaced:
             self.close()
             raise
@@ -401,7 +307,7 @@ class RayWorkers:
                 lambda actor, item: actor.evaluate.remote(iteration, item[0], states[item[0]], item[1], request),
                 self.work_items(pairs, request))
         except RayError as e:
-            inner = _run_error_inside(e)
+            inner = run_error_inside(e)
             if inner is not None:
                 raise inner from None
             raise
@@ -470,12 +376,12 @@ class RayWorkers:
             try:
                 results[policy], states[policy] = ray.get([train_ref, state_ref])
             except RayError as e:
-                inner = _run_error_inside(e)
+                inner = run_error_inside(e)
                 if inner is not None:
                     raise inner from None
                 if self._closing:
                     raise
-                verb, cause = _failure(e)
+                verb, cause = failure_of(e)
                 redo(policy, f"the learner of policy {policy} {verb} during the M-step of iteration {iteration} "
                              f"({cause})")
 
@@ -496,7 +402,7 @@ class RayWorkers:
             try:
                 sizes[policy] = int(ray.get(ref))
             except RayError as e:
-                verb, cause = _failure(e)
+                verb, cause = failure_of(e)
                 failed[policy] = f"{which} {verb} {after} ({cause})"
         return sizes, failed
 
@@ -527,8 +433,8 @@ class RayWorkers:
                 raise ReplayLost(f"the replay actor of policy {policy} did not finish writing its rows to disk in "
                                  f"{deadline:g} s (faults.m_step_stall_s; a stalled disk?); {AFTER_LOSS}") from None
             except RayError as e:
-                raise ReplayLost(f"the replay actor of policy {policy} {_failure(e)[0]} between M-steps "
-                                 f"({_failure(e)[1]}); {AFTER_LOSS}") from None
+                raise ReplayLost(f"the replay actor of policy {policy} {failure_of(e)[0]} between M-steps "
+                                 f"({failure_of(e)[1]}); {AFTER_LOSS}") from None
         return rows
 
     def set_states(self, states: list[PolicyState]) -> None:
@@ -542,7 +448,7 @@ class RayWorkers:
                                  restore_floor_s(rows))
                 except RayTaskError as e:
                     raise ReplayLost(f"replay.persist: the replay of policy {policy} cannot be restored to the "
-                                     f"{rows} rows its checkpoint names ({_failure(e)[1]}): its segments under "
+                                     f"{rows} rows its checkpoint names ({failure_of(e)[1]}): its segments under "
                                      "the run directory's replay/ are missing or damaged; put them back, or start "
                                      "the run again in a new directory") from None
         states = [PolicyState(s.arrays, {k: v for k, v in s.counters.items() if k != "replay_rows"}) for s in states]

@@ -1,4 +1,5 @@
 import pytest
+from conftest import deadline_s
 
 
 @pytest.mark.ray
@@ -26,7 +27,7 @@ def test_bench_walker_runs_both_sides_to_one_picture_and_continues_where_it_stop
                                              "tasks.eval_max_steps=200", "runtime.num_cpus=2")
                                  for x in ("--set", kv)]]
     env = {**os.environ, "TMPDIR": str(tmp), "PYTHONUNBUFFERED": "1"}
-    first = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=400)
+    first = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=deadline_s(400))
     assert first.returncode == 0, first.stderr[-3000:]
     curve = json.loads((out / "sb3" / "curve.json").read_text())
     assert [s for s, _ in curve] == [1000]
@@ -34,6 +35,6 @@ def test_bench_walker_runs_both_sides_to_one_picture_and_continues_where_it_stop
     assert json.loads((out / "emcluster" / "summary.json").read_text())["env_steps"] >= 1000
     assert not list(tmp.glob("SB3-*"))
     shutil.rmtree(tmp, ignore_errors=True)
-    again = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=200)
+    again = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=deadline_s(200))
     assert again.returncode == 0, again.stderr[-3000:]
     assert "sb3: continuing from 1,000 steps" in again.stdout and " sb3: " not in again.stdout.split("continuing")[1]

@@ -13,7 +13,7 @@ import time
 import urllib.request
 from pathlib import Path
 import pytest
-from conftest import exported_names
+from conftest import deadline_s, exported_names
 from emcluster_dist import procs
 
 
@@ -107,11 +107,11 @@ def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
 
         # the custom metrics appear at the driver's node (the head)
-        deadline, text, status = time.time() + 150, "", 0
+        deadline, text, status = time.time() + deadline_s(150), "", 0
         while time.time() < deadline and "ray_emcluster_env_steps" not in text:
             time.sleep(1)
             status, text = metrics_text(m_head, token)
-        logs, _ = submit.communicate(timeout=240)
+        logs, _ = submit.communicate(timeout=deadline_s(240))
         assert submit.returncode == 0, logs[-3000:]
         assert "done: 30 iterations" in logs and (run_dir / "summary.json").exists()
         assert "starting Ray: 4 learners, 1 evaluators" in logs

@@ -1,13 +1,15 @@
 """Failures on real Ray beyond the gate's cases (tests/ray/test_faults_ray.py): a replay actor
 that fails its size call, one known lost, one lost without persistence or between M-steps, a learner
-that died between M-steps, skipped non-finite losses, and the persisted frame replay's resume."""
+that died between M-steps or hangs outside the M-step's watch, skipped non-finite losses, a resume
+whose replay segments are gone, and resumes with a persisted replay (TD3's ring, and IQN's frame
+replay fed by a collector) equal to the uninterrupted runs."""
 
 import re
 import time
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, PENDULUM, dying, ray_workers, run_on_ray
+from conftest import CONFIGS, PENDULUM, deadline_s, dying, ray_workers, run_on_ray
 from emcluster_dist import config as C
 from replay_faults import (FAILING_REPLAY, check_failing_replay, check_persisted_resume, the_second_m_step,
                            train_pendulum, warnings_in)
@@ -57,7 +59,7 @@ def test_a_replay_known_lost_is_replaced_empty_without_being_asked_again(ray_loc
     try:
         state, old = workers.get_states()[0], workers.replays[0]
         old.size.remote()                                   # replay 0 is now stuck in it
-        deadline = time.time() + 60
+        deadline = time.time() + deadline_s(60)
         while not (tmp_path / "hung").exists() and time.time() < deadline:
             time.sleep(0.1)
         asked = []
@@ -127,3 +129,57 @@ def test_skip_mode_drops_non_finite_losses_and_counts_them(ray_local):
 @pytest.mark.slow
 def test_resume_with_a_persisted_frame_replay_fed_by_a_collector_reproduces_an_uninterrupted_run(ray_local, tmp_path):
     check_persisted_resume(tmp_path, "iqn")
+
+
+def test_a_learner_hung_outside_the_m_steps_watch_stops_the_run_with_one_line_within_the_deadline(
+        ray_local, monkeypatch, tmp_path):
+    import ray
+
+    from conftest import hangs_once
+    from emcluster_dist.runtime import ray_workers as rw
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=3"])
+    # alive, but stuck loading the checkpoint's state (a resume): no M-step to redo, so the run stops
+    hung = hangs_once(rw.WatchedLearner, "set_state", lambda self, calls, args: True, tmp_path / "hung")
+    monkeypatch.setattr(rw, "LearnerActor", ray.remote(concurrency_groups={"watch": 1})(hung))
+    workers = ray_workers(cfg, 2)
+    try:
+        states = workers.get_states()
+        start = time.time()
+        with pytest.raises(rw.ActorHung, match=r"^a learner's set_state did not answer in 3 s "
+                                               r"\(faults.m_step_stall_s\): hung; continue with --resume"):
+            workers.set_states(states)
+        assert (tmp_path / "hung").exists() and time.time() - start < deadline_s(60)
+    finally:
+        workers.close()
+
+
+def test_a_resume_whose_replay_segments_are_gone_stops_with_one_line(ray_local, tmp_path):
+    import shutil
+
+    from emcluster_dist.runtime.ray_workers import ReplayLost
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.n_policies=1", "replay.persist=true",
+                                             "replay.segment_rows=64"])
+    workers = ray_workers(cfg, 1, run_dir=tmp_path)
+    try:
+        workers.train(0, np.array([0, 0]))
+        states = workers.get_states()                   # as a checkpoint holds them: with their replay rows
+    finally:
+        workers.close()
+    assert states[0].counters["replay_rows"] > 0
+    shutil.rmtree(tmp_path / "replay")
+    workers = ray_workers(cfg, 1, run_dir=tmp_path)    # the resume
+    try:
+        with pytest.raises(ReplayLost, match=r"replay.persist: the replay of policy 0 cannot be restored to the "
+                                             r"\d+ rows its checkpoint names \(.*\): its segments under the run "
+                                             r"directory's replay/ are missing or damaged") as e:
+            workers.set_states(states)
+        assert "\n" not in str(e.value)
+    finally:
+        workers.close()
+
+
+@pytest.mark.slow
+def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
+    check_persisted_resume(tmp_path, "td3")

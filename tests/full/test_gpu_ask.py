@@ -1,7 +1,7 @@
 """The Ray runtime for real: a local 2-CPU instance, actors, the object store."""
 
 import pytest
-from conftest import (CONFIGS)
+from conftest import CONFIGS, deadline_s
 
 
 GPU_SCRIPT = """
@@ -28,7 +28,7 @@ def test_a_gpu_learner_gets_a_gpu_from_ray_and_says_when_torch_cannot_use_it(tmp
 
     (tmp_path / "gpu.py").write_text(GPU_SCRIPT)
     out = subprocess.run([sys.executable, str(tmp_path / "gpu.py"), str(CONFIGS / "pendulum.yaml")],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=deadline_s(120))
     lines = [l for l in out.stdout.splitlines() if l.startswith(("REFUSED", "STARTED"))]
     assert len(lines) == 1, out.stdout + out.stderr
     import torch

@@ -5,7 +5,7 @@ build, the OpenTelemetry SDK paired with its Prometheus exporter) in place."""
 import sys
 from pathlib import Path
 import pytest
-from conftest import ROOT
+from conftest import ROOT, deadline_s
 
 
 sys.path.insert(0, str(ROOT / "requirements"))
@@ -46,12 +46,12 @@ def test_pip_checks_the_locked_hashes_at_install(tmp_path):
     bad = tmp_path / "bad.txt"
     bad.write_text(f"idna=={BASE['idna']} --hash=sha256:{'0' * 64}\n")
     pip = [sys.executable, "-m", "pip", "download", "-q", "--no-deps", "--require-hashes", "-d"]
-    ok = subprocess.run([*pip, str(tmp_path / "a"), "-r", str(good)], capture_output=True, text=True, timeout=300)
+    ok = subprocess.run([*pip, str(tmp_path / "a"), "-r", str(good)], capture_output=True, text=True, timeout=deadline_s(300))
     if ok.returncode != 0 and "hash" not in ok.stderr.lower() and ("connection" in ok.stderr.lower()
                                                                    or "no matching distribution" in ok.stderr.lower()):
         pytest.skip(f"no package index reachable: {ok.stderr.strip().splitlines()[-1]}")
     assert ok.returncode == 0, ok.stderr
-    refused = subprocess.run([*pip, str(tmp_path / "b"), "-r", str(bad)], capture_output=True, text=True, timeout=300)
+    refused = subprocess.run([*pip, str(tmp_path / "b"), "-r", str(bad)], capture_output=True, text=True, timeout=deadline_s(300))
     assert refused.returncode != 0 and "DO NOT MATCH THE HASHES" in refused.stderr, refused.stderr
     wheel = next(Path("/opt/wheels").glob("torch-*.whl"), None) if Path("/opt/wheels").is_dir() else None
     if wheel is not None and f"torch-{BASE['torch']}-" in wheel.name:     # the machine's own torch wheel

@@ -17,7 +17,7 @@ import urllib.request
 from pathlib import Path
 import pytest
 import yaml
-from conftest import ROOT
+from conftest import ROOT, deadline_s
 
 
 PROMETHEUS, PROMTOOL = shutil.which("prometheus"), shutil.which("promtool")
@@ -117,7 +117,7 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
                                    f"--storage.tsdb.path={tmp_path / 'tsdb'}",
                                    f"--web.listen-address=127.0.0.1:{prom}"],
                                   stdout=subprocess.DEVNULL, stderr=open(tmp_path / "prometheus.log", "w"))
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + deadline_s(60)
         while True:                 # Prometheus answers once its storage and rules are loaded
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{prom}/-/ready", timeout=2) as r:
@@ -137,7 +137,7 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
                                    "--set", "runtime.collector_order=arrival"],
                                   env=env, cwd=ROOT, stdout=open(tmp_path / "driver.log", "w"),
                                   stderr=subprocess.STDOUT, start_new_session=True)
-        deadline = time.monotonic() + 180
+        deadline = time.monotonic() + deadline_s(180)
         while time.monotonic() < deadline and not query(prom, f'ray_emcluster_iteration{{run="{run}"}} >= 3'):
             assert driver.poll() is None, (tmp_path / "driver.log").read_text()[-3000:]
             time.sleep(1)
@@ -153,7 +153,7 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
         os.kill(hot[0], signal.SIGSTOP)
         hung = time.monotonic()
         crossed = fired = None
-        while time.monotonic() - hung < 120 and fired is None:
+        while time.monotonic() - hung < deadline_s(120) and fired is None:
             if crossed is None and query(prom, f'ray_emcluster_learner_stalled_seconds{{run="{run}"}} > {threshold_s}'):
                 crossed = time.monotonic()
             if firing(prom, "EmclusterLearnerStalled"):
@@ -164,7 +164,7 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
         # scrape and one evaluation interval (and this loop's own polling)
         assert fired - crossed <= for_s + scrape_s + eval_s + 1, (crossed - hung, fired - hung)
         # the run replaces the hung learner at its deadline and goes on: one failure, counted
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + deadline_s(120)
         while time.monotonic() < deadline and not query(prom, f'ray_emcluster_actor_restarts_total{{run="{run}"}}'):
             time.sleep(1)
         time.sleep(3 * scrape_s)

@@ -6,7 +6,7 @@ import subprocess
 import sys
 import time
 import pytest
-from conftest import CONFIGS, ROOT
+from conftest import CONFIGS, ROOT, deadline_s
 from emcluster_dist import procs
 
 
@@ -27,14 +27,14 @@ def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_
     proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(GRID), "--set", "em.iterations=500",
                              "--set", "runtime.num_cpus=2", "--run-dir", str(run_dir)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    deadline = time.time() + 120
+    deadline = time.time() + deadline_s(120)
     while time.time() < deadline and not list((run_dir / "checkpoints").glob("iter_*")):
         time.sleep(0.1)
     agents = [p for p in session_pids(proc.pid) if procs.program(p) in cluster.AGENTS]
     assert len(agents) == 2, agents
     os.kill(proc.pid, signal.SIGKILL)          # the driver alone, as the OOM killer would
     proc.wait()
-    deadline = time.time() + 30               # the raylet goes with its driver; its agents stay
+    deadline = time.time() + deadline_s(30)               # the raylet goes with its driver; its agents stay
     while time.time() < deadline and sorted(set(agents) & set(cluster.orphaned_agents())) != sorted(agents):
         time.sleep(0.2)
     assert sorted(set(agents) & set(cluster.orphaned_agents())) == sorted(agents)

@@ -10,7 +10,7 @@ from emcluster_dist import config as C
 from emcluster_dist.runtime.actors import ActorsNotPlaced, Ask, kill_and_release, wait_started
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.ray_workers import RayWorkers
-from conftest import CONFIGS
+from conftest import CONFIGS, deadline_s
 
 
 GRID = CONFIGS / "corner_grid.yaml"
@@ -52,7 +52,7 @@ def test_workers_that_cannot_be_placed_stop_with_one_line_naming_them(ray_local,
         with pytest.raises(ActorsNotPlaced) as err:
             RayWorkers.start(cfg, 4)
         took = time.monotonic() - start
-        assert 3.0 <= took < 30.0, took
+        assert 3.0 <= took < deadline_s(30.0), took
         message = str(err.value)
         assert "\n" not in message
         assert message.startswith("runtime.start_timeout_s: 6 of 6 actors not started after 3 s: ")
@@ -92,7 +92,7 @@ def test_a_constructor_that_raises_is_reported_at_once_not_at_the_deadline(ray_l
     try:
         with pytest.raises(ray.exceptions.RayError, match="this constructor fails"):
             wait_started([(Ask("learner", "0", {"CPU": 3.0}), waiting), (Ask("evaluator", "0"), broken)], 120)
-        assert time.monotonic() - start < 60
+        assert time.monotonic() - start < deadline_s(60)
     finally:
         kill_and_release([(Ask("learner", "0", {"CPU": 3.0}), waiting), (Ask("evaluator", "0"), broken)])
 

@@ -1,7 +1,8 @@
-"""Failures during a run, on real Ray: evaluators that die or hang, learners, replay actors and
-collectors that die inside their calls (conftest.dies_once: the actor's process exits at a set
-point of its own work, so the failure lands mid-call on any host speed), a node that leaves,
-non-finite data, a full disk, the failure budget and what it prints."""
+"""Failures during a run, on real Ray (the gate's cases; tests/full/test_faults_variants.py has the
+rest): evaluators that die or hang, a learner and a replay actor that die inside their calls
+(conftest.dies_once: the actor's process exits at a set point of its own work, so the failure lands
+mid-call on any host speed), a replay actor hung in a batch request, non-finite data, a full disk,
+the failure budget and what it prints. A node that leaves: tests/system/test_node_loss.py."""
 
 import re
 import threading
@@ -9,12 +10,12 @@ import time
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, PENDULUM, RecordingObserver, dying, ray_workers
+from conftest import CONFIGS, PENDULUM, RecordingObserver, deadline_s, dying, ray_workers
 from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import NonFinite
-from replay_faults import (TWO_M_STEPS, check_failing_replay, check_persisted_resume, rows, the_second_m_step,
+from replay_faults import (TWO_M_STEPS, check_failing_replay, rows, the_second_m_step,
                            train_pendulum, warnings_in)
 
 
@@ -112,7 +113,7 @@ def test_a_pool_whose_owner_closed_it_replaces_no_actor_but_still_counts_the_dea
     start = time.monotonic()
     with pytest.raises(PoolClosed, match="the slows were closed while slow 0 had work"):
         pool.map(lambda a, x: a.work.remote(x), [1, 2])
-    assert time.monotonic() - start < 10 and made == [] and pool.failures == 1 and len(pool.budget.events) == 1
+    assert time.monotonic() - start < deadline_s(10) and made == [] and pool.failures == 1 and len(pool.budget.events) == 1
 
 
 @pytest.mark.slow
@@ -132,7 +133,7 @@ def test_a_hung_evaluator_times_out_is_replaced_and_the_result_is_unchanged(ray_
         workers.pool.actors[1] = Hanging.remote()
         start = time.time()
         again = workers.evaluate(0, pairs)
-        assert rows(again) == rows(expected) and time.time() - start < 30
+        assert rows(again) == rows(expected) and time.time() - start < deadline_s(30)
         assert workers.pool.failures == 1 and "evaluator 1 hung (no result in 2 s" in workers.budget.events[0]
     finally:
         workers.close()
@@ -212,29 +213,6 @@ def test_a_replay_actor_hung_in_sample_is_detected_replaced_from_disk_and_the_m_
     check_failing_replay(undisturbed, tmp_path, monkeypatch, "hung in sample")
 
 
-def test_a_learner_hung_outside_the_m_steps_watch_stops_the_run_with_one_line_within_the_deadline(
-        ray_local, monkeypatch, tmp_path):
-    import ray
-
-    from conftest import hangs_once
-    from emcluster_dist.runtime import ray_workers as rw
-
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=3"])
-    # alive, but stuck loading the checkpoint's state (a resume): no M-step to redo, so the run stops
-    hung = hangs_once(rw.WatchedLearner, "set_state", lambda self, calls, args: True, tmp_path / "hung")
-    monkeypatch.setattr(rw, "LearnerActor", ray.remote(concurrency_groups={"watch": 1})(hung))
-    workers = ray_workers(cfg, 2)
-    try:
-        states = workers.get_states()
-        start = time.time()
-        with pytest.raises(rw.ActorHung, match=r"^a learner's set_state did not answer in 3 s "
-                                               r"\(faults.m_step_stall_s\): hung; continue with --resume"):
-            workers.set_states(states)
-        assert (tmp_path / "hung").exists() and time.time() - start < 60
-    finally:
-        workers.close()
-
-
 @pytest.mark.slow
 def test_a_non_finite_loss_stops_the_run_naming_policy_and_task(ray_local):
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "algorithm.lr=1e38", "em.n_policies=1"])
@@ -283,32 +261,3 @@ def test_a_full_disk_at_a_checkpoint_stops_the_run_and_keeps_the_previous_one(ra
     assert latest.loop.iteration == 2 and not list((tmp_path / "checkpoints").glob(".tmp-*"))
 
 
-def test_a_resume_whose_replay_segments_are_gone_stops_with_one_line(ray_local, tmp_path):
-    import shutil
-
-    from emcluster_dist.runtime.ray_workers import ReplayLost
-
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.n_policies=1", "replay.persist=true",
-                                             "replay.segment_rows=64"])
-    workers = ray_workers(cfg, 1, run_dir=tmp_path)
-    try:
-        workers.train(0, np.array([0, 0]))
-        states = workers.get_states()                   # as a checkpoint holds them: with their replay rows
-    finally:
-        workers.close()
-    assert states[0].counters["replay_rows"] > 0
-    shutil.rmtree(tmp_path / "replay")
-    workers = ray_workers(cfg, 1, run_dir=tmp_path)    # the resume
-    try:
-        with pytest.raises(ReplayLost, match=r"replay.persist: the replay of policy 0 cannot be restored to the "
-                                             r"\d+ rows its checkpoint names \(.*\): its segments under the run "
-                                             r"directory's replay/ are missing or damaged") as e:
-            workers.set_states(states)
-        assert "\n" not in str(e.value)
-    finally:
-        workers.close()
-
-
-@pytest.mark.slow
-def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
-    check_persisted_resume(tmp_path, "td3")     # IQN's frame replay with a collector: tests/full/test_faults_variants.py

@@ -3,6 +3,7 @@
 import sys
 import time
 import pytest
+from conftest import deadline_s
 
 
 @pytest.mark.ray
@@ -22,7 +23,7 @@ def test_a_driver_that_mutes_worker_output_prints_no_more_of_it(ray_local, capfd
     talker, saved, seen = Talker.remote(), list(dispatcher.handlers), ""
     try:
         ray.get(talker.say.remote("heard-before-the-mute"))
-        deadline = time.time() + 30
+        deadline = time.time() + deadline_s(30)
         while "heard-before-the-mute" not in seen and time.time() < deadline:
             time.sleep(0.2)
             seen += capfd.readouterr().err

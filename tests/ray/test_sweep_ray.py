@@ -4,7 +4,7 @@ then one table of curves; a stopped sweep continues; bad input is one line."""
 import io
 import pyarrow.parquet as pq
 import pytest
-from conftest import CONFIGS
+from conftest import CONFIGS, deadline_s
 
 
 CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]
@@ -53,7 +53,7 @@ def test_a_run_past_run_timeout_is_ended_reported_and_continued_by_the_next_swee
     out = io.StringIO()
     start = time.monotonic()
     result = sweep.run(str(CONFIGS / "corner_grid.yaml"), grid, ["em"], 1, tmp_path, stream=out, run_timeout_s=4)
-    assert time.monotonic() - start < 60
+    assert time.monotonic() - start < deadline_s(60)
     assert result["runs"] == [] and [name for name, _ in result["failed"]] == ["em-seed0"]
     assert "em-seed0 FAILED: ran past --run-timeout 4 s; its last checkpoint is kept" in out.getvalue()
     run_dir = tmp_path / "em-seed0"
@@ -64,49 +64,3 @@ def test_a_run_past_run_timeout_is_ended_reported_and_continued_by_the_next_swee
     assert again["runs"] == ["em-seed0"] and json.loads((run_dir / "summary.json").read_text())["iterations"] == 60
 
 
-def test_a_sweep_of_a_config_that_persists_its_replay_puts_each_runs_replay_in_its_directory(ray_local, tmp_path):
-    """replay.persist in a swept config (configs/minatar.yaml has it, so that make results-minatar resumes its
-    runs with their replays): each run's replay actors write under its own run directory."""
-    from emcluster_dist import sweep
-    from emcluster_dist.observe.checkpoints import CheckpointStore
-    from emcluster_dist.observe.replay_segments import SegmentFiles
-
-    from conftest import PENDULUM
-
-    grid = [*PENDULUM, "em.n_policies=1", "em.iterations=1", "replay.persist=true", "observe.tensorboard=false"]
-    result = sweep.run(str(CONFIGS / "pendulum.yaml"), grid, ["single"], 1, tmp_path, stream=io.StringIO())
-    assert result["runs"] == ["single-seed0"] and not result["failed"], result
-    run = tmp_path / "single-seed0"
-    (state,) = CheckpointStore(run / "checkpoints").latest().states
-    segments = SegmentFiles(run / "replay" / "policy_000").segments()
-    assert state.counters["replay_rows"] == segments[-1][1] >= 300        # the M-step's rows, all on disk
-
-
-@pytest.mark.slow
-def test_each_run_of_a_sweep_carries_its_hparams_and_returns_for_tensorboards_hparams_view(ray_local, tmp_path):
-    import json
-
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-    from tensorboard.plugins.hparams import plugin_data_pb2
-
-    from emcluster_dist import sweep
-
-    chain = ["em.iterations=2", "runtime.evaluators=1"]
-    result = sweep.run(str(CONFIGS / "chain.yaml"), chain, ["em", "single"], 1, tmp_path, parallel=2,
-                       stream=io.StringIO(), vary=["em.eval_episodes=1,2"])
-    assert len(result["runs"]) == 4 and not result["failed"]
-    for name in result["runs"]:
-        events = EventAccumulator(str(tmp_path / name / "tb"), size_guidance={"tensors": 0, "scalars": 0})
-        events.Reload()
-        content = events.PluginTagToContent("hparams")
-        start = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/session_start_info"])
-        hparams = {k: v.string_value or v.number_value for k, v in start.session_start_info.hparams.items()}
-        strategy, episodes, seed = name.split("-")
-        assert hparams == {"strategy": strategy, "em.eval_episodes": float(episodes.removeprefix("eval_episodes")),
-                           "seed": 0.0}
-        experiment = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
-        assert {m.name.tag for m in experiment.metric_infos} == {"hparams/final_return", "hparams/held_out_return"}
-        summary = json.loads((tmp_path / name / "summary.json").read_text())
-        final = events.Scalars("hparams/final_return")[-1]
-        assert final.value == pytest.approx(summary["mean_return"]) and final.step == summary["env_steps"]
-        assert events.Scalars("hparams/held_out_return")[-1].value == pytest.approx(summary["held_out_mean"])

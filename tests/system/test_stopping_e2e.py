@@ -6,7 +6,7 @@ import subprocess
 import sys
 import time
 import pytest
-from conftest import CONFIGS, ROOT, emcluster
+from conftest import CONFIGS, ROOT, deadline_s, emcluster
 from emcluster_dist import procs
 
 
@@ -26,24 +26,24 @@ def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_
     proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", *args], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        deadline = time.time() + 180
+        deadline = time.time() + deadline_s(180)
         while time.time() < deadline and len(list((run / "checkpoints").glob("iter_*"))) < 3:
             time.sleep(0.05)
         assert len(list((run / "checkpoints").glob("iter_*"))) >= 3, "no 3 checkpoints in 180 s"
         assert len(session_pids(proc.pid)) > 3                       # the driver and its local Ray
         start = time.time()
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=90)
+        out, err = proc.communicate(timeout=deadline_s(90))
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 143, err[-3000:]
-    assert time.time() - start < 60
+    assert time.time() - start < deadline_s(60)
     assert "Traceback" not in err and "Aborted" not in err, err[-3000:]
     last = err.strip().splitlines()[-1]
     assert last.startswith("stopped by SIGTERM; continue with: emcluster train ") and last.endswith("--resume"), last
     assert not list((run / "checkpoints").glob(".tmp-*"))
-    deadline = time.time() + 20
+    deadline = time.time() + deadline_s(20)
     while session_pids(proc.pid) and time.time() < deadline:
         time.sleep(0.2)
     assert session_pids(proc.pid) == [], "Ray processes of the run outlived it"

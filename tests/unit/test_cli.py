@@ -9,7 +9,7 @@ import sys
 import time
 import numpy as np
 import pytest
-from conftest import cli, fake_cluster, CONFIGS, emcluster, one_error_line
+from conftest import CONFIGS, cli, deadline_s, emcluster, fake_cluster, one_error_line
 
 
 GRID = CONFIGS / "corner_grid.yaml"
@@ -82,7 +82,7 @@ def test_tasks_lists_every_task_set():
 def test_console_script_is_the_same_program():
     script = shutil.which("emcluster", path=os.path.dirname(sys.executable))
     assert script, "the emcluster console script is not installed next to this Python"
-    out = subprocess.run([script, "tasks"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([script, "tasks"], capture_output=True, text=True, timeout=deadline_s(60))
     assert out.returncode == 0 and out.stdout == emcluster("tasks").stdout
 
 
@@ -106,7 +106,7 @@ def test_an_unreachable_cluster_is_refused_in_seconds(tmp_path, capfd):
     start = time.time()
     out = cli(capfd, "train", GRID, "--address", "127.0.0.1:1", "--run-dir", tmp_path / "r")
     assert "runtime.address: cannot reach a Ray cluster at 127.0.0.1:1" in one_error_line(out)
-    assert time.time() - start < 30
+    assert time.time() - start < deadline_s(30)
 
 
 def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp_path, capfd):
@@ -115,7 +115,7 @@ def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp
                     "--run-dir", tmp_path / "r")
     line = one_error_line(out)
     assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this node has" in line
-    assert time.time() - start < 20
+    assert time.time() - start < deadline_s(20)
 
 
 @pytest.mark.slow
@@ -161,7 +161,7 @@ def test_a_config_file_that_is_not_utf8_or_too_large_is_one_line(tmp_path, capfd
     big.write_text("tasks:\n  kind: pendulum\n  lengths: [" + ", ".join(["1.0"] * 300_000) + "]\n")
     start = time.time()
     assert "a config file is at most 1,048,576" in one_error_line(cli(capfd, "train", big))
-    assert time.time() - start < 20
+    assert time.time() - start < deadline_s(20)
 
 
 def test_an_even_cpu_split_too_thin_for_the_host_is_refused(tmp_path, capfd, monkeypatch):

@@ -55,7 +55,7 @@ def test_an_evaluation_episode_cut_by_nan_scores_minus_inf_in_skip_mode_and_stop
 
 
 def test_a_restore_is_waited_for_in_proportion_to_its_rows_and_never_forever():
-    from emcluster_dist.runtime.ray_workers import RESTORE_FLOOR_S, RESTORE_ROWS_PER_S, restore_floor_s
+    from emcluster_dist.runtime.faults import RESTORE_FLOOR_S, RESTORE_ROWS_PER_S, restore_floor_s
 
     assert restore_floor_s(None) == restore_floor_s(0) == restore_floor_s(1000) == RESTORE_FLOOR_S
     assert restore_floor_s(50_000_000) == 50_000_000 / RESTORE_ROWS_PER_S == 10_000.0

@@ -13,7 +13,7 @@ from conftest import STARTS_RAY, TIERS
 TESTS = Path(__file__).resolve().parents[1]
 
 # conftest helpers (and the one class) whose call starts a Ray instance or a CLI run that does
-RAY_HELPERS = {"ray_workers", "run_on_ray", "smoke_run", "kill_9_and_resume", "RayWorkers", "Cluster"}
+RAY_HELPERS = {"ray_workers", "run_on_ray", "smoke_run", "kill_9_and_resume", "stop_a_sweep", "RayWorkers", "Cluster"}
 RAY_FIXTURES = {"ray_local", "undisturbed"}      # conftest's; the tier hook marks their users `ray`
 
 

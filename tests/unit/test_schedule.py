@@ -7,7 +7,7 @@ from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
-from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, resume_inline, run_inline,
+from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, deadline_s, resume_inline, run_inline,
                       scored_and_trained)
 
 
@@ -169,4 +169,4 @@ def test_an_interrupted_overlapped_driver_stops_without_waiting_for_its_m_step()
     start = time.perf_counter()
     with pytest.raises(KeyboardInterrupt):
         overlapped_driver(workers).run()
-    assert time.perf_counter() - start < 10 and workers.m_end is None
+    assert time.perf_counter() - start < deadline_s(10) and workers.m_end is None
