@@ -330,8 +330,9 @@ PINNED = {"undisturbed", "short_run"}
 
 
 def pytest_collection_modifyitems(config, items):
-    """Marks that stay true by themselves: each test takes its tier's marks (TIERS), every test on the shared local Ray is `ray`, and `gpu` tests are skipped where torch sees no CUDA
-    device."""
+    """Marks that stay true by themselves: each test takes its tier's marks (TIERS), every test on the
+    shared local Ray is `ray`, the tests of a PINNED fixture share an xdist_group, and `gpu` tests are
+    skipped where torch sees no CUDA device. Then the order: longest first."""
     cuda = None
     for item in items:
         tier = tier_of(item.path)
@@ -348,6 +349,24 @@ def pytest_collection_modifyitems(config, items):
                 cuda = torch.cuda.is_available()
             if not cuda:
                 item.add_marker(pytest.mark.skip(reason="needs a CUDA device (torch.cuda.is_available() is False)"))
+    longest_first(items)
+
+
+def longest_first(items) -> None:
+    """Order the tests longest first by tests/durations.json (a test it lacks counts 2 s), the tests of
+    one xdist_group together: pytest-xdist hands them out in this order, so the two workers end
+    together instead of one finishing a long test alone. The same order on every worker (one file)."""
+    import json
+
+    if not DURATIONS.exists():
+        return
+    seconds = json.loads(DURATIONS.read_text())
+    groups: dict[str, list] = {}
+    for item in items:
+        mark = item.get_closest_marker("xdist_group")
+        groups.setdefault(mark.args[0] if mark else item.nodeid, []).append(item)
+    cost = {key: sum(seconds.get(i.nodeid, 2.0) for i in members) for key, members in groups.items()}
+    items[:] = [i for key in sorted(groups, key=lambda k: -cost[k]) for i in groups[key]]
 
 
 # The tier of the test now running (set by _tier_guard), for the helpers below.
@@ -438,25 +457,38 @@ def scalar_steps(run_dir, tag):
     return [(e.step, e.value) for e in acc.Scalars(tag)]
 
 
-def kill_9_and_resume(tmp_path, config, args, kill_after):
+def kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=False):
     """`emcluster train config args` killed with SIGKILL once it has `kill_after` checkpoints, then
-    resumed, ends with the uninterrupted run's assignments, returns, summary and TensorBoard steps."""
+    resumed, ends with the uninterrupted run's assignments, returns, summary and TensorBoard steps.
+    The uninterrupted run is a second `emcluster train`, or with `straight_in_process` the same run
+    in this process (runner.train on InlineWorkers, which play what the Ray actors play: tests/ray/
+    test_ray.py), writing the same run directory without a second local Ray."""
     import json
     import signal
     import time
 
     import pyarrow.parquet as pq
 
-    # The uninterrupted run and the run to be killed start together (each its own local Ray): most of a
-    # short run is Ray's start-up, which overlaps.
-    straight = tmp_path / "straight"
-    whole = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
-                              "--run-dir", str(straight)], cwd=ROOT, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, text=True)
+    # The uninterrupted run and the run to be killed start together: most of a short run is Ray's
+    # start-up, which overlaps.
+    straight, whole = tmp_path / "straight", None
+    if not straight_in_process:
+        whole = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
+                                  "--run-dir", str(straight)], cwd=ROOT, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True)
     run_dir = tmp_path / "killed"
     proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(config), *args,
                              "--run-dir", str(run_dir)], cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
+    if straight_in_process:
+        import io
+
+        from emcluster_dist.runner import load_config, train
+
+        sets = [a.removeprefix("--set=") for a in args if a != "--set"]
+        cfg, task_set = load_config(str(config), sets)
+        train(cfg, task_set, straight, False, io.StringIO(),
+              workers=InlineWorkers(cfg, policies_of(cfg.em, len(task_set.names))))
     deadline = time.time() + deadline_s(240)
     while time.time() < deadline:
         done = list((run_dir / "checkpoints").glob("iter_*")) if (run_dir / "checkpoints").exists() else []
@@ -467,8 +499,9 @@ def kill_9_and_resume(tmp_path, config, args, kill_after):
     proc.wait()
     assert len(done) >= kill_after, f"the run wrote {len(done)} checkpoints in {deadline_s(240):.0f} s"
     assert not (run_dir / "summary.json").exists()
-    _, err = whole.communicate(timeout=deadline_s(300))
-    assert whole.returncode == 0, err[-3000:]
+    if whole is not None:
+        _, err = whole.communicate(timeout=deadline_s(300))
+        assert whole.returncode == 0, err[-3000:]
     out = emcluster("train", config, *args, "--run-dir", run_dir, "--resume")
     assert out.returncode == 0, out.stderr[-3000:]
     assert "resuming" in out.stdout

@@ -84,12 +84,13 @@ def test_replay_actor_client_chunks_adds_and_prefetches_reproducibly(ray_local):
 
 @pytest.mark.slow
 def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=2"])
+    # one policy on both pendulums: its learner and replay actor (and one evaluator) are what is shown
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=2", "em.n_policies=1"])
     names = make_task_set(cfg.tasks).names
     runs = []
     for _ in range(2):
-        workers = ray_workers(cfg, 2)
-        assert len(workers.replays) == 2
+        workers = ray_workers(cfg, 1)
+        assert len(workers.replays) == 1
         try:
             obs = RecordingObserver()
             Driver(cfg, names, workers, obs).run()

@@ -79,11 +79,11 @@ def test_tasks_lists_every_task_set():
     assert "em.n_policies: 4 policies for 2 tasks; at most 2 can each hold a task" in one_error_line(too_many)
 
 
-def test_console_script_is_the_same_program():
+def test_console_script_is_the_same_program(capfd):
     script = shutil.which("emcluster", path=os.path.dirname(sys.executable))
     assert script, "the emcluster console script is not installed next to this Python"
     out = subprocess.run([script, "tasks"], capture_output=True, text=True, timeout=deadline_s(60))
-    assert out.returncode == 0 and out.stdout == emcluster("tasks").stdout
+    assert out.returncode == 0 and out.stdout == cli(capfd, "tasks").stdout
 
 
 @pytest.mark.slow
