@@ -8,9 +8,12 @@ import re
 import time
 
 import numpy as np
-from conftest import CONFIGS, PENDULUM, deadline_s, ray_workers
+
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
+
+from conftest import CONFIGS, PENDULUM, deadline_s, ray_workers
+
 
 
 def rows(results):

@@ -1,7 +1,8 @@
-"""The Atari task set: the Machado et al. / Dopamine preprocessing on real ALE games."""
+"""Collector actors on real ALE games: every Atari episode stored whole in the frame replay actor."""
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 
 

@@ -1,4 +1,5 @@
-"""The Atari task set: the Machado et al. / Dopamine preprocessing on real ALE games."""
+"""configs/atari_smoke.yaml end to end: EM with IQN on real ALE games, a head and a frame replay per
+game, on a local Ray."""
 
 import numpy as np
 import pytest

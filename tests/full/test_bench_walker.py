@@ -1,5 +1,10 @@
+"""`emcluster bench walker`: both sides (this system's TD3 on Ray and Stable-Baselines3's) to one
+picture, and a stopped comparison continues where it was."""
+
 import pytest
+
 from conftest import deadline_s
+
 
 
 @pytest.mark.ray

@@ -1,12 +1,14 @@
-"""The chaos soak (emcluster_dist/chaos.py, `emcluster soak`): its seeded plan, its verdict, and the
-soak itself: a 40-iteration run hurt by kills and hangs of every actor kind and a SIGTERM of its
-driver ends identical to the same run undisturbed."""
+"""The chaos soak itself (`emcluster soak`): a 40-iteration run hurt by kills and hangs of every actor
+kind and a SIGTERM of its driver ends identical to the same run undisturbed. Alone, after the rest
+of the suite (make test-rest)."""
 
 import json
 import shutil
 
 import pytest
+
 from conftest import emcluster
+
 
 
 @pytest.mark.ray

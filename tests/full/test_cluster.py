@@ -12,9 +12,12 @@ import tempfile
 import time
 import urllib.request
 from pathlib import Path
+
 import pytest
-from conftest import deadline_s, exported_names
+
 from emcluster_dist import procs
+
+from conftest import deadline_s, exported_names
 
 
 pytestmark = [pytest.mark.ray, pytest.mark.slow]

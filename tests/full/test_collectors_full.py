@@ -4,10 +4,13 @@ a collector died in it."""
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.collector import Collector
+
 import conftest
 from conftest import CONFIGS
+
 
 PENDULUM = [*conftest.PENDULUM, "runtime.collectors=1"]
 

@@ -9,10 +9,13 @@ import time
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, PENDULUM, deadline_s, dying, ray_workers, run_on_ray
+
 from emcluster_dist import config as C
+
+from conftest import CONFIGS, PENDULUM, deadline_s, dying, ray_workers, run_on_ray
 from replay_faults import (FAILING_REPLAY, check_failing_replay, check_persisted_resume, the_second_m_step,
                            train_pendulum, warnings_in)
+
 
 GRID = CONFIGS / "corner_grid.yaml"
 

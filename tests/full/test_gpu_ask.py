@@ -1,6 +1,7 @@
-"""The Ray runtime for real: a local 2-CPU instance, actors, the object store."""
+"""A GPU learner gets a GPU from Ray and says when torch cannot use it (skipped without a CUDA device)."""
 
 import pytest
+
 from conftest import CONFIGS, deadline_s
 
 

@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.tasks import make_task_set
+
 from conftest import (CONFIGS, optimal, run_inline_many)
 
 

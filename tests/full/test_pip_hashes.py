@@ -1,10 +1,11 @@
-"""The environment is the lock: every package pinned, the installed versions equal to it, the
-image's lock a subset of the dev lock, and the pins that keep the system working (torch's CPU
-build, the OpenTelemetry SDK paired with its Prometheus exporter) in place."""
+"""pip checks the image lock's hashes at install: a locked package whose hash differs is refused
+(pip downloads from the package index; in-process checks of the locks: tests/unit/test_lock.py)."""
 
 import sys
 from pathlib import Path
+
 import pytest
+
 from conftest import ROOT, deadline_s
 
 

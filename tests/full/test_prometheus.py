@@ -1,8 +1,7 @@
-"""The monitoring stack against a real Prometheus (Debian's `prometheus` package: .ci/run installs
-it): promtool's checks of deploy/prometheus/ (config, rules, the rules' unit tests), and a
-Prometheus server scraping a real Ray head with the cluster token while a job runs on it. Every
-query of every Grafana panel must return series of the job's run, and the stalled-learner alert
-must fire on a learner made to hang (SIGSTOP), within its `for:` plus one scrape interval."""
+"""The monitoring stack against a real Prometheus (Debian's `prometheus` package: .ci/run installs it;
+skipped where it is absent) scraping a real Ray head with the cluster token while a job runs on it:
+every query of every Grafana panel returns series of the job's run, and the stalled-learner alert
+fires on a hung learner."""
 
 import json
 import os
@@ -15,8 +14,10 @@ import time
 import urllib.parse
 import urllib.request
 from pathlib import Path
+
 import pytest
 import yaml
+
 from conftest import ROOT, deadline_s
 
 

@@ -2,7 +2,9 @@
 on disk, and tabular Q killed while an E-step and an M-step run at once."""
 
 import pytest
+
 from conftest import CONFIGS, PENDULUM, kill_9_and_resume
+
 
 GRID = CONFIGS / "corner_grid.yaml"
 

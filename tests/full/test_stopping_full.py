@@ -1,13 +1,17 @@
-"""SIGTERM (docker stop, a pod's deletion, a spot node's notice) stops a run as cleanly as Ctrl-C."""
+"""Stops beyond the gate's SIGTERM: the agents a kill -9 of the driver orphans are reaped by the next
+local start, and a SIGTERM that arrives inside ray.get still counts as SIGTERM."""
 
 import os
 import signal
 import subprocess
 import sys
 import time
+
 import pytest
-from conftest import CONFIGS, ROOT, deadline_s
+
 from emcluster_dist import procs
+
+from conftest import CONFIGS, ROOT, deadline_s
 
 
 GRID = CONFIGS / "corner_grid.yaml"

@@ -6,7 +6,9 @@ import io
 import signal
 
 import pytest
+
 from conftest import CONFIGS, stop_a_sweep
+
 
 CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]
 

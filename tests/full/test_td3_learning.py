@@ -1,5 +1,9 @@
+"""TD3 learns a single pendulum (a learning threshold; tests/unit/test_td3.py has its mechanics)."""
+
 import pytest
+
 from conftest import CONFIGS, run_inline
+
 
 
 @pytest.mark.slow

@@ -4,12 +4,15 @@ resource free for the next ones (the `bench estep` hang: a second set of workers
 whole cluster while the first set's evaluator was still alive)."""
 
 import time
+
 import pytest
 import ray
+
 from emcluster_dist import config as C
 from emcluster_dist.runtime.actors import ActorsNotPlaced, Ask, kill_and_release, wait_started
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.ray_workers import RayWorkers
+
 from conftest import CONFIGS, deadline_s
 
 

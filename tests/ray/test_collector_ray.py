@@ -1,10 +1,13 @@
-"""Collector actors (runtime.collectors): rounds of play with pulled weights, whole episodes,
-their own streams; on Ray, feeding a replay actor while the learner only trains."""
+"""Collector actors on Ray feeding a replay actor while the learner only trains: the learner keeps its
+update schedule, and a dead collector is replaced (fixed order's identical runs:
+tests/full/test_collectors_full.py)."""
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.collector import Collector
+
 import conftest
 from conftest import CONFIGS, RecordingObserver
 

@@ -10,11 +10,13 @@ import time
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, PENDULUM, RecordingObserver, deadline_s, dying, ray_workers
+
 from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.types import NonFinite
+
+from conftest import CONFIGS, PENDULUM, RecordingObserver, deadline_s, dying, ray_workers
 from replay_faults import (TWO_M_STEPS, check_failing_replay, rows, the_second_m_step,
                            train_pendulum, warnings_in)
 

@@ -1,12 +1,16 @@
-"""The Ray runtime for real: a local 2-CPU instance, actors, the object store."""
+"""The Ray runtime for real on the shared local 2-CPU instance: actors, the object store, work items,
+the CPU plan, replay actors and their clients, determinism, and Ray runs equal to in-process runs
+(any evaluator count, soft, automatic n, racing)."""
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.config import RuntimeConfig
 from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
+
 from conftest import (CONFIGS, PENDULUM, RecordingObserver, assert_same_e_steps, ray_workers, run_on_ray,
                       scored_and_trained)
 

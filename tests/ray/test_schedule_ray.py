@@ -1,12 +1,16 @@
-"""em.schedule overlap: the E-step on a snapshot beside the next M-step, one iteration stale."""
+"""em.schedule overlap on Ray: the E-step's and the M-step's halves run at once and score what the
+in-process run scores."""
 
 import time
+
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
+
 from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, ray_workers)
 
 

@@ -1,9 +1,12 @@
-"""SIGTERM (docker stop, a pod's deletion, a spot node's notice) stops a run as cleanly as Ctrl-C."""
+"""A driver that mutes its workers' output (after Ctrl-C or SIGTERM) prints no more of it."""
 
 import sys
 import time
+
 import pytest
+
 from conftest import deadline_s
+
 
 
 @pytest.mark.ray

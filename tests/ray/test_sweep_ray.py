@@ -1,9 +1,12 @@
-"""`emcluster sweep`: every (strategy, seed) run on Ray, concurrently, into its own run directory,
-then one table of curves; a stopped sweep continues; bad input is one line."""
+"""`emcluster sweep` on the shared local Ray: every (strategy, seed) run concurrently into its own run
+directory, then one table of curves; a run past --run-timeout is ended, reported and continued by
+the next sweep."""
 
 import io
+
 import pyarrow.parquet as pq
 import pytest
+
 from conftest import CONFIGS, deadline_s
 
 

@@ -1,6 +1,8 @@
-"""The shipped configs are package data: in the wheel, and found by name from any directory."""
+"""The command line as a subprocess from another directory: a shipped config found by name, and an
+unknown config name refused in one line naming the shipped ones."""
 
 from conftest import emcluster
+
 
 
 def test_a_shipped_config_is_found_by_name_from_any_directory(tmp_path):

@@ -1,13 +1,14 @@
-"""Failures during a run, on real Ray: evaluators that die or hang, learners, replay actors and
-collectors that die inside their calls (conftest.dies_once: the actor's process exits at a set
-point of its own work, so the failure lands mid-call on any host speed), a node that leaves,
-non-finite data, a full disk, the failure budget and what it prints."""
+"""Past faults.max_failures the CLI exits 1 with one line and keeps its checkpoints (a real run whose
+actors die)."""
 
 import re
 import subprocess
 import sys
+
 import pytest
+
 from conftest import ROOT
+
 
 
 @pytest.mark.slow

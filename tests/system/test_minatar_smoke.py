@@ -5,7 +5,9 @@ import re
 
 import numpy as np
 import pytest
+
 from conftest import cli, smoke_run
+
 
 
 @pytest.mark.slow

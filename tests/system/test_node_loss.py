@@ -1,11 +1,11 @@
-"""Failures during a run, on real Ray: evaluators that die or hang, learners, replay actors and
-collectors that die inside their calls (conftest.dies_once: the actor's process exits at a set
-point of its own work, so the failure lands mid-call on any host speed), a node that leaves,
-non-finite data, a full disk, the failure budget and what it prints."""
+"""A node that leaves takes its actors and the run goes on; a learner and its replay share a node and
+are replaced together when it is lost (a multi-node local cluster, ray.cluster_utils)."""
 
 import subprocess
 import sys
+
 import pytest
+
 from conftest import CONFIGS, ROOT
 
 

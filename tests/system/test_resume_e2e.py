@@ -4,6 +4,7 @@ TD3-with-persisted-replay and overlapped-schedule variants are in tests/full/tes
 from conftest import CONFIGS, kill_9_and_resume
 
 
+
 def test_resume_after_kill_9_continues_with_no_duplicate_or_missing_step(tmp_path):
     kill_9_and_resume(tmp_path, CONFIGS / "corner_grid.yaml",
                       ["--set", "em.iterations=15", "--set", "runtime.num_cpus=2"], kill_after=5,

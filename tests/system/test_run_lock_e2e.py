@@ -3,7 +3,9 @@
 import subprocess
 import sys
 import time
+
 import pytest
+
 from conftest import CONFIGS, ROOT, deadline_s, emcluster, one_error_line
 
 

@@ -1,13 +1,17 @@
-"""SIGTERM (docker stop, a pod's deletion, a spot node's notice) stops a run as cleanly as Ctrl-C."""
+"""SIGTERM (docker stop, a pod's deletion, a spot node's notice) stops a run as cleanly as Ctrl-C:
+exit 143, one resume line, no temporary files and no Ray left, and the run resumes."""
 
 import os
 import signal
 import subprocess
 import sys
 import time
+
 import pytest
-from conftest import CONFIGS, ROOT, deadline_s, emcluster
+
 from emcluster_dist import procs
+
+from conftest import CONFIGS, ROOT, deadline_s, emcluster
 
 
 GRID = CONFIGS / "corner_grid.yaml"

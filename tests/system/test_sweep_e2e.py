@@ -4,7 +4,9 @@ its checkpoints (SIGTERM: tests/full/test_sweep_full.py)."""
 import signal
 
 import pytest
+
 from conftest import stop_a_sweep
+
 
 
 @pytest.mark.slow

@@ -1,8 +1,11 @@
-"""The command line, run in a subprocess as a user runs it."""
+"""`emcluster train` as a user runs it: the run directory, TensorBoard's documented tags, `eval` of the
+latest checkpoint, and a run directory never overwritten."""
 
 import json
+
 import pyarrow.parquet as pq
 import pytest
+
 from conftest import CONFIGS, emcluster, one_error_line
 
 

@@ -1,13 +1,16 @@
-"""observe.wandb: a W&B run per training run, written offline here (no network) and read back from
-W&B's own run file: the same scalars and pictures as TensorBoard, the resolved config, and a
-resumed run continuing the same W&B run with steps that keep increasing."""
+"""observe.wandb offline (no network), read back from W&B's own run file: the same scalars and
+pictures as TensorBoard, the resolved config, and a resumed run continuing the same W&B run with
+steps that keep increasing."""
 
 import json
 import math
 from pathlib import Path
+
 import pytest
-from conftest import CONFIGS, emcluster
+
 from emcluster_dist import config as C
+
+from conftest import CONFIGS, emcluster
 
 
 GRID = CONFIGS / "corner_grid.yaml"

@@ -10,6 +10,7 @@ import json
 import sys
 from pathlib import Path
 
+
 TESTS = Path(__file__).resolve().parents[1]
 GATE = ("unit", "ray", "system")
 

@@ -16,6 +16,7 @@ import os
 import pickle
 import sys
 
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np

@@ -1,11 +1,11 @@
-"""No wait for an actor is without a limit: actors Ray cannot place stop the start with one line
-naming them, a constructor that raises is reported at once, and closing workers leaves every
-resource free for the next ones (the `bench estep` hang: a second set of workers asking for the
-whole cluster while the first set's evaluator was still alive)."""
+"""The actors' start deadline (runtime.start_timeout_s): its defaults, generous when joining a cluster
+(an autoscaler may be adding nodes). The deadline on real actors: tests/ray/test_actor_start.py."""
 
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.runtime.actors import start_timeout_s
+
 from conftest import CONFIGS
 
 

@@ -2,11 +2,15 @@
 
 import io
 import math
+
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.observe.aggregate import collect_curves, mean_ci95, mean_return_curves, t_critical_95
+
 from conftest import CONFIGS
+
 
 
 def test_t_critical_values_match_the_tables():

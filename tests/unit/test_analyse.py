@@ -2,12 +2,16 @@
 
 import io
 import json
+
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.em import race_replay
+
 from conftest import CONFIGS, emcluster
+
 
 
 def test_a_replayed_race_looks_up_the_episodes_its_rounds_ask_for():

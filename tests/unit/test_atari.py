@@ -2,10 +2,12 @@
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.atari import AtariEnv, area_weights
 from emcluster_dist.tasks.atari_scores import REFERENCE_SCORES, human_normalised
+
 from conftest import check_env_strictly
 
 

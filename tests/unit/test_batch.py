@@ -2,12 +2,14 @@
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.algorithms import make_algorithm
 from emcluster_dist.evaluator import Evaluator, eval_batch_size, start_seed
 from emcluster_dist.rollout import batch_groups, pairs_per_batch, play_greedy
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.batch import SerialBatchEnv, make_batch_env
+
 from conftest import CONFIGS
 
 

@@ -4,9 +4,11 @@ the body and the stumps as configured, rendering, and a smoke EM run with TD3 on
 import numpy as np
 import pytest
 from gymnasium.envs.box2d import bipedal_walker as bw
+
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
 from emcluster_dist.tasks.bipedal import COURSE_END, START_X, WalkerEnv
+
 from conftest import CONFIGS, check_env_strictly, run_inline
 
 

@@ -1,13 +1,16 @@
-"""The chaos soak (emcluster_dist/chaos.py, `emcluster soak`): its seeded plan, its verdict, and the
-soak itself: a 40-iteration run hurt by kills and hangs of every actor kind and a SIGTERM of its
-driver ends identical to the same run undisturbed."""
+"""The chaos soak's parts in-process (emcluster_dist/chaos.py, `emcluster soak`): its seeded plan, its
+verdict, and its refusals. The soak itself: tests/full/test_chaos_soak.py."""
 
 import json
+
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+
 from emcluster_dist import chaos
+
 from conftest import cli
+
 
 
 def test_the_plan_is_drawn_from_the_seed_covers_every_kind_and_gives_each_fault_its_own_iteration():

@@ -7,8 +7,10 @@ import shutil
 import subprocess
 import sys
 import time
+
 import numpy as np
 import pytest
+
 from conftest import CONFIGS, cli, deadline_s, emcluster, fake_cluster, one_error_line
 
 

@@ -1,13 +1,15 @@
-"""Collector actors (runtime.collectors): rounds of play with pulled weights, whole episodes,
-their own streams; on Ray, feeding a replay actor while the learner only trains."""
+"""Collectors (runtime.collectors) in-process: rounds of play with pulled weights, whole episodes,
+their own streams, non-finite steps, and the config rules. On Ray: tests/ray/test_collector_ray.py."""
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.collector import Collector
 from emcluster_dist.learner import Learner, replay_spec
 from emcluster_dist.replay import LocalReplay
 from emcluster_dist.types import NonFinite
+
 import conftest
 from conftest import CONFIGS, nan_envs
 

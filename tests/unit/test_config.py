@@ -1,7 +1,10 @@
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.config import ConfigError
+
 from conftest import CONFIGS
+
 
 
 def test_shipped_configs_load_with_paper_settings():

@@ -1,12 +1,16 @@
 """The cost model of docs/scaling.md, on hand-computed cases."""
 
 import json
-import pytest
 from dataclasses import asdict
+
+import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.costmodel import Layout, Rates, _makespan, pair_steps, predict, updates_in, whole_episodes
 from emcluster_dist.observe.files import write_json_atomic
+
 from conftest import CONFIGS
+
 
 
 def test_updates_start_after_min_replay_one_every_update_period():

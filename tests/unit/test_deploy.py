@@ -8,8 +8,10 @@ tools themselves are checked by ../shared/tools/deploy-check (.ci/run)."""
 import json
 import re
 import subprocess
+
 import pytest
 import yaml
+
 from conftest import ROOT, exported_names
 
 

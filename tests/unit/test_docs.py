@@ -2,8 +2,11 @@
 
 import dataclasses
 import re
+
 from emcluster_dist import config as C
+
 from conftest import ROOT
+
 
 
 def test_every_config_key_is_in_docs_configs():

@@ -2,12 +2,14 @@
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.driver import Driver
 from emcluster_dist.em import policies_of
 from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
+
 from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, resume_inline, run_inline,
                       scored_and_trained)
 

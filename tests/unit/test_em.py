@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from emcluster_dist.em import assign, make_sampler, make_strategy, task_weights, tasks_of
 from emcluster_dist.em.clusters import is_exact, is_pure
 from emcluster_dist.em.m_step import LeastTransitionsSampler, UniformSampler

@@ -1,8 +1,10 @@
 """Beyond the paper's E-step: racing, the automatic number of policies, soft assignments; hand-computed."""
 
 import math
+
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em import policies_of
@@ -15,6 +17,7 @@ from emcluster_dist.em.racing import (Race, can_save, eliminate, episodes_to_lea
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
 from emcluster_dist.em.strategies import AutoEMStrategy
 from emcluster_dist.types import EvalCost, EvalResult
+
 from conftest import CONFIGS
 
 

@@ -1,14 +1,17 @@
-"""Failures during a run, on real Ray: evaluators that die or hang, learners, replay actors and
-collectors that die inside their calls (conftest.dies_once: the actor's process exits at a set
-point of its own work, so the failure lands mid-call on any host speed), a node that leaves,
-non-finite data, a full disk, the failure budget and what it prints."""
+"""Failures found in-process: a non-finite reward or observation stops the run naming policy, task and
+step, or (faults.on_nonfinite skip) cuts the episode and is counted; and a replay's restore is
+waited for in proportion to its rows, never forever. On real Ray: tests/ray/test_faults_ray.py."""
 
 import re
+
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.types import NonFinite
+
 from conftest import CONFIGS, PENDULUM, nan_envs
+
 
 
 def nan_learner(what, mode, envs=1):

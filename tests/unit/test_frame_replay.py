@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from emcluster_dist.frame_replay import FrameRing, frame_ring_bytes
 
 

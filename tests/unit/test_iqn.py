@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+
 from emcluster_dist import config as C
 from emcluster_dist.algorithms import IncompatibleTasks
 from emcluster_dist.algorithms.iqn import IQN, quantile_huber_loss

@@ -2,6 +2,7 @@
 others): only observe/ writes files, and no option of the E-step reaches past em/ into the driver."""
 
 from __future__ import annotations
+
 import ast
 from pathlib import Path
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from conftest import STARTS_RAY, TIERS
 
+
 TESTS = Path(__file__).resolve().parents[1]
 
 # conftest helpers (and the one class) whose call starts a Ray instance or a CLI run that does

@@ -6,7 +6,9 @@ import re
 import sys
 import tomllib
 from pathlib import Path
+
 import pytest
+
 from conftest import ROOT
 
 

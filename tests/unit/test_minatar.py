@@ -1,10 +1,13 @@
 """MinAtar as a task set (tasks/minatar.py): the games through the package's gymnasium environments,
-one padded frame per state, IQN's MinAtar torso, the normalised scores, and the smoke job on Ray."""
+one padded frame per state, IQN's MinAtar torso, the normalised scores, `analyse scores`. The
+smoke job on Ray: tests/system/test_minatar_smoke.py."""
 
 import numpy as np
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.tasks import make_task_set
+
 from conftest import CONFIGS, emcluster
 
 

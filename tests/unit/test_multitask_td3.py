@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+
 from emcluster_dist import config as C
 from emcluster_dist.algorithms.multitask_td3 import (MultiHeadTD3, MultiTaskTD3, PCGradTD3, TaskNet, matched_hidden,
                                                       pcgrad, task_gradients, td3_parameters)
@@ -12,6 +13,7 @@ from emcluster_dist.algorithms.multitask_td3 import MultiHeadTD3Config, PCGradTD
 from emcluster_dist.algorithms.td3 import TD3Config
 from emcluster_dist.replay import ReplayStore
 from emcluster_dist.types import TransitionBatch
+
 from conftest import CONFIGS, PENDULUM, run_inline
 
 

@@ -1,13 +1,16 @@
 import json
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+
 from emcluster_dist.types import EvalCost, LoopState
 from emcluster_dist.observe.checkpoints import CheckpointError, CheckpointStore
 from emcluster_dist.observe.tables import MetricsTables
 from emcluster_dist.observe.tensorboard import assignment_image
 from emcluster_dist.types import PolicyState
+
 
 
 def loop_at(iteration, n_policies=2, n_tasks=3):

@@ -1,11 +1,15 @@
-"""The shipped configs are package data: in the wheel, and found by name from any directory."""
+"""The shipped configs are package data: in the wheel (found by name from any directory:
+tests/system/test_cli_subprocess.py)."""
 
 import shutil
 import subprocess
 import sys
 import zipfile
-from conftest import ROOT
+
 from emcluster_dist import config as config_mod
+
+from conftest import ROOT
+
 
 
 def test_the_wheel_carries_every_shipped_config(tmp_path):

@@ -1,9 +1,13 @@
-"""The Ray runtime for real: a local 2-CPU instance, actors, the object store."""
+"""The placement plan from node sizes alone (no Ray started): every actor with what it asks for and
+where it goes, and a GPU ask larger than the largest node refused though the cluster has enough."""
 
 import pytest
+
 from emcluster_dist import config as C
 from emcluster_dist.config import RuntimeConfig
-from conftest import (CONFIGS)
+
+from conftest import CONFIGS
+
 
 
 def test_a_gpu_ask_larger_than_the_largest_node_is_refused_though_the_cluster_has_enough(monkeypatch):

@@ -1,14 +1,14 @@
-"""The monitoring stack against a real Prometheus (Debian's `prometheus` package: .ci/run installs
-it): promtool's checks of deploy/prometheus/ (config, rules, the rules' unit tests), and a
-Prometheus server scraping a real Ray head with the cluster token while a job runs on it. Every
-query of every Grafana panel must return series of the job's run, and the stalled-learner alert
-must fire on a learner made to hang (SIGSTOP), within its `for:` plus one scrape interval."""
+"""promtool's checks of deploy/prometheus/ (the config, the rules and every alert's unit tests; Debian's
+`prometheus` package, which .ci/run installs; skipped where it is absent). A real Prometheus
+scraping a run: tests/full/test_prometheus.py."""
 
 import shutil
 import subprocess
 from pathlib import Path
+
 import pytest
 import yaml
+
 from conftest import ROOT
 
 

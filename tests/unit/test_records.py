@@ -2,11 +2,14 @@
 
 import io
 from pathlib import Path
+
 from emcluster_dist import config as C
 from emcluster_dist.runner import train
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
+
 from conftest import CONFIGS, emcluster, one_error_line
+
 
 
 def _run(run_dir: Path, seed: int, iterations: int = 3) -> None:

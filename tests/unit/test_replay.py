@@ -1,7 +1,9 @@
 import numpy as np
 import pytest
+
 from emcluster_dist.replay import RingStorage, bytes_per_transition, uniform_indices
 from emcluster_dist.types import TransitionBatch
+
 
 
 def batch(start, n):

@@ -1,10 +1,13 @@
-"""One run, one driver: the run directory's lock and the resume edges, refused before anything is written."""
+"""One run, one driver: the run directory's lock and the resume edges, refused before anything is
+written (in-process; two real drivers: tests/system/test_run_lock_e2e.py)."""
 
 import numpy as np
+
 from emcluster_dist import config as C
 from emcluster_dist.observe.checkpoints import CheckpointStore
 from emcluster_dist.observe.run_dir import RunLock, prepare
 from emcluster_dist.types import LoopState, PolicyState
+
 from conftest import cli, CONFIGS, one_error_line
 
 

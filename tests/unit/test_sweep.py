@@ -1,5 +1,5 @@
-"""`emcluster sweep`: every (strategy, seed) run on Ray, concurrently, into its own run directory,
-then one table of curves; a stopped sweep continues; bad input is one line."""
+"""`emcluster sweep` and `emcluster plot` refusals (one line, exit 2) and the runs `--vary` plans,
+in-process. Sweeps on Ray: tests/ray/test_sweep_ray.py, tests/system/test_sweep_e2e.py."""
 
 from conftest import cli, CONFIGS, emcluster, one_error_line
 

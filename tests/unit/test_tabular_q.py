@@ -1,10 +1,12 @@
 import numpy as np
 import pytest
 from gymnasium import spaces
+
 from emcluster_dist.algorithms import IncompatibleTasks, TabularQ
 from emcluster_dist.algorithms.tabular_q import greedy_action
 from emcluster_dist.algorithms.tabular_q import TabularQConfig
 from emcluster_dist.types import Transition
+
 
 
 def q(**kw):

@@ -1,12 +1,16 @@
 import math
+
 import numpy as np
 import pytest
+
 from emcluster_dist.tasks.chain import ChainTasks
 from emcluster_dist.tasks.corner_grid import CornerGridTasks
 from emcluster_dist.tasks.pendulum import PendulumTasks
 from emcluster_dist import config as C
 from emcluster_dist.tasks import TASK_SETS, make_task_set
+
 from conftest import check_env_strictly
+
 
 
 def chain(**kw):

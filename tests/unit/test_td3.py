@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 from gymnasium import spaces
+
 from emcluster_dist.algorithms import IncompatibleTasks
 from emcluster_dist.algorithms.td3 import TD3
 from emcluster_dist.algorithms.td3 import TD3Config

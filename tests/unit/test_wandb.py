@@ -1,10 +1,11 @@
-"""observe.wandb: a W&B run per training run, written offline here (no network) and read back from
-W&B's own run file: the same scalars and pictures as TensorBoard, the resolved config, and a
-resumed run continuing the same W&B run with steps that keep increasing."""
+"""observe.wandb's config: off by default, set with three-part keys, and refused in one line without
+the wandb package. A W&B offline run: tests/system/test_wandb_e2e.py."""
 
 import pytest
-from conftest import CONFIGS
+
 from emcluster_dist import config as C
+
+from conftest import CONFIGS
 
 
 GRID = CONFIGS / "corner_grid.yaml"
