@@ -91,6 +91,18 @@ def _summary_of(args) -> dict:
     return run_inline(*args)[0]
 
 
+_INLINE: dict[tuple, RecordingObserver] = {}
+
+
+def inline_baseline(path, *overrides) -> RecordingObserver:
+    """What an in-process run of `path` with `overrides` reported (a RecordingObserver), run once per
+    test process and kept: the baselines the Ray runs are compared with. Read it, do not change it."""
+    key = (str(path), *overrides)
+    if key not in _INLINE:
+        _INLINE[key] = run_inline(path, *overrides)[1]
+    return _INLINE[key]
+
+
 def run_inline_many(runs: list[tuple]) -> list[dict]:
     """The summaries of several in-process runs, each `(path, *overrides)`, two at a time in fresh
     processes: an in-process run uses one core, and these machines have two."""
@@ -326,7 +338,7 @@ def tier_of(path) -> str | None:
 
 # module-scoped fixtures that run a whole training: the tests that share one go to one xdist worker
 # (`--dist loadgroup`), or each worker that steals one of them would run it again
-PINNED = {"undisturbed", "short_run"}
+PINNED = {"undisturbed", "short_run", "grid_pool"}
 
 
 def pytest_collection_modifyitems(config, items):
@@ -427,16 +439,18 @@ def undisturbed(ray_local, tmp_path_factory):
     return train_pendulum(config_mod.load(CONFIGS / "pendulum.yaml", TWO_M_STEPS), tmp_path_factory.mktemp("undisturbed"))
 
 
-def smoke_run(config: str, run_dir: Path, steps: int = 600):
+def smoke_run(config: str, run_dir: Path, steps: int = 600, *sets: str):
     """One iteration (E-step, M-step, final E-step) of a shipped smoke config on a local 2-CPU Ray, with
     M-steps of `steps` (past its min_replay of 500, so each collector feeds its frame replay and each
-    learner updates): (the CLI's output, the summary, the TensorBoard events)."""
+    learner updates) and any further `sets` (KEY=VALUE): (the CLI's output, the summary, the
+    TensorBoard events)."""
     import json
 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     out = emcluster("train", CONFIGS / config, "--set", "runtime.num_cpus=2", "--set", "em.iterations=1",
-                    "--set", f"em.steps_per_m_step={steps}", "--run-dir", run_dir, timeout=400)
+                    "--set", f"em.steps_per_m_step={steps}", *(a for kv in sets for a in ("--set", kv)),
+                    "--run-dir", run_dir, timeout=400)
     assert out.returncode == 0, out.stderr[-3000:]
     acc = EventAccumulator(str(run_dir / "tb"), size_guidance={"scalars": 0})
     acc.Reload()

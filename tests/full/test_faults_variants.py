@@ -1,8 +1,9 @@
 """Failures on real Ray beyond the gate's cases (tests/ray/test_faults_ray.py): a replay actor
 that fails its size call, one known lost, one lost without persistence or between M-steps, a learner
-that died between M-steps or hangs outside the M-step's watch, skipped non-finite losses, a resume
-whose replay segments are gone, and resumes with a persisted replay (TD3's ring, and IQN's frame
-replay fed by a collector) equal to the uninterrupted runs."""
+that died between M-steps or hangs outside the M-step's watch, an evaluator dying in a racing round,
+an item's timeout counted from its start, skipped non-finite losses, a resume whose replay segments
+are gone, and resumes with a persisted replay (TD3's ring, and IQN's frame replay fed by a
+collector) equal to the uninterrupted runs."""
 
 import re
 import time
@@ -13,7 +14,7 @@ import pytest
 from emcluster_dist import config as C
 
 from conftest import CONFIGS, PENDULUM, deadline_s, dying, ray_workers, run_on_ray
-from replay_faults import (FAILING_REPLAY, check_failing_replay, check_persisted_resume, the_second_m_step,
+from replay_faults import (FAILING_REPLAY, check_failing_replay, check_persisted_resume, rows, the_second_m_step,
                            train_pendulum, warnings_in)
 
 
@@ -186,3 +187,45 @@ def test_a_resume_whose_replay_segments_are_gone_stops_with_one_line(ray_local, 
 @pytest.mark.slow
 def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
     check_persisted_resume(tmp_path, "td3")
+
+
+def test_a_racing_round_an_evaluator_dies_in_is_rerun_to_the_same_scores(ray_local, tmp_path, monkeypatch):
+    from emcluster_dist.evaluator import Evaluator
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.types import EvalRequest
+
+    cfg = C.load(GRID, ["runtime.evaluators=2", "em.e_step=racing", "em.eval_episodes=10"])
+    pairs = [(p, t) for p in range(4) for t in range(12)]
+    rnd = EvalRequest(2, None, {pair: 6 for pair in pairs}, "eval_race", (3,))        # the fourth round: episodes 6 and 7
+    expected = InlineWorkers(cfg, 4).evaluate(0, pairs, rnd)
+    dying(monkeypatch, "EvaluatorActor", Evaluator, "evaluate", lambda self, calls, args: calls == 2,
+          tmp_path / "died")
+    workers = ray_workers(cfg, 4)
+    try:
+        again = workers.evaluate(0, pairs, rnd)
+        assert (tmp_path / "died").exists() and workers.pool.failures == 1
+        assert [(*row, r.episode_returns) for row, r in zip(rows(again), again)] == \
+               [(*row, r.episode_returns) for row, r in zip(rows(expected), expected)]
+        assert all(r.episodes == 2 for r in again)
+    finally:
+        workers.close()
+
+
+def test_an_items_timeout_counts_from_when_it_starts_running_not_from_its_submission(ray_local):
+    import ray
+
+    from emcluster_dist.runtime.pool import ActorPool
+
+    @ray.remote(num_cpus=0)
+    class Steady:
+        def work(self, x):
+            time.sleep(1.5)
+            return x * 2
+
+    # two items in flight on one actor: the second waits 1.5 s for the first, then runs 1.5 s; 3 s
+    # from its submission, more than the 2.5 s timeout, yet neither item ran longer than 1.5 s
+    actor = Steady.remote()
+    ray.get(actor.__ray_ready__.remote())            # started (RayWorkers waits for its evaluators too)
+    pool = ActorPool([actor], max_in_flight=2, make_actor=Steady.remote, timeout_s=2.5, name="steady")
+    assert pool.map(lambda actor, x: actor.work.remote(x), [1, 2, 3, 4]) == [2, 4, 6, 8]
+    assert pool.failures == 0 and pool.budget.events == []

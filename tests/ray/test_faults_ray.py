@@ -49,48 +49,6 @@ def test_an_evaluator_that_dies_mid_e_step_is_replaced_and_its_pairs_rescheduled
     assert re.match(r"warning: evaluator \d died .*; recovering \(failure 1 of 3 survivable\)$", line), line
 
 
-def test_a_racing_round_an_evaluator_dies_in_is_rerun_to_the_same_scores(ray_local, tmp_path, monkeypatch):
-    from emcluster_dist.evaluator import Evaluator
-    from emcluster_dist.runtime.inline import InlineWorkers
-    from emcluster_dist.types import EvalRequest
-
-    cfg = C.load(GRID, ["runtime.evaluators=2", "em.e_step=racing", "em.eval_episodes=10"])
-    pairs = [(p, t) for p in range(4) for t in range(12)]
-    rnd = EvalRequest(2, None, {pair: 6 for pair in pairs}, "eval_race", (3,))        # the fourth round: episodes 6 and 7
-    expected = InlineWorkers(cfg, 4).evaluate(0, pairs, rnd)
-    dying(monkeypatch, "EvaluatorActor", Evaluator, "evaluate", lambda self, calls, args: calls == 2,
-          tmp_path / "died")
-    workers = ray_workers(cfg, 4)
-    try:
-        again = workers.evaluate(0, pairs, rnd)
-        assert (tmp_path / "died").exists() and workers.pool.failures == 1
-        assert [(*row, r.episode_returns) for row, r in zip(rows(again), again)] == \
-               [(*row, r.episode_returns) for row, r in zip(rows(expected), expected)]
-        assert all(r.episodes == 2 for r in again)
-    finally:
-        workers.close()
-
-
-def test_an_items_timeout_counts_from_when_it_starts_running_not_from_its_submission(ray_local):
-    import ray
-
-    from emcluster_dist.runtime.pool import ActorPool
-
-    @ray.remote(num_cpus=0)
-    class Steady:
-        def work(self, x):
-            time.sleep(1.5)
-            return x * 2
-
-    # two items in flight on one actor: the second waits 1.5 s for the first, then runs 1.5 s; 3 s
-    # from its submission, more than the 2.5 s timeout, yet neither item ran longer than 1.5 s
-    actor = Steady.remote()
-    ray.get(actor.__ray_ready__.remote())            # started (RayWorkers waits for its evaluators too)
-    pool = ActorPool([actor], max_in_flight=2, make_actor=Steady.remote, timeout_s=2.5, name="steady")
-    assert pool.map(lambda actor, x: actor.work.remote(x), [1, 2, 3, 4]) == [2, 4, 6, 8]
-    assert pool.failures == 0 and pool.budget.events == []
-
-
 def test_a_pool_whose_owner_closed_it_replaces_no_actor_but_still_counts_the_death(ray_local):
     """An interrupted sweep closes its runs' workers while an E-step waits on them: the pool stops at
     once with PoolClosed, instead of starting a replacement and waiting for it (about 30 s, past the

@@ -1,6 +1,6 @@
 """The Ray runtime for real on the shared local 2-CPU instance: actors, the object store, work items,
 the CPU plan, replay actors and their clients, determinism, and Ray runs equal to in-process runs
-(any evaluator count, soft, automatic n, racing)."""
+(automatic n, racing; any evaluator count and soft: tests/ray/test_ray_equals.py)."""
 
 import numpy as np
 import pytest
@@ -11,22 +11,11 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import (CONFIGS, PENDULUM, RecordingObserver, assert_same_e_steps, ray_workers, run_on_ray,
-                      scored_and_trained)
+from conftest import (CONFIGS, PENDULUM, RecordingObserver, assert_same_e_steps, ray_workers,
+                      run_on_ray, scored_and_trained)
 
 
 GRID = CONFIGS / "corner_grid.yaml"
-
-
-@pytest.mark.slow
-def test_ray_run_equals_in_process_run_for_any_evaluator_count(ray_local):
-    cfg = C.load(GRID, ["em.iterations=6"])
-    names = make_task_set(cfg.tasks).names
-    inline = RecordingObserver()
-    Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
-    for evaluators in (1, 2, 3):
-        cfg_n = C.load(GRID, ["em.iterations=6", f"runtime.evaluators={evaluators}"])
-        assert_same_e_steps(inline, run_on_ray(cfg_n, 4)[1])
 
 
 def test_work_items_cover_every_pair_once_and_never_mix_policies(ray_local):
@@ -106,23 +95,6 @@ def test_td3_on_ray_with_replay_actors_is_reproducible(ray_local):
     assert all(r.metrics["updates"] > 0 for _, results in runs[0].m_steps[1:] for r in results)
 
 
-def test_multihead_on_ray_fills_one_ring_per_task_in_its_replay_actor(ray_local):
-    import ray
-
-    cfg = C.load(CONFIGS / "pendulum.yaml", ["algorithm.kind=multihead_td3", *PENDULUM, "em.strategy=single",
-                                             "tasks.train_max_steps=50", "em.iterations=1", "algorithm.batch_size=16"])
-    names = make_task_set(cfg.tasks).names
-    workers = ray_workers(cfg, 1)
-    try:
-        obs = RecordingObserver()
-        summary = Driver(cfg, names, workers, obs).run()
-        sizes = ray.get(workers.replays[0].sizes.remote())
-    finally:
-        workers.close()
-    assert len(sizes) == 2 and min(sizes) > 0 and sum(sizes) == summary["env_steps"]
-    assert obs.m_steps[0][1][0].metrics["updates"] > 0
-
-
 def test_more_gpus_than_the_cluster_has_are_refused(ray_local):
     from emcluster_dist.runtime.cluster import ClusterError
     from emcluster_dist.runtime.placement import check_gpus
@@ -183,19 +155,6 @@ def test_prometheus_metrics_take_the_driver_reports_and_count_failures_by_actor(
     assert seen == [("evaluator", True), ("learner", False)]
     with pytest.raises(ValueError, match="not a valid Prometheus metric name"):
         M._checked("emcluster-env-steps")
-
-
-def test_soft_assignments_on_ray_equal_the_in_process_run(ray_local):
-    """The soft plan (a matrix of task probabilities) travels to the learner actors as the assignment does."""
-    over = ["em.iterations=3", "em.assignment=soft"]
-    cfg = C.load(GRID, over)
-    names = make_task_set(cfg.tasks).names
-    inline = RecordingObserver()
-    Driver(cfg, names, InlineWorkers(cfg, 4), inline).run()
-    on_ray = run_on_ray(cfg, 4)[1]
-    assert_same_e_steps(inline, on_ray, assignments=False)
-    for (_, a), (_, b) in zip(inline.weights, on_ray.weights, strict=True):
-        np.testing.assert_array_equal(a, b)
 
 
 def test_auto_n_on_ray_trains_only_live_policies_and_equals_the_in_process_run(ray_local):

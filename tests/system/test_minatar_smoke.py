@@ -14,7 +14,8 @@ from conftest import cli, smoke_run
 def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path, capfd):
     from emcluster_dist.tasks.minatar import dqn_normalised
 
-    out, summary, acc = smoke_run("minatar_smoke.yaml", tmp_path / "r")
+    # 100 evaluation steps per pair instead of the config's 200: the E-step's machinery, at half its cost
+    out, summary, acc = smoke_run("minatar_smoke.yaml", tmp_path / "r", 600, "em.eval_steps=100")
     assert "algorithm: iqn, 5 heads (5, 3, 3, 6, 4 actions)" in out.stdout
     assert "starting Ray: 2 learners, 1 evaluators, 2 collectors" in out.stdout
     assert "DQN-normalised score (MinAtar paper, 1M frames) over 5 games: mean" in out.stdout
