@@ -2,8 +2,10 @@ from __future__ import annotations
 
 import copy
 import os
+import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 # One OpenBLAS thread in the test process, as Ray gives its actors (OMP_NUM_THREADS): the numpy
@@ -578,6 +580,62 @@ def stop_a_sweep(tmp_path, sig, code: int) -> None:
         checkpoints = out / f"em-seed{k}" / "checkpoints"
         assert list(checkpoints.glob("iter_*")) and not list(checkpoints.glob(".tmp-*"))
     assert "Traceback" not in err, err[-2000:]
+
+
+class Watched:
+    """Workers that pass every call on and note each train call's plan and each call's interval."""
+
+    def __init__(self, workers):
+        self.workers = workers
+        self.plans, self.intervals, self.snapshots = [], [], 0
+
+    def __getattr__(self, name):
+        return getattr(self.workers, name)
+
+    def _timed(self, kind, iteration, call):
+        start = time.perf_counter()
+        out = call()
+        self.intervals.append((kind, iteration, start, time.perf_counter()))
+        return out
+
+    def evaluate(self, iteration, pairs, request=None, snapshot=None):
+        return self._timed("e", iteration, lambda: self.workers.evaluate(iteration, pairs, request, snapshot))
+
+    def train(self, iteration, plan, policies=None):
+        self.plans.append((iteration, np.array(plan.assignment), None if policies is None else list(policies)))
+        return self._timed("m", iteration, lambda: self.workers.train(iteration, plan, policies))
+
+    def snapshot(self):
+        self.snapshots += 1
+        return self.workers.snapshot()
+
+
+def lock_hashes(text: str) -> dict[str, list[str]]:
+    """{name: its --hash values} of a hashed lock (requirements/verify.py reads the pins)."""
+    import verify
+
+    out, name = {}, None
+    for line in text.splitlines():
+        m = verify._PIN.match(line.strip())
+        if m:
+            name = verify.canonical(m.group(1))
+            out[name] = []
+        elif name and line.strip().startswith("--hash=sha256:"):
+            out[name].append(line.strip().removeprefix("--hash=sha256:").rstrip(" \\"))
+        elif not line.startswith(" "):
+            name = None
+    return out
+
+
+def mounted_prometheus_config(tmp_path: Path, token_file: Path) -> Path:
+    """deploy/prometheus/prometheus.yml with the paths docker-compose.yml mounts pointed at files here."""
+    text = (ROOT / "deploy" / "prometheus" / "prometheus.yml").read_text()
+    shutil.copy(ROOT / "deploy" / "prometheus" / "rules.yml", tmp_path / "rules.yml")
+    text = text.replace("/etc/prometheus/rules.yml", str(tmp_path / "rules.yml"))
+    text = text.replace("/run/secrets/ray_token", str(token_file))
+    out = tmp_path / "prometheus.yml"
+    out.write_text(text)
+    return out
 
 
 # ------------------------------------------------------------------ durations

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, deadline_s
+from conftest import ROOT, deadline_s, lock_hashes
 
 
 sys.path.insert(0, str(ROOT / "requirements"))
@@ -20,19 +20,7 @@ REQ = ROOT / "requirements"
 DEV, BASE = verify.read_lock(REQ / "dev.lock"), verify.read_lock(REQ / "base.lock")
 
 
-def _entries(text: str) -> dict[str, list[str]]:
-    """{name: its --hash values} of a hashed lock."""
-    out, name = {}, None
-    for line in text.splitlines():
-        m = verify._PIN.match(line.strip())
-        if m:
-            name = verify.canonical(m.group(1))
-            out[name] = []
-        elif name and line.strip().startswith("--hash=sha256:"):
-            out[name].append(line.strip().removeprefix("--hash=sha256:").rstrip(" \\"))
-        elif not line.startswith(" "):
-            name = None
-    return out
+
 
 
 def test_pip_checks_the_locked_hashes_at_install(tmp_path):
@@ -41,7 +29,7 @@ def test_pip_checks_the_locked_hashes_at_install(tmp_path):
     import subprocess
 
     text = (REQ / "base.lock").read_text()
-    hashes = _entries(text)["idna"]
+    hashes = lock_hashes(text)["idna"]
     good = tmp_path / "good.txt"
     good.write_text(f"idna=={BASE['idna']} " + " ".join(f"--hash=sha256:{h}" for h in hashes) + "\n")
     bad = tmp_path / "bad.txt"
@@ -58,4 +46,4 @@ def test_pip_checks_the_locked_hashes_at_install(tmp_path):
     if wheel is not None and f"torch-{BASE['torch']}-" in wheel.name:     # the machine's own torch wheel
         import hashlib
 
-        assert hashlib.sha256(wheel.read_bytes()).hexdigest() in _entries(text)["torch"]
+        assert hashlib.sha256(wheel.read_bytes()).hexdigest() in lock_hashes(text)["torch"]

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from conftest import ROOT, deadline_s
+from conftest import ROOT, deadline_s, mounted_prometheus_config
 
 
 PROMETHEUS, PROMTOOL = shutil.which("prometheus"), shutil.which("promtool")
@@ -34,15 +34,7 @@ DASHBOARD = ROOT / "deploy" / "grafana" / "dashboards" / "emcluster.json"
 BIN = Path(sys.executable).parent
 
 
-def mounted(tmp_path: Path, token_file: Path) -> Path:
-    """deploy/prometheus/prometheus.yml with the paths docker-compose.yml mounts pointed at files here."""
-    text = (DEPLOY / "prometheus.yml").read_text()
-    shutil.copy(DEPLOY / "rules.yml", tmp_path / "rules.yml")
-    text = text.replace("/etc/prometheus/rules.yml", str(tmp_path / "rules.yml"))
-    text = text.replace("/run/secrets/ray_token", str(token_file))
-    out = tmp_path / "prometheus.yml"
-    out.write_text(text)
-    return out
+
 
 
 def panel_queries(run: str, rate_interval: str) -> list[tuple[str, str]]:
@@ -91,7 +83,7 @@ def test_a_real_prometheus_scrapes_a_run_answers_every_panel_and_fires_the_stall
     scrape_s, eval_s = 1, 1
     # the shipped scrape config for the ray job, pointed at this head; the shipped rules, with the
     # stalled-learner alert's threshold and `for:` scaled to a two-minute job
-    cfg = yaml.safe_load(mounted(tmp_path, token_file).read_text())
+    cfg = yaml.safe_load(mounted_prometheus_config(tmp_path, token_file).read_text())
     job = next(j for j in cfg["scrape_configs"] if j["job_name"] == "ray")
     job.pop("dns_sd_configs")
     job["static_configs"] = [{"targets": [f"127.0.0.1:{metrics}"], "labels": {"ray_node": "head"}}]

@@ -17,11 +17,6 @@ from conftest import CONFIGS, ROOT, deadline_s
 GRID = CONFIGS / "corner_grid.yaml"
 
 
-def session_pids(sid: int) -> list[int]:
-    """Processes of the session `sid` (the driver started one; Ray's processes it spawns are in it)."""
-    return procs.in_session(sid)
-
-
 @pytest.mark.ray
 @pytest.mark.slow
 def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_start(tmp_path):
@@ -34,7 +29,7 @@ def test_the_agents_a_kill_9_of_the_driver_orphans_are_reaped_by_the_next_local_
     deadline = time.time() + deadline_s(120)
     while time.time() < deadline and not list((run_dir / "checkpoints").glob("iter_*")):
         time.sleep(0.1)
-    agents = [p for p in session_pids(proc.pid) if procs.program(p) in cluster.AGENTS]
+    agents = [p for p in procs.in_session(proc.pid) if procs.program(p) in cluster.AGENTS]
     assert len(agents) == 2, agents
     os.kill(proc.pid, signal.SIGKILL)          # the driver alone, as the OOM killer would
     proc.wait()

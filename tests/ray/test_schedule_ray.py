@@ -1,9 +1,7 @@
 """em.schedule overlap on Ray: the E-step's and the M-step's halves run at once and score what the
 in-process run scores."""
 
-import time
 
-import numpy as np
 import pytest
 
 from emcluster_dist import config as C
@@ -11,40 +9,12 @@ from emcluster_dist.driver import Driver
 from emcluster_dist.runtime.inline import InlineWorkers
 from emcluster_dist.tasks import make_task_set
 
-from conftest import (CONFIGS, RecordingObserver, assert_same_e_steps, ray_workers)
+from conftest import CONFIGS, RecordingObserver, Watched, assert_same_e_steps, ray_workers
 
 
 GRID = CONFIGS / "corner_grid.yaml"
 
 OVERLAP = "em.schedule=overlap"
-
-
-class Watched:
-    """Workers that pass every call on and note each train call's plan and each call's interval."""
-
-    def __init__(self, workers):
-        self.workers = workers
-        self.plans, self.intervals, self.snapshots = [], [], 0
-
-    def __getattr__(self, name):
-        return getattr(self.workers, name)
-
-    def _timed(self, kind, iteration, call):
-        start = time.perf_counter()
-        out = call()
-        self.intervals.append((kind, iteration, start, time.perf_counter()))
-        return out
-
-    def evaluate(self, iteration, pairs, request=None, snapshot=None):
-        return self._timed("e", iteration, lambda: self.workers.evaluate(iteration, pairs, request, snapshot))
-
-    def train(self, iteration, plan, policies=None):
-        self.plans.append((iteration, np.array(plan.assignment), None if policies is None else list(policies)))
-        return self._timed("m", iteration, lambda: self.workers.train(iteration, plan, policies))
-
-    def snapshot(self):
-        self.snapshots += 1
-        return self.workers.snapshot()
 
 
 @pytest.mark.slow

@@ -17,11 +17,6 @@ from conftest import CONFIGS, ROOT, deadline_s, emcluster
 GRID = CONFIGS / "corner_grid.yaml"
 
 
-def session_pids(sid: int) -> list[int]:
-    """Processes of the session `sid` (the driver started one; Ray's processes it spawns are in it)."""
-    return procs.in_session(sid)
-
-
 @pytest.mark.ray
 @pytest.mark.slow
 def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_ray_left(tmp_path):
@@ -34,7 +29,7 @@ def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_
         while time.time() < deadline and len(list((run / "checkpoints").glob("iter_*"))) < 3:
             time.sleep(0.05)
         assert len(list((run / "checkpoints").glob("iter_*"))) >= 3, "no 3 checkpoints in 180 s"
-        assert len(session_pids(proc.pid)) > 3                       # the driver and its local Ray
+        assert len(procs.in_session(proc.pid)) > 3                       # the driver and its local Ray
         start = time.time()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=deadline_s(90))
@@ -48,9 +43,9 @@ def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_
     assert last.startswith("stopped by SIGTERM; continue with: emcluster train ") and last.endswith("--resume"), last
     assert not list((run / "checkpoints").glob(".tmp-*"))
     deadline = time.time() + deadline_s(20)
-    while session_pids(proc.pid) and time.time() < deadline:
+    while procs.in_session(proc.pid) and time.time() < deadline:
         time.sleep(0.2)
-    assert session_pids(proc.pid) == [], "Ray processes of the run outlived it"
+    assert procs.in_session(proc.pid) == [], "Ray processes of the run outlived it"
     done = max(int(p.name.split("_")[1]) for p in (run / "checkpoints").glob("iter_*"))
     again = emcluster("train", GRID, "--run-dir", run, "--resume", "--set", f"em.iterations={done + 1}",
                       "--set", "runtime.num_cpus=2")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, lock_hashes
 
 
 sys.path.insert(0, str(ROOT / "requirements"))
@@ -83,28 +83,16 @@ def test_make_installs_from_the_lock_and_make_lock_regenerates_it():
     assert "constraints" not in (ROOT / ".ci" / "run").read_text()
 
 
-def _entries(text: str) -> dict[str, list[str]]:
-    """{name: its --hash values} of a hashed lock."""
-    out, name = {}, None
-    for line in text.splitlines():
-        m = verify._PIN.match(line.strip())
-        if m:
-            name = verify.canonical(m.group(1))
-            out[name] = []
-        elif name and line.strip().startswith("--hash=sha256:"):
-            out[name].append(line.strip().removeprefix("--hash=sha256:").rstrip(" \\"))
-        elif not line.startswith(" "):
-            name = None
-    return out
+
 
 
 def test_the_images_lock_carries_hashes_for_every_pin_and_the_cuda_image_drops_only_torch():
     text = (REQ / "base.lock").read_text()
-    hashes = _entries(text)
+    hashes = lock_hashes(text)
     assert set(hashes) == set(BASE) and all(len(h) >= 1 and all(len(x) == 64 for x in h) for h in hashes.values())
     rest = verify.without(text, "torch")
-    assert set(_entries(rest)) == set(BASE) - {"torch"}
-    assert _entries(rest) == {k: v for k, v in hashes.items() if k != "torch"}
+    assert set(lock_hashes(rest)) == set(BASE) - {"torch"}
+    assert lock_hashes(rest) == {k: v for k, v in hashes.items() if k != "torch"}
     docker = (ROOT / "Dockerfile").read_text()
     assert docker.count("pip install --no-cache-dir --require-hashes") == 2     # the CPU image, the CUDA image's rest
     assert "--generate-hashes -c requirements/dev.lock -o requirements/base.lock" in (ROOT / "Makefile").read_text()

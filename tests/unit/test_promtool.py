@@ -4,12 +4,11 @@ scraping a run: tests/full/test_prometheus.py."""
 
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 import yaml
 
-from conftest import ROOT
+from conftest import ROOT, mounted_prometheus_config
 
 
 PROMETHEUS, PROMTOOL = shutil.which("prometheus"), shutil.which("promtool")
@@ -21,22 +20,14 @@ needs_prometheus = pytest.mark.skipif(
 DEPLOY = ROOT / "deploy" / "prometheus"
 
 
-def mounted(tmp_path: Path, token_file: Path) -> Path:
-    """deploy/prometheus/prometheus.yml with the paths docker-compose.yml mounts pointed at files here."""
-    text = (DEPLOY / "prometheus.yml").read_text()
-    shutil.copy(DEPLOY / "rules.yml", tmp_path / "rules.yml")
-    text = text.replace("/etc/prometheus/rules.yml", str(tmp_path / "rules.yml"))
-    text = text.replace("/run/secrets/ray_token", str(token_file))
-    out = tmp_path / "prometheus.yml"
-    out.write_text(text)
-    return out
+
 
 
 @needs_prometheus
 def test_promtool_passes_the_deploy_config_the_rules_and_every_alerts_unit_tests(tmp_path):
     token = tmp_path / "token"
     token.write_text("x")
-    checked = subprocess.run([PROMTOOL, "check", "config", mounted(tmp_path, token)], capture_output=True, text=True)
+    checked = subprocess.run([PROMTOOL, "check", "config", mounted_prometheus_config(tmp_path, token)], capture_output=True, text=True)
     assert checked.returncode == 0 and "SUCCESS" in checked.stdout, checked.stdout + checked.stderr
     rules = subprocess.run([PROMTOOL, "check", "rules", DEPLOY / "rules.yml"], capture_output=True, text=True)
     assert rules.returncode == 0 and "SUCCESS: 7 rules found" in rules.stdout, rules.stdout + rules.stderr
