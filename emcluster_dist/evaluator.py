@@ -92,7 +92,10 @@ class Evaluator:
         E-step: em.eval_episodes episodes each, or em.eval_steps), episodes numbered on from the
         request's first, each group's action draws from the request's stream."""
         request = request or self.full
-        self.algo.set_state(state)
+        # acting needs the acting part only (a replay algorithm's actor or online network and its
+        # counters): loading the whole state would also make and fill the optimizers
+        load = getattr(self.algo, "load_acting_state", self.algo.set_state)
+        load(state)
         results = []
         for group in batch_groups(tasks, eval_batch_size(self.cfg, request, len(self.task_set.names))):
             rng = seeding.rng(self.seed, request.stream, iteration, policy, group[0], *request.stream_index)

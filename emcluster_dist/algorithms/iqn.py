@@ -23,6 +23,7 @@ scaling, 1/sqrt(3), uniform, fan in).
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -205,12 +206,16 @@ class IQN:
         self.target.requires_grad_(False)
         self.online.to(self.device)
         self.target.to(self.device)
-        self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.inference_dtype = "float32"     # runtime.inference_dtype, set by make_algorithm (acting only)
         self._acting: IQNNetwork | None = None          # the online network in inference_dtype
         self._acting_stale = True
         self.env_steps = 0
         self.updates = 0
+
+    @functools.cached_property
+    def opt(self) -> torch.optim.Optimizer:
+        """Made on first use, in the learner (td3.TD3.actor_opt says why)."""
+        return torch.optim.Adam(self.online.parameters(), lr=self.cfg.lr, eps=self.cfg.adam_eps)
 
     @property
     def batch_size(self) -> int:

@@ -254,14 +254,13 @@ class PCGradTD3(MultiTaskTD3):
         super().__init__(*args, **kwargs)
         for net in (self.actor, self.critic1, self.critic2):
             net.tap = True
-        self._nets_of = {id(self.actor_opt): [self.actor], id(self.critic_opt): [self.critic1, self.critic2]}
 
     @staticmethod
     def _task_layers(n_hidden: int) -> set[int]:
         return {n_hidden}
 
     def _step(self, opt: torch.optim.Optimizer, losses: torch.Tensor, rng: np.random.Generator) -> None:
-        nets = self._nets_of[id(opt)]
+        nets = [self.actor] if opt is self.actor_opt else [self.critic1, self.critic2]
         shared = [p for net in nets for p in net.shared_parameters()]
         own = [p for net in nets for p in net.task_parameters()]
         per_task, own_grads = task_gradients(nets, losses)

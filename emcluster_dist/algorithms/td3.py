@@ -16,6 +16,7 @@ paper), and the exploration noise is added once.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -149,13 +150,21 @@ class TD3:
             target.requires_grad_(False)
         for net in self._named_nets().values():
             net.to(self.device)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr, fused=True)
-        self.critic_opt = torch.optim.Adam([*self.critic1.parameters(), *self.critic2.parameters()],
-                                           lr=cfg.lr, fused=True)
         self.inference_dtype = "float32"     # runtime.inference_dtype, set by make_algorithm (acting only)
         self.env_steps = 0       # environment steps this policy has trained on
         self.updates = 0         # critic updates
         self._credit = 0.0       # fractional updates owed (update_rate < 1)
+
+    # The optimizers are made on first use, in the learner: an evaluator or collector only acts, and
+    # making torch's first optimizer in a process imports torch._dynamo (about 1.3 s of CPU per
+    # actor start on these machines, paid again on every replacement).
+    @functools.cached_property
+    def actor_opt(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(self.actor.parameters(), lr=self.cfg.lr, fused=True)
+
+    @functools.cached_property
+    def critic_opt(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam([*self.critic1.parameters(), *self.critic2.parameters()], lr=self.cfg.lr, fused=True)
 
     @property
     def size(self) -> str:

@@ -8,6 +8,8 @@ iterations the checkpoint does not cover.
 """
 from __future__ import annotations
 
+import io
+import time
 from pathlib import Path
 
 import numpy as np
@@ -37,10 +39,55 @@ def assignment_image(returns: np.ndarray, assignment: np.ndarray, cell: int = 12
     return (img * 255).astype(np.uint8)
 
 
-def tensorboard_writer(logdir: Path, purge_step: int | None):
-    from torch.utils.tensorboard import SummaryWriter  # heavy import: only when TensorBoard is on
+def tensorboard_writer(logdir: Path, purge_step: int | None) -> EventWriter:
+    return EventWriter(logdir, purge_step=purge_step, flush_secs=10)
 
-    return SummaryWriter(str(logdir), purge_step=purge_step, flush_secs=10)
+
+class EventWriter:
+    """TensorBoard's event file, written with the tensorboard package alone: the events that
+    torch.utils.tensorboard.SummaryWriter writes for add_scalar and add_image (HWC uint8), and its
+    purge_step start, without importing torch (about 2 s of CPU in a tabular run's driver, which
+    otherwise never loads it)."""
+
+    def __init__(self, logdir: Path, purge_step: int | None = None, flush_secs: int = 10):
+        from tensorboard.compat.proto.event_pb2 import Event, SessionLog
+        from tensorboard.summary.writer.event_file_writer import EventFileWriter
+
+        self._event = Event
+        self._writer = EventFileWriter(str(logdir), max_queue_size=10, flush_secs=flush_secs)
+        if purge_step is not None:
+            # as SummaryWriter does: TensorBoard drops the events at and after this step that earlier
+            # files hold (a resume's iterations the checkpoint does not cover)
+            self._add(Event(file_version="brain.Event:2"), purge_step)
+            self._add(Event(session_log=SessionLog(status=SessionLog.START)), purge_step)
+
+    def _add(self, event, step: int) -> None:
+        event.wall_time = time.time()
+        event.step = int(step)
+        self._writer.add_event(event)
+
+    def add_scalar(self, tag: str, value: float, step: int) -> None:
+        from tensorboard.compat.proto.summary_pb2 import Summary
+
+        self._add(self._event(summary=Summary(value=[Summary.Value(tag=tag, simple_value=float(value))])), step)
+
+    def add_image(self, tag: str, rgb: np.ndarray, step: int, dataformats: str = "HWC") -> None:
+        from PIL import Image
+        from tensorboard.compat.proto.summary_pb2 import Summary
+
+        if dataformats != "HWC" or rgb.dtype != np.uint8 or rgb.ndim != 3:
+            raise ValueError(f"an image is HWC uint8 here, got {dataformats} {rgb.dtype} of shape {rgb.shape}")
+        png = io.BytesIO()
+        Image.fromarray(rgb).save(png, format="PNG")
+        image = Summary.Image(height=rgb.shape[0], width=rgb.shape[1], colorspace=rgb.shape[2],
+                              encoded_image_string=png.getvalue())
+        self._add(self._event(summary=Summary(value=[Summary.Value(tag=tag, image=image)])), step)
+
+    def flush(self) -> None:
+        self._writer.flush()
+
+    def close(self) -> None:
+        self._writer.close()
 
 
 class Writers:

@@ -212,6 +212,44 @@ def test_assignment_image_marks_the_assigned_cells():
     assert img[0, 2, 0] == img[0, 2, 1]                                   # grey elsewhere
 
 
+def test_the_event_writer_writes_what_torchs_summary_writer_writes_and_purges_the_same_steps(tmp_path):
+    """observe/tensorboard.EventWriter (no torch import) against torch.utils.tensorboard.SummaryWriter:
+    the same scalars and pictures read back, and a second writer with purge_step hides the same
+    events (a resume's uncovered iterations)."""
+    import subprocess
+    import sys
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from torch.utils.tensorboard import SummaryWriter
+
+    from emcluster_dist.observe.tensorboard import EventWriter
+
+    picture = assignment_image(np.array([[1.0, np.nan], [0.5, 2.0]]), np.array([0, 1]))
+
+    def write(make, logdir):
+        first = make(logdir, None)
+        for step in range(0, 100, 10):
+            first.add_scalar("eval/mean_return", step / 3, step)
+            first.add_image("em/assignment", picture, step, dataformats="HWC")
+        first.flush()
+        first.close()
+        again = make(logdir, 50)            # a resume from the checkpoint at step 50
+        for step in (50, 60):
+            again.add_scalar("eval/mean_return", -step, step)
+        again.close()
+        acc = EventAccumulator(str(logdir), size_guidance={"scalars": 0, "images": 0})
+        acc.Reload()
+        return ([(e.step, e.value) for e in acc.Scalars("eval/mean_return")],
+                [(e.step, e.width, e.height, e.encoded_image_string) for e in acc.Images("em/assignment")])
+
+    ours = write(lambda d, purge: EventWriter(d, purge_step=purge), tmp_path / "ours")
+    torchs = write(lambda d, purge: SummaryWriter(str(d), purge_step=purge), tmp_path / "torch")
+    assert ours == torchs
+    assert [s for s, _ in ours[0]] == [0, 10, 20, 30, 40, 50, 60] and len(ours[1]) == 5
+    code = "import sys; from emcluster_dist.observe.tensorboard import EventWriter; print('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "False"
+
+
 def test_run_dir_is_refused_when_it_holds_anything_but_an_unstarted_run(tmp_path):
     from emcluster_dist import config as C
     from emcluster_dist.config import ConfigError
