@@ -195,13 +195,13 @@ def scores(args) -> int:
         if "held_out_returns" not in summary:
             raise UsageError(f"{run}: its summary has no held-out scores (a run from before they existed)")
         norm = normaliser(cfg.tasks.kind)
-        groups.setdefault(tuple(summary["tasks"]), []).append((run.name, summary))
+        groups.setdefault(tuple(summary["tasks"]), []).append((run.name, summary, how_made(summary, cfg)))
     print("per task, the final assignment's held-out return (the last E-step's selection return)"
           + (f", and its {norm.words}" if norm else ""))
     reached_all, known_all = 0, 0
     for tasks, rows in groups.items():
         table = []
-        for name, s in rows:
+        for name, s, made in rows:
             cells, reached, known = [], 0, 0
             for t, (held, chosen) in enumerate(zip(s["held_out_returns"], s["returns"])):
                 text = f"{held:.2f} ({chosen:.2f})"
@@ -211,14 +211,15 @@ def scores(args) -> int:
                     reached, known = reached + (score >= args.target), known + 1
                 cells.append(text)
             reached_all, known_all = reached_all + reached, known_all + known
-            table.append((name, cells, f"  {reached} of {known}" if norm else ""))
+            table.append((name, cells, (f"  {reached} of {known}" if norm else "") + f"  {made}"))
         # each column as wide as its widest cell, two spaces apart
         cell = max(len(text) for _, cells, _ in table for text in [*cells, *tasks]) + 2
         first = max(24, *(len(name) + 2 for name, _, _ in table))
         print(f"{'run':<{first}}" + "".join(f"{t:>{cell}}" for t in tasks)
-              + (f"  tasks >= {args.target:g}" if norm else ""))
+              + (f"  tasks >= {args.target:g}" if norm else "") + "  made")
         for name, cells, tail in table:
             print(f"{name:<{first}}" + "".join(f"{text:>{cell}}" for text in cells) + tail)
+    print(MADE_LEGEND)
     if norm and len(groups) > 1:
         print(f"over the {len(groups)} task lists: {reached_all} of {known_all} (run, task) pairs at >= {args.target:g}")
     return 0
@@ -277,7 +278,24 @@ def task_curves(table, every: int) -> int:
 # ---- the seeds table: emcluster bench seeds (runs it trains) and emcluster analyse seeds (finished runs)
 
 SEED_HEADER = (f"{'strategy':<13} {'seed':>4} {'exact':>5} {'pure':>5} {'>=95% tasks':>11} {'min frac':>8} "
-               f"{'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7}  assignment")
+               f"{'mean ret':>8} {'held out':>8} {'env steps':>10} {'wall s':>7} {'made':>8}  assignment")
+
+MADE_LEGEND = ("made: whole, run uninterrupted; resumed, every resume exact (the replay restored, collectors in "
+               "fixed order); INEXACT, a resume or an emptied replay changed the run (summary.json: resumes, "
+               "warmed_again); config, a run from before these records whose config made any resume exact; ?, one "
+               "from before them whose config did not (it may have been resumed inexactly)")
+
+
+def how_made(summary: dict, cfg) -> str:
+    """How a finished run was made, in a word (MADE_LEGEND): its summary's record of resumes, or for a
+    run from before that record, what its config would have made of one."""
+    from emcluster_dist.config.rules import inexact_resume
+
+    if "exact" not in summary:
+        return "?" if inexact_resume(cfg) else "config"
+    if not summary["exact"]:
+        return "INEXACT"
+    return "resumed" if summary["resumes"] else "whole"
 
 
 def references(task_set) -> tuple[np.ndarray | None, object]:
@@ -287,7 +305,7 @@ def references(task_set) -> tuple[np.ndarray | None, object]:
     return (None if any(v is None for v in known) else np.array(known)), task_set.true_clusters()
 
 
-def seed_row(group: str, seed: int, summary: dict, optimal, truth) -> dict:
+def seed_row(group: str, seed: int, summary: dict, optimal, truth, made: str = "?") -> dict:
     """One run of the seeds table from its summary: the clustering against the true grouping (None
     where the task set has none), the final E-step's return per task as a fraction of the optimum
     (NaN where the task set has no known optimum, as the pendulum), the held-out mean."""
@@ -300,7 +318,7 @@ def seed_row(group: str, seed: int, summary: dict, optimal, truth) -> dict:
                 mean_return=summary["mean_return"], held_out=summary.get("held_out_mean", float("nan")),
                 env_steps=summary["env_steps"], wall_s=summary["wall_time_s"],
                 eval_steps=summary.get("eval_steps", float("nan")), saved=summary.get("eval_saved_share", float("nan")),
-                assignment=summary["assignment"], frac=frac.tolist())
+                assignment=summary["assignment"], frac=frac.tolist(), made=made)
 
 
 def seed_line(row: dict) -> str:
@@ -309,7 +327,7 @@ def seed_line(row: dict) -> str:
     near = "-" if np.isnan(row["near"]) else f"{row['near']:.2f}"   # "-": no known optimum (the pendulum)
     return (f"{row['strategy']:<13} {row['seed']:>4} {known(row['exact']):>5} {known(row['pure']):>5} "
             f"{near:>11} {row['min_frac']:>8.3f} {row['mean_return']:>8.3f} {row['held_out']:>8.3f} "
-            f"{row['env_steps']:>10,} {row['wall_s']:>7.1f}  {row['assignment']}")
+            f"{row['env_steps']:>10,} {row['wall_s']:>7.1f} {row['made']:>8}  {row['assignment']}")
 
 
 def seed_table(rows: list[dict], truth) -> list[str]:
@@ -353,7 +371,7 @@ def seeds(args) -> int:
     optimal, truth = references(finished[0][3])
     for run, summary, cfg, _ in finished:
         group = re.sub(r"-seed\d+$", "", run.name)
-        row = seed_row(group, cfg.seed, summary, optimal, truth)
+        row = seed_row(group, cfg.seed, summary, optimal, truth, how_made(summary, cfg))
         rows.append(row)
         below.append([f"{tasks[t]} {f:.2f}" for t, f in enumerate(row["frac"]) if f < 0.95])
         if args.last and optimal is not None:
@@ -368,6 +386,7 @@ def seeds(args) -> int:
     print(SEED_HEADER)
     for row in rows:
         print(seed_line(row))
+    print(MADE_LEGEND)
     print()
     print("\n".join(seed_table(rows, truth)))
     if optimal is not None:

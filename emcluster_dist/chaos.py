@@ -39,7 +39,7 @@ TITLES = {"evaluator": ("Evaluator",), "learner": ("WatchedLearner", "Learner"),
           "replay": ("ReplayServer", "FrameReplayServer"), "collector": ("Collector",)}
 KINDS = tuple(TITLES)
 # summary keys that may differ between two runs of the same config and seed
-UNSTABLE = {"wall_time_s"}
+UNSTABLE = {"wall_time_s", "resumes"}     # how long it took, and where it was resumed (its `exact` must agree)
 
 
 # ---------------------------------------------------------------- processes

@@ -22,6 +22,7 @@ Two schedules (em.schedule):
 """
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from typing import Any, Callable, Protocol
@@ -191,6 +192,12 @@ class Driver:
                 # the strategy's live policies train (None: all)
                 trained, m_wall = self._m_step(it, plan, self.strategy.live_policies())
             loop.env_steps += sum(r.env_steps for r in trained)
+            for r in trained:
+                if r.warmed_again:
+                    loop.warmed_again.append({"policy": r.policy, "iteration": it, "steps": r.warmed_again})
+                    print(f"warning: policy {r.policy} found its replay empty at the M-step of iteration {it} "
+                          f"(replay.persist is off): it warmed up again for {r.warmed_again:,} steps, so this run "
+                          "is not the uninterrupted one (summary.json: warmed_again)", file=sys.stderr)
             loop.iteration = it + 1
             loop.wall_time_s = wall_before + time.perf_counter() - session_start
             self.observer.m_step(it, loop, trained, m_wall)
@@ -229,4 +236,8 @@ class Driver:
             "eval_steps": int(loop.eval_steps),
             "eval_saved_share": EvalCost(loop.eval_steps, loop.eval_steps_full).saved,
             "wall_time_s": float(loop.wall_time_s),
+            # how it was made: uninterrupted, or every resume exact and no replay lost (docs/fault-tolerance.md)
+            "exact": all(r["exact"] for r in loop.resumes) and not loop.warmed_again,
+            "resumes": loop.resumes,
+            "warmed_again": loop.warmed_again,
         }

@@ -12,6 +12,7 @@ episodes: the collectors fill its replay actor and it only trains.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections import deque
 
@@ -118,8 +119,21 @@ class Learner:
         start = time.perf_counter()
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
         budget = self.cfg.em.steps_per_m_step if budget is None else budget
-        if self.collectors:
-            return self._train_from_collectors(iteration, plan, budget, rng, start)
+        warmed_again = self._warm_again_if_empty()
+        result = (self._train_from_collectors(iteration, plan, budget, rng, start) if self.collectors
+                  else self._train_playing(iteration, plan, budget, rng, start))
+        return dataclasses.replace(result, warmed_again=warmed_again) if warmed_again else result
+
+    def _warm_again_if_empty(self) -> int:
+        """A replay algorithm whose replay is empty though it has trained (replay.persist off: a resume,
+        or a replay actor replaced) warms up again, as a fresh policy does: no updates on a replay of a
+        few rows. Returns the warm-up's steps (0: none begun)."""
+        if self.replay is None or self.algo.env_steps == 0 or self.replay.size() > 0:
+            return 0
+        return self.algo.warm_again()
+
+    def _train_playing(self, iteration: int, plan: Plan | np.ndarray, budget: int, rng: np.random.Generator,
+                       start: float) -> TrainResult:
         self.player.begin(policy_sampler(self.cfg.em.task_sampling, plan, self.policy, rng), rng)
         on_step = (lambda t: self._replay_step(t, rng)) if self.replay is not None else self._online_step
         on_cut = self.replay.abandon_episode if self.replay is not None else None

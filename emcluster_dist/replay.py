@@ -117,6 +117,9 @@ class LocalReplay:
     def __len__(self) -> int:
         return self.service.size()
 
+    def size(self) -> int:
+        return self.service.size()
+
     def add(self, t: Transition) -> None:
         for stream, batch in self.service.pack([t], self._stream_of):
             self.service.add(batch, stream)

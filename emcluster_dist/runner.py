@@ -11,7 +11,7 @@ from pathlib import Path
 from emcluster_dist import config as config_mod
 from emcluster_dist.algorithms import IncompatibleTasks, make_algorithm
 from emcluster_dist.config import Config, ConfigError
-from emcluster_dist.config.rules import ONLINE
+from emcluster_dist.config.rules import ONLINE, inexact_resume
 from emcluster_dist.driver import Driver
 from emcluster_dist.em import rules as em_rules
 from emcluster_dist.tasks import make_task_set
@@ -129,12 +129,19 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
     n_policies = em_rules.policies_of(cfg.em, len(task_set.names))
     for line in em_rules.warnings(cfg.em):
         print(f"warning: {line}", file=sys.stderr)
+    inexact = inexact_resume(cfg)
+    if inexact:
+        print(f"warning: a resume of this run will not reproduce it uninterrupted: {'; '.join(inexact)}",
+              file=sys.stderr)
     if resume:
         if checkpoint is None:
             print(f"no checkpoint in {run_dir}; starting from iteration 0", file=stream)
         else:
             print(f"resuming {run_dir} from {checkpoint.path.name} "
                   f"(iteration {checkpoint.loop.iteration}, {checkpoint.loop.env_steps:,} env steps)", file=stream)
+            # the summary says how the run was made (Driver.summary: exact, resumes)
+            checkpoint.loop.resumes.append({"iteration": checkpoint.loop.iteration, "exact": not inexact,
+                                            "why": "; ".join(inexact)})
     own_workers = workers is None
     observer = None
     sinks = []

@@ -123,6 +123,9 @@ class TrainResult:
     mean_episode_return: float
     wall_s: float
     metrics: dict[str, float] = field(default_factory=dict)
+    # the steps of a warm-up begun again at this M-step's start because the policy's replay was empty
+    # though it had trained (replay.persist off: a resume, or its replay actor replaced); 0: none
+    warmed_again: int = 0
 
 
 @dataclass
@@ -186,3 +189,8 @@ class LoopState:
     wall_time_s: float = 0.0
     returns: list[np.ndarray] = field(default_factory=list)
     assignments: list[np.ndarray] = field(default_factory=list)
+    # how the run was made, for its summary: each resume ({"iteration", "exact", "why"}: the iteration it
+    # went on from, whether it reproduces the uninterrupted run and, where not, why) and each warm-up
+    # begun again ({"policy", "iteration", "steps"}: TrainResult.warmed_again)
+    resumes: list[dict] = field(default_factory=list)
+    warmed_again: list[dict] = field(default_factory=list)

@@ -158,10 +158,18 @@ def dying(monkeypatch, actor: str, cls, method: str, when, marker: Path) -> None
 
 
 def ray_workers(cfg, n_policies, run_dir=None):
-    """RayWorkers sized to the connected cluster, with replay segments under `run_dir` when given."""
+    """RayWorkers sized to the connected cluster, with replay segments (replay.persist, on by default
+    wherever there is a replay actor) under `run_dir`, or a temporary directory removed at exit."""
+    import atexit
+    import shutil
+    import tempfile
+
     from emcluster_dist.observe.replay_segments import segment_files_in
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
+    if run_dir is None and cfg.replay.persist:
+        run_dir = tempfile.mkdtemp(prefix="emcluster-test-replay-")
+        atexit.register(shutil.rmtree, run_dir, True)
     return RayWorkers.start(cfg, n_policies, replay_segments=segment_files_in(run_dir) if run_dir else None)
 
 
@@ -531,6 +539,9 @@ def kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=Fa
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (straight, run_dir))
     assert (sa["assignment"], sa["returns"], sa["env_steps"], sa["eval_steps"]) == \
            (sb["assignment"], sb["returns"], sb["env_steps"], sb["eval_steps"])
+    # and each says how it was made: one uninterrupted, the other resumed exactly, once
+    assert sa["exact"] and sa["resumes"] == [] and sb["exact"] and not sb["warmed_again"]
+    assert [r["exact"] for r in sb["resumes"]] == [True] and sb["resumes"][0]["iteration"] >= kill_after
     steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
     assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
     np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])

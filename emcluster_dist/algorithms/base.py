@@ -70,6 +70,11 @@ class ReplayAlgorithm(Algorithm, Protocol):
         """One gradient update from `batch`; returns scalar metrics."""
         ...
 
+    def warm_again(self) -> int:
+        """Warm up again from the current step, as a fresh policy does (its replay was found empty
+        though it has trained); returns the warm-up's steps. The counters record it."""
+        ...
+
     def acting_state(self) -> PolicyState:
         """The part of the state acting needs (weights and counters), smaller than get_state: what
         collector actors pull (runtime.collectors)."""

@@ -38,6 +38,8 @@ from emcluster_dist.algorithms.base import IncompatibleTasks
 from emcluster_dist.algorithms.torch_state import (
     INFERENCE_DTYPES,
     acting_record,
+    counters,
+    load_counters,
     load_acting_record,
     load_module,
     load_optimizer,
@@ -211,6 +213,7 @@ class IQN:
         self._acting_stale = True
         self.env_steps = 0
         self.updates = 0
+        self.warm_from = 0          # where the current warm-up began (td3.TD3.warm_from)
 
     @functools.cached_property
     def opt(self) -> torch.optim.Optimizer:
@@ -237,8 +240,11 @@ class IQN:
     # ---------------------------------------------------------------- acting
 
     def epsilon(self) -> float:
-        """Linear from epsilon_start to epsilon_end over epsilon_decay_steps after min_replay (Dopamine)."""
+        """Linear from epsilon_start to epsilon_end over epsilon_decay_steps after min_replay (Dopamine);
+        epsilon_start again while a warm-up begun later (warm_again) lasts."""
         c = self.cfg
+        if self.env_steps - self.warm_from < c.min_replay:
+            return c.epsilon_start
         t = min(1.0, max(0.0, (self.env_steps - c.min_replay) / c.epsilon_decay_steps))
         return c.epsilon_start + t * (c.epsilon_end - c.epsilon_start)
 
@@ -290,7 +296,13 @@ class IQN:
         self.env_steps += 1
         if self.env_steps % c.target_update_period == 0:
             self.target.load_state_dict(self.online.state_dict())
-        return int(self.env_steps > c.min_replay and self.env_steps % c.update_period == 0)
+        return int(self.env_steps - self.warm_from > c.min_replay and self.env_steps % c.update_period == 0)
+
+    def warm_again(self) -> int:
+        """Warm up again from here (its replay is empty though it has trained): min_replay steps at
+        epsilon_start with no updates, as a fresh policy plays. Returns the steps of the warm-up."""
+        self.warm_from = self.env_steps
+        return self.cfg.min_replay
 
     def learn(self, batch: StackedBatch, rng: np.random.Generator) -> dict[str, float]:
         """One update on a batch from one game's buffer (its task id picks the head)."""
@@ -329,7 +341,7 @@ class IQN:
     def get_state(self) -> PolicyState:
         arrays = {**module_arrays("online", self.online), **module_arrays("target", self.target),
                   **optimizer_arrays("opt", self.opt)}
-        return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
+        return PolicyState(arrays, counters(self))
 
     def acting_state(self) -> PolicyState:
         """What acting needs (the online network and the counters the epsilon schedule reads)."""
@@ -345,5 +357,4 @@ class IQN:
         load_module("target", self.target, a)
         load_optimizer("opt", self.opt, a)
         self._acting_stale = True
-        self.env_steps = int(state.counters["env_steps"])
-        self.updates = int(state.counters["updates"])
+        load_counters(self, state.counters)

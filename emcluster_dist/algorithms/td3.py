@@ -30,6 +30,8 @@ from emcluster_dist.algorithms.base import IncompatibleTasks
 from emcluster_dist.algorithms.torch_state import (
     acting_precision,
     acting_record,
+    counters,
+    load_counters,
     load_acting_record,
     load_module,
     load_optimizer,
@@ -152,6 +154,9 @@ class TD3:
             net.to(self.device)
         self.inference_dtype = "float32"     # runtime.inference_dtype, set by make_algorithm (acting only)
         self.env_steps = 0       # environment steps this policy has trained on
+        # the env_steps count its current warm-up began at: 0, or where an empty replay made it warm up
+        # again (warm_again: a resume or a replaced replay with replay.persist off)
+        self.warm_from = 0
         self.updates = 0         # critic updates
         self._credit = 0.0       # fractional updates owed (update_rate < 1)
 
@@ -223,7 +228,7 @@ class TD3:
         with `explore`, each row's own clipped Gaussian noise (uniform actions during the random warm-up)."""
         c = self.cfg
         shape = (len(obs), *self.act_shape)
-        if explore and c.random_warmup and self.env_steps < c.warmup_steps:
+        if explore and c.random_warmup and self.env_steps - self.warm_from < c.warmup_steps:
             return self._to_env(rng.uniform(-1.0, 1.0, shape).astype(np.float32))
         with torch.no_grad(), acting_precision(self.device, self.inference_dtype):
             a = torch.tanh(self._actor_rows(torch.as_tensor(np.asarray(obs), dtype=torch.float32,
@@ -240,12 +245,18 @@ class TD3:
     def on_env_step(self) -> int:
         """Count one environment step; return how many gradient updates are due now."""
         self.env_steps += 1
-        if self.env_steps <= self.cfg.warmup_steps:
+        if self.env_steps - self.warm_from <= self.cfg.warmup_steps:
             return 0
         self._credit += self.cfg.update_rate
         due = int(self._credit)
         self._credit -= due
         return due
+
+    def warm_again(self) -> int:
+        """Warm up again from here, as a fresh policy does (random actions where random_warmup, no updates
+        for warmup_steps): its replay is empty though it has trained. Returns the steps of the warm-up."""
+        self.warm_from = self.env_steps
+        return self.cfg.warmup_steps
 
     def learn(self, batch: TransitionBatch, rng: np.random.Generator) -> dict[str, float]:
         """One critic update, and every `policy_delay`-th one an actor and target update."""
@@ -291,7 +302,7 @@ class TD3:
         arrays.update(optimizer_arrays("actor_opt", self.actor_opt))
         arrays.update(optimizer_arrays("critic_opt", self.critic_opt))
         arrays["credit"] = np.array(self._credit)
-        return PolicyState(arrays, {"env_steps": self.env_steps, "updates": self.updates})
+        return PolicyState(arrays, counters(self))
 
     def acting_state(self) -> PolicyState:
         """What acting needs (the actor and the counters): the weights a collector pulls."""
@@ -307,5 +318,4 @@ class TD3:
         load_optimizer("actor_opt", self.actor_opt, a)
         load_optimizer("critic_opt", self.critic_opt, a)
         self._credit = float(a.get("credit", 0.0))
-        self.env_steps = int(state.counters["env_steps"])
-        self.updates = int(state.counters["updates"])
+        load_counters(self, state.counters)

@@ -44,15 +44,25 @@ def load_module(prefix: str, module: nn.Module, arrays: dict[str, np.ndarray]) -
                             for k, v in arrays.items() if k.split("/", 1)[0] == prefix})
 
 
+def counters(algo) -> dict[str, int]:
+    """A replay algorithm's step counters: env steps, updates, and where its current warm-up began."""
+    return {"env_steps": algo.env_steps, "updates": algo.updates, "warm_from": algo.warm_from}
+
+
+def load_counters(algo, counters: dict[str, int]) -> None:
+    algo.env_steps = int(counters["env_steps"])
+    algo.updates = int(counters["updates"])
+    algo.warm_from = int(counters.get("warm_from", 0))       # a checkpoint from before warm_again: 0
+
+
 def acting_record(prefix: str, module: nn.Module, algo) -> PolicyState:
     """The acting part of `algo`'s state: the module that chooses actions and the step counters."""
-    return PolicyState(module_arrays(prefix, module), {"env_steps": algo.env_steps, "updates": algo.updates})
+    return PolicyState(module_arrays(prefix, module), counters(algo))
 
 
 def load_acting_record(prefix: str, module: nn.Module, algo, state: PolicyState) -> None:
     load_module(prefix, module, state.arrays)
-    algo.env_steps = int(state.counters["env_steps"])
-    algo.updates = int(state.counters["updates"])
+    load_counters(algo, state.counters)
 
 
 def torch_device(device: str) -> torch.device:

@@ -13,6 +13,23 @@ from emcluster_dist.runner import load_config
 from emcluster_dist.types import UsageError
 
 
+def sb3_td3(a, env, seed: int):
+    """Stable-Baselines3's TD3 with the settings of this system's TD3 config `a` on `env`. Both add their
+    exploration and target noise to actions scaled to [-1, 1] (SB3: scale_action before the noise, the
+    actor's tanh output for the target), so the noise settings pass as they are, whatever the action
+    bounds (multiplying them by the bound gave twice the noise on the pendulum's [-2, 2])."""
+    from stable_baselines3 import TD3 as SB3TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    n_act = env.action_space.shape[0]
+    return SB3TD3("MlpPolicy", env, learning_rate=a.lr, buffer_size=a.buffer_capacity, batch_size=a.batch_size,
+                  learning_starts=a.warmup_steps, tau=a.tau, gamma=a.gamma, train_freq=1,
+                  gradient_steps=max(1, round(a.update_rate)), policy_delay=a.policy_delay,
+                  target_policy_noise=a.target_noise, target_noise_clip=a.noise_clip,
+                  action_noise=NormalActionNoise(np.zeros(n_act), np.full(n_act, a.exploration_noise)),
+                  policy_kwargs={"net_arch": list(a.hidden)}, seed=seed, device="cpu", verbose=0)
+
+
 def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int, stream) -> list[tuple[int, float]]:
     """Stable-Baselines3 TD3 with `cfg`'s settings (the RL Zoo's for BipedalWalker-v3) on the task's own
     environment, evaluated greedily on `episodes` episodes every `every` steps; checkpointed (model and
@@ -23,15 +40,12 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
     import torch
     from stable_baselines3 import TD3 as SB3TD3
     from stable_baselines3.common.logger import configure as configure_sb3_logger
-    from stable_baselines3.common.noise import NormalActionNoise
 
     from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
 
     a, env_id = cfg.algorithm, cfg.tasks.envs[0]
     torch.set_num_threads(a.torch_threads)
     env, evaluation = gym.make(env_id), gym.make(env_id)
-    half = float(env.action_space.high[0])
-    n_act = env.action_space.shape[0]
     curve_path, model_path, buffer_path = out / "curve.json", out / "model.zip", out / "replay.pkl"
     curve: list[tuple[int, float]] = []
     if curve_path.exists() and model_path.exists() and buffer_path.exists():
@@ -40,12 +54,7 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
         model.load_replay_buffer(buffer_path)
         print(f"  sb3: continuing from {model.num_timesteps:,} steps", file=stream, flush=True)
     else:
-        model = SB3TD3("MlpPolicy", env, learning_rate=a.lr, buffer_size=a.buffer_capacity, batch_size=a.batch_size,
-                       learning_starts=a.warmup_steps, tau=a.tau, gamma=a.gamma, train_freq=1,
-                       gradient_steps=max(1, round(a.update_rate)), policy_delay=a.policy_delay,
-                       target_policy_noise=a.target_noise * half, target_noise_clip=a.noise_clip * half,
-                       action_noise=NormalActionNoise(np.zeros(n_act), np.full(n_act, a.exploration_noise * half)),
-                       policy_kwargs={"net_arch": list(a.hidden)}, seed=seed, device="cpu", verbose=0)
+        model = sb3_td3(a, env, seed)
     # SB3 otherwise makes a new logger folder in the system's temp directory at every learn() call
     model.set_logger(configure_sb3_logger(str(out / "log"), []))
     rng = np.random.default_rng(seed)

@@ -11,8 +11,23 @@ if TYPE_CHECKING:
 ONLINE = ("tabular_q",)          # algorithms that learn from each step as it comes: no replay, no torch
 
 
+def inexact_resume(cfg: Config) -> list[str]:
+    """What keeps a resume of this run from reproducing the uninterrupted run, one phrase each (none:
+    a resume is exact; docs/fault-tolerance.md)."""
+    out = []
+    if cfg.algorithm.kind not in ONLINE and not cfg.replay.persist:
+        out.append("replay.persist is off (a resumed or replaced replay starts empty and warms up again)")
+    if cfg.runtime.collectors and cfg.runtime.collector_order == "arrival":
+        out.append("runtime.collector_order is arrival (collectors' rounds meet the updates as timing has it)")
+    return out
+
+
 def check_across(cfg: Config) -> None:
     a, r = cfg.algorithm, cfg.runtime
+    if cfg.replay.persist is None:
+        # the default, resolved once here so that config.yaml says it: the replay on disk wherever there
+        # is a replay actor to write it, and so a resume that is exact (docs/fault-tolerance.md)
+        cfg.replay.persist = bool(cfg.replay.actor and a.kind not in ONLINE)
     if r.learner_gpus > 0 and a.kind in ONLINE:
         raise ConfigError(f"runtime.learner_gpus: {a.kind} runs on the CPU; set it to 0")
     if r.collectors and not (cfg.replay.actor and a.kind not in ONLINE):

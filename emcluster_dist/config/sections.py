@@ -80,8 +80,8 @@ class ReplayConfig:
     """Transitions the learner sends to its replay actor per call."""
     prefetch: int = bounded(32, ge=1)
     """Batches fetched per sample call; the next call is in flight while these train."""
-    persist: bool = False
-    """Write every transition to the run directory (replay/policy_NNN/, Arrow IPC segments, in the background) so that a resume or a restarted replay actor gets the buffer back exactly; needs replay.actor."""
+    persist: bool | None = None
+    """Write every transition to the run directory (replay/policy_NNN/, Arrow IPC segments, in the background, each M-step's new rows only) so that a resume or a restarted replay actor gets the buffer back exactly; needs replay.actor. null, the default: on wherever the algorithm has a replay and replay.actor is on (the saved config.yaml says which). false: a resume, or a replay actor replaced, starts from an empty replay and warms up again (said at start and when it happens, and recorded in summary.json): the run is not exact."""
     segment_rows: int = bounded(50_000, ge=1)
     """Transitions per segment file when persisting."""
 
@@ -126,8 +126,8 @@ class RuntimeConfig:
     """GPUs per collector actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
     collector_sync_steps: int = bounded(1000, ge=1)
     """Env steps a collector plays per round; each round starts with the learner's newest weights."""
-    collector_order: Literal["arrival", "fixed"] = "arrival"
-    """How a learner takes its collectors' rounds: arrival, each as it comes back, the collectors writing straight into the replay actor (fastest; the interleaving of data and updates depends on timing, so a run is not bit-reproducible); fixed, in the order handed out, each taken only when the updates owed for the earlier ones are done, the learner adding the round's steps to the replay itself: a run is bit-reproducible and a redone or resumed M-step identical (docs/fault-tolerance.md), at the cost of the data's extra hop through the learner and of waiting on each round in turn."""
+    collector_order: Literal["arrival", "fixed"] = "fixed"
+    """How a learner takes its collectors' rounds: fixed, the default, in the order handed out, each taken only when the updates owed for the earlier ones are done, the learner adding the round's steps to the replay itself: a run is bit-reproducible and a redone or resumed M-step identical (docs/fault-tolerance.md), at the cost of the data's extra hop through the learner and of waiting on each round in turn (docs/scaling.md measures it); arrival, each as it comes back, the collectors writing straight into the replay actor (the interleaving of data and updates depends on timing, so a run is not bit-reproducible and a resume is not exact)."""
     include_dashboard: bool = False
     """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
     start_timeout_s: float | None = bounded(None, gt=0.0)
@@ -136,8 +136,8 @@ class RuntimeConfig:
     def check(self) -> None:
         if self.collector_gpus > 0 and not self.collectors:
             raise ConfigError("runtime.collector_gpus: set runtime.collectors too")
-        if self.collector_order != "arrival" and not self.collectors:
-            raise ConfigError("runtime.collector_order: set runtime.collectors too")
+        if self.collector_order == "arrival" and not self.collectors:
+            raise ConfigError("runtime.collector_order: arrival orders collectors' rounds; set runtime.collectors too")
         for key in ("learner_gpus", "evaluator_gpus", "collector_gpus"):
             gpus = getattr(self, key)
             if gpus > 1 and gpus != int(gpus):

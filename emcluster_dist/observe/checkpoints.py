@@ -73,6 +73,7 @@ class CheckpointStore:
             "format": FORMAT, "iteration": loop.iteration, "env_steps": loop.env_steps,
             "eval_steps": loop.eval_steps, "eval_steps_full": loop.eval_steps_full, "wall_time_s": loop.wall_time_s,
             "policy_counters": [s.counters for s in states],
+            "resumes": loop.resumes, "warmed_again": loop.warmed_again,
         }, indent=2).encode()
         manifest = json.dumps({"format": FORMAT, "files": {n: _sha256(b) for n, b in files.items()}},
                               indent=2).encode()
@@ -148,7 +149,9 @@ class CheckpointStore:
                          # a checkpoint from before racing E-steps: every E-step was full
                          eval_steps_full=int(meta.get("eval_steps_full", meta["eval_steps"])),
                          wall_time_s=float(meta["wall_time_s"]),
-                         returns=list(returns), assignments=list(assignments))
+                         returns=list(returns), assignments=list(assignments),
+                         # a checkpoint from before these records: none known
+                         resumes=list(meta.get("resumes", [])), warmed_again=list(meta.get("warmed_again", [])))
         return Checkpoint(path, loop, states)
 
     def latest(self, warn=print) -> Checkpoint | None:

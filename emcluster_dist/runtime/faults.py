@@ -6,6 +6,7 @@ import re
 import sys
 import threading
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import ray
@@ -82,6 +83,29 @@ class ReplayLost(RunError):
 # what a stopped run keeps: a stop before the first checkpoint has none to resume from
 AFTER_LOSS = ("continue with --resume, from the last checkpoint (intact; a run stopped before its first "
               "checkpoint starts over)")
+
+
+class RunDirectoryNotShared(RunError):
+    """replay.persist, and a replay actor on a node that does not see the driver's run directory: its
+    segments would land on that node's own disk, where a resume or a replacement elsewhere cannot
+    find them. A deployment's error: exit 2, as a config's."""
+
+    exit_code = 2
+
+
+def replays_see(replays: list, run_dir, answer: Callable) -> list[int]:
+    """The policies whose replay actor does not see a file the driver has just written in `run_dir`
+    (`answer` gets the actors' answers, with the actor-call deadline)."""
+    import os
+    import uuid
+
+    probe = Path(run_dir) / f".shared-{uuid.uuid4().hex}"
+    probe.touch()
+    try:
+        seen = answer([r.__ray_call__.remote(lambda _, p=str(probe): os.path.exists(p)) for r in replays])
+    finally:
+        probe.unlink(missing_ok=True)
+    return [policy for policy, ok in enumerate(seen) if not ok]
 
 
 class ActorHung(RunError):

@@ -17,8 +17,9 @@ from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime import actors as actor_life
 from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
-from emcluster_dist.runtime.faults import (AFTER_LOSS, ActorHung, FailureBudget, ReplayLost, StallWatch,
-                                          WorkerStartFailed, failure_of, restore_floor_s, run_error_inside)
+from emcluster_dist.runtime.faults import (AFTER_LOSS, ActorHung, FailureBudget, ReplayLost, RunDirectoryNotShared,
+                                          StallWatch, WorkerStartFailed, failure_of, replays_see, restore_floor_s,
+                                          run_error_inside)
 from emcluster_dist.runtime import placement
 from emcluster_dist.runtime.placement import Placement
 from emcluster_dist.runtime.pool import ActorPool
@@ -114,6 +115,8 @@ class RayWorkers:
         except actor_life.ActorsNotPlaced:
             self.close()
             raise
+        if cfg.replay.persist and self.replays:
+            self._check_run_directory_shared()
         self.pool = ActorPool(self.evaluators, make_actor=self._make_evaluator, budget=self.budget,
                               timeout_s=cfg.faults.eval_timeout_s, name="evaluator",
                               start=lambda actor: self._wait_started([self._ask_of(actor)]),
@@ -121,6 +124,18 @@ class RayWorkers:
         self.states: list[PolicyState] = self._answer([learner.get_state.remote() for learner in self.learners],
                                                       "a learner's first get_state")
         self._state_refs: list[ray.ObjectRef] | None = None
+
+    def _check_run_directory_shared(self) -> None:
+        run_dir = self.replay_segments(0).root.parent.parent      # RUN_DIR/replay/policy_000
+        blind = replays_see(self.replays, run_dir,
+                            lambda refs: self._answer(refs, "a replay actor's look at the run directory"))
+        if blind:
+            self.close()
+            raise RunDirectoryNotShared(
+                f"replay.persist: the replay actor of policy {blind[0]} runs on a node that does not see the run "
+                f"directory {run_dir} (that node has its own disk there, where a resume elsewhere would not find the "
+                "replay): put the run directory on storage every node mounts at the same path (docs/deploying.md), "
+                "or set replay.persist=false")
 
     @classmethod
     def start(cls, cfg: Config, n_policies: int, replay_segments: Callable[[int], Any] | None = None,

@@ -102,6 +102,11 @@ class RemoteReplay:
             self.flush()
             self.actor.abandon.remote(task, self._stream_of(slot))
 
+    def size(self) -> int:
+        """The rows the replay holds, this client's pending ones sent first."""
+        self.flush()
+        return int(ray.get(self.actor.size.remote()))
+
     def drain(self) -> None:
         """End of an M-step: send the pending steps and drop prefetched batches, so that the next
         M-step's batches depend only on its own stream (a resumed or redone M-step draws the same)."""

@@ -1,5 +1,7 @@
-"""The kill -9 resume variants beyond the gate's (tests/system/test_resume_e2e.py): TD3 with its replay
-on disk, and tabular Q killed while an E-step and an M-step run at once."""
+"""The kill -9 resume variants beyond the gate's (tests/system/test_resume_e2e.py): the shipped
+off-policy configs as they are (no replay or collector setting given: the replay on disk and collectors
+in fixed order by default) on TD3 and on IQN's Atari path with its collector, and tabular Q killed while
+an E-step and an M-step run at once."""
 
 import pytest
 
@@ -8,16 +10,20 @@ from conftest import CONFIGS, PENDULUM, kill_9_and_resume
 
 GRID = CONFIGS / "corner_grid.yaml"
 
-# One policy on both pendulums: a learner and its persisted replay, as few actors as this resume needs.
-TD3_PERSISTED = [f"--set={kv}" for kv in (*PENDULUM, "em.n_policies=1", "replay.persist=true",
-                                            "replay.segment_rows=150", "em.iterations=4", "runtime.num_cpus=2")]
+# One policy on both pendulums, the config's own replay settings: a learner and its replay actor
+TD3_DEFAULTS = [f"--set={kv}" for kv in (*PENDULUM, "em.n_policies=1", "em.iterations=4", "runtime.num_cpus=2")]
+# The Atari smoke at a reduced budget, its collector and its replay settings as shipped
+ATARI_DEFAULTS = [f"--set={kv}" for kv in ("em.n_policies=1", "em.steps_per_m_step=300", "em.eval_steps=60",
+                                             "algorithm.min_replay=100", "runtime.collector_sync_steps=100",
+                                             "em.iterations=4", "runtime.num_cpus=2")]
 
 
 @pytest.mark.ray
 @pytest.mark.parametrize("config,args,kill_after", [
-    (CONFIGS / "pendulum.yaml", TD3_PERSISTED, 2),        # TD3 with its replay on disk resumes exactly too
+    (CONFIGS / "pendulum.yaml", TD3_DEFAULTS, 2),         # TD3 resumes exactly with the shipped defaults
+    (CONFIGS / "atari_smoke.yaml", ATARI_DEFAULTS, 2),    # IQN on Atari, a frame replay fed by a collector
     # killed while an E-step and an M-step run at once (every iteration after the first overlaps)
     (GRID, ["--set", "em.iterations=15", "--set", "runtime.num_cpus=2", "--set", "em.schedule=overlap"], 5),
-], ids=["td3-persisted-replay", "tabular-overlap"])
+], ids=["td3-defaults", "iqn-atari-collector-defaults", "tabular-overlap"])
 def test_resume_after_kill_9_variants(tmp_path, config, args, kill_after):
     kill_9_and_resume(tmp_path, config, args, kill_after)

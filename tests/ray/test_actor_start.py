@@ -115,3 +115,34 @@ def test_close_kills_every_actor_made_and_gives_their_cpus_back(ray_local):
         ray.get(first.__ray_ready__.remote(), timeout=30)
     again = RayWorkers.start(cfg, 4)                        # the whole cluster again, at once
     again.close()
+
+
+def test_with_the_replay_on_disk_every_replay_actor_must_see_the_run_directory(ray_local, tmp_path, monkeypatch):
+    """replay.persist (the default): each replay actor looks for a file the driver has just written in
+    the run directory. On one machine all see it (and the file is gone after); where one does not (a
+    node with its own disk at that path, where a resume elsewhere would not find its segments) the
+    start stops with one line, its actors closed."""
+    from emcluster_dist.runtime import ray_workers as rw
+    from emcluster_dist.runtime.faults import RunDirectoryNotShared
+
+    from conftest import PENDULUM, ray_workers
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "runtime.evaluators=1"])
+    assert cfg.replay.persist
+    run = tmp_path / "run"
+    run.mkdir()
+    looked = []
+    real = rw.replays_see
+    monkeypatch.setattr(rw, "replays_see", lambda *a: looked.append(real(*a)) or looked[-1])
+    ray_workers(cfg, 2, run_dir=run).close()
+    assert looked == [[]] and not list(run.iterdir())       # both saw it; the file is removed
+
+    monkeypatch.setattr(rw, "replays_see", lambda replays, run_dir, answer: [1])
+    with pytest.raises(RunDirectoryNotShared) as e:
+        ray_workers(cfg, 2, run_dir=run)
+    assert str(e.value) == (
+        f"replay.persist: the replay actor of policy 1 runs on a node that does not see the run directory {run} "
+        "(that node has its own disk there, where a resume elsewhere would not find the replay): put the run "
+        "directory on storage every node mounts at the same path (docs/deploying.md), or set replay.persist=false")
+    assert e.value.exit_code == 2
+    wait_free(2.0)                                           # every actor of the refused start is gone

@@ -1,5 +1,6 @@
 """A run killed with SIGKILL and resumed, as a user runs it: the gate's case (tabular Q on Ray); the
-TD3-with-persisted-replay and overlapped-schedule variants are in tests/full/test_resume_variants.py."""
+TD3 and IQN-on-Atari variants with the shipped replay defaults, and the overlapped schedule, are in
+tests/full/test_resume_variants.py."""
 
 from conftest import CONFIGS, kill_9_and_resume
 

@@ -1,0 +1,40 @@
+"""`bench walker`'s Stable-Baselines3 side (bench/walker.sb3_td3): the same noise as this system's TD3,
+whatever the action bounds."""
+
+import numpy as np
+
+from emcluster_dist import config as C
+
+from conftest import CONFIGS
+
+
+def test_sb3s_noise_is_this_systems_on_a_minus_2_to_2_action_space():
+    """On the pendulum's [-2, 2] both add their noise in actions scaled to [-1, 1]: the exploration
+    noise's spread, in env units, is sigma times the half-range for both, not twice it for SB3."""
+    import gymnasium as gym
+
+    from emcluster_dist.algorithms import make_algorithm
+    from emcluster_dist.bench.walker import sb3_td3
+    from emcluster_dist.tasks import make_task_set
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", ["algorithm.exploration_noise=0.1", "algorithm.warmup_steps=0"])
+    a = cfg.algorithm
+    env = gym.make("Pendulum-v1")
+    assert float(env.action_space.high[0]) == 2.0
+    model = sb3_td3(a, env, seed=0)
+    assert model.target_policy_noise == a.target_noise and model.target_noise_clip == a.noise_clip
+    # SB3's exploring action around its deterministic one at a fixed observation, many draws
+    obs, _ = env.reset(seed=0)
+    model._last_obs = obs[None]
+    greedy, _ = model.predict(obs[None], deterministic=True)
+    with_noise = np.array([model._sample_action(0, model.action_noise, 1)[0][0, 0] for _ in range(4000)])
+    ours_algo = make_algorithm(a, make_task_set(cfg.tasks), seed=0)
+    ours_greedy = ours_algo.act_batch(obs[None], np.array([0]), False, np.random.default_rng(0))[0, 0]
+    rng = np.random.default_rng(1)
+    ours = np.array([ours_algo.act_batch(obs[None], np.array([0]), True, rng)[0, 0] for _ in range(4000)])
+    # where neither is near a bound (no clipping), the spread is sigma x 2 (the half-range) on both sides
+    if abs(greedy[0, 0]) < 1.0 and abs(ours_greedy) < 1.0:
+        np.testing.assert_allclose(np.std(with_noise - greedy[0, 0]), 0.2, rtol=0.08)
+        np.testing.assert_allclose(np.std(ours - ours_greedy), 0.2, rtol=0.08)
+    else:
+        raise AssertionError(f"untrained actions at a bound ({greedy[0, 0]}, {ours_greedy}): pick another observation")
