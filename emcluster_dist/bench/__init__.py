@@ -16,6 +16,9 @@ atari: frames/s of a batched evaluator actor (several games at once, IQN acting
        single-environment ALE with the same preprocessing; a collector actor
        feeding a frame replay actor; bf16/float32 action agreement; IQN
        updates/s (CPU, GPU).
+persist: what the exact-resume defaults cost: env steps/s of M-steps with the replay on
+       disk and collectors in fixed order against neither, the wait for the disk, and
+       bytes on disk per env step.
 
 One module per benchmark; each exposes the function `emcluster bench WHAT` calls with its parsed
 arguments (an exit code).
@@ -30,5 +33,6 @@ from emcluster_dist.bench.envs import envs
 from emcluster_dist.bench.colocation import colocation
 from emcluster_dist.bench.minatar import minatar
 from emcluster_dist.bench.walker import walker
+from emcluster_dist.bench.persist import persist
 
-__all__ = ["estep", "seeds", "learner", "atari", "plan", "envs", "colocation", "minatar", "walker"]
+__all__ = ["estep", "seeds", "learner", "atari", "plan", "envs", "colocation", "minatar", "walker", "persist"]

@@ -18,19 +18,12 @@ def _sb3_steps_per_s(cfg, steps: int, seed: int) -> float:
     """Stable-Baselines3 TD3 on Pendulum-v1 with the config's sizes; steps/s after its warm-up."""
     import gymnasium as gym
     import torch
-    from stable_baselines3 import TD3 as SB3TD3
-    from stable_baselines3.common.noise import NormalActionNoise
+
+    from emcluster_dist.bench.walker import sb3_td3
 
     a = cfg.algorithm
     torch.set_num_threads(a.torch_threads)
-    env = gym.make("Pendulum-v1")
-    half_range = float(env.action_space.high[0])
-    model = SB3TD3("MlpPolicy", env, learning_rate=a.lr, buffer_size=a.buffer_capacity, batch_size=a.batch_size,
-                   learning_starts=a.warmup_steps, tau=a.tau, gamma=a.gamma, train_freq=1,
-                   gradient_steps=max(1, round(a.update_rate)), policy_delay=a.policy_delay,
-                   target_policy_noise=a.target_noise * half_range, target_noise_clip=a.noise_clip * half_range,
-                   action_noise=NormalActionNoise(np.zeros(1), np.full(1, a.exploration_noise * half_range)),
-                   policy_kwargs={"net_arch": list(a.hidden)}, seed=seed, device="cpu", verbose=0)
+    model = sb3_td3(a, gym.make("Pendulum-v1"), seed)
     model.learn(a.warmup_steps + 200)                      # past its warm-up, as the others are
     start = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)

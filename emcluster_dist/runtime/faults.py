@@ -99,6 +99,7 @@ def replays_see(replays: list, run_dir, answer: Callable) -> list[int]:
     import os
     import uuid
 
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
     probe = Path(run_dir) / f".shared-{uuid.uuid4().hex}"
     probe.touch()
     try:

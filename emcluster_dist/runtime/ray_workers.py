@@ -124,6 +124,10 @@ class RayWorkers:
         self.states: list[PolicyState] = self._answer([learner.get_state.remote() for learner in self.learners],
                                                       "a learner's first get_state")
         self._state_refs: list[ray.ObjectRef] | None = None
+        # replay.persist: each replay's write to disk of what the last M-step added, asked for as the M-step
+        # ends and waited for when needed (the next M-step, a checkpoint), so that it overlaps the E-step and
+        # a replay lost between M-steps whose write had finished is replaced from disk, not the run stopped
+        self._persisting: list[ray.ObjectRef] | None = None
 
     def _check_run_directory_shared(self) -> None:
         run_dir = self.replay_segments(0).root.parent.parent      # RUN_DIR/replay/policy_000
@@ -372,6 +376,8 @@ class RayWorkers:
             results[policy].metrics["replay_size"] = float(size)
         self.states = states
         self._state_refs = None
+        if self.cfg.replay.persist:
+            self._persisting = [r.persist.remote() for r in self.replays]
         return [results[policy] for policy in chosen]
 
     def _run_m_steps(self, iteration: int, running: dict, watch: StallWatch, results: list, states: list,
@@ -437,8 +443,10 @@ class RayWorkers:
 
     def _persist(self) -> list[int]:
         """Every replay's rows on disk; their counts. A replay actor that died between M-steps has lost
-        rows not yet on disk: the run stops, and a resume restores from the last checkpoint."""
-        refs = [r.persist.remote() for r in self.replays]
+        rows not yet on disk: the run stops, and a resume restores from the last checkpoint; one whose
+        write asked for at the end of the last M-step had finished has them all on disk, and is replaced
+        from there when the next M-step finds it dead."""
+        refs, self._persisting = self._persisting or [r.persist.remote() for r in self.replays], None
         deadline = self.cfg.faults.m_step_stall_s
         rows = []
         for policy, ref in enumerate(refs):
@@ -454,6 +462,7 @@ class RayWorkers:
 
     def set_states(self, states: list[PolicyState]) -> None:
         """Load checkpointed states into the learners (and replays, with `replay.persist`)."""
+        self._persisting = None
         if self.cfg.replay.persist:
             wanted = [int(s.counters.get("replay_rows", 0)) for s in states]
             refs = [r.restore.remote(rows) for r, rows in zip(self.replays, wanted)]

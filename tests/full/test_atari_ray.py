@@ -14,14 +14,14 @@ pytest.importorskip("ale_py")
 def test_collectors_on_ray_store_every_atari_episode_whole_in_the_frame_replay(ray_local):
     import ray
 
-    from emcluster_dist.runtime.ray_workers import RayWorkers
+    from conftest import ray_workers
 
     from conftest import CONFIGS
 
     cfg = C.load(CONFIGS / "atari_smoke.yaml", ["runtime.collectors=2", "runtime.collector_sync_steps=40",
                                                 "tasks.max_episode_steps=60", "algorithm.min_replay=100",
                                                 "em.steps_per_m_step=200", "em.n_policies=1"])
-    workers = RayWorkers.start(cfg, 1)
+    workers = ray_workers(cfg, 1)
     try:
         (result,) = workers.train(0, np.array([0, 0]))
         replay = workers.replays[0]

@@ -22,11 +22,13 @@ def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_
     import ray
 
     from emcluster_dist.driver import Driver
-    from emcluster_dist.runtime import ray_workers as rw
     from emcluster_dist.tasks import make_task_set
 
+    # arrival order, the collectors writing straight into the replay actor (the default, fixed order, is
+    # what the MinAtar smoke runs here and tests/full/test_collectors_full.py checks for identical runs)
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.iterations=1", "runtime.collectors=2", "em.n_policies=1",
-                                             "runtime.collector_sync_steps=50", "em.steps_per_m_step=400"])
+                                             "runtime.collector_sync_steps=50", "em.steps_per_m_step=400",
+                                             "runtime.collector_order=arrival"])
 
     def second_round_of_iteration_1(self, calls, args):     # collect(iteration, ...); a closure: Ray ships it by value
         self.rounds_in_1 = getattr(self, "rounds_in_1", 0) + (args[0] == 1)
@@ -35,7 +37,7 @@ def test_on_ray_collectors_feed_the_replay_the_learner_keeps_its_schedule_and_a_
     # one collector dies inside its second round of the M-step of iteration 1
     conftest.dying(monkeypatch, "CollectorActor", Collector, "collect", second_round_of_iteration_1,
                    tmp_path / "died")
-    workers = rw.RayWorkers.start(cfg, 1)
+    workers = conftest.ray_workers(cfg, 1)
     try:
         assert [len(c) for c in workers.collectors] == [2]
         obs = RecordingObserver()

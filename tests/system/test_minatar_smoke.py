@@ -38,5 +38,6 @@ def test_the_minatar_smoke_config_runs_em_with_iqn_on_ray(tmp_path, capfd):
     table = cli(capfd, "analyse", "scores", tmp_path / "r", "--target", "-100")
     assert table.returncode == 0, table.stderr
     (row,) = [line for line in table.stdout.splitlines() if line.startswith("r ")]
-    assert row.endswith("5 of 5") and f"{summary['held_out_returns'][1]:.2f} ({summary['returns'][1]:.2f})" in row
-    assert len(re.split(r"\s{2,}", row.strip())) == 1 + 5 + 1          # the run, a cell per game, the count: apart
+    # the count, and how the run was made: uninterrupted
+    assert row.endswith("5 of 5  whole") and f"{summary['held_out_returns'][1]:.2f} ({summary['returns'][1]:.2f})" in row
+    assert len(re.split(r"\s{2,}", row.strip())) == 1 + 5 + 2     # the run, a cell per game, the count, made: apart

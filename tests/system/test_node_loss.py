@@ -74,12 +74,14 @@ def test_a_learner_and_its_replay_share_a_node_and_are_replaced_together_when_it
     lines = dict(l.split(" ", 1) for l in out.stdout.splitlines() if l.startswith("RESULT_"))
     assert "RESULT_after" in lines, out.stdout[-3000:] + out.stderr[-3000:]
     assert lines["RESULT_before"] == "together True groups True", lines
-    # the node of policy 0's pair is lost: the learners on it fail their M-step (one failure each),
-    # and are replaced together with their replays on the node left (empty: no replay.persist)
+    # the node of policy 0's pair is lost between M-steps: the learners on it fail their next M-step (one
+    # failure each) and are replaced together with their replays on the node left, each replay restored
+    # from disk (the default replay.persist; its write had finished as the M-step before ended), so every
+    # replay holds both M-steps' 300 rows
     after = lines["RESULT_after"]
-    assert after.startswith("together True moved True failures "), out.stdout[-2000:]
+    assert after.startswith("together True moved True sizes True failures "), out.stdout[-2000:]
     lost = int(after.split()[-1])
-    assert lost in (1, 2) and out.stderr.count("was lost and starts empty") == lost, out.stderr[-2000:]
+    assert lost in (1, 2) and "was lost and starts empty" not in out.stderr, out.stderr[-2000:]
 
 
 # Two policies of TD3 with replay actors on a cluster of a CPU-less head and two 2-CPU nodes; between
@@ -92,14 +94,14 @@ from ray.cluster_utils import Cluster
 from emcluster_dist import config as C
 from emcluster_dist.runtime.ray_workers import RayWorkers
 sys.path.insert(0, "tests")
-from conftest import PENDULUM
+from conftest import PENDULUM, ray_workers
 
 cfg = C.load(sys.argv[1], [*PENDULUM, "faults.max_failures=4", "runtime.learner_cpus=0.4", "runtime.evaluator_cpus=0.4",
                            "runtime.start_timeout_s=60"])   # all of it fits on one node
 cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 0})
 nodes = [cluster.add_node(num_cpus=2), cluster.add_node(num_cpus=2)]
 ray.init(address=cluster.address, logging_level="ERROR")
-workers = RayWorkers.start(cfg, 2)
+workers = ray_workers(cfg, 2)          # the replay on disk (the default): in a temporary directory
 plan = np.array([0, 1])
 workers.train(0, plan)
 where = workers.nodes()
@@ -113,8 +115,9 @@ other = next(n for n in nodes if n is not lost)
 cluster.remove_node(lost)
 workers.train(1, plan)
 where_after = workers.nodes()
+sizes = ray.get([r.size.remote() for r in workers.replays])
 print("RESULT_after together", where_after["learner"] == where_after["replay"], "moved",
-      where_after["learner"][0] == other.node_id, "failures", len(workers.budget.events))
+      where_after["learner"][0] == other.node_id, "sizes", sizes == [600, 600], "failures", len(workers.budget.events))
 print("EVENTS", where, where_after, workers.budget.events)
 workers.close()
 """
