@@ -66,9 +66,12 @@ head_node_type: head
 
 # /runs on every host, before its container starts, owned by the image's ray user (uid 1000, gid
 # 100), and mounted into the container (run_options). As it stands each node has its own /runs,
-# which is enough for a run whose files only the driver writes (it runs on the head). With
-# replay.persist, or to resume a driver on another node, every node must see the same files:
-# mount shared storage there, e.g. EFS (uncomment and put your file system's id):
+# which is enough only for a run whose files the driver alone writes (it runs on the head). The
+# replay on disk (replay.persist, on by default for replay algorithms: exact resumes) is written by
+# each replay actor on its worker, and a resume of a driver on another node reads the same files:
+# every node must see them. Mount shared storage there, e.g. EFS (uncomment and put your file
+# system's id); without it a run with its replay on disk stops at start with one line (or set
+# replay.persist=false):
 initialization_commands:
   - sudo mkdir -p /runs
   # - sudo mount -t nfs4 -o nfsvers=4.1,hard,timeo=600 fs-XXXXXXXX.efs.us-west-2.amazonaws.com:/ /runs

@@ -69,6 +69,8 @@ class Learner:
         self.algo = make_algorithm(cfg.algorithm, self.task_set,
                                    seeding.rng(cfg.seed, "init", policy).integers(2**31), device,
                                    self.acting.dtype)
+        if self.algo.uses_replay:
+            self.algo.make_optimizers()
         # replay.Replay: a replay actor's client the runtime hands in, or the policy's replay in this process
         self.replay = replay
         if self.algo.uses_replay and replay is None:

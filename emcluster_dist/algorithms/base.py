@@ -70,6 +70,10 @@ class ReplayAlgorithm(Algorithm, Protocol):
         """One gradient update from `batch`; returns scalar metrics."""
         ...
 
+    def make_optimizers(self) -> None:
+        """Make the optimizers now: a learner does as it starts (acting actors never make them)."""
+        ...
+
     def warm_again(self) -> int:
         """Warm up again from the current step, as a fresh policy does (its replay was found empty
         though it has trained); returns the warm-up's steps. The counters record it."""

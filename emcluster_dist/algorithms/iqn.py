@@ -220,6 +220,10 @@ class IQN:
         """Made on first use, in the learner (td3.TD3.actor_opt says why)."""
         return torch.optim.Adam(self.online.parameters(), lr=self.cfg.lr, eps=self.cfg.adam_eps)
 
+    def make_optimizers(self) -> None:
+        """Make the optimizer now (td3.TD3.make_optimizers)."""
+        self.opt
+
     @property
     def batch_size(self) -> int:
         return self.cfg.batch_size

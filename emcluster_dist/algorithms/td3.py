@@ -171,6 +171,11 @@ class TD3:
     def critic_opt(self) -> torch.optim.Optimizer:
         return torch.optim.Adam([*self.critic1.parameters(), *self.critic2.parameters()], lr=self.cfg.lr, fused=True)
 
+    def make_optimizers(self) -> None:
+        """Make the optimizers now (a learner, as it starts: within the actor start's deadline, not
+        inside its first call's)."""
+        self.actor_opt, self.critic_opt
+
     @property
     def size(self) -> str:
         """Network widths and trainable parameters, for the run's start-up line."""
