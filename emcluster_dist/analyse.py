@@ -219,9 +219,9 @@ def scores(args) -> int:
               + (f"  tasks >= {args.target:g}" if norm else "") + "  made")
         for name, cells, tail in table:
             print(f"{name:<{first}}" + "".join(f"{text:>{cell}}" for text in cells) + tail)
-    print(MADE_LEGEND)
     if norm and len(groups) > 1:
         print(f"over the {len(groups)} task lists: {reached_all} of {known_all} (run, task) pairs at >= {args.target:g}")
+    print(MADE_LEGEND)
     return 0
 
 

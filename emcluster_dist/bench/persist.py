@@ -13,7 +13,6 @@ checkpoint waits), and the bytes on disk per env step; and each setting's env st
 
 from __future__ import annotations
 
-import shutil
 import statistics
 import tempfile
 import time
@@ -64,13 +63,12 @@ def persist(args) -> int:
     per_step: list[float] = []
     plan = np.zeros(1, dtype=np.int64)
     cluster.connect(cfg.runtime)
-    root = Path(tempfile.mkdtemp(prefix="emcluster-bench-persist-"))
+    temporary = tempfile.TemporaryDirectory(prefix="emcluster-bench-persist-")
+    root = Path(temporary.name)
     try:
         workers = {}
-        for name, c in configs.items():
-            run_dir = root / name
-            run_dir.mkdir()
-            workers[name] = RayWorkers.start(c, 1, replay_segments=segment_files_in(run_dir)
+        for name, c in configs.items():       # the replay actor makes its directory (observe.replay_segments)
+            workers[name] = RayWorkers.start(c, 1, replay_segments=segment_files_in(root / name)
                                              if c.replay.persist else None)
         try:
             it = 0
@@ -96,7 +94,7 @@ def persist(args) -> int:
                 ws.close()
     finally:
         cluster.shutdown()
-        shutil.rmtree(root, ignore_errors=True)
+        temporary.cleanup()
     med = {k: statistics.median(v) for k, v in rates.items()}
     words = {"off": "no replay on disk" + (", collectors in arrival order" if collectors else ""),
              "fixed": "no replay on disk, collectors in fixed order",

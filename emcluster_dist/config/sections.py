@@ -127,7 +127,7 @@ class RuntimeConfig:
     collector_sync_steps: int = bounded(1000, ge=1)
     """Env steps a collector plays per round; each round starts with the learner's newest weights."""
     collector_order: Literal["arrival", "fixed"] = "fixed"
-    """How a learner takes its collectors' rounds: fixed, the default, in the order handed out, each taken only when the updates owed for the earlier ones are done, the learner adding the round's steps to the replay itself: a run is bit-reproducible and a redone or resumed M-step identical (docs/fault-tolerance.md), at the cost of the data's extra hop through the learner and of waiting on each round in turn (docs/scaling.md measures it); arrival, each as it comes back, the collectors writing straight into the replay actor (the interleaving of data and updates depends on timing, so a run is not bit-reproducible and a resume is not exact)."""
+    """How a learner takes its collectors' rounds: fixed, the default, in the order handed out, each taken only when the updates owed for the earlier ones are done, the learner adding the round's steps to the replay itself: a run is bit-reproducible and a redone or resumed M-step identical (docs/fault-tolerance.md), at the cost of the data's extra hop through the learner and of waiting on each round in turn (docs/scaling.md measures it); arrival, each as it comes back, the collectors writing straight into the replay actor (the interleaving of data and updates depends on timing, so a run is not bit-reproducible and a resume is not exact). Without collectors it has no effect (runs saved before fixed became the default say arrival)."""
     include_dashboard: bool = False
     """Start the Ray dashboard with a local instance (bound to 127.0.0.1)."""
     start_timeout_s: float | None = bounded(None, gt=0.0)
@@ -136,8 +136,6 @@ class RuntimeConfig:
     def check(self) -> None:
         if self.collector_gpus > 0 and not self.collectors:
             raise ConfigError("runtime.collector_gpus: set runtime.collectors too")
-        if self.collector_order == "arrival" and not self.collectors:
-            raise ConfigError("runtime.collector_order: arrival orders collectors' rounds; set runtime.collectors too")
         for key in ("learner_gpus", "evaluator_gpus", "collector_gpus"):
             gpus = getattr(self, key)
             if gpus > 1 and gpus != int(gpus):

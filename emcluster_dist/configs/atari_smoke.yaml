@@ -32,3 +32,8 @@ runtime:
   evaluators: 1
   collectors: 1
   collector_sync_steps: 250
+replay:
+  # the replay on disk (replay.persist, on by default): a frame replay holds the log rows not yet in a
+  # segment in memory, two frames each and their copy on the way to disk: 4 x 10,000 x 7,056 bytes =
+  # 282 MB per replay actor at this size (50,000 rows, the default, would be 1.4 GB)
+  segment_rows: 10000

@@ -1,6 +1,7 @@
 """The run directory: config.yaml, tb/, metrics/, checkpoints/, summary.json."""
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 from pathlib import Path
@@ -144,3 +145,19 @@ def optimal_returns(run_dirs) -> dict[str, dict[str, float]]:
         if all(b is not None for b in best):
             out[d.name] = dict(zip(task_set.names, best))
     return out
+
+
+@contextlib.contextmanager
+def shared_probe(run_dir: Path):
+    """A file, new in `run_dir` (made if need be) for as long as the block runs, for workers on other
+    nodes to look for (runtime.faults.replays_see): one that does not see it has no view of the run
+    directory."""
+    import uuid
+
+    Path(run_dir).mkdir(parents=True, exist_ok=True)
+    probe = Path(run_dir) / f".shared-{uuid.uuid4().hex}"
+    probe.touch()
+    try:
+        yield probe
+    finally:
+        probe.unlink(missing_ok=True)

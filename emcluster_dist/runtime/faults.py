@@ -6,7 +6,6 @@ import re
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import ray
@@ -97,15 +96,11 @@ def replays_see(replays: list, run_dir, answer: Callable) -> list[int]:
     """The policies whose replay actor does not see a file the driver has just written in `run_dir`
     (`answer` gets the actors' answers, with the actor-call deadline)."""
     import os
-    import uuid
 
-    Path(run_dir).mkdir(parents=True, exist_ok=True)
-    probe = Path(run_dir) / f".shared-{uuid.uuid4().hex}"
-    probe.touch()
-    try:
+    from emcluster_dist.observe.run_dir import shared_probe
+
+    with shared_probe(run_dir) as probe:
         seen = answer([r.__ray_call__.remote(lambda _, p=str(probe): os.path.exists(p)) for r in replays])
-    finally:
-        probe.unlink(missing_ok=True)
     return [policy for policy, ok in enumerate(seen) if not ok]
 
 

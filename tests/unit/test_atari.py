@@ -162,14 +162,16 @@ def test_the_paper_baselines_hold_as_many_trainable_parameters_as_em(capsys):
     from emcluster_dist.learner import replay_spec
 
     ring = frame_ring_bytes(300_000, (84, 84))
-    assert replay_spec(*loaded["atari12"]).nbytes == 12 * ring
-    assert replay_spec(*loaded["atari12_ppt"]).nbytes == ring and replay_spec(*loaded["atari12_multihead"]).nbytes == 12 * ring
-    # replay.persist: the log rows a replay actor holds until a segment is written, and their copy
-    persisted = load_config("atari12", ["replay.persist=true", "replay.segment_rows=1000"])
-    assert replay_spec(*persisted).nbytes == 12 * ring + 4 * 1000 * 84 * 84
+    # with the replay on disk (the default): the log rows a replay actor holds until a segment is
+    # written (replay.segment_rows, 10,000 in the shipped Atari configs), two frames each, and their copy
+    pending = 4 * 10_000 * 84 * 84
+    assert replay_spec(*loaded["atari12"]).nbytes == 12 * ring + pending
+    assert replay_spec(*loaded["atari12_ppt"]).nbytes == ring + pending
+    assert replay_spec(*loaded["atari12_multihead"]).nbytes == 12 * ring + pending
+    assert replay_spec(*load_config("atari12", ["replay.persist=false"])).nbytes == 12 * ring
     out = capsys.readouterr().out
     assert "agent: 12 policies (per_task), 7,862,360 trainable parameters in all" in out
-    assert "replay: each policy's replay actor asks Ray for 1.97 GiB, on its learner's node" in out
+    assert "replay: each policy's replay actor asks Ray for 2.24 GiB, on its learner's node" in out
 
 
 @pytest.mark.slow

@@ -58,5 +58,7 @@ def test_the_soak_refuses_a_used_directory_and_too_few_kills(tmp_path, capfd):
     out = cli(capfd, "soak", "--set", "em.iterations=10", "--out", tmp_path / "y")
     assert out.returncode == 2 and "the soak needs at least 22 iterations" in out.stderr
     out = cli(capfd, "soak", "corner_grid", "--out", tmp_path / "y")      # no replay, no collectors
-    assert out.returncode == 2 and ("corner_grid: the soak needs replay.persist: true, runtime.collectors >= 1, "
-                                    "runtime.collector_order: fixed") in out.stderr, out.stderr
+    assert out.returncode == 2 and ("corner_grid: the soak needs replay.persist: true, runtime.collectors >= 1 "
+                                    "(every actor kind") in out.stderr, out.stderr
+    out = cli(capfd, "soak", "--set", "runtime.collector_order=arrival", "--out", tmp_path / "y")
+    assert out.returncode == 2 and "the soak needs runtime.collector_order: fixed (" in out.stderr, out.stderr

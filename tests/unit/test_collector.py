@@ -83,6 +83,3 @@ def test_collectors_need_a_replay_actor_and_gpus_need_collectors():
         C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "runtime.collector_gpus=1.5"])
 
 
-def test_collector_order_fixed_needs_collectors():
-    with pytest.raises(C.ConfigError, match="runtime.collector_order: set runtime.collectors too"):
-        C.load(CONFIGS / "pendulum.yaml", ["runtime.collector_order=fixed"])

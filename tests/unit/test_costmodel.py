@@ -75,8 +75,8 @@ def test_the_footprint_counts_each_replays_memory_on_its_groups_node_and_batches
     got = predict(cfg, rates, Layout(cpus=64, evaluators=24, collectors_per_policy=4, learner_updates_per_s=248.0,
                                      episode_steps=1))
     four = footprint(cfg, 4, got)
-    # a ring of 3e5 84x84 frames per game, 12 games a policy can train
-    assert four.replay_bytes == 12 * frame_ring_bytes(300_000, (84, 84))
+    # a ring of 3e5 84x84 frames per game, 12 games a policy can train, and the log rows not yet on disk
+    assert four.replay_bytes == 12 * frame_ring_bytes(300_000, (84, 84)) + 4 * 10_000 * 84 * 84
     assert four.groups_per_node == 1 and four.memory_per_node == four.replay_bytes
     # 32 rows of two 4x84x84 uint8 stacks; 62,500 updates per policy per M-step
     assert four.batch_bytes == 32 * 2 * 4 * 84 * 84 and four.batches == 250_000

@@ -36,10 +36,9 @@ def test_replay_persistence_and_fixed_collectors_are_the_defaults_wherever_there
                                        "as timing has it)"]
     with pytest.raises(ConfigError, match=r"^replay.persist: needs replay.actor"):
         C.load(CONFIGS / "pendulum.yaml", ["replay.actor=false", "replay.persist=true"])
-    with pytest.raises(ConfigError, match=r"^runtime.collector_order: arrival orders collectors' rounds; set "
-                                          r"runtime.collectors too"):
-        C.load(CONFIGS / "pendulum.yaml", ["runtime.collector_order=arrival"])
-    C.load(CONFIGS / "pendulum.yaml", ["runtime.collector_order=fixed"])    # the default, said again: fine
+    # without collectors the order has no effect (a config.yaml saved before fixed was the default says
+    # arrival, and must still load: a resume, analyse, eval)
+    assert inexact_resume(C.load(CONFIGS / "pendulum.yaml", ["runtime.collector_order=arrival"])) == []
 
 
 def _learner(config, overrides):

@@ -111,5 +111,7 @@ def test_analyse_scores_gives_runs_of_other_games_a_table_each_and_counts_over_a
     assert len(headers) == 2 and lines[headers[0]].split()[1] == "asterix" and lines[headers[1]].split()[1] == "breakout"
     random, dqn, _ = REFERENCE_SCORES["asterix"]
     assert f"11.00 (12.50) {(11.0 - random) / (dqn - random):.2f}" in lines[headers[0] + 1]
-    assert lines[headers[0] + 1].endswith("1 of 1") and lines[headers[1] + 1].endswith("0 of 1")
-    assert lines[-1] == "over the 2 task lists: 2 of 3 (run, task) pairs at >= 0.6"
+    # each run's count, then how it was made (a record from before the field, its config exact: `config`)
+    assert lines[headers[0] + 1].endswith("1 of 1  config") and lines[headers[1] + 1].endswith("0 of 1  config")
+    assert lines[-2] == "over the 2 task lists: 2 of 3 (run, task) pairs at >= 0.6"
+    assert lines[-1].startswith("made: whole, run uninterrupted; ")
