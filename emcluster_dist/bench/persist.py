@@ -46,7 +46,8 @@ def persist(args) -> int:
     warm = base.algorithm.warmup_steps if hasattr(base.algorithm, "warmup_steps") else base.algorithm.min_replay
     common = [*([first] if first else []), "em.n_policies=1", "em.strategy=em", "runtime.evaluators=1",
               f"runtime.collectors={collectors}", "runtime.learner_gpus=0", "runtime.collector_gpus=0",
-              "runtime.learner_cpus=null", "runtime.evaluator_cpus=null", "runtime.collector_cpus=null",
+              # every setting's actors alive at once, interleaved: small logical CPU shares that all fit
+              "runtime.learner_cpus=0.1", "runtime.evaluator_cpus=0.1", "runtime.collector_cpus=0.1",
               *args.set, f"em.steps_per_m_step={args.steps}"]
     settings = dict(SETTINGS)
     if collectors:
@@ -98,7 +99,7 @@ def persist(args) -> int:
     med = {k: statistics.median(v) for k, v in rates.items()}
     words = {"off": "no replay on disk" + (", collectors in arrival order" if collectors else ""),
              "fixed": "no replay on disk, collectors in fixed order",
-             "exact": "replay on disk" + (", collectors in fixed order" if collectors else "") + " (the defaults)"}
+             "exact": "the defaults: replay on disk" + (", collectors in fixed order" if collectors else "")}
     for name in configs:
         print(f"{name:>6} ({words[name]}): {med[name]:8.1f} env steps/s, {med[name] / med['off']:.3f} of off; "
               f"then {statistics.median(waits[name]):.3f} s waiting for the disk")
