@@ -37,7 +37,7 @@ def persist(args) -> int:
 
     if args.repeats < 1 or args.steps < 1:
         raise UsageError("--repeats and --steps: must be >= 1")
-    base, _ = load_config(args.config or "walker_stock", args.set)
+    base, _ = load_config(args.config or "walker_stock", ["em.n_policies=1", "em.strategy=em", *args.set])
     if base.algorithm.kind == "tabular_q":
         raise UsageError("bench persist: needs an algorithm with a replay (td3 or iqn), not tabular_q")
     collectors = min(base.runtime.collectors, 1)
