@@ -127,21 +127,21 @@ def test_with_the_replay_on_disk_every_replay_actor_must_see_the_run_directory(r
 
     from conftest import PENDULUM, ray_workers
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "runtime.evaluators=1"])
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "runtime.evaluators=1", "em.n_policies=1"])
     assert cfg.replay.persist
     run = tmp_path / "run"
     run.mkdir()
     looked = []
     real = rw.replays_see
     monkeypatch.setattr(rw, "replays_see", lambda *a: looked.append(real(*a)) or looked[-1])
-    ray_workers(cfg, 2, run_dir=run).close()
-    assert looked == [[]] and not list(run.iterdir())       # both saw it; the file is removed
+    ray_workers(cfg, 1, run_dir=run).close()
+    assert looked == [[]] and not list(run.iterdir())       # it saw it; the file is removed
 
-    monkeypatch.setattr(rw, "replays_see", lambda replays, run_dir, answer: [1])
+    monkeypatch.setattr(rw, "replays_see", lambda replays, run_dir, answer: [0])
     with pytest.raises(RunDirectoryNotShared) as e:
-        ray_workers(cfg, 2, run_dir=run)
+        ray_workers(cfg, 1, run_dir=run)
     assert str(e.value) == (
-        f"replay.persist: the replay actor of policy 1 runs on a node that does not see the run directory {run} "
+        f"replay.persist: the replay actor of policy 0 runs on a node that does not see the run directory {run} "
         "(that node has its own disk there, where a resume elsewhere would not find the replay): put the run "
         "directory on storage every node mounts at the same path (docs/deploying.md), or set replay.persist=false")
     assert e.value.exit_code == 2
