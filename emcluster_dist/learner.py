@@ -129,8 +129,10 @@ class Learner:
     def _warm_again_if_empty(self) -> int:
         """A replay algorithm whose replay is empty though it has trained (replay.persist off: a resume,
         or a replay actor replaced) warms up again, as a fresh policy does: no updates on a replay of a
-        few rows. Returns the warm-up's steps (0: none begun)."""
-        if self.replay is None or self.algo.env_steps == 0 or self.replay.size() > 0:
+        few rows. Returns the warm-up's steps (0: none begun). With the replay on disk it comes back
+        with its rows, so it is not asked."""
+        if (self.replay is None or self.cfg.replay.persist or self.algo.env_steps == 0
+                or self.replay.size() > 0):
             return 0
         return self.algo.warm_again()
 

@@ -56,7 +56,8 @@ def test_a_replay_known_lost_is_replaced_empty_without_being_asked_again(ray_loc
     from emcluster_dist.replay import ReplayServer
     from emcluster_dist.runtime import ray_workers as rw
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=30"])
+    # the replay not on disk (replay.persist off): a lost one starts empty
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "faults.m_step_stall_s=30", "replay.persist=false"])
     hung = hangs_once(ReplayServer, "size", lambda self, calls, args: True, tmp_path / "hung")
     monkeypatch.setattr(rw, "ReplayActor", ray.remote(hung))
     workers = ray_workers(cfg, 2)
@@ -87,7 +88,7 @@ def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a
                                                                                        monkeypatch, capfd):
     from emcluster_dist.replay import ReplayServer
 
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.steps_per_m_step=600"])
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.steps_per_m_step=600", "replay.persist=false"])
     dying(monkeypatch, "ReplayActor", ReplayServer, "add", the_second_m_step(), tmp_path / "died")
     got, _, sizes, events = train_pendulum(cfg, tmp_path)
     assert (tmp_path / "died").exists() and len(events) == 1
