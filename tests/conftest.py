@@ -542,6 +542,12 @@ def kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=Fa
     # and each says how it was made: one uninterrupted, the other resumed exactly, once
     assert sa["exact"] and sa["resumes"] == [] and sb["exact"] and not sb["warmed_again"]
     assert [r["exact"] for r in sb["resumes"]] == [True] and sb["resumes"][0]["iteration"] >= kill_after
+    # and each replay ends with the same rows: the rows the killed run wrote past its checkpoint were
+    # dropped on resume and played again (an off-policy run's replay on disk; tabular Q has none)
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+
+    ca, cb = (CheckpointStore(d / "checkpoints").latest() for d in (straight, run_dir))
+    assert [s.counters.get("replay_rows") for s in ca.states] == [s.counters.get("replay_rows") for s in cb.states]
     steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
     assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
     np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])

@@ -110,11 +110,10 @@ def check_failing_replay(undisturbed, tmp_path, monkeypatch, case: str) -> None:
         np.testing.assert_array_equal(a.arrays["actor/layers.0.weight"], b.arrays["actor/layers.0.weight"])
 
 
-# TD3's ring replay, and IQN's frame replay (MinAtar, two games) fed by a collector in fixed order, so that
-# its log holds steps of two streams (the learner's and the collector's) and each writer's stream reset
-PERSISTED = {"td3": ("pendulum.yaml", [*PENDULUM]),
-             "iqn": ("minatar_smoke.yaml", ["tasks.games=[breakout,freeway]", "em.steps_per_m_step=300",
-                                            "em.eval_steps=60", "algorithm.min_replay=100",
+# IQN's frame replay (MinAtar, two games) fed by a collector in fixed order, so that its log holds steps
+# of two streams (the learner's and the collector's) and each writer's stream reset (TD3's ring: the kill -9 variant td3-defaults in tests/full/test_resume_variants.py, on the shipped defaults)
+PERSISTED = {"iqn": ("minatar_smoke.yaml", ["tasks.games=[breakout,freeway]", "em.steps_per_m_step=200",
+                                            "em.eval_steps=40", "algorithm.min_replay=100",
                                             "algorithm.buffer_capacity=2000", "runtime.collector_sync_steps=100",
                                             "runtime.collector_order=fixed"])}
 
@@ -122,7 +121,7 @@ PERSISTED = {"td3": ("pendulum.yaml", [*PENDULUM]),
 def check_persisted_resume(tmp_path, kind: str) -> None:
     """A run of PERSISTED[kind] with replay.persist, cut after its second checkpoint with an M-step played
     past it (the crash) and resumed, ends as the same run uninterrupted: returns, assignments, env steps
-    and the replay's rows (tests/ray: td3; tests/full: iqn)."""
+    and the replay's rows (tests/full/test_faults_variants.py)."""
     import io
 
     from emcluster_dist.runner import train

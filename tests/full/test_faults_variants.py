@@ -2,8 +2,8 @@
 that fails its size call, one known lost, one lost without persistence or between M-steps, a learner
 that died between M-steps or hangs outside the M-step's watch, an evaluator dying in a racing round,
 an item's timeout counted from its start, skipped non-finite losses, a resume whose replay segments
-are gone, and resumes with a persisted replay (TD3's ring, and IQN's frame replay fed by a
-collector) equal to the uninterrupted runs."""
+are gone, and a resume with a persisted frame replay fed by a collector (IQN on MinAtar) equal to the
+uninterrupted run (TD3's ring: the kill -9 variants, tests/full/test_resume_variants.py)."""
 
 import re
 import time
@@ -183,11 +183,6 @@ def test_a_resume_whose_replay_segments_are_gone_stops_with_one_line(ray_local, 
         assert "\n" not in str(e.value)
     finally:
         workers.close()
-
-
-@pytest.mark.slow
-def test_resume_with_a_persisted_replay_reproduces_an_uninterrupted_run(ray_local, tmp_path):
-    check_persisted_resume(tmp_path, "td3")
 
 
 def test_a_racing_round_an_evaluator_dies_in_is_rerun_to_the_same_scores(ray_local, tmp_path, monkeypatch):
