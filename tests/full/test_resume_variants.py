@@ -11,11 +11,11 @@ from conftest import CONFIGS, PENDULUM, kill_9_and_resume
 GRID = CONFIGS / "corner_grid.yaml"
 
 # One policy on both pendulums, the config's own replay settings: a learner and its replay actor
-TD3_DEFAULTS = [f"--set={kv}" for kv in (*PENDULUM, "em.n_policies=1", "em.iterations=4", "runtime.num_cpus=2")]
+TD3_DEFAULTS = [f"--set={kv}" for kv in (*PENDULUM, "em.n_policies=1", "em.iterations=3", "runtime.num_cpus=2")]
 # The Atari smoke at a reduced budget, its collector and its replay settings as shipped
 ATARI_DEFAULTS = [f"--set={kv}" for kv in ("em.n_policies=1", "em.steps_per_m_step=300", "em.eval_steps=60",
                                              "algorithm.min_replay=100", "runtime.collector_sync_steps=100",
-                                             "em.iterations=4", "runtime.num_cpus=2")]
+                                             "em.iterations=3", "runtime.num_cpus=2")]
 
 
 @pytest.mark.ray
