@@ -167,21 +167,25 @@ results-minatar: $(STAMP)
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against
 # Stable-Baselines3's with the RL Zoo's settings on stock BipedalWalker-v3, 300,000 env steps each,
-# started together, seeds 0 and 1 (about 2.5 hours a seed); both checkpoint at every evaluation, so
-# where runs/ survives, running it again continues. A comparison whose picture is kept in
-# docs/figures/walker is not run again (runs/ does not outlive a session). Then the reduced leg-set
-# EM run (configs/bipedal_legs_reduced.yaml, sized for one session: 82 minutes on 2 cores, measured
-# 2026-12-24).
+# seeds 0, 1 and 2, paired. A seed's two sides started together take about 2.5 hours on 2 cores;
+# WALKER_SIDE=emcluster or sb3 runs one side only, so that each part fits what is left of a session.
+# Each side checkpoints at every evaluation and keeps its record in docs/records/walker/seed<S> as it
+# finishes (runs/ does not outlive a session): a side kept there is not run again, and a seed with both
+# sides kept prints its table and draws its picture (docs/figures/walker/seed<S>.png). Then the reduced
+# leg-set EM run (configs/bipedal_legs_reduced.yaml, sized for one session: 82 minutes on 2 cores,
+# measured 2026-12-24).
 WALKER_FIGURES := docs/figures/walker
-WALKER = test -f $(WALKER_FIGURES)/$(2).png || { $(BIN)/emcluster bench walker walker_stock --steps 300000 $(3) \
-	--out $(R)/$(1) && mkdir -p $(WALKER_FIGURES) && cp $(R)/$(1)/walker.png $(WALKER_FIGURES)/$(2).png; }
+WALKER_SIDE ?= both
+WALKER_SEEDS ?= 0 1 2
+WALKER = $(BIN)/emcluster bench walker walker_stock --steps 300000 --set seed=$(1) --side $(WALKER_SIDE) \
+	--out $(R)/walker_seed$(1) --records $(KEPT)/walker/seed$(1) && { test ! -f $(R)/walker_seed$(1)/walker.png || \
+	{ mkdir -p $(WALKER_FIGURES) && cp $(R)/walker_seed$(1)/walker.png $(WALKER_FIGURES)/seed$(1).png; }; }
 results-walker: $(STAMP)
-	$(call WALKER,walker,walker)
+	$(foreach s,$(WALKER_SEEDS),$(call WALKER,$(s)) && ) true
 	$(SWEEP) configs/bipedal_legs_reduced.yaml --seeds 1 --strategies em $(call OUT,legs)
 	$(BIN)/emcluster analyse seeds $(R)/legs/*-seed* > $(R)/legs_seeds.txt
 	$(BIN)/emcluster analyse curves $(R)/legs/*-seed* --by-task > $(R)/legs_tasks.txt
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
-	$(call WALKER,walker_seed1,walker_seed1,--set seed=1)
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest

@@ -11,7 +11,7 @@
     emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
     emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench atari | envs | minatar [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
-    emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--out DIR]
+    emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--side both|emcluster|sb3] [--records DIR] [--out DIR]
     emcluster bench persist [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster analyse racing RUN_DIR... [--episodes N] [--every K] [--last N]
     emcluster analyse grid-ties RUN_DIR... [--last N]
@@ -399,6 +399,10 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--seeds", type=int, default=10, help="seeds: number of seeds (0..N-1)")
     b.add_argument("--strategies", help="seeds: comma-separated strategies to compare (default: the config's)")
     b.add_argument("--out", help="seeds, walker: directory for the runs (default runs/bench-<what>-<timestamp>)")
+    b.add_argument("--side", choices=["both", "emcluster", "sb3"], default="both",
+                   help="walker: which side to run now (default both, started together); the comparison is "
+                        "printed once both are finished")
+    b.add_argument("--records", help="walker: keep each finished side's record here, and restore from here first")
     b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
     b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
     b.add_argument("--episode-steps", type=int, help="plan: the episode length assumed (default: the task set's cap)")

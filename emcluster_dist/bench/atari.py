@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,27 @@ def _greedy_agreement(cfg, task_set, states: list[tuple[int, np.ndarray]]) -> tu
         same += int((a32.act_batch(obs[rows], tasks[rows], False, np.random.default_rng(lo))
                      == a16.act_batch(obs[rows], tasks[rows], False, np.random.default_rng(lo))).sum())
     return same / len(states), len(states)
+
+
+N_SAMPLES = (8, 16, 32, 64)        # the quantile samples N = N' bench atari times the IQN update at
+
+
+def _iqn_updates_per_s(a, task_set, ring, rng, device: str, timed: int = 5) -> float:
+    """IQN updates/s of algorithm config `a` on `device`, on batches sampled from frame ring `ring`
+    (one untimed update first: allocation, and CUDA's start)."""
+    import torch
+
+    from emcluster_dist.algorithms import make_algorithm
+
+    algo = make_algorithm(a, task_set, seed=0, device=device)
+    batches = [ring.sample(a.batch_size, a.n_step, a.gamma, rng) for _ in range(timed + 1)]
+    algo.learn(batches[0], rng)
+    start = time.perf_counter()
+    for b in batches[1:]:
+        algo.learn(b, rng)
+    if device == "cuda":
+        torch.cuda.synchronize()
+    return timed / (time.perf_counter() - start)
 
 
 def atari(args) -> int:
@@ -189,20 +210,18 @@ def atari(args) -> int:
         ring.add(obs, 0, float(reward[0]), nxt[0], bool(term[0]), bool(trunc[0]))
         obs = raw.reset(0, 0, None) if term[0] or trunc[0] else nxt[0]
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    updates: dict[str, float] = {}
+    updates = {device: _iqn_updates_per_s(cfg.algorithm, task_set, ring, rng, device) for device in devices}
     for device in devices:
-        algo = make_algorithm(cfg.algorithm, task_set, seed=0, device=device)
-        batches = [ring.sample(cfg.algorithm.batch_size, cfg.algorithm.n_step, cfg.algorithm.gamma, rng)
-                   for _ in range(6)]
-        algo.learn(batches[0], rng)
-        start = time.perf_counter()
-        for b in batches[1:]:
-            algo.learn(b, rng)
-        if device == "cuda":
-            torch.cuda.synchronize()
-        per_s = updates[device] = (len(batches) - 1) / (time.perf_counter() - start)
-        print(f"IQN updates/s on {device}: {per_s:.2f} (batch {cfg.algorithm.batch_size}, "
+        print(f"IQN updates/s on {device}: {updates[device]:.2f} (batch {cfg.algorithm.batch_size}, "
               f"N = N' = {cfg.algorithm.num_tau_samples}/{cfg.algorithm.num_tau_prime_samples})")
+    # N, not the convolutions, sets the update's cost: the quantile embedding multiplies the torso's
+    # features by each of the N samples before the 512-unit layer
+    for device in devices:
+        by_n = {n: _iqn_updates_per_s(replace(cfg.algorithm, num_tau_samples=n, num_tau_prime_samples=n),
+                                      task_set, ring, rng, device) for n in N_SAMPLES}
+        print(f"IQN updates/s on {device} by N = N' (batch {cfg.algorithm.batch_size}, K = "
+              f"{cfg.algorithm.num_quantile_samples}): " + ", ".join(f"{n}: {v:.2f}" for n, v in by_n.items())
+              + f"  ({N_SAMPLES[0]} / {N_SAMPLES[-1]} = {by_n[N_SAMPLES[0]] / by_n[N_SAMPLES[-1]]:.2f})")
     if args.rates:
         from emcluster_dist.costmodel import Rates
         from emcluster_dist.observe.files import write_json_atomic

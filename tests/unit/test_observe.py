@@ -1,5 +1,7 @@
 import json
 
+import time
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -233,6 +235,9 @@ def test_the_event_writer_writes_what_torchs_summary_writer_writes_and_purges_th
             first.add_image("em/assignment", picture, step, dataformats="HWC")
         first.flush()
         first.close()
+        # a resume starts in a later second than its run's files: TensorBoard orders a directory's files
+        # by name (the second, then a per-process counter, whose 9 -> 10 sorts wrongly within one second)
+        time.sleep(1.05)
         again = make(logdir, 50)            # a resume from the checkpoint at step 50
         for step in (50, 60):
             again.add_scalar("eval/mean_return", -step, step)
