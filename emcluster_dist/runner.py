@@ -114,7 +114,7 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=None, worke
 def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, workers) -> dict:
     from emcluster_dist.observe.checkpoints import CheckpointStore
     from emcluster_dist.observe.observer import RunObserver
-    from emcluster_dist.observe.run_dir import prepare
+    from emcluster_dist.observe.run_dir import prepare, run_id
 
     checkpoint = None
     if resume:
@@ -151,10 +151,13 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
             workers = start_workers(cfg, task_set, n_policies, run_dir, stream)
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
-        if own_workers:                       # on Ray: Prometheus metrics through ray.util.metrics
+        # on Ray (this driver's own workers, or a sweep's): Prometheus metrics through ray.util.metrics
+        if own_workers or hasattr(workers, "stall_listener"):
             from emcluster_dist.runtime.metrics import RayMetrics
 
-            sinks.append(RayMetrics(cfg.name, task_set.names))
+            rid = run_id(run_dir)
+            sinks.append(RayMetrics(rid, task_set.names, config=cfg.name, iterations=cfg.em.iterations))
+            print(f"metrics: run={rid} config={cfg.name} (the tags of its Prometheus series)", file=stream)
             workers.budget.listener = sinks[0].failure
             workers.stall_listener = sinks[0].stalled
         observer = RunObserver(cfg, run_dir, task_set.names, n_policies,

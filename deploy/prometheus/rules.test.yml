@@ -112,3 +112,31 @@ tests:
         exp_alerts:
           - exp_labels: {severity: critical, job: ray, instance: "worker:8080"}
             exp_annotations: {summary: "ray target worker:8080 is not answering (node down, or a wrong token)"}
+
+  - name: a run whose series vanish short of its planned iterations fires; one that finished does not
+    interval: 1m
+    input_series:
+      # died after iteration 3 of 10 (its series end at 5m: gone from queries 5 min later, the
+      # lookback, and the alert fires 2 min after that); finished at 10 of 10 (its series end too)
+      - series: 'ray_emcluster_iteration{run="dead-1a2b3c", config="grid"}'
+        values: '1 2 3 3 3 3'
+      - series: 'ray_emcluster_planned_iterations{run="dead-1a2b3c", config="grid"}'
+        values: '10x5'
+      - series: 'ray_emcluster_iteration{run="done-4d5e6f", config="grid"}'
+        values: '7 8 9 10 10 10'
+      - series: 'ray_emcluster_planned_iterations{run="done-4d5e6f", config="grid"}'
+        values: '10x5'
+      # still running at iteration 2 of 10
+      - series: 'ray_emcluster_iteration{run="alive-7a8b9c", config="grid"}'
+        values: '1+0.1x20'
+      - series: 'ray_emcluster_planned_iterations{run="alive-7a8b9c", config="grid"}'
+        values: '10x20'
+    alert_rule_test:
+      - eval_time: 4m
+        alertname: EmclusterRunVanished
+        exp_alerts: []
+      - eval_time: 20m
+        alertname: EmclusterRunVanished
+        exp_alerts:
+          - exp_labels: {severity: warning, run: dead-1a2b3c, config: grid}
+            exp_annotations: {summary: "run dead-1a2b3c (grid): its series are gone at iteration 3, before its last"}

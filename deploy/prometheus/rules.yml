@@ -11,9 +11,22 @@ groups:
         labels: {severity: warning}
         annotations:
           summary: "run {{ $labels.run }}: no EM iteration in 3 h"
+      - alert: EmclusterRunVanished
+        # A run whose series were scraped in the past hour and are gone now, at an iteration short of
+        # the em.iterations it was to complete: its driver died (a kill, a lost node, OOM) or was
+        # stopped. A run that finishes leaves at its last iteration and does not fire; a resumed run
+        # exports again and the alert ends.
+        expr: |
+          max by (run, config) (max_over_time(ray_emcluster_iteration[1h]))
+            < max by (run, config) (max_over_time(ray_emcluster_planned_iterations[1h]))
+          unless on (run) ray_emcluster_iteration
+        for: 2m
+        labels: {severity: warning}
+        annotations:
+          summary: "run {{ $labels.run }} ({{ $labels.config }}): its series are gone at iteration {{ $value }}, before its last"
       - alert: EmclusterActorFailures
         # Each failure spends one of faults.max_failures; one more than that stops the run.
-        expr: sum by (run, actor) (increase(ray_emcluster_actor_failures_total[15m])) > 0
+        expr: sum by (run, config, actor) (increase(ray_emcluster_actor_failures_total[15m])) > 0
         labels: {severity: warning}
         annotations:
           summary: "run {{ $labels.run }}: {{ $value }} {{ $labels.actor }} failure(s) in 15 min"
@@ -27,9 +40,10 @@ groups:
       - alert: EmclusterLearnerStalled
         # A learner's running M-step has made no progress (env steps, collector rounds, updates) for
         # 5 min, as the driver's M-step watch reports it. At faults.m_step_stall_s (600 s by default)
-        # the run replaces the learner itself; this says so first, and keeps firing where the watch
-        # is off (m_step_stall_s: null) or the replacement hangs too.
-        expr: max by (run, policy) (ray_emcluster_learner_stalled_seconds) > 300
+        # the run replaces the learner itself; this says so first, and keeps firing while the
+        # replacement hangs too. The gauge is the watch's: a run with the watch off
+        # (m_step_stall_s: null) exports none, so this cannot fire for it (EmclusterNoProgress does).
+        expr: max by (run, config, policy) (ray_emcluster_learner_stalled_seconds) > 300
         for: 1m
         labels: {severity: warning}
         annotations:
@@ -37,7 +51,7 @@ groups:
       - alert: EmclusterEvaluationSlow
         # The last E-step took over 4 times the run's median E-step of the past 6 hours: evaluators
         # lost (fewer left than the run started with), starved or hung until their timeout.
-        expr: max by (run) (ray_emcluster_e_step_seconds) > 4 * max by (run) (quantile_over_time(0.5, ray_emcluster_e_step_seconds[6h]))
+        expr: max by (run, config) (ray_emcluster_e_step_seconds) > 4 * max by (run, config) (quantile_over_time(0.5, ray_emcluster_e_step_seconds[6h]))
         for: 10m
         labels: {severity: warning}
         annotations:

@@ -19,14 +19,14 @@ import re
 
 import dataclasses
 import importlib
-from collections.abc import Mapping
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterator, Union
 
 import yaml
 
-from emcluster_dist.config.fields import ConfigError, build, check_bounds, coerce
+from emcluster_dist.config.fields import ConfigError, build, check_bounds, coerce, shown
 from emcluster_dist.config.rules import check_across
 from emcluster_dist.config.sections import (EMConfig, FaultsConfig, ObserveConfig, ReplayConfig, RuntimeConfig,
                                             Strategy, WandbConfig)
@@ -113,11 +113,11 @@ def _build_kinded(section: str, data: Any) -> Any:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{section}: expected a mapping, got {data!r}")
+        raise ConfigError(f"{section}: expected a mapping, got {shown(data)}")
     registry = KINDED[section]
     kind = data.get("kind", DEFAULT_KINDS[section])
     if kind not in registry:
-        raise ConfigError(f"{section}.kind: unknown {section} kind {kind!r} (known: {', '.join(registry)})")
+        raise ConfigError(f"{section}.kind: unknown {section} kind {shown(kind)} (known: {', '.join(registry)})")
     return build(registry[kind], {**data, "kind": kind}, section)
 
 
@@ -163,17 +163,49 @@ def to_dict(cfg: Any) -> Any:
     return dataclasses.asdict(cfg)
 
 
+class YAMLRefused(yaml.YAMLError):
+    """YAML a config never needs: an alias, or a key given twice in one mapping."""
+
+
+class _StrictLoader(yaml.SafeLoader):
+    """Safe YAML less aliases (a few hundred bytes of nested anchors expand to gigabytes: 387 bytes
+    took 11 s and 1.08 GB) and duplicate keys (which YAML lets the last one win, silently)."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            mark = self.peek_event().start_mark
+            raise YAMLRefused(f"line {mark.line + 1}: an alias (*name); a config spells each value out")
+        return super().compose_node(parent, index)
+
+    def construct_mapping(self, node, deep=False):
+        seen: dict = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, Hashable) and key in seen:
+                raise YAMLRefused(f"line {key_node.start_mark.line + 1}: {shown(key)} is given twice in one mapping "
+                                  f"(first on line {seen[key]})")
+            seen[key] = key_node.start_mark.line + 1
+        return super().construct_mapping(node, deep)
+
+
+def parse_yaml(text: str):
+    """A config's YAML (a file, or a --set value): safe, no aliases, no duplicate keys (YAMLRefused)."""
+    return yaml.load(text, Loader=_StrictLoader)
+
+
 def parse_override(item: str) -> tuple[list[str], Any]:
     """`section.key=value` -> (["section", "key"], value), the value parsed as YAML."""
     if "=" not in item:
-        raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. em.n_policies=4")
+        raise ConfigError(f"--set {shown(item)}: expected KEY=VALUE, e.g. em.n_policies=4")
     key, _, raw = item.partition("=")
     parts = [p for p in key.strip().split(".")]
     if not all(parts) or len(parts) > 3:
-        raise ConfigError(f"--set {item!r}: KEY is 'name', 'seed', 'section.key' or 'section.part.key' "
+        raise ConfigError(f"--set {shown(item)}: KEY is 'name', 'seed', 'section.key' or 'section.part.key' "
                           "(observe.wandb.mode)")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = parse_yaml(raw) if raw.strip() else None
+    except YAMLRefused as e:
+        raise ConfigError(f"--set {key}: {e}") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"--set {key}: value is not valid YAML ({str(e).splitlines()[0]})") from None
     return parts, value
@@ -244,7 +276,9 @@ def read_yaml(path: str | Path) -> dict:
         size = p.stat().st_size
         if size > MAX_CONFIG_BYTES:
             raise ConfigError(f"{p}: {size:,} bytes; a config file is at most {MAX_CONFIG_BYTES:,}")
-        data = yaml.safe_load(p.read_bytes().decode("utf-8"))
+        data = parse_yaml(p.read_bytes().decode("utf-8"))
+    except YAMLRefused as e:
+        raise ConfigError(f"{p}: {e}") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"{p}: not valid YAML ({str(e).splitlines()[0]})") from None
     except UnicodeDecodeError as e:

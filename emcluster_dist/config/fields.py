@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from dataclasses import field
@@ -13,6 +14,18 @@ from typing import Any, Literal, Union
 
 class ConfigError(ValueError):
     """A config that cannot be run; the message names the field."""
+
+
+_SHOWN = reprlib.Repr()
+for _limit, _n in (("maxlevel", 3), ("maxtuple", 6), ("maxlist", 6), ("maxdict", 6), ("maxset", 6),
+                   ("maxstring", 60), ("maxlong", 40), ("maxother", 60)):
+    setattr(_SHOWN, _limit, _n)         # Python 3.11's Repr takes no keywords
+
+
+def shown(value: Any) -> str:
+    """`value` as an error line shows it: its repr, cut short (a long list or string is a few elements
+    and `...`), built without writing out the whole value."""
+    return _SHOWN.repr(value)
 
 
 def bounded(default: Any, *, ge: float | None = None, gt: float | None = None,
@@ -46,10 +59,10 @@ def coerce(value: Any, tp: Any, path: str) -> Any:
     origin = typing.get_origin(tp)
     # a mapping where a value is asked: `--set observe.plot_every.x=1`, or a YAML block at a scalar key
     what = "is not a section, expected" if isinstance(value, dict) else "expected"
-    bad = ConfigError(f"{path}: {what} {_type_name(tp)}, got {value!r}")
+    bad = ConfigError(f"{path}: {what} {_type_name(tp)}, got {shown(value)}")
     if origin is Literal:
         if value not in typing.get_args(tp):
-            raise ConfigError(f"{path}: must be one of {_type_name(tp)}, got {value!r}")
+            raise ConfigError(f"{path}: must be one of {_type_name(tp)}, got {shown(value)}")
         return value
     if origin in (Union, types.UnionType):
         args = typing.get_args(tp)
@@ -86,7 +99,7 @@ def coerce(value: Any, tp: Any, path: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise bad
         if not math.isfinite(value):
-            raise ConfigError(f"{path}: must be a finite number, got {value!r}")
+            raise ConfigError(f"{path}: must be a finite number, got {shown(value)}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
@@ -105,13 +118,13 @@ def check_bounds(value: Any, meta: Any, path: str) -> None:
         if isinstance(v, str):         # a literal beside a number (em.n_policies: auto)
             continue
         if "ge" in meta and v < meta["ge"]:
-            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {value!r}")
+            raise ConfigError(f"{path}: must be >= {meta['ge']}, got {shown(value)}")
         if "gt" in meta and v <= meta["gt"]:
-            raise ConfigError(f"{path}: must be > {meta['gt']}, got {value!r}")
+            raise ConfigError(f"{path}: must be > {meta['gt']}, got {shown(value)}")
         if "le" in meta and v > meta["le"]:
-            raise ConfigError(f"{path}: must be <= {meta['le']}, got {value!r}")
+            raise ConfigError(f"{path}: must be <= {meta['le']}, got {shown(value)}")
         if "lt" in meta and v >= meta["lt"]:
-            raise ConfigError(f"{path}: must be < {meta['lt']}, got {value!r}")
+            raise ConfigError(f"{path}: must be < {meta['lt']}, got {shown(value)}")
 
 
 def build(cls: type, data: Any, path: str) -> Any:
@@ -120,7 +133,7 @@ def build(cls: type, data: Any, path: str) -> Any:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping, got {data!r}")
+        raise ConfigError(f"{path}: expected a mapping, got {shown(data)}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
@@ -150,5 +163,5 @@ def distinct(key: str, values: list) -> None:
     for i, v in enumerate(values):
         k = tuple(v) if isinstance(v, list) else v
         if k in seen:
-            raise ConfigError(f"{key}[{i}]: {v!r} repeats {key}[{seen[k]}]")
+            raise ConfigError(f"{key}[{i}]: {shown(v)} repeats {key}[{seen[k]}]")
         seen[k] = i

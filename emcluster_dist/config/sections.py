@@ -18,9 +18,9 @@ class EMConfig:
 
     strategy: Strategy = "em"
     """em: reassign every E-step; single (SP): one policy, all tasks; per_task (PPT): one policy per task; random_fixed: one random partition drawn at start."""
-    n_policies: int | Literal["auto"] = bounded(4, ge=1)
+    n_policies: int | Literal["auto"] = bounded(4, ge=1, le=1024)
     """Number of policies for em and random_fixed (single uses 1, per_task one per task); auto (em only, beyond the paper): start with max_policies and let the loop retire the ones it does not need (em/auto_n.py)."""
-    max_policies: int = bounded(8, ge=1)
+    max_policies: int = bounded(8, ge=1, le=1024)
     """With n_policies auto: the policies the run starts with."""
     auto_tolerance: float = bounded(0.05, ge=0.0)
     """With n_policies auto: a task's candidates are the live policies within this fraction of |best return| of its best; it goes to the candidate the plain argmax gives the most tasks."""
@@ -30,13 +30,13 @@ class EMConfig:
     """With n_policies auto: no policy retires and no merge trial starts during the first this many E-steps (untrained policies' scores are noise); unset: min(10, iterations // 10)."""
     merge_trial: int | None = bounded(None, ge=0)
     """With n_policies auto: E-steps a merge trial suspends the smallest cluster's policy for, to see whether the other policies can hold its tasks (em/auto_n.py); 0: no trials; unset: min(10, max(1, iterations // 20))."""
-    steps_per_m_step: int = bounded(500, ge=1)
+    steps_per_m_step: int = bounded(500, ge=1, le=10**9)
     """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
-    eval_episodes: int = bounded(3, ge=1)
+    eval_episodes: int = bounded(3, ge=1, le=100_000)
     """Greedy episodes per (policy, task) pair in the E-step."""
-    eval_steps: int | None = bounded(None, ge=1)
+    eval_steps: int | None = bounded(None, ge=1, le=10**9)
     """If set, each pair runs whole episodes until this many steps instead (Atari: 27,000), and scores their mean return."""
-    iterations: int = bounded(200, ge=1)
+    iterations: int = bounded(200, ge=1, le=10**6)
     """Number of E/M iterations; a final E-step follows the last M-step."""
     task_sampling: Literal["uniform", "least_transitions"] = "uniform"
     """M-step task choice per episode: uniform over the assigned tasks, or the assigned task with the fewest steps so far in this M-step."""
@@ -96,11 +96,11 @@ class RuntimeConfig:
 
     address: str | None = None
     """Ray cluster to join ("auto", "host:6379", "ray://..."); null starts a local instance."""
-    num_cpus: int | None = bounded(None, ge=1)
+    num_cpus: int | None = bounded(None, ge=1, le=100_000)
     """CPUs of the local instance; null means all of this machine's. Not allowed with address."""
     memory_gib: float | None = bounded(None, gt=0.0)
     """Memory (GiB) the local instance lets its actors ask for: Ray's `memory` resource, which each replay actor asks for its capacity (docs/deploying.md); null: Ray's default (most of the memory free at start, less the object store). Not allowed with address."""
-    evaluators: int = bounded(2, ge=1)
+    evaluators: int = bounded(2, ge=1, le=10_000)
     """Number of evaluator actors."""
     learner_cpus: float | None = bounded(None, gt=0.0)
     """Logical CPUs per learner actor; null shares the cluster's CPUs among all actors."""
@@ -110,15 +110,15 @@ class RuntimeConfig:
     """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA."""
     evaluator_gpus: float = bounded(0.0, ge=0.0)
     """GPUs per evaluator actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""
-    envs_per_actor: int | None = bounded(None, ge=1)
+    envs_per_actor: int | None = bounded(None, ge=1, le=10_000)
     """Environments an evaluator steps at once, with one forward pass per step for all of them; null: the task set's default (chain and corner grid 16, pendulum 140, Atari and the walkers 8). 1 plays one environment at a time."""
     eval_batch: Literal["fixed", "pool"] = "fixed"
     """How many tasks a step-budget E-step's batch (and so the smallest work item) plays together: fixed, envs_per_actor; pool, sized to the evaluators: at most envs_per_actor and at most the full E-step's pairs over runtime.evaluators (at least 1), so that no item is longer than an evaluator's mean load where the pairs allow it. A batch's size changes its scores, so under pool they depend on runtime.evaluators (a resume that changes it is refused). Needs em.eval_steps."""
-    train_envs_per_actor: int = bounded(1, ge=1)
+    train_envs_per_actor: int = bounded(1, ge=1, le=10_000)
     """Environments a learner that plays its own episodes, or a collector, steps at once (one forward pass per step for all); the updates per env step stay the algorithm's. 1, the default, plays the paper's one environment at a time. With several, a frame replay (iqn) holds each environment's episode back until it ends, then stores it whole."""
     inference_dtype: Literal["auto", "float32", "bfloat16", "float16"] = "auto"
     """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: auto picks bfloat16 on CUDA or on a CPU with native bfloat16 units (amx_bf16 or avx512_bf16 in its flags) and float32 elsewhere, per actor (emcluster_dist/precision.py); bfloat16 on a CPU (fast with AMX or AVX-512 BF16; slower without; iqn acts with a copy of its network cast once per weight change, td3 autocasts), float16 needs the acting actors on CUDA. torch algorithms only (tabular_q takes auto or float32)."""
-    collectors: int = bounded(0, ge=0)
+    collectors: int = bounded(0, ge=0, le=10_000)
     """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
     collector_cpus: float | None = bounded(None, gt=0.0)
     """Logical CPUs per collector actor; null shares the cluster's CPUs among all actors."""

@@ -1,4 +1,4 @@
-"""The run directory: config.yaml, tb/, metrics/, checkpoints/, summary.json."""
+"""The run directory: config.yaml, run.json (its id), tb/, metrics/, checkpoints/, summary.json."""
 from __future__ import annotations
 
 import contextlib
@@ -30,6 +30,7 @@ def flatten(d: dict, prefix: str = "") -> dict:
 
 
 LOCK = ".driver.lock"
+RUN_ID = "run.json"
 
 
 def check(run_dir: Path, cfg: Config, resume: bool) -> None:
@@ -69,11 +70,26 @@ def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:
     check(run_dir, cfg, resume)
     run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     write_bytes_atomic(run_dir / "config.yaml", yaml.safe_dump(to_dict(cfg), sort_keys=False).encode())
+    run_id(run_dir)
+
+
+def run_id(run_dir: Path) -> str:
+    """The run's id, made once (its directory's name and 6 random hex digits, in run.json) and kept
+    across resumes: the `run` tag of its Prometheus metrics, unique among the runs that share a
+    cluster (two seeds of one config, a sweep's runs, a rerun in a directory of the same name)."""
+    import secrets
+
+    path = run_dir / RUN_ID
+    with contextlib.suppress(OSError, ValueError, KeyError, TypeError):
+        return str(json.loads(path.read_text())["run_id"])
+    made = f"{run_dir.name}-{secrets.token_hex(3)}"
+    write_json_atomic(path, {"run_id": made})
+    return made
 
 
 def _unstarted(run_dir: Path, resolved: bytes) -> bool:
     """Empty, or holding only this very config: a run that never started (e.g. Ray was unreachable)."""
-    entries = [e for e in run_dir.iterdir() if e.name != LOCK]
+    entries = [e for e in run_dir.iterdir() if e.name not in (LOCK, RUN_ID)]
     return not entries or (len(entries) == 1 and entries[0].name == "config.yaml"
                            and entries[0].read_bytes() == resolved)
 

@@ -5,7 +5,10 @@ on its metrics port (`ray start --metrics-export-port`), where Prometheus
 scrapes them (deploy/prometheus/prometheus.yml). Ray prefixes custom metric
 names with `ray_` on export and adds `_total` to counters, so
 `emcluster_env_steps` is scraped as `ray_emcluster_env_steps`. Every metric
-carries a `run` tag (the config's name) so runs sharing a cluster stay apart.
+carries a `run` tag, the run's id (observe/run_dir.run_id: the run directory's
+name and a random suffix, kept across resumes), so that runs sharing a cluster
+stay apart, two seeds of one config and the runs of a sweep included; and a
+`config` tag, the config's name, to select a config's runs together.
 """
 from __future__ import annotations
 
@@ -48,7 +51,7 @@ class RayMetrics:
 
     refresh_s = 2.0
 
-    def __init__(self, run: str, task_names: tuple[str, ...]):
+    def __init__(self, run: str, task_names: tuple[str, ...], *, config: str, iterations: int):
         self.task_names = task_names
         self._steps: dict[int, int] = {}
         self._held: dict = {}
@@ -57,16 +60,20 @@ class RayMetrics:
         threading.Thread(target=self._refresh, daemon=True, name="metrics-refresh").start()
 
         def gauge(name: str, doc: str, *tags: str) -> _HeldGauge:
-            g = metrics.Gauge(_checked(name), doc, tag_keys=("run", *tags))
-            g.set_default_tags({"run": run})
+            g = metrics.Gauge(_checked(name), doc, tag_keys=("run", "config", *tags))
+            g.set_default_tags({"run": run, "config": config})
             return _HeldGauge(g, self._held, self._lock)
 
         def counter(name: str, doc: str, *tags: str) -> metrics.Counter:
-            c = metrics.Counter(_checked(name), doc, tag_keys=("run", *tags))
-            c.set_default_tags({"run": run})
+            c = metrics.Counter(_checked(name), doc, tag_keys=("run", "config", *tags))
+            c.set_default_tags({"run": run, "config": config})
             return c
 
         self.iteration = gauge("emcluster_iteration", "EM iterations completed")
+        # what the run's last iteration will be: a run whose series vanish short of it did not finish
+        # (the EmclusterRunVanished alert)
+        self.planned = gauge("emcluster_planned_iterations", "EM iterations the run is to complete (em.iterations)")
+        self.planned.set(iterations)
         self.env_steps = gauge("emcluster_env_steps", "training env steps of a policy so far (this driver)", "policy")
         self.env_steps_per_s = gauge("emcluster_env_steps_per_second",
                                      "env steps per second of a policy's last M-step", "policy")

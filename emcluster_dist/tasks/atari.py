@@ -39,13 +39,13 @@ class AtariTasks:
     """ALE game ids (ALE/<id>-v5), one task each, in task order; default the paper's 12."""
     sticky_actions: float = bounded(0.25, ge=0.0, le=1.0)
     """Probability that a frame repeats the previous action (Machado et al. 2018)."""
-    frame_skip: int = bounded(4, ge=1)
+    frame_skip: int = bounded(4, ge=1, le=64)
     """Frames per agent step; the last two are max-pooled."""
-    screen_size: int = bounded(84, ge=8)
+    screen_size: int = bounded(84, ge=8, le=1024)
     """Observations are grayscale frames area-resized to this size squared."""
-    frame_stack: int = bounded(4, ge=1)
+    frame_stack: int = bounded(4, ge=1, le=64)
     """Frames per observation, newest last, zeros before the episode's first."""
-    max_episode_steps: int = bounded(27_000, ge=1)
+    max_episode_steps: int = bounded(27_000, ge=1, le=10**7)
     """Agent steps per episode before it is cut (27,000 = 108,000 frames)."""
 
     def check(self) -> None:

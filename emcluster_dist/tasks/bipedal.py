@@ -79,9 +79,9 @@ class BipedalTrackTasks:
     """The marathon's energy cost (the reference code used 6.5e-4; the paper names 3.5e-4)."""
     fall_penalty: float = bounded(100.0, ge=0.0)
     """A fall (hull on the ground, or leaving the course to the left) ends the episode with -this."""
-    train_max_steps: int = bounded(2000, ge=1)
+    train_max_steps: int = bounded(2000, ge=1, le=10**7)
     """Time limit (truncation) of training episodes."""
-    eval_max_steps: int = bounded(2000, ge=1)
+    eval_max_steps: int = bounded(2000, ge=1, le=10**7)
     """Time limit (truncation) of E-step evaluation episodes."""
 
     def check(self) -> None:
@@ -114,9 +114,9 @@ class BipedalLegsTasks:
     """Energy cost c: each step pays c * 80 * sum |a_i| (gymnasium's own 3.5e-4)."""
     fall_penalty: float = bounded(100.0, ge=0.0)
     """A fall ends the episode with -this (gymnasium: 100)."""
-    train_max_steps: int = bounded(2000, ge=1)
+    train_max_steps: int = bounded(2000, ge=1, le=10**7)
     """Time limit (truncation) of training episodes."""
-    eval_max_steps: int = bounded(2000, ge=1)
+    eval_max_steps: int = bounded(2000, ge=1, le=10**7)
     """Time limit (truncation) of E-step evaluation episodes."""
 
     def check(self) -> None:

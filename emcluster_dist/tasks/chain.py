@@ -30,7 +30,7 @@ class ChainTasks:
     """The 1-D chain: start in the middle, the goal at one end (paper A.1; reference 1.1)."""
 
     kind: Literal["chain"] = "chain"
-    length: int = bounded(51, ge=3)
+    length: int = bounded(51, ge=3, le=100_000)
     """Number of states; the two ends are the goals."""
     start: int | None = None
     """Start state; null means the middle, length // 2."""
@@ -40,9 +40,9 @@ class ChainTasks:
     """Paid on every step (reference code; the paper's text omits it)."""
     goal_reward: float = 20.0
     """Added on reaching the goal."""
-    train_max_steps: int = bounded(50, ge=1)
+    train_max_steps: int = bounded(50, ge=1, le=10**7)
     """Time limit (truncation) of training episodes."""
-    eval_max_steps: int = bounded(50, ge=1)
+    eval_max_steps: int = bounded(50, ge=1, le=10**7)
     """Time limit (truncation) of E-step evaluation episodes."""
 
     def check(self) -> None:

@@ -31,7 +31,7 @@ class CornerGridTasks:
     """The corner grid world: start at the centre, one goal cell per task (paper A.1; reference 1.2)."""
 
     kind: Literal["corner_grid"] = "corner_grid"
-    size: int = bounded(7, ge=2)
+    size: int = bounded(7, ge=2, le=1000)
     """Edge length of the square grid."""
     start: list[int] | None = None
     """Start cell [x, y]; null means the centre."""
@@ -39,9 +39,9 @@ class CornerGridTasks:
     """Goal cells [x, y], one task each, in task order."""
     goal_reward: float = 10.0
     """Reward on reaching the goal (which terminates the episode); other steps pay 1/euclidean distance."""
-    train_max_steps: int = bounded(50, ge=1)
+    train_max_steps: int = bounded(50, ge=1, le=10**7)
     """Time limit (truncation) of training episodes."""
-    eval_max_steps: int = bounded(7, ge=1)
+    eval_max_steps: int = bounded(7, ge=1, le=10**7)
     """Time limit (truncation) of E-step evaluation episodes (reference code: 7)."""
 
     def check(self) -> None:

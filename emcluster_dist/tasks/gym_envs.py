@@ -19,9 +19,9 @@ class GymTasks:
     kind: Literal["gym"] = "gym"
     envs: list[str] = listed(["BipedalWalker-v3"])
     """Environment ids, one task each, in task order (each at most once)."""
-    train_max_steps: int | None = bounded(None, ge=1)
+    train_max_steps: int | None = bounded(None, ge=1, le=10**7)
     """Time limit of training episodes; null: the environment's registered limit."""
-    eval_max_steps: int | None = bounded(None, ge=1)
+    eval_max_steps: int | None = bounded(None, ge=1, le=10**7)
     """Time limit of E-step evaluation episodes; null: the environment's registered limit."""
 
     def check(self) -> None:

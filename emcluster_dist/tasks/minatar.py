@@ -42,7 +42,7 @@ class MinAtarTasks:
     """Probability that a step repeats the previous action (the package's default, 0.1)."""
     difficulty_ramping: bool = True
     """The games speed up as they go (the package's default)."""
-    max_episode_steps: int = bounded(10_000, ge=1)
+    max_episode_steps: int = bounded(10_000, ge=1, le=10**7)
     """Agent steps per episode before it is cut."""
 
     def check(self) -> None:

@@ -141,7 +141,7 @@ def test_prometheus_metrics_take_the_driver_reports_and_count_failures_by_actor(
     from emcluster_dist.runtime.faults import FailureBudget, TooManyFailures
     from emcluster_dist.types import EvalCost, TrainResult
 
-    sink = M.RayMetrics("grid", ("a", "b"))
+    sink = M.RayMetrics("grid-0a1b2c", ("a", "b"), config="grid", iterations=3)
     sink.e_step(0, None, np.array([[1.0, -np.inf], [0.5, 2.0]]), np.array([0, 1]), 0.5, EvalCost(30, 120))
     sink.m_step(0, None, [TrainResult(0, 100, 2, 1.0, 0.5, {"updates": 10.0, "replay_size": 100.0}),
                           TrainResult(1, 50, 1, 1.0, 0.0, {})], 0.6)

@@ -14,13 +14,28 @@ CHAIN = ["em.iterations=3", "runtime.evaluators=1", "observe.tensorboard=false"]
 
 
 @pytest.mark.slow
-def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_local, tmp_path):
-    from emcluster_dist import sweep
+def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_local, tmp_path, monkeypatch):
+    import json
+    import threading
 
+    from emcluster_dist import sweep
+    from emcluster_dist.runtime import metrics
+
+    exported, lock, made = [], threading.Lock(), metrics.RayMetrics.__init__
+
+    def spy(self, run, task_names, *, config, iterations):
+        with lock:
+            exported.append((run, config, iterations))
+        made(self, run, task_names, config=config, iterations=iterations)
+
+    monkeypatch.setattr(metrics.RayMetrics, "__init__", spy)
     out, kept = io.StringIO(), tmp_path / "kept"
     result = sweep.run(str(CONFIGS / "chain.yaml"), CHAIN, ["em", "single"], 2, tmp_path, parallel=2, stream=out,
                        records=kept)
     assert result["runs"] == ["em-seed0", "em-seed1", "single-seed0", "single-seed1"] and not result["failed"]
+    # each run exports its Prometheus metrics, tagged with its own run id (run.json) and the config's name
+    ids = {json.loads((tmp_path / n / "run.json").read_text())["run_id"] for n in result["runs"]}
+    assert sorted(exported) == sorted((rid, "chain", 3) for rid in ids) and len(ids) == 4
     text = out.getvalue()
     assert "4 runs (em, single x 2 seeds), 2 at a time" in text and "final mean return (95% CI)" in text
     em_row = next(line for line in text.splitlines() if line.startswith("em "))

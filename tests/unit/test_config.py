@@ -132,3 +132,30 @@ def test_a_three_part_key_on_a_plain_field_says_it_is_not_a_section(override, me
     with pytest.raises(C.ConfigError) as e:
         C.load(CONFIGS / "corner_grid.yaml", [override])
     assert str(e.value) == message
+
+
+def test_yaml_aliases_and_duplicate_keys_are_refused_in_one_line_and_long_values_shown_cut(tmp_path, capfd):
+    """A config never needs YAML aliases (387 bytes of nested anchors took 11 s and 1.08 GB, and the
+    error then printed a 52 MB "line") nor a key twice (YAML keeps the last, silently); an error shows
+    a long value cut short."""
+    import time
+
+    from conftest import cli, one_error_line
+
+    bomb = tmp_path / "bomb.yaml"
+    levels = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+    levels += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 9)]
+    bomb.write_text("\n".join(levels) + "\n")
+    start = time.monotonic()
+    line = one_error_line(cli(capfd, "train", bomb))
+    assert time.monotonic() - start < 5 and len(line) < 200
+    assert line == f"emcluster: error: {bomb}: line 2: an alias (*name); a config spells each value out"
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("seed: 1\nem:\n  n_policies: 2\n  n_policies: 3\n")
+    assert one_error_line(cli(capfd, "train", twice)).endswith(
+        f"{twice}: line 4: 'n_policies' is given twice in one mapping (first on line 3)")
+    assert one_error_line(cli(capfd, "train", "corner_grid", "--set", "em={a: 1, a: 2}")).endswith(
+        "--set em: line 1: 'a' is given twice in one mapping (first on line 1)")
+    long = one_error_line(cli(capfd, "train", "corner_grid", "--set", f"em.n_policies={list(range(10_000))}"))
+    assert long.endswith("em.n_policies: expected int or 'auto', got [0, 1, 2, 3, 4, 5, ...]")
+    assert C.load(CONFIGS / "corner_grid.yaml").em.n_policies == 4          # the shipped configs use neither

@@ -45,3 +45,25 @@ def test_every_picture_the_docs_show_is_in_the_repository():
     for page in (ROOT / "docs").glob("*.md"):
         for target in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", page.read_text()):
             assert (page.parent / target).is_file(), f"{page.name} shows {target}, which is not there"
+
+
+def test_every_upper_bound_on_a_count_is_in_docs_configs_table():
+    """docs/configs.md "Upper bounds" lists each integer field's upper bound, as loading enforces it."""
+    doc = (ROOT / "docs" / "configs.md").read_text()
+    table = doc.split("## Upper bounds", 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in table.splitlines():
+        if line.startswith("| `"):
+            keys, bound = line.strip("|").rsplit("|", 1)
+            for key in re.findall(r"`([a-z_.]+)`", keys):
+                rows[key] = int(bound.strip().replace(",", ""))
+    owners = [*(("", C.Config),), *((s + ".", c) for s, c in C.SECTIONS.items()),
+              *(("tasks.", c) for c in C.TASK_CONFIGS.values()), *(("algorithm.", c) for c in C.ALGORITHM_CONFIGS.values())]
+    found = 0
+    for prefix, cls in owners:
+        for f in dataclasses.fields(cls):
+            le = (f.metadata or {}).get("le")
+            if le is not None and isinstance(le, int) and not isinstance(le, bool):
+                assert rows.get(prefix + f.name) == le, f"{cls.__name__}.{f.name} <= {le} is not in the table"
+                found += 1
+    assert found >= 15 and set(rows) <= {p + f.name for p, c in owners for f in dataclasses.fields(c)}

@@ -30,7 +30,7 @@ def test_promtool_passes_the_deploy_config_the_rules_and_every_alerts_unit_tests
     checked = subprocess.run([PROMTOOL, "check", "config", mounted_prometheus_config(tmp_path, token)], capture_output=True, text=True)
     assert checked.returncode == 0 and "SUCCESS" in checked.stdout, checked.stdout + checked.stderr
     rules = subprocess.run([PROMTOOL, "check", "rules", DEPLOY / "rules.yml"], capture_output=True, text=True)
-    assert rules.returncode == 0 and "SUCCESS: 7 rules found" in rules.stdout, rules.stdout + rules.stderr
+    assert rules.returncode == 0 and "SUCCESS: 8 rules found" in rules.stdout, rules.stdout + rules.stderr
     tested = subprocess.run([PROMTOOL, "test", "rules", "rules.test.yml"], capture_output=True, text=True,
                             cwd=DEPLOY)
     assert tested.returncode == 0 and "SUCCESS" in tested.stdout, tested.stdout + tested.stderr

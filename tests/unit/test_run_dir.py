@@ -83,3 +83,21 @@ def test_a_new_run_directory_and_its_lock_are_private_to_the_user(tmp_path):
         assert (run / ".driver.lock").stat().st_mode & 0o777 == 0o600
     finally:
         lock.release()
+
+
+def test_a_run_id_is_made_once_per_run_directory_kept_across_resumes_and_unique(tmp_path):
+    """run.json's id (the `run` tag of the run's Prometheus series): the directory's name and a random
+    suffix, written by prepare, read back on a resume; two directories of one name differ; a directory
+    holding only its config and id is still a run that never started."""
+    from emcluster_dist.observe.run_dir import run_id
+
+    cfg = C.load(GRID)
+    prepare(tmp_path / "a" / "em-seed0", cfg, resume=False)
+    first = run_id(tmp_path / "a" / "em-seed0")
+    assert first.startswith("em-seed0-") and len(first) == len("em-seed0-") + 6
+    prepare(tmp_path / "a" / "em-seed0", cfg, resume=True)
+    assert run_id(tmp_path / "a" / "em-seed0") == first
+    prepare(tmp_path / "b" / "em-seed0", cfg, resume=False)
+    assert run_id(tmp_path / "b" / "em-seed0") != first
+    prepare(tmp_path / "a" / "em-seed0", cfg, resume=False)     # unstarted: config.yaml and run.json only
+    assert run_id(tmp_path / "a" / "em-seed0") == first
