@@ -2,6 +2,7 @@
 `ray start --address` (separate processes, token authentication on), a tiny EM job submitted with
 `ray job submit`, and this system's custom metrics read from the head's metrics endpoint."""
 
+import json
 import os
 import secrets
 import signal
@@ -126,8 +127,11 @@ def test_a_job_submitted_to_a_two_node_cluster_runs_and_its_metrics_are_exported
                 "ray_emcluster_updates_per_second", "ray_emcluster_clusters", "ray_emcluster_task_policy"} <= names, names
         # exactly the names the dashboard, the alert rules and docs/metrics.md use (no unit suffix)
         assert names <= exported_names(), names - exported_names()
-        assert any('policy="3"' in line and 'run="corner_grid"' in line for line in series
-                   if line.startswith("ray_emcluster_env_steps{"))
+        # the run's id (its directory's name and a suffix: run.json) and its config's name
+        run_id = json.loads((run_dir / "run.json").read_text())["run_id"]
+        assert run_id.startswith("grid-") and f"metrics: run={run_id} config=corner_grid" in logs
+        assert any('policy="3"' in line and f'run="{run_id}"' in line and 'config="corner_grid"' in line
+                   for line in series if line.startswith("ray_emcluster_env_steps{"))
         assert metrics_text(m_head, None)[0] in (401, 403)           # the endpoint wants the token
 
         # a job the CLI refuses (exit 2) is a FAILED job, and `ray job submit` exits 1 for it (docs/deploying.md)
