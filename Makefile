@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-minatar results-walker lock clean
+.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-minatar results-walker results-atari lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -186,6 +186,21 @@ results-walker: $(STAMP)
 	$(BIN)/emcluster analyse seeds $(R)/legs/*-seed* > $(R)/legs_seeds.txt
 	$(BIN)/emcluster analyse curves $(R)/legs/*-seed* --by-task > $(R)/legs_tasks.txt
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
+
+# docs/results.md's Atari game: IQN on Road Runner through the whole Atari path, 600k frames, one
+# policy (configs/atari_one.yaml, sized for one session: about 2 hours on 2 cores), seeds one at a
+# time (ATARI_SEEDS=N); random play measured here first (bench random, 100 episodes) and kept with
+# the records. The run checkpoints every iteration with its frame replay on disk, so a stopped
+# `make results-atari` resumes it exactly where runs/ survives; its record is kept in
+# docs/records/atari_one as it finishes (a run stopped with its session starts again).
+ATARI_SEEDS ?= 1
+results-atari: $(STAMP)
+	mkdir -p $(KEPT)/atari_one
+	test -f $(KEPT)/atari_one/random.txt || $(BIN)/emcluster bench random atari_one --repeats 10 > $(KEPT)/atari_one/random.txt
+	$(SWEEP) configs/atari_one.yaml --seeds $(ATARI_SEEDS) --strategies em --parallel 1 $(call OUT,atari_one)
+	$(BIN)/emcluster analyse scores $(R)/atari_one/*-seed* > $(R)/atari_one_scores.txt
+	$(BIN)/emcluster analyse curves $(R)/atari_one/*-seed* > $(R)/atari_one_curves.txt
+	$(BIN)/emcluster plot $(R)/atari_one --out docs/figures/atari_one --assignments none
 
 # Regenerate the locks from pyproject.toml and requirements/pins.in with pip-tools (its own venv).
 # Pins already in a lock are kept; `make lock UPGRADE=--upgrade` moves every package to its newest

@@ -13,6 +13,7 @@
     emcluster bench atari | envs | minatar [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--side both|emcluster|sb3] [--records DIR] [--out DIR]
     emcluster bench persist [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
+    emcluster bench random [CONFIG] [--set K=V ...] [--repeats N]
     emcluster analyse racing RUN_DIR... [--episodes N] [--every K] [--last N]
     emcluster analyse grid-ties RUN_DIR... [--last N]
     emcluster analyse seeds RUN_DIR... [--last N]
@@ -273,7 +274,7 @@ def cmd_bench(args) -> int:
     args.steps = steps if args.steps is None else args.steps
     return {"estep": bench.estep, "seeds": bench.seeds, "learner": bench.learner, "atari": bench.atari,
             "envs": bench.envs, "plan": bench.plan, "minatar": bench.minatar, "colocation": bench.colocation,
-            "walker": bench.walker, "persist": bench.persist}[args.what](args)
+            "walker": bench.walker, "persist": bench.persist, "random": bench.random_play}[args.what](args)
 
 
 def cmd_analyse(args) -> int:
@@ -377,7 +378,7 @@ def parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks that print measured figures")
     b.add_argument("what", choices=["estep", "seeds", "learner", "atari", "envs", "plan", "minatar", "walker",
-                                          "colocation", "persist"],
+                                          "colocation", "persist", "random"],
                    help="estep: E-step wall time with 1 and 2 evaluators; seeds: whole runs over several seeds; "
                         "learner: TD3 learner actor vs a bare loop vs Stable-Baselines3; atari: evaluator "
                         "frames/s against raw ALE, and IQN updates/s; envs: custom BipedalWalker tasks' steps/s "
@@ -387,10 +388,11 @@ def parser() -> argparse.ArgumentParser:
                         "stock BipedalWalker-v3, started together, both curves on one picture; colocation: seconds per "
                         "replay batch a learner fetches from its replay on its own node against another node "
                         "(a two-node local cluster); persist: what the exact-resume defaults (the replay on disk, "
-                        "collectors in fixed order) cost in env steps/s, waits and disk bytes per step")
+                        "collectors in fixed order) cost in env steps/s, waits and disk bytes per step; random: random play's "
+                        "score per task, its standard error, episode length and env steps/s")
     b.add_argument("config", nargs="?", help="config (default: corner_grid; learner: pendulum; atari: atari12; "
                                             "envs: both bipedal configs; plan: atari12; minatar: minatar; walker: walker_stock; "
-                                            "colocation: atari_smoke; persist: walker_stock)")
+                                            "colocation: atari_smoke; persist: walker_stock; random: atari_one)")
     add_set(b)
     b.add_argument("--repeats", type=int, help="estep: timed E-steps per setting; learner and the others: "
                                                "repeats (default 5; atari 1)")

@@ -16,6 +16,8 @@ atari: frames/s of a batched evaluator actor (several games at once, IQN acting
        single-environment ALE with the same preprocessing; a collector actor
        feeding a frame replay actor; bf16/float32 action agreement; IQN
        updates/s (CPU, GPU).
+random: random play's mean return per task (and its standard error), episode length and env
+       steps/s: the floor a learning curve is judged against.
 persist: what the exact-resume defaults cost: env steps/s of M-steps with the replay on
        disk and collectors in fixed order against neither, the wait for the disk, and
        bytes on disk per env step.
@@ -34,5 +36,6 @@ from emcluster_dist.bench.colocation import colocation
 from emcluster_dist.bench.minatar import minatar
 from emcluster_dist.bench.walker import walker
 from emcluster_dist.bench.persist import persist
+from emcluster_dist.bench.random_play import random_play
 
-__all__ = ["estep", "seeds", "learner", "atari", "plan", "envs", "colocation", "minatar", "walker", "persist"]
+__all__ = ["estep", "seeds", "learner", "atari", "plan", "envs", "colocation", "minatar", "walker", "persist", "random_play"]

@@ -11,12 +11,15 @@
 # One policy on one game (EM with n = 1: SP and PPT are the same run here), the atari12 IQN
 # settings (Dopamine's: n-step 3, lr 5e-5, Adam eps 3.125e-4, an update every 4 agent steps, target
 # copy every 8,000, first update after 20,000, epsilon 1 -> 0.01 over 250,000 agent steps) but for
-# N = N' = 8 quantile samples in the loss instead of 64: the update's cost is set by N (bench atari
-# prints it by N), 8 is what lets 1M frames fit a session, and MinAtar's IQN learned at 8
-# (docs/deviations.md). T_M = 25,000 agent steps (100,000 frames): the greedy E-step after each
-# M-step is the learning curve, 10 iterations = 250,000 agent steps = 1M frames; each E-step plays
-# whole episodes until 10,000 steps, and the held-out score at the end plays as many on fresh start
-# states. The replay holds every transition of the run (250,000).
+# N = N' = 8 quantile samples in the loss instead of 64: N sets the update's cost (`emcluster bench
+# atari atari_one`, 2026-12-25, a 2-vCPU AMD EPYC with AVX2 only: 5.45 updates/s at 8, 4.38 at 16,
+# 2.94 at 32, 1.31 at 64 on one core, 4.15x from 64 to 8), and MinAtar's IQN learned at 8
+# (docs/deviations.md). At 5.45 updates/s a learner makes 22 agent steps/s (87 frames/s), so 600k
+# frames take about 1.9 hours: the budget that fits one session, with the greedy E-steps (about 90 s
+# each at the evaluator's 460 frames/s). T_M = 25,000 agent steps (100,000 frames): the greedy
+# E-step after each M-step is the learning curve, 6 iterations = 150,000 agent steps = 600k frames;
+# each E-step plays whole episodes until 10,000 steps, and the held-out score at the end plays as
+# many on fresh start states. The replay holds every transition of the run (150,000).
 name: atari_one
 seed: 0
 tasks:
@@ -46,13 +49,13 @@ algorithm:
   epsilon_decay_steps: 250000
   epsilon_eval: 0.001
   reward_clip: 1.0
-  buffer_capacity: 250000
+  buffer_capacity: 150000
 em:
   strategy: em
   n_policies: 1
   steps_per_m_step: 25000
   eval_steps: 10000
-  iterations: 10
+  iterations: 6
 runtime:
   evaluators: 1
   collectors: 1

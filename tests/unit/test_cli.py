@@ -172,3 +172,25 @@ def test_an_even_cpu_split_too_thin_for_the_host_is_refused(tmp_path, capfd, mon
     assert "runtime: 204 actors (4 learners, 200 evaluators" in line and "below 0.02" in line
     line = one_error_line(cli(capfd, "train", GRID, "--set", "em.n_policies=400", "--run-dir", tmp_path / "r"))
     assert "em.n_policies: 400 policies for 12 tasks" in line
+
+
+def test_bench_random_scores_random_play_per_task_the_same_twice_with_the_human_normalised_score(capfd):
+    """`emcluster bench random`: per task, the mean return of uniform actions over 10 x --repeats
+    seeded episodes, its standard error, episode length and steps/s; Atari adds the human-normalised
+    score. The same seed gives the same table (but steps/s)."""
+    def table(*args):
+        out = cli(capfd, "bench", "random", *args)
+        assert out.returncode == 0, out.stderr
+        return [line.split() for line in out.stdout.splitlines()[2:]]
+
+    from emcluster_dist import config as config_mod
+    from emcluster_dist.tasks import make_task_set
+    from emcluster_dist.tasks.atari_scores import human_normalised
+
+    chain = table("chain", "--repeats", "1")
+    assert [row[0] for row in chain] == list(make_task_set(config_mod.load(CONFIGS / "chain.yaml").tasks).names)
+    assert all(float(row[1]) < 0 and row[3] == "50" for row in chain)      # the step cost over 50 steps
+    assert [row[:4] for row in table("chain", "--repeats", "1")] == [row[:4] for row in chain]
+    (game,) = table("atari_one", "--repeats", "1", "--set", "tasks.max_episode_steps=40")
+    assert game[0] == "RoadRunner" and float(game[3]) <= 40 and len(game) == 6
+    assert float(game[5]) == pytest.approx(human_normalised("RoadRunner", float(game[1])), abs=1e-4)
