@@ -101,10 +101,13 @@ def cmd_train(args) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(cfg)
     if args.resume and not args.run_dir:
         raise UsageError("--resume needs --run-dir DIR, the run to continue")
-    print(f"run directory: {run_dir}")
-    print_size(cfg, task_set)
+
+    def announce() -> None:          # once the run is held, checked and placed: a refusal is one line alone
+        print(f"run directory: {run_dir}")
+        print_size(cfg, task_set)
+
     try:
-        summary = train(cfg, task_set, run_dir, args.resume)
+        summary = train(cfg, task_set, run_dir, args.resume, announce=announce)
     except KeyboardInterrupt as e:          # Ctrl-C, or SIGTERM (stopping.Terminated)
         print(f"\n{stopping.what(e)}; continue with: emcluster train {shlex.quote(args.config)} "
               f"--run-dir {shlex.quote(str(run_dir))} --resume", file=sys.stderr)

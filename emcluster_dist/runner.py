@@ -97,8 +97,10 @@ def stop_workers(workers, interrupted: bool = False) -> None:
     cluster.shutdown()
 
 
-def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=None, workers=None) -> dict:
-    """One run, from config to summary.json. `workers` defaults to Ray actors."""
+def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=None, workers=None, announce=None) -> dict:
+    """One run, from config to summary.json. `workers` defaults to Ray actors. `announce()` is called
+    once the run directory is held and checked and the workers are placed (the CLI's lines about the
+    run: a refusal before it is one line alone)."""
     stream = sys.stdout if stream is None else stream
     from emcluster_dist.observe.run_dir import RunLock, check
 
@@ -106,12 +108,12 @@ def train(cfg: Config, task_set, run_dir: Path, resume: bool, stream=None, worke
     check(run_dir, cfg, resume)                    # before anything is written (the lock creates the directory)
     lock = RunLock(run_dir)
     try:
-        return _train_locked(cfg, task_set, run_dir, resume, stream, workers)
+        return _train_locked(cfg, task_set, run_dir, resume, stream, workers, announce)
     finally:
         lock.release()
 
 
-def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, workers) -> dict:
+def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, workers, announce=None) -> dict:
     from emcluster_dist.observe.checkpoints import CheckpointStore
     from emcluster_dist.observe.observer import RunObserver
     from emcluster_dist.observe.run_dir import prepare, run_id
@@ -149,6 +151,8 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
     try:
         if own_workers:
             workers = start_workers(cfg, task_set, n_policies, run_dir, stream)
+        if announce is not None:     # the run is placed: every refusal before this was one line alone
+            announce()
         if checkpoint is not None:
             workers.set_states(checkpoint.states)
         # on Ray (this driver's own workers, or a sweep's): Prometheus metrics through ray.util.metrics

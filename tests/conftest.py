@@ -211,6 +211,10 @@ def one_error_line(result):
     lines = [l for l in result.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and lines[0].startswith("emcluster: error: "), result.stderr
     assert "Traceback" not in result.stderr + result.stdout
+    # nothing else is said about a refused run (its directory, its sizes), but the progress line of a
+    # start that was under way when it was refused
+    said = [line for line in result.stdout.splitlines() if line.strip() and not line.startswith("starting Ray: ")]
+    assert not said, f"a refusal is one line, but stdout has: {said[-5:]}"
     return lines[0]
 
 

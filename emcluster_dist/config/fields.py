@@ -161,7 +161,21 @@ def distinct(key: str, values: list) -> None:
         raise ConfigError(f"{key}: {len(values):,} entries; a task set takes at most {MAX_TASKS:,}")
     seen: dict = {}
     for i, v in enumerate(values):
-        k = tuple(v) if isinstance(v, list) else v
+        k = tuple(map(_task_key, v)) if isinstance(v, list) else _task_key(v)
         if k in seen:
-            raise ConfigError(f"{key}[{i}]: {shown(v)} repeats {key}[{seen[k]}]")
+            j = seen[k]
+            if values[j] == v:
+                raise ConfigError(f"{key}[{i}]: {shown(v)} repeats {key}[{j}]")
+            raise ConfigError(f"{key}[{i}]: {shown(v)} is {shown(values[j])} ({key}[{j}]) to {TASK_DIGITS} significant "
+                              "digits: one task twice, which no run can tell apart")
         seen[k] = i
+
+
+TASK_DIGITS = 6      # task parameters closer than this (pole lengths 1.0 and 1.00000001) are one task
+
+
+def _task_key(v):
+    """What tells a task parameter apart from another: a number to TASK_DIGITS significant digits."""
+    if isinstance(v, float):
+        return float(f"{v:.{TASK_DIGITS}g}")
+    return v

@@ -90,6 +90,12 @@ class ReplayConfig:
             raise ConfigError("replay.persist: needs replay.actor (the replay actor writes the segments)")
 
 
+# The smallest CPU share an actor may get, given or from an even split (runtime/placement.plan_cpus):
+# below it a run makes more processes (each about 140 MB, with its own environments) than the CPUs can
+# serve, and at a share that rounds to 0 Ray would not limit them at all.
+MIN_CPU_SHARE = 0.02
+
+
 @dataclass
 class RuntimeConfig:
     """Where and how the workers run."""
@@ -102,9 +108,9 @@ class RuntimeConfig:
     """Memory (GiB) the local instance lets its actors ask for: Ray's `memory` resource, which each replay actor asks for its capacity (docs/deploying.md); null: Ray's default (most of the memory free at start, less the object store). Not allowed with address."""
     evaluators: int = bounded(2, ge=1, le=10_000)
     """Number of evaluator actors."""
-    learner_cpus: float | None = bounded(None, gt=0.0)
+    learner_cpus: float | None = bounded(None, ge=MIN_CPU_SHARE)
     """Logical CPUs per learner actor; null shares the cluster's CPUs among all actors."""
-    evaluator_cpus: float | None = bounded(None, gt=0.0)
+    evaluator_cpus: float | None = bounded(None, ge=MIN_CPU_SHARE)
     """Logical CPUs per evaluator actor; null shares the cluster's CPUs among all actors."""
     learner_gpus: float = bounded(0.0, ge=0.0)
     """GPUs per learner actor (fractions share a GPU); > 0 runs the learner's torch on CUDA."""
@@ -120,7 +126,7 @@ class RuntimeConfig:
     """Precision of acting forward passes (evaluators, collectors, learners playing), never of learning: auto picks bfloat16 on CUDA or on a CPU with native bfloat16 units (amx_bf16 or avx512_bf16 in its flags) and float32 elsewhere, per actor (emcluster_dist/precision.py); bfloat16 on a CPU (fast with AMX or AVX-512 BF16; slower without; iqn acts with a copy of its network cast once per weight change, td3 autocasts), float16 needs the acting actors on CUDA. torch algorithms only (tabular_q takes auto or float32)."""
     collectors: int = bounded(0, ge=0, le=10_000)
     """Collector actors per policy (replay-based algorithms with replay.actor): they play the M-step's episodes with the latest weights and feed the policy's replay actor while its learner only trains; 0 has the learner play them itself."""
-    collector_cpus: float | None = bounded(None, gt=0.0)
+    collector_cpus: float | None = bounded(None, ge=MIN_CPU_SHARE)
     """Logical CPUs per collector actor; null shares the cluster's CPUs among all actors."""
     collector_gpus: float = bounded(0.0, ge=0.0)
     """GPUs per collector actor (fractions share a GPU); > 0 runs its acting forward passes on CUDA."""

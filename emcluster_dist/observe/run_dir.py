@@ -109,9 +109,13 @@ class RunLock:
         import os
         import socket
 
-        run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)      # private to the user: configs, weights, logs
         self.path = run_dir / LOCK
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)      # private to the user: configs, weights, logs
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+        except OSError as e:        # a path under a file, a read-only directory, a full disk
+            raise ConfigError(f"--run-dir {run_dir}: cannot be made or written there "
+                              f"({e.strerror or e}{': ' + e.filename if e.filename else ''})") from None
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

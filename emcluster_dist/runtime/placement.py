@@ -34,6 +34,7 @@ from typing import Literal
 
 from emcluster_dist.algorithms import algorithm_class
 from emcluster_dist.config import Config, ConfigError, RuntimeConfig
+from emcluster_dist.config.sections import MIN_CPU_SHARE as _MIN_CPU_SHARE
 from emcluster_dist.runtime.cluster import ClusterError, describe_nodes, gib, node_sizes, size_text
 
 Role = Literal["learner", "replay", "collector", "evaluator"]
@@ -209,10 +210,8 @@ def floor_share(cpus: float) -> float:
     return math.floor(cpus * 1e4) / 1e4
 
 
-# The smallest CPU share an even split may give an actor: below it a run makes more processes (each
-# about 140 MB, with its own environments) than the CPUs can serve, and at a share that rounds to 0
-# Ray would not limit them at all.
-MIN_CPU_SHARE = 0.02
+# The smallest CPU share an actor may get (config.sections; a given share below it is refused at load)
+MIN_CPU_SHARE = _MIN_CPU_SHARE
 
 
 def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0, n_collectors: int = 0,
@@ -230,6 +229,12 @@ def plan_cpus(rc: RuntimeConfig, n_learners: int, n_replay: int = 0, n_collector
                           f"{n_replay:,} replay actors, {n_collectors:,} collectors) on {total:g} CPUs would get "
                           f"{total / n_actors:.4g} CPU each, below {MIN_CPU_SHARE:g}: fewer policies, evaluators or "
                           "collectors, or more CPUs")
+    given = {k: v for k, v in (("learner_cpus", rc.learner_cpus), ("evaluator_cpus", rc.evaluator_cpus),
+                               ("collector_cpus", rc.collector_cpus)) if v is not None and v < MIN_CPU_SHARE}
+    if given:       # a config's own is refused at load; a sweep's slice of the cluster gets here
+        key, share = next(iter(given.items()))
+        raise ConfigError(f"runtime.{key}: {share:.4g} CPU per actor, below {MIN_CPU_SHARE:g}: fewer runs at a time, "
+                          "policies, evaluators or collectors, or more CPUs")
     learner = rc.learner_cpus if rc.learner_cpus is not None else even
     evaluator = rc.evaluator_cpus if rc.evaluator_cpus is not None else even
     collector = rc.collector_cpus if rc.collector_cpus is not None else even

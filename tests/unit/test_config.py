@@ -159,3 +159,16 @@ def test_yaml_aliases_and_duplicate_keys_are_refused_in_one_line_and_long_values
     long = one_error_line(cli(capfd, "train", "corner_grid", "--set", f"em.n_policies={list(range(10_000))}"))
     assert long.endswith("em.n_policies: expected int or 'auto', got [0, 1, 2, 3, 4, 5, ...]")
     assert C.load(CONFIGS / "corner_grid.yaml").em.n_policies == 4          # the shipped configs use neither
+
+
+def test_task_parameters_equal_to_six_digits_are_one_task_and_cpu_shares_have_a_floor():
+    with pytest.raises(ConfigError, match=r"tasks.lengths\[1\]: 1.00000001 is 1.0 \(tasks.lengths\[0\]\) to 6 "
+                                          "significant digits: one task twice"):
+        C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[1.0, 1.00000001]"])
+    assert C.load(CONFIGS / "pendulum.yaml", ["tasks.lengths=[1.0, 1.001]"]).tasks.lengths == [1.0, 1.001]
+    with pytest.raises(ConfigError, match=r"tasks.leg_lengths\[2\]: 25.0000001 is 25.0"):
+        C.load(CONFIGS / "bipedal_legs.yaml", ["tasks.leg_lengths=[25.0, 35.0, 25.0000001]"])
+    # the floor an even split has (0.02 CPU per actor) holds for shares given too, all three at once included
+    with pytest.raises(ConfigError, match=r"runtime.learner_cpus: must be >= 0.02, got 0.001"):
+        C.load(CONFIGS / "corner_grid.yaml", ["runtime.learner_cpus=0.001", "runtime.evaluator_cpus=0.001",
+                                              "runtime.collector_cpus=0.001"])

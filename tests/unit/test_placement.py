@@ -57,3 +57,17 @@ def test_the_placement_plan_lists_every_actor_with_what_it_asks_and_where_it_goe
         assert why is not None and "(its replay 0.0652 GiB); no node has that (1 node: 2 CPU, 0.0488 GiB memory)" in why
         assert placement.group_misfit(plan, [{**node[0], "memory": 100.0 * mib}]) is None
     assert placement.group_misfit(tabular, node) is None
+
+
+def test_a_sweeps_slice_below_the_cpu_floor_is_refused_naming_the_share():
+    """A config's own share below 0.02 is refused at load; a sweep's slice of the cluster (shares set
+    after loading) meets the same floor where the CPUs are planned."""
+    from dataclasses import replace
+
+    from emcluster_dist.config import ConfigError
+    from emcluster_dist.runtime.placement import plan_cpus
+
+    rc = replace(RuntimeConfig(), learner_cpus=0.01, evaluator_cpus=0.01, collector_cpus=0.01)
+    with pytest.raises(ConfigError, match=r"runtime.learner_cpus: 0.01 CPU per actor, below 0.02: fewer runs"):
+        plan_cpus(rc, 4, total=2.0)
+    assert plan_cpus(replace(RuntimeConfig(), learner_cpus=0.25, evaluator_cpus=0.25), 4, total=2.0)[:2] == (0.25, 0.25)

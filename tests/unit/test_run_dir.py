@@ -101,3 +101,14 @@ def test_a_run_id_is_made_once_per_run_directory_kept_across_resumes_and_unique(
     assert run_id(tmp_path / "b" / "em-seed0") != first
     prepare(tmp_path / "a" / "em-seed0", cfg, resume=False)     # unstarted: config.yaml and run.json only
     assert run_id(tmp_path / "a" / "em-seed0") == first
+
+
+def test_a_run_directory_that_cannot_be_made_is_refused_in_one_line_and_says_nothing_else(tmp_path, capfd):
+    """A --run-dir under a file (or in a directory the user cannot write) is one line, exit 2: not a
+    traceback, and not the run's own lines (its directory, its sizes) before the refusal."""
+    blocker = tmp_path / "file"
+    blocker.write_text("kept")
+    line = one_error_line(cli(capfd, "train", GRID, "--run-dir", blocker / "run"))
+    assert line == (f"emcluster: error: --run-dir {blocker / 'run'}: cannot be made or written there "
+                    f"(Not a directory: {blocker / 'run'})")
+    assert blocker.read_text() == "kept"
