@@ -1,8 +1,10 @@
 """Starting or joining Ray, and sizing the actors to the cluster."""
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import signal
 import socket
 
 import ray
@@ -92,12 +94,33 @@ def connect(rc: RuntimeConfig) -> None:
             memory = {"_memory": int(rc.memory_gib * 2**30)} if rc.memory_gib is not None else {}
             ray.init(address="local", num_cpus=rc.num_cpus or os.cpu_count() or 1,
                      include_dashboard=rc.include_dashboard, dashboard_host="127.0.0.1", **memory, **common)
+    except SystemExit as e:
+        # SIGTERM while ray.init ran: once Ray's own handler is in place it exits the process with code 15
+        # and nothing said; before it, ours raises Terminated. Either way the start is abandoned (what it
+        # started is stopped) and the stop is the CLI's one line and exit 143, as at any other moment.
+        if e.code != signal.SIGTERM:
+            raise
+        _abandon_start()
+        stopping.reinstall()
+        raise stopping.Terminated() from None
+    except KeyboardInterrupt:
+        _abandon_start()
+        stopping.reinstall()
+        raise
     except Exception as e:       # Ray raises a bare Exception when its node does not start in time
         first = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
         if rc.address:
             raise ClusterError(f"runtime.address: could not join the cluster at {rc.address}: {first}") from None
         raise ClusterError(f"runtime: could not start a local Ray instance: {first}") from None
     stopping.reinstall()        # ray.init installed a handler that aborts the process on SIGTERM
+
+
+def _abandon_start() -> None:
+    """Undo a ray.init stopped part-way: disconnect, and a local instance's processes stop with it."""
+    with contextlib.suppress(Exception):
+        ray.shutdown()
+    with contextlib.suppress(Exception):
+        reap_orphaned_agents()
 
 
 # The longest stop waits for actor processes that Ray already reports dead to exit.

@@ -50,3 +50,39 @@ def test_sigterm_stops_a_run_with_143_one_resume_line_no_temporary_files_and_no_
     again = emcluster("train", GRID, "--run-dir", run, "--resume", "--set", f"em.iterations={done + 1}",
                       "--set", "runtime.num_cpus=2")
     assert again.returncode == 0 and "resuming" in again.stdout, again.stderr[-2000:]
+
+
+@pytest.mark.ray
+@pytest.mark.parametrize("after_s", [0.3, 2.0])
+def test_sigterm_while_ray_starts_is_the_same_one_line_and_143_with_no_ray_left(tmp_path, after_s):
+    """SIGTERM while `ray.init` runs (a pod deleted as it starts): before Ray's own handler is in place
+    and after it (which would exit 15 with nothing said), the stop is the one line and exit 143 within
+    seconds, and none of the half-started local Ray is left."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", str(GRID), "--run-dir", str(run),
+                             "--set", "runtime.num_cpus=2"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        deadline = time.time() + deadline_s(60)
+        line = ""
+        while time.time() < deadline and not line.startswith("starting Ray: "):
+            line = proc.stdout.readline()
+            assert line or proc.poll() is None, proc.stderr.read()[-2000:]
+        assert line.startswith("starting Ray: ")
+        time.sleep(after_s)              # inside ray.init: a local start takes a few seconds here
+        start = time.time()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=deadline_s(60))
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 143, (proc.returncode, err[-3000:])
+    assert time.time() - start < deadline_s(20)
+    assert "Traceback" not in err and "Aborted" not in err, err[-3000:]
+    lines = [x for x in err.splitlines() if x.strip() and not x.startswith(("[", "(raylet)", "20"))]
+    assert lines and lines[-1].startswith("stopped by SIGTERM; continue with: emcluster train "), err[-3000:]
+    deadline = time.time() + deadline_s(20)
+    while procs.in_session(proc.pid) and time.time() < deadline:
+        time.sleep(0.2)
+    assert procs.in_session(proc.pid) == [], "processes of the half-started Ray outlived the driver"
