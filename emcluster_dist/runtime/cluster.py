@@ -21,9 +21,11 @@ class ClusterError(RunError):
 
 
 def _reachable(address: str, timeout_s: float = 5.0) -> str | None:
-    """None if a TCP connection to `address` ("host:port" or "ray://host:port") opens, else why not.
+    """None if a TCP connection to `address` ("host:port" or "ray://host:port") opens and (host:port)
+    answers as Ray's GCS does (gRPC), else why not.
 
-    Ray itself retries an unreachable GCS for minutes; this check fails in seconds.
+    Ray itself retries an unreachable GCS, or a port that listens but is not Ray, for minutes; this
+    check fails in seconds.
     "auto" and other forms without a port are left to Ray.
     """
     hostport = address.split("://", 1)[-1]
@@ -31,10 +33,38 @@ def _reachable(address: str, timeout_s: float = 5.0) -> str | None:
     if not sep or not port.isdigit():
         return None
     try:
-        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+        conn = socket.create_connection((host, int(port)), timeout=timeout_s)
     except OSError as e:
         return e.strerror or str(e) or type(e).__name__
-    return None
+    with conn:
+        if address.startswith("ray://") or os.environ.get("RAY_USE_TLS", "0") not in ("0", ""):
+            return None                 # Ray Client's server, or TLS: not plain gRPC to probe
+        return _speaks_grpc(conn, timeout_s)
+
+
+# HTTP/2's client preface and an empty SETTINGS frame: a gRPC server (Ray's GCS) answers with its own
+# SETTINGS frame before any call, so before any token is asked for
+_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+
+
+def _speaks_grpc(conn: socket.socket, timeout_s: float) -> str | None:
+    """None if the server on `conn` answers HTTP/2 (gRPC, as Ray's GCS does), else why not: Ray would
+    retry something that listens but is not Ray for minutes (every ~40 s, with no end)."""
+    try:
+        conn.settimeout(timeout_s)
+        conn.sendall(_PREFACE)
+        head = b""
+        while len(head) < 9:            # a frame's header is 9 bytes; a line of text says more
+            got = conn.recv(64)
+            if not got:
+                break
+            head += got
+    except OSError as e:
+        return f"it accepts connections but does not answer as Ray's GCS does ({e.strerror or e or type(e).__name__})"
+    if len(head) >= 9 and head[3] == 4:         # a SETTINGS frame first
+        return None
+    said = head.split(b"\r\n")[0].decode(errors="replace")[:40] if head else "it closed the connection"
+    return f"it accepts connections but is not a Ray cluster's GCS, which speaks gRPC (it said: {said!r})"
 
 
 AGENTS = ("ray::DashboardAgent", "ray::RuntimeEnvAgent")

@@ -184,3 +184,13 @@ def test_a_racing_e_step_on_ray_equals_the_in_process_run(ray_local):
     assert_same_e_steps(inline, on_ray)
     assert on_ray.costs == inline.costs and on_ray.costs[-1].saved > 0
     assert summary["eval_steps"] == sum(c.spent for c in inline.costs)
+
+
+def test_the_join_probe_takes_a_real_gcs_for_ray(ray_local):
+    """runtime.address's probe (runtime/cluster._reachable: HTTP/2's preface, answered by a SETTINGS
+    frame) passes Ray's own GCS, token authentication on; what is not Ray: tests/unit/test_cli.py."""
+    import ray
+
+    from emcluster_dist.runtime.cluster import _reachable
+
+    assert _reachable(ray.get_runtime_context().gcs_address) is None

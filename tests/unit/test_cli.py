@@ -111,6 +111,38 @@ def test_an_unreachable_cluster_is_refused_in_seconds(tmp_path, capfd):
     assert time.time() - start < deadline_s(30)
 
 
+@pytest.mark.parametrize("answer", [b"HTTP/1.1 400 Bad Request\r\n\r\n", None], ids=["http", "silent"])
+def test_an_address_that_listens_but_is_not_ray_is_refused_in_seconds(tmp_path, capfd, answer):
+    """Something else on the port (a web server, or a listener that says nothing): Ray would retry it
+    every ~40 s with no end; the join is refused in one line within the probe's 5 s."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    held = []
+
+    def serve():
+        conn, _ = server.accept()
+        held.append(conn)
+        conn.recv(64)
+        if answer:
+            conn.sendall(answer)
+            conn.close()
+
+    threading.Thread(target=serve, daemon=True).start()
+    start = time.time()
+    try:
+        line = one_error_line(cli(capfd, "train", GRID, "--address", f"127.0.0.1:{port}", "--run-dir", tmp_path / "r"))
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+    assert f"runtime.address: cannot reach a Ray cluster at 127.0.0.1:{port} (it accepts connections but" in line
+    assert ("it said: 'HTTP/1.1 400 Bad Request'" in line) if answer else "(timed out)" in line
+    assert time.time() - start < deadline_s(15)
+
+
 def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp_path, capfd):
     start = time.time()
     out = cli(capfd, "train", CONFIGS / "pendulum.yaml", "--set", "algorithm.buffer_capacity=100000000000",
