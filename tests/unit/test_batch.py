@@ -284,7 +284,13 @@ def test_auto_precision_is_bfloat16_only_where_the_hardware_has_it_natively(tmp_
         "float32", "auto: the CPU has no amx_bf16 or avx512_bf16")
     assert precision.choose("auto", "cpu", precision.cpu_flags(tmp_path / "intel")).dtype == "bfloat16"
     assert precision.choose("auto", "cpu", {"avx512_bf16"}) == precision.Choice("bfloat16", "auto: the CPU has avx512_bf16")
-    assert precision.choose("auto", "cuda", set()).dtype == "bfloat16"
+    # CUDA: bfloat16 only from compute capability 8.0 (Ampere on); a T4 (7.5) or V100 (7.0) emulates it
+    assert precision.choose("auto", "cuda", set(), (9, 0)) == precision.Choice(
+        "bfloat16", "auto: a CUDA device of compute capability 9.0")
+    assert precision.choose("auto", "cuda", set(), (8, 0)).dtype == "bfloat16"
+    assert precision.choose("auto", "cuda", set(), (7, 5)) == precision.Choice(
+        "float32", "auto: a CUDA device of compute capability 7.5, below 8.0 (no native bfloat16)")
+    assert precision.choose("auto", "cuda", set(), (7, 0)).dtype == "float32"
     assert precision.choose("bfloat16", "cpu", set()) == precision.Choice("bfloat16", "as configured")
     assert precision.choose("float32", "cpu", {"amx_bf16"}).dtype == "float32"
     # an evaluator of the default config acts in what its CPU's flags choose
