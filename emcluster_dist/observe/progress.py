@@ -1,5 +1,5 @@
 """The live console line: iteration, steps, steps/s (since the line before: what the run does now,
-not a mean since the start that lags behind a change of load), current clusters."""
+not a mean since the start that lags behind a change of load), the time left, current clusters."""
 from __future__ import annotations
 
 import sys
@@ -17,6 +17,18 @@ def format_clusters(assignment: np.ndarray, n_policies: int) -> str:
     return " | ".join(parts)
 
 
+def duration(seconds: float) -> str:
+    """'45s', '12m 05s', '3h 07m', '2d 04h'."""
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m {s % 60:02d}s"
+    if s < 86400:
+        return f"{s // 3600}h {s % 3600 // 60:02d}m"
+    return f"{s // 86400}d {s % 86400 // 3600:02d}h"
+
+
 class Progress:
     """Redraws one line on a terminal; elsewhere prints a line every `interval_s` seconds."""
 
@@ -26,6 +38,7 @@ class Progress:
         self.total, self.n_policies, self.interval = total_iterations, n_policies, interval_s
         self.last_print = float("-inf")
         self.before: tuple[int, float] | None = None       # (env steps, time) of the last update
+        self.first: tuple[int, float] | None = None        # (iteration, time) of this session's first update
 
     def update(self, iteration: int, env_steps: int, mean_return: float, assignment: np.ndarray,
                force: bool = False) -> None:
@@ -33,8 +46,10 @@ class Progress:
         steps, then = self.before or (env_steps, now)
         rate = (env_steps - steps) / max(now - then, 1e-9)
         self.before = (env_steps, now)
+        self.first = self.first or (iteration, now)
         line = (f"iter {iteration}/{self.total}  env steps {env_steps:,}  {rate:,.0f} steps/s  "
-                f"mean return {mean_return:.3f}  clusters {format_clusters(assignment, self.n_policies)}")
+                f"{self.left(iteration, now)}  mean return {mean_return:.3f}  "
+                f"clusters {format_clusters(assignment, self.n_policies)}")
         if self.tty:
             self.stream.write("\r\033[K" + line)
             self.stream.flush()
@@ -42,6 +57,16 @@ class Progress:
             self.stream.write(line + "\n")
             self.stream.flush()
             self.last_print = now
+
+    def left(self, iteration: int, now: float) -> str:
+        """'ETA 1h 05m': the iterations left at this session's mean time per iteration so far (a resumed
+        run counts from its resume); 'ETA -' before a whole iteration has been timed."""
+        done, start = self.first
+        if iteration >= self.total:
+            return "ETA 0s"
+        if iteration <= done:
+            return "ETA -"
+        return "ETA " + duration((self.total - iteration) * (now - start) / (iteration - done))
 
     def close(self) -> None:
         if self.tty:

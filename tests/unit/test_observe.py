@@ -296,6 +296,23 @@ def test_the_console_line_shows_the_rate_since_the_line_before(monkeypatch):
     assert [ln.split("  ")[2] for ln in out.getvalue().splitlines()] == ["0 steps/s", "10 steps/s", "100 steps/s"]
 
 
+def test_the_console_line_says_the_time_left_from_this_sessions_iterations(monkeypatch):
+    import io
+
+    from emcluster_dist.observe import progress
+
+    clock = iter([0.0, 0.0, 60.0, 600.0, 4000.0])
+    monkeypatch.setattr(progress.time, "perf_counter", lambda: next(clock))
+    out = io.StringIO()
+    line = progress.Progress(10, 1, 0.0, out)          # a run resumed at iteration 4 of 10
+    for iteration in (4, 4, 5, 6, 10):
+        line.update(iteration, 0, 0.0, np.zeros(1, np.int64), force=True)
+    # 60 s an iteration (5 left: 5m 00s), then 300 s an iteration (4 left: 20m 00s), then done
+    assert [ln.split("  ")[3] for ln in out.getvalue().splitlines()] == ["ETA -", "ETA -", "ETA 5m 00s",
+                                                                         "ETA 20m 00s", "ETA 0s"]
+    assert [progress.duration(s) for s in (45, 3725, 183_600)] == ["45s", "1h 02m", "2d 03h"]
+
+
 def test_a_full_disk_while_writing_the_tables_is_one_error_and_leaves_no_temporary_file(tmp_path, monkeypatch):
     import emcluster_dist.observe.files as files
     from emcluster_dist.observe.files import WriteError
