@@ -37,6 +37,7 @@ from emcluster_dist import config as config_mod
 from emcluster_dist.em import policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.observe import records as observe_records
+from emcluster_dist.observe.progress import duration
 from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
 from emcluster_dist.observe.files import append_log
 from emcluster_dist.observe.run_dir import held_out_means, optimal_returns
@@ -150,10 +151,14 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
                            if e.startswith(f"{key}=")}}
                  for strategy, seed, name, extra in runs}
 
+    already: set[str] = set()               # runs finished before this sweep (not timed for the ETA)
+
     def one(name: str, extra: list[str]) -> dict:
         run_dir = out / name
         if (run_dir / "summary.json").exists():
             import json
+
+            already.add(name)
 
             return json.loads((run_dir / "summary.json").read_text())
         cfg, task_set = load_config(config, extra)
@@ -226,9 +231,15 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
             done.append(name)
             if records is not None:
                 observe_records.keep(out / name, records / name)
+            elapsed, ended = time.perf_counter() - start, len(done) + len(failed)
+            trained = ended - len(already & set(done))
+            left = len(runs) - ended
+            # the runs left at the mean time a run of this sweep has taken so far, `parallel` at a time
+            eta = ("" if not left else ", ETA -" if not trained else
+                   f", ETA {duration(elapsed / trained * left)}")
             print(f"  {name:<{width}} mean return {summary['mean_return']:9.3f}  "
-                  f"env steps {summary['env_steps']:>11,}  ({len(done) + len(failed)}/{len(runs)}, "
-                  f"{time.perf_counter() - start:.0f} s)", file=stream, flush=True)
+                  f"env steps {summary['env_steps']:>11,}  ({ended}/{len(runs)}, {elapsed:.0f} s{eta})",
+                  file=stream, flush=True)
     except KeyboardInterrupt:
         stopping.set()
         # Runs not started are dropped; the running ones are ended now (their workers closed) and resume

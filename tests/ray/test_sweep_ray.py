@@ -38,6 +38,11 @@ def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_lo
     assert sorted(exported) == sorted((rid, "chain", 3) for rid in ids) and len(ids) == 4
     text = out.getvalue()
     assert "4 runs (em, single x 2 seeds), 2 at a time" in text and "final mean return (95% CI)" in text
+    import re
+
+    # each finished run's line says how many are done, the time so far and the time left
+    ends = re.findall(r"\((\d)/4, \d+ s(, ETA [^)]+)?\)", text)
+    assert [n for n, _ in ends] == ["1", "2", "3", "4"] and all(eta for _, eta in ends[:3]) and not ends[3][1]
     em_row = next(line for line in text.splitlines() if line.startswith("em "))
     assert em_row.split()[1] == "2" and em_row.endswith("/2")    # 2 seeds; steps to 95% of the chain's optima
     for name in ("em-seed0", "em-seed1", "single-seed0", "single-seed1"):
