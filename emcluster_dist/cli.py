@@ -1,6 +1,6 @@
 """`emcluster`: train, sweep, list task sets, evaluate a run, benchmark.
 
-    emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume]
+    emcluster train CONFIG [--set K=V ...] [--run-dir DIR] [--address ADDR] [--resume | --resume-if-present]
     emcluster sweep CONFIG [--seeds N] [--strategies em,single,...] [--vary K=V1,V2,...] [--set K=V ...]
                     [--out DIR] [--parallel K] [--run-timeout SECONDS] [--records DIR]
     emcluster plot RUN_DIR... [--out DIR] [--assignments all|none|RUN,...]
@@ -101,6 +101,15 @@ def cmd_train(args) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else default_run_dir(cfg)
     if args.resume and not args.run_dir:
         raise UsageError("--resume needs --run-dir DIR, the run to continue")
+    if args.resume_if_present:
+        if args.resume or not args.run_dir:
+            raise UsageError("--resume-if-present needs --run-dir DIR, and takes the place of --resume")
+        if (run_dir / "summary.json").is_file() and (run_dir / "config.yaml").is_file():
+            summary = json.loads((run_dir / "summary.json").read_text())
+            if summary.get("iterations", 0) >= cfg.em.iterations:
+                print(f"{run_dir}: the run finished ({summary['iterations']} iterations); nothing to resume")
+                return 0
+        args.resume = (run_dir / "config.yaml").is_file()
 
     def announce() -> None:          # once the run is held, checked and placed: a refusal is one line alone
         print(f"run directory: {run_dir}")
@@ -328,6 +337,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--run-dir", help="run directory (default runs/<name>-<timestamp>)")
     t.add_argument("--address", help="join this Ray cluster instead of starting a local instance")
     t.add_argument("--resume", action="store_true", help="continue the run in --run-dir from its last checkpoint")
+    t.add_argument("--resume-if-present", action="store_true",
+                   help="continue the run in --run-dir if it holds one, else start it there; a finished run "
+                        "is left as it is (exit 0): the one command a job controller reruns")
     t.set_defaults(func=cmd_train)
 
     sw = sub.add_parser("sweep", help="every (strategy, varied value, seed) run on Ray, concurrently, then one "

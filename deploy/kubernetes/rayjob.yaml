@@ -11,10 +11,12 @@ spec:
     ray.io/cluster: emcluster
   submissionMode: K8sJobMode
   # The driver runs on the head and joins the cluster it runs in; the run directory is on the shared volume.
+  # --resume-if-present: the first submission starts the run, a resubmission (or a retry) continues it
+  # from its last checkpoint, and one after it finished exits 0 at once: the manifest never changes
   entrypoint: >-
-    emcluster train atari12 --address auto --run-dir /runs/atari12-seed0
-  activeDeadlineSeconds: 1209600      # two weeks; a timed-out job continues with --resume
-  backoffLimit: 0                     # a failed driver is resumed by hand (--resume), not rerun from scratch
+    emcluster train atari12 --address auto --run-dir /runs/atari12-seed0 --resume-if-present
+  activeDeadlineSeconds: 1209600      # two weeks; a timed-out job continues when submitted again
+  backoffLimit: 2                     # a failed driver is retried: it resumes (--resume-if-present)
   submitterPodTemplate:
     metadata:
       labels:

@@ -226,3 +226,34 @@ def test_bench_random_scores_random_play_per_task_the_same_twice_with_the_human_
     (game,) = table("atari_one", "--repeats", "1", "--set", "tasks.max_episode_steps=40")
     assert game[0] == "RoadRunner" and float(game[3]) <= 40 and len(game) == 6
     assert float(game[5]) == pytest.approx(human_normalised("RoadRunner", float(game[1])), abs=1e-4)
+
+
+def test_resume_if_present_starts_continues_or_leaves_a_finished_run(tmp_path, capfd, monkeypatch):
+    """The one command a job controller reruns (deploy/kubernetes/rayjob.yaml): a new run where the
+    directory holds none, a resume where it holds one, nothing (exit 0) where it finished; with
+    --resume, or without --run-dir, a usage error."""
+    import json
+
+    from emcluster_dist import cli as cli_mod
+    from emcluster_dist import config as C
+    from emcluster_dist.observe.run_dir import prepare
+
+    asked = []
+    monkeypatch.setattr(cli_mod, "train", lambda cfg, ts, run_dir, resume, announce=None: asked.append(resume) or
+                        {"iterations": 0, "env_steps": 0, "eval_steps": 0, "wall_time_s": 0.0, "mean_return": 0.0,
+                         "held_out_mean": 0.0})
+    monkeypatch.setattr(cli_mod, "print_clusters", lambda summary: None)
+    run = tmp_path / "run"
+    for _ in range(2):
+        cli_mod.main(["train", str(GRID), "--run-dir", str(run), "--resume-if-present"])
+        prepare(run, C.load(GRID), resume=run.exists() and (run / "config.yaml").exists())
+    assert asked == [False, True]                # none there: a new run; then the one there continues
+    (run / "summary.json").write_text(json.dumps({"iterations": 200}))
+    capfd.readouterr()
+    assert cli_mod.main(["train", str(GRID), "--run-dir", str(run), "--resume-if-present"]) == 0
+    assert f"{run}: the run finished (200 iterations); nothing to resume" in capfd.readouterr().out
+    cli_mod.main(["train", str(GRID), "--run-dir", str(run), "--resume-if-present", "--set", "em.iterations=201"])
+    assert asked == [False, True, True]          # a finished run extended (em.iterations raised) continues
+    for args in (["--run-dir", run, "--resume"], []):
+        assert "--resume-if-present needs --run-dir DIR" in one_error_line(
+            cli(capfd, "train", GRID, "--resume-if-present", *args))

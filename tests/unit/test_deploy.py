@@ -193,6 +193,8 @@ def test_the_rayjob_runs_the_atari12_config_on_that_cluster():
     entry = job["spec"]["entrypoint"]
     assert entry.startswith("emcluster train atari12 ") and "--address auto" in entry   # a built-in config
     assert "--run-dir /runs/" in entry
+    # resubmitted or retried as it is, it continues the run there (and a finished one exits 0)
+    assert entry.endswith(" --resume-if-present") and job["spec"]["backoffLimit"] >= 1
     assert (ROOT / "emcluster_dist" / "configs" / "atari12.yaml").exists()
 
 
