@@ -147,6 +147,10 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
     own_workers = workers is None
     observer = None
     sinks = []
+    if cfg.observe.callbacks:       # users' code: made (and refused in one line) before Ray starts
+        from emcluster_dist.callbacks import CallbackSink, load
+
+        sinks.append(CallbackSink(load(cfg.observe.callbacks), task_set.names))
     interrupted = False
     try:
         if own_workers:
@@ -160,10 +164,11 @@ def _train_locked(cfg: Config, task_set, run_dir: Path, resume: bool, stream, wo
             from emcluster_dist.runtime.metrics import RayMetrics
 
             rid = run_id(run_dir)
-            sinks.append(RayMetrics(rid, task_set.names, config=cfg.name, iterations=cfg.em.iterations))
+            metrics = RayMetrics(rid, task_set.names, config=cfg.name, iterations=cfg.em.iterations)
+            sinks.append(metrics)
             print(f"metrics: run={rid} config={cfg.name} (the tags of its Prometheus series)", file=stream)
-            workers.budget.listener = sinks[0].failure
-            workers.stall_listener = sinks[0].stalled
+            workers.budget.listener = metrics.failure
+            workers.stall_listener = metrics.stalled
         observer = RunObserver(cfg, run_dir, task_set.names, n_policies,
                                checkpoint.loop if checkpoint else None, stream=stream, sinks=sinks)
         driver = Driver(cfg, task_set.names, workers, observer)

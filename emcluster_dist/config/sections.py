@@ -200,6 +200,8 @@ class ObserveConfig:
     """Draw the learning curve and the assignment picture (as `emcluster plot`) into TensorBoard every this many E-steps, and at the last; 0 never."""
     wandb: WandbConfig = field(default_factory=WandbConfig)
     """Weights & Biases, off by default: observe.wandb.mode, .project, .entity."""
+    callbacks: list[str] = field(default_factory=list)
+    """Users' own code at each E-step's, M-step's and the run's end: import paths package.module:Name of classes (or factories) with on_e_step, on_m_step, on_run_end (emcluster_dist/callbacks.py); they run in the driver, in this order."""
 
     def check(self) -> None:
         self.wandb.check()

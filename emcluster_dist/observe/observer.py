@@ -109,6 +109,9 @@ class RunObserver:
                     summary[f"{prefix}{n.tag}_mean"] = float(np.mean(list(scores.values())))
                     summary[f"{prefix}{n.tag}_median"] = float(np.median(list(scores.values())))
         write_summary(self.run_dir, summary)
+        for sink in self.sinks:
+            if hasattr(sink, "finish"):
+                sink.finish(summary)
         if self.wandb is not None:
             self.wandb.summary({k: v for k, v in summary.items() if isinstance(v, (int, float, str, bool))})
         self.close()
