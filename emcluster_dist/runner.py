@@ -61,8 +61,8 @@ def start_workers(cfg: Config, task_set, n_policies: int, run_dir: Path | None =
     from emcluster_dist.runtime.ray_workers import RayWorkers
 
     spec = replay_spec(cfg, task_set)
-    if spec is not None:
-        cluster.check_replay_memory(spec.nbytes, n_policies, local=cfg.runtime.address is None)
+    if spec is not None and cfg.runtime.address is None:       # a cluster's nodes are judged once joined
+        cluster.check_replay_memory(spec.nbytes, n_policies)
     segments = replay_segments_of(cfg, run_dir)
     print(f"starting Ray: {placement.layout(cfg, n_policies, 0.0, 0.0, 0.0).describe()}", file=stream or sys.stdout)
     cluster.connect(cfg.runtime)

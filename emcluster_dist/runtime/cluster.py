@@ -193,20 +193,31 @@ def node_memory_bytes() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
-def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, local: bool,
-                        available: int | None = None) -> None:
-    """Refuse replay capacities this node cannot hold, with the figures.
+CGROUP_LIMITS = ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes")
 
-    A local instance holds every policy's buffer; on a cluster each buffer must
-    at least fit one node like this one. Buffers are preallocated lazily by the
-    OS, so a run that does not fit would otherwise die only once they fill.
-    """
-    available = node_memory_bytes() if available is None else available
-    need = replay_bytes_per_policy * (n_policies if local else 1)
+
+def memory_limit_bytes(limits: tuple[str, ...] = CGROUP_LIMITS) -> int:
+    """The memory this process may use: the machine's, or its container's cgroup limit where lower
+    (v2 memory.max, v1 memory.limit_in_bytes; "max" and v1's huge "unlimited" leave the machine's)."""
+    limit = node_memory_bytes()
+    for path in limits:
+        with contextlib.suppress(OSError, ValueError):
+            limit = min(limit, int(open(path).read().strip()))
+    return limit
+
+
+def check_replay_memory(replay_bytes_per_policy: int, n_policies: int, available: int | None = None) -> None:
+    """Refuse replay capacities a local instance cannot hold, with the figures: it holds every
+    policy's buffer, within this machine's memory or its container's limit. Buffers are preallocated
+    lazily by the OS, so a run that does not fit would otherwise die only once they fill. On a cluster
+    (runtime.address) the nodes are judged once joined, each policy's buffer against every node's
+    memory (placement.check_group_fits), not against the driver's host."""
+    available = memory_limit_bytes() if available is None else available
+    need = replay_bytes_per_policy * n_policies
     if need > 0.9 * available:
-        what = f"{n_policies} replay buffers" if local else "one replay buffer"
-        raise ClusterError(f"algorithm.buffer_capacity: {what} need {need / 2**30:.1f} GiB; "
-                           f"this node has {available / 2**30:.1f} GiB")
+        raise ClusterError(f"algorithm.buffer_capacity: {n_policies} replay buffers need {need / 2**30:.1f} GiB; "
+                           f"this machine has {available / 2**30:.1f} GiB for them"
+                           + (" (its container's limit)" if available < node_memory_bytes() else ""))
 
 
 def gib(nbytes: float) -> str:

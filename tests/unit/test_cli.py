@@ -148,8 +148,26 @@ def test_a_replay_capacity_the_node_cannot_hold_is_refused_before_ray_starts(tmp
     out = cli(capfd, "train", CONFIGS / "pendulum.yaml", "--set", "algorithm.buffer_capacity=100000000000",
                     "--run-dir", tmp_path / "r")
     line = one_error_line(out)
-    assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this node has" in line
+    assert "algorithm.buffer_capacity: 4 replay buffers need" in line and "GiB; this machine has" in line
     assert time.time() - start < deadline_s(20)
+
+
+def test_the_replay_check_reads_a_containers_memory_limit_and_leaves_a_clusters_nodes_to_placement(tmp_path):
+    """Locally the buffers must fit the machine or its container's cgroup limit, whichever is lower;
+    joining a cluster, the driver's own memory is no measure (the buffers live on the workers:
+    placement.check_group_fits judges every node once joined)."""
+    from emcluster_dist.runtime import cluster
+    from emcluster_dist.runtime.cluster import ClusterError
+
+    v2, v1 = tmp_path / "memory.max", tmp_path / "memory.limit_in_bytes"
+    v2.write_text("max\n")
+    v1.write_text(f"{2**63 - 4096}\n")                 # v1's "unlimited"
+    assert cluster.memory_limit_bytes((str(v2), str(v1))) == cluster.node_memory_bytes()
+    v2.write_text(f"{4 * 2**30}\n")
+    assert cluster.memory_limit_bytes((str(v2), str(v1))) == 4 * 2**30
+    with pytest.raises(ClusterError, match=r"4 replay buffers need 4.0 GiB; this machine has 4.0 GiB for them"):
+        cluster.check_replay_memory(2**30, 4, available=4 * 2**30)
+    cluster.check_replay_memory(2**30, 3, available=4 * 2**30)
 
 
 @pytest.mark.slow
