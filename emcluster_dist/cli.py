@@ -423,6 +423,9 @@ def parser() -> argparse.ArgumentParser:
     b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
     b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
     b.add_argument("--episode-steps", type=int, help="plan: the episode length assumed (default: the task set's cap)")
+    b.add_argument("--cluster", metavar="MANIFEST",
+                   help="plan: where the config's policy groups land on the nodes a RayCluster manifest starts "
+                        "(deploy/kubernetes/raycluster.yaml), and what to change where they do not fit")
     b.add_argument("--nodes", type=int, default=1, help="plan: nodes the policy groups spread over, for the memory "
                                                         "per node (default 1)")
     b.add_argument("--updates-per-s", type=float, help="plan: each learner's IQN updates/s (default: the rates' "

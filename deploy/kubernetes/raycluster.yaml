@@ -101,9 +101,12 @@ spec:
                 limits: {cpu: "16", memory: 64Gi}
               volumeMounts: *ray-mounts
           volumes: *ray-volumes
+    # two GPU workers: `emcluster bench plan atari12 --cluster deploy/kubernetes/raycluster.yaml`
+    # places the four policy groups (a learner at 0.25 GPU beside its 24 GiB replay actor) three on
+    # the first and one on the second; one worker's 84 GiB of Ray memory (70% of 120 GiB) holds three
     - groupName: gpu-workers
-      replicas: 1
-      minReplicas: 1
+      replicas: 2
+      minReplicas: 2
       maxReplicas: 4
       rayStartParams:
         num-cpus: "16"
@@ -125,8 +128,8 @@ spec:
               ports:
                 - {containerPort: 8080, name: metrics}
               resources:
-                # 4 learners x 0.25 GPU (configs/atari12.yaml) and their replay actors: one GPU,
-                # memory for 4 x 12 x 3e5 frames (about 102 GB)
+                # up to 4 learners x 0.25 GPU (configs/atari12.yaml) on the GPU; memory for three
+                # policy groups' replay actors (24 GiB each) in Ray's 70% of the pod's memory
                 requests: {cpu: "16", memory: 120Gi, nvidia.com/gpu: "1"}
                 limits: {cpu: "16", memory: 120Gi, nvidia.com/gpu: "1"}
               volumeMounts: *ray-mounts

@@ -159,16 +159,17 @@ def layout(cfg: Config, n_policies: int, learner_cpus: float, evaluator_cpus: fl
     })
 
 
-def plan(cfg: Config, n_policies: int, nodes: list[dict[str, float]] | None = None) -> Placement:
+def plan(cfg: Config, n_policies: int, nodes: list[dict[str, float]] | None = None, task_set=None) -> Placement:
     """The plan sized to the cluster's alive `nodes` (each its CPU, GPU and memory, as
     cluster.node_sizes gives them; by default the connected cluster's), refusing CPU and GPU asks
-    they cannot meet (and, on a local instance, a policy's group that fits no node)."""
+    they cannot meet (and, on a local instance, a policy's group that fits no node). `task_set`: the
+    config's, where already built (the replay's size is read from it)."""
     nodes = node_sizes() if nodes is None else nodes
     check_gpus(cfg.runtime, n_policies, nodes)
     bare = layout(cfg, n_policies, 0.0, 0.0, 0.0).counts
     shares = plan_cpus(cfg.runtime, n_policies, bare["replay"], bare["collector"],
                        total=sum(n.get("CPU", 0.0) for n in nodes))
-    placement = layout(cfg, n_policies, *shares, replay_memory=replay_bytes(cfg))
+    placement = layout(cfg, n_policies, *shares, replay_memory=replay_bytes(cfg, task_set))
     if cfg.runtime.address is None:
         check_group_fits(placement, nodes)
     return placement
@@ -272,3 +273,22 @@ def check_gpus(rc: RuntimeConfig, n_learners: int, nodes: list[dict[str, float]]
         if gpus > per_node + 1e-9:
             raise ClusterError(f"runtime.{key}: one of the {name} asks for {gpus:g} GPUs; "
                                f"the largest node has {per_node:g}")
+
+
+def place_groups(placement: Placement, nodes: list[dict[str, float]]) -> tuple[list[int | None], list[dict[str, float]]]:
+    """Where each policy's group (its learner and replay actor, or a learner holding its replay) can
+    land on `nodes`, first fit in node order on what the groups before it left: a group only goes
+    where all it asks for (CPU, GPU, memory) is free. (node index or None for each policy, what is
+    left on each node). Ray may choose other nodes among those with room; the limits are these."""
+    left = [dict(n) for n in nodes]
+    need = placement.group_needs() if placement.grouped else placement.slot("learner").resources()
+    need = {k: v for k, v in need.items() if v > 0}
+    out: list[int | None] = []
+    for _ in range(placement.n_policies):
+        at = next((i for i, n in enumerate(left) if all(n.get(k, 0.0) + 1e-6 >= v for k, v in need.items())), None)
+        if at is not None:
+            for k, v in need.items():
+                left[at][k] = left[at].get(k, 0.0) - v
+        out.append(at)
+    return out, left
+

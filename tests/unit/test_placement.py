@@ -71,3 +71,40 @@ def test_a_sweeps_slice_below_the_cpu_floor_is_refused_naming_the_share():
     with pytest.raises(ConfigError, match=r"runtime.learner_cpus: 0.01 CPU per actor, below 0.02: fewer runs"):
         plan_cpus(rc, 4, total=2.0)
     assert plan_cpus(replace(RuntimeConfig(), learner_cpus=0.25, evaluator_cpus=0.25), 4, total=2.0)[:2] == (0.25, 0.25)
+
+
+def test_bench_plan_places_the_policy_groups_on_the_shipped_rayclusters_nodes_and_says_what_to_change(
+        tmp_path, capfd):
+    """`bench plan CONFIG --cluster MANIFEST`: the nodes a RayCluster starts (replicas, CPUs and GPUs
+    from rayStartParams, Ray's memory 70% of the pod's limit), where each policy group lands (only
+    where all it asks for is free), and, where one fits no node, the change that makes room."""
+    from conftest import ROOT, cli
+
+    from emcluster_dist.bench.plan import cluster_nodes, quantity
+
+    assert [quantity(q) for q in ("16", "500m", "64Gi", "1.5G")] == [16, 0.5, 64 * 2**30, 1.5e9]
+    shipped = ROOT / "deploy" / "kubernetes" / "raycluster.yaml"
+    nodes = cluster_nodes(str(shipped))
+    assert [n for n, _ in nodes] == ["head", *(f"cpu-workers-{i}" for i in range(6)), "gpu-workers-0", "gpu-workers-1"]
+    assert nodes[-1][1] == {"CPU": 16.0, "GPU": 1.0, "memory": 0.7 * 120 * 2**30} and nodes[0][1]["CPU"] == 0
+    from conftest import one_error_line
+
+    assert "bench plan --cluster /nonexistent.yaml: " in one_error_line(
+        cli(capfd, "bench", "plan", "atari12", "--cluster", "/nonexistent.yaml"))
+    assert "no RayCluster (or RayJob rayClusterSpec) in it" in one_error_line(
+        cli(capfd, "bench", "plan", "atari12", "--cluster", ROOT / "deploy" / "prometheus" / "rules.yml"))
+    from emcluster_dist.bench.plan import on_cluster
+    from emcluster_dist.runner import load_config
+
+    cfg, task_set = load_config("atari12", [])
+    capfd.readouterr()
+    assert on_cluster(cfg, task_set, str(shipped)) == 0
+    out = capfd.readouterr().out
+    assert "  gpu-workers-0    policies 0, 1, 2: 71.9 of 84.0 GiB" in out
+    assert "  gpu-workers-1    policy 3: 24.0 of 84.0 GiB" in out and "the plan fits" in out
+    one = tmp_path / "one_gpu.yaml"                 # the manifest as it was: one GPU worker
+    one.write_text(shipped.read_text().replace("      replicas: 2\n      minReplicas: 2\n",
+                                                "      replicas: 1\n      minReplicas: 1\n"))
+    assert on_cluster(cfg, task_set, str(one)) == 1
+    assert ("policy 3 fits no node left: Ray would wait for room that never comes (the autoscaler is what adds "
+            "nodes). Change: 1 more node of gpu-workers (each holds 3): raise its replicas") in capfd.readouterr().out
