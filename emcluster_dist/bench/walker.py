@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from emcluster_dist.observe.progress import duration
 from emcluster_dist.runner import load_config
 from emcluster_dist.types import UsageError
 
@@ -87,8 +88,10 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
             write_bytes_atomic(path, buf.getvalue())
         write_json_atomic(made_path, made)
         write_json_atomic(curve_path, curve)
-        print(f"  sb3: {curve[-1][0]:>9,} steps  mean return {curve[-1][1]:9.2f}  "
-              f"({time.perf_counter() - start:.0f} s)", file=stream, flush=True)
+        took = time.perf_counter() - start
+        left = -(-(steps - model.num_timesteps) // every)             # evaluations still to come
+        print(f"  sb3: {curve[-1][0]:>9,} steps  mean return {curve[-1][1]:9.2f}  ({took:.0f} s"
+              + (f", ETA {duration(left * took)})" if left else ")"), file=stream, flush=True)
     return curve
 
 
