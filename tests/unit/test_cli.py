@@ -112,11 +112,16 @@ def test_an_unreachable_cluster_is_refused_in_seconds(tmp_path, capfd):
 
 
 @pytest.mark.parametrize("answer", [b"HTTP/1.1 400 Bad Request\r\n\r\n", None], ids=["http", "silent"])
-def test_an_address_that_listens_but_is_not_ray_is_refused_in_seconds(tmp_path, capfd, answer):
+def test_an_address_that_listens_but_is_not_ray_is_refused_in_seconds(tmp_path, capfd, answer, monkeypatch):
     """Something else on the port (a web server, or a listener that says nothing): Ray would retry it
-    every ~40 s with no end; the join is refused in one line within the probe's 5 s."""
+    every ~40 s with no end; the join is refused in one line within the probe's deadline (5 s; 1 s
+    here, so that the silent case costs the gate less)."""
     import socket
     import threading
+
+    from emcluster_dist.runtime import cluster
+
+    monkeypatch.setattr(cluster._reachable, "__defaults__", (1.0,))
 
     server = socket.create_server(("127.0.0.1", 0))
     port = server.getsockname()[1]
