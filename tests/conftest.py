@@ -1,8 +1,10 @@
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -281,6 +283,48 @@ def check_env_strictly(env) -> None:
 
 def optimal(task_set) -> np.ndarray:
     return np.array([task_set.optimal_return(t) for t in range(len(task_set.names))])
+
+
+@contextlib.contextmanager
+def driver(*args):
+    """`emcluster ARGS` started in a session of its own (stdout and stderr piped, unbuffered), for a
+    test to signal; its whole session is killed on the way out where it is still running."""
+    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", *map(str, args)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
+def read_until(proc, prefix: str, timeout_s: float) -> str:
+    """The first stdout line of `proc` that starts with `prefix` (within deadline_s(timeout_s))."""
+    deadline, line = time.time() + deadline_s(timeout_s), ""
+    while time.time() < deadline and not line.startswith(prefix):
+        line = proc.stdout.readline()
+        assert line or proc.poll() is None, proc.stderr.read()[-2000:]
+    assert line.startswith(prefix), f"no line starting {prefix!r} in {timeout_s} s"
+    return line
+
+
+def sigterm(proc, timeout_s: float) -> tuple[str, float]:
+    """SIGTERM to `proc`, then its end: (its stderr, the seconds it took to end)."""
+    start = time.time()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=deadline_s(timeout_s))
+    return err, time.time() - start
+
+
+def session_left(proc, timeout_s: float = 20) -> list[int]:
+    """The processes of `proc`'s session still there after up to deadline_s(timeout_s) (its local Ray)."""
+    from emcluster_dist import procs
+
+    deadline = time.time() + deadline_s(timeout_s)
+    while procs.in_session(proc.pid) and time.time() < deadline:
+        time.sleep(0.2)
+    return procs.in_session(proc.pid)
 
 
 def emcluster(*args, timeout=300, cwd=ROOT):

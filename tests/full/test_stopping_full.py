@@ -11,7 +11,7 @@ import pytest
 
 from emcluster_dist import procs
 
-from conftest import CONFIGS, ROOT, deadline_s
+from conftest import CONFIGS, ROOT, deadline_s, driver, read_until, session_left, sigterm
 
 
 GRID = CONFIGS / "corner_grid.yaml"
@@ -85,29 +85,14 @@ def test_sigterm_in_a_busy_first_e_step_stops_the_driver_in_seconds_with_the_one
     busy): exit 143 within seconds with the one stop line, none of Ray's own lines (no "Failed to
     connect to GCS"), and no process of its local Ray left."""
     run = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "train", "atari_smoke", "--run-dir", str(run),
-                             "--set", "runtime.num_cpus=2", "--set", "em.eval_steps=2000"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    try:
-        deadline, line = time.time() + deadline_s(120), ""
-        while time.time() < deadline and not line.startswith("metrics: run="):     # the first E-step starts
-            line = proc.stdout.readline()
-            assert line or proc.poll() is None, proc.stderr.read()[-2000:]
+    with driver("train", "atari_smoke", "--run-dir", run, "--set", "runtime.num_cpus=2",
+                "--set", "em.eval_steps=2000") as proc:
+        read_until(proc, "metrics: run=", 120)                       # the first E-step starts
         time.sleep(2.0)
         assert not list((run / "checkpoints").glob("iter_*")), "the first E-step ended before the SIGTERM"
-        start = time.time()
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=deadline_s(90))
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    took = time.time() - start
+        err, took = sigterm(proc, 90)
     assert proc.returncode == 143, err[-3000:]
     assert took < deadline_s(20), took
     assert "Failed to connect to GCS" not in err and "Traceback" not in err, err[-3000:]
     assert err.strip().splitlines()[-1].startswith("stopped by SIGTERM; continue with: emcluster train atari_smoke")
-    deadline = time.time() + deadline_s(20)
-    while procs.in_session(proc.pid) and time.time() < deadline:
-        time.sleep(0.2)
-    assert procs.in_session(proc.pid) == []
+    assert session_left(proc) == []
