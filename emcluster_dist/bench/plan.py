@@ -58,13 +58,13 @@ def cluster_nodes(path: str) -> list[tuple[str, dict[str, float]]]:
     return nodes
 
 
-def on_cluster(cfg, task_set, path: str) -> int:
-    """Where `cfg`'s policy groups land on the nodes of the manifest at `path`, and what to change
-    where some fit no node."""
+def on_cluster(cfg, task_set, path: str, named: list[tuple[str, dict[str, float]]] | None = None) -> int:
+    """Where `cfg`'s policy groups land on the nodes of the manifest at `path` (`named`: its nodes,
+    where already read), and what to change where some fit no node."""
     from emcluster_dist.runtime.cluster import ClusterError, size_text
     from emcluster_dist.runtime.placement import place_groups, plan as place
 
-    named = cluster_nodes(path)
+    named = cluster_nodes(path) if named is None else named
     names, nodes = [n for n, _ in named], [size for _, size in named]
     n = policies_of(cfg.em, len(task_set.names))
     try:
@@ -111,9 +111,9 @@ def plan(args) -> int:
     if args.nodes < 1:
         raise UsageError(f"bench plan: --nodes {args.nodes}: at least 1")
     if args.cluster:
-        cluster_nodes(args.cluster)              # a manifest that cannot be read is refused first
+        named = cluster_nodes(args.cluster)      # a manifest that cannot be read is refused first
         cfg, task_set = load_config(args.config or "atari12", args.set)
-        return on_cluster(cfg, task_set, args.cluster)
+        return on_cluster(cfg, task_set, args.cluster, named)
     if not args.rates:
         raise UsageError("bench plan: --rates FILE is needed (written by emcluster bench atari --rates FILE)")
     try:
