@@ -146,11 +146,16 @@ def connect(rc: RuntimeConfig) -> None:
 
 
 def _abandon_start() -> None:
-    """Undo a ray.init stopped part-way: disconnect, and a local instance's processes stop with it."""
+    """Undo a ray.init stopped part-way: disconnect, and a local instance's processes stop with it.
+    Its agents outlive a stopped raylet for a minute or two (orphaned_agents), handed to init, so
+    every process this one started is listed first and killed where still alive after the stop."""
+    started = procs.descendants(os.getpid())
     with contextlib.suppress(Exception):
         ray.shutdown()
-    with contextlib.suppress(Exception):
-        reap_orphaned_agents()
+    for pid in started:
+        with contextlib.suppress(OSError):
+            if procs.alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
 # The longest stop waits for actor processes that Ray already reports dead to exit.
