@@ -105,6 +105,7 @@ class Evaluator:
                                                                request.first_episode((policy, task)) + j,
                                                                request.start_stream), rng,
                                     episodes=request.episodes, step_budget=request.budget(policy, group),
+                                    min_episodes=request.min_episodes,
                                     stop_on_nonfinite=self.stop_on_nonfinite)
             except NonFinite as e:
                 raise NonFinite(f"E-step of iteration {iteration}, policy {policy}, {e}") from None

@@ -249,10 +249,10 @@ def batch_groups(tasks: Sequence[int], per_batch: int) -> list[list[int]]:
 
 def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed: Callable[[int, int], int],
                 rng: np.random.Generator, *, episodes: int | None, step_budget: int | Sequence[int] | None = None,
-                stop_on_nonfinite: bool = True) -> list[PairPlay]:
+                min_episodes: int = 0, stop_on_nonfinite: bool = True) -> list[PairPlay]:
     """Greedy episodes of `algo` on each of `tasks`, all on `env`'s slots at once: `episodes` per task,
     or (with `step_budget`, one for all or one per task) whole episodes, one at a time per task, until
-    that many steps.
+    that many steps and at least `min_episodes` episodes.
 
     Each step runs one forward pass (`algo.act_batch`) for every live slot. A slot whose episode ends
     starts the next episode of the first task (in `tasks` order) that still needs one; episode j of
@@ -282,7 +282,7 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     def needs(p: int) -> bool:
         if step_budget is None:
             return started[p] < episodes
-        return running[p] == 0 and steps[p] < budgets[p]
+        return running[p] == 0 and (steps[p] < budgets[p] or started[p] < min_episodes)
 
     def refill(lane: np.ndarray) -> None:
         nonlocal buf

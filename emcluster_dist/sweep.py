@@ -37,10 +37,12 @@ from emcluster_dist import config as config_mod
 from emcluster_dist.em import policies_of
 from emcluster_dist.em import STRATEGIES
 from emcluster_dist.observe import records as observe_records
+from emcluster_dist.observe import run_dir as run_dir_mod
 from emcluster_dist.observe.progress import duration
 from emcluster_dist.observe.aggregate import collect_curves, summary_text, write_table
 from emcluster_dist.observe.files import append_log
 from emcluster_dist.observe.run_dir import held_out_means, optimal_returns
+from emcluster_dist.types import UsageError
 
 
 def split_values(text: str) -> list[str]:
@@ -136,6 +138,17 @@ def run(config: str, overrides: list[str], strategies: list[str], seeds: int, ou
         for run_dir in left:
             print(f"sweep: {run_dir} is there unfinished and continues (its kept record is not restored)",
                   file=stream, flush=True)
+    # a finished run (restored from a record or left by an earlier sweep) counts as this sweep's run
+    # only where it was made with what this sweep would run: a changed config would otherwise put
+    # another setting's scores in the sweep's tables under this one's name
+    for _, _, name, extra in runs:
+        if (out / name / "summary.json").is_file():
+            difference = run_dir_mod.first_difference(out / name, load_config(config, extra)[0],
+                                                      run_dir_mod.FINISHED_CHANGES)
+            if difference:
+                where = f" (restored from {records / name})" if records is not None and (records / name).is_dir() else ""
+                raise UsageError(f"sweep: {name} is finished{where} but was made with another config: {difference}; "
+                                 "move it away to run it again, or sweep with the config it was made with")
     done, failed = [], []
     stopping = threading.Event()
     live: dict[str, tuple[RayWorkers, float]] = {}          # running run -> (its workers, when it started)

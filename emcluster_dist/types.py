@@ -87,6 +87,8 @@ class EvalRequest:
     stream: str = "eval"
     stream_index: tuple[int, ...] = ()
     start_stream: str = "eval_start"
+    min_episodes: int = 0
+    """With `steps`: whole episodes go on past the budget until a pair has this many (the held-out score's em.held_out_episodes)."""
 
     def first_episode(self, pair: tuple[int, int]) -> int:
         return 0 if self.first is None else self.first[pair]

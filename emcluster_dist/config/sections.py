@@ -36,6 +36,8 @@ class EMConfig:
     """Greedy episodes per (policy, task) pair in the E-step."""
     eval_steps: int | None = bounded(None, ge=1, le=10**9)
     """If set, each pair runs whole episodes until this many steps instead (Atari: 27,000), and scores their mean return."""
+    held_out_episodes: int | None = bounded(None, ge=1, le=100_000)
+    """The held-out score after the last E-step: with eval_episodes, this many episodes per task; with eval_steps, at least this many whole episodes as well as the step budget (a long episode would otherwise be the whole score); unset: the E-step's budget."""
     iterations: int = bounded(200, ge=1, le=10**6)
     """Number of E/M iterations; a final E-step follows the last M-step."""
     task_sampling: Literal["uniform", "least_transitions"] = "uniform"

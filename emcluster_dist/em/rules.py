@@ -67,8 +67,13 @@ def full_request(em: "EMConfig") -> EvalRequest:
 
 def held_out_request(em: "EMConfig") -> EvalRequest:
     """The held-out score's request: the full E-step's budget on start states and action draws of
-    streams of their own, played at iteration 0, so every strategy of a seed meets the same states."""
-    return EvalRequest(em.eval_episodes, em.eval_steps, stream="held_out", start_stream="held_out_start")
+    streams of their own, played at iteration 0, so every strategy of a seed meets the same states;
+    em.held_out_episodes sets its episodes (with a step budget: the fewest whole episodes a pair plays)."""
+    extra = em.held_out_episodes
+    if em.eval_steps is None:
+        return EvalRequest(extra or em.eval_episodes, None, stream="held_out", start_stream="held_out_start")
+    return EvalRequest(em.eval_episodes, em.eval_steps, stream="held_out", start_stream="held_out_start",
+                       min_episodes=extra or 0)
 
 
 def held_out_pairs(assignment: np.ndarray) -> list[tuple[int, int]]:

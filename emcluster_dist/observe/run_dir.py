@@ -12,8 +12,12 @@ from emcluster_dist.config import Config, ConfigError, from_dict, to_dict
 from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
 
 # What may differ between a run and its resume: where it runs, what it writes, what it survives, how many
-# iterations it runs in all (a resume can extend a finished run). Not what an iteration computes.
-RESUMABLE_CHANGES = ("runtime.", "observe.", "faults.", "em.iterations")
+# iterations it runs in all (a resume can extend a finished run), what the held-out score after the last
+# E-step plays. Not what an iteration computes.
+RESUMABLE_CHANGES = ("runtime.", "observe.", "faults.", "em.iterations", "em.held_out_episodes")
+# What may differ between a finished run and the config a sweep would run it with, for the sweep to
+# take it as that run (its summary, curves and held-out score): where it ran, what it wrote, what it survived.
+FINISHED_CHANGES = ("runtime.", "observe.", "faults.")
 
 
 def default_run_dir(cfg: Config, root: Path = Path("runs")) -> Path:
@@ -46,22 +50,32 @@ def check(run_dir: Path, cfg: Config, resume: bool) -> None:
         what = "does not exist" if not run_dir.exists() else "holds no run (no config.yaml)"
         raise ConfigError(f"--resume: {run_dir} {what}; check the path, or start a new run without --resume")
     if resume:
-        try:
-            old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
-        except ConfigError as e:
-            raise ConfigError(f"{saved}: the saved config is invalid ({e})") from None
-        a, b = flatten(old), flatten(to_dict(cfg))
-        pool = a.get("runtime.eval_batch") == "pool" or b.get("runtime.eval_batch") == "pool"
-        for key in sorted(set(a) | set(b)):
-            # under runtime.eval_batch pool the evaluator count sizes the E-step's batches, and so its scores
-            if key.startswith(RESUMABLE_CHANGES) and not (pool and key in ("runtime.evaluators", "runtime.eval_batch")):
-                continue
-            if a.get(key) != b.get(key):
-                raise ConfigError(f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}; "
-                                  "resume with the same config")
+        difference = first_difference(run_dir, cfg, RESUMABLE_CHANGES)
+        if difference:
+            raise ConfigError(f"{difference}; resume with the same config")
     elif run_dir.exists() and not _unstarted(run_dir, resolved):
         raise ConfigError(f"--run-dir {run_dir}: already holds a run; pass --resume to continue it "
                           "or choose another directory")
+
+
+def first_difference(run_dir: Path, cfg: Config, allowed: tuple[str, ...]) -> str | None:
+    """The first field, outside the `allowed` prefixes, in which `cfg` differs from the config saved
+    in `run_dir`, said as "KEY: is NEW but the run in RUN_DIR used OLD"; None where they agree. Under
+    runtime.eval_batch pool the evaluator count sizes the E-step's batches, and so its scores: it
+    counts there even where runtime.* is allowed."""
+    saved = run_dir / "config.yaml"
+    try:
+        old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
+    except ConfigError as e:
+        raise ConfigError(f"{saved}: the saved config is invalid ({e})") from None
+    a, b = flatten(old), flatten(to_dict(cfg))
+    pool = a.get("runtime.eval_batch") == "pool" or b.get("runtime.eval_batch") == "pool"
+    for key in sorted(set(a) | set(b)):
+        if key.startswith(allowed) and not (pool and key in ("runtime.evaluators", "runtime.eval_batch")):
+            continue
+        if a.get(key) != b.get(key):
+            return f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}"
+    return None
 
 
 def prepare(run_dir: Path, cfg: Config, resume: bool) -> None:

@@ -63,6 +63,18 @@ def test_a_sweep_runs_every_combination_concurrently_and_writes_one_table(ray_lo
     assert "4 finished runs restored from" in log.getvalue()
     assert not list((tmp_path / "fresh").glob("*/checkpoints")) and not list((tmp_path / "fresh").glob("*/tb"))
     assert pq.read_table(fresh["curves"]).equals(table)
+    # records made with another config are not taken as this sweep's runs: refused in one line, before
+    # any run starts, nothing written over (where it ran may differ: runtime.*, observe.*, faults.*)
+    from emcluster_dist.types import UsageError
+
+    with pytest.raises(UsageError, match=r"^sweep: em-seed0 is finished \(restored from .*kept/em-seed0\) but "
+                       r"was made with another config: em\.held_out_episodes: is 5 but the run in .* used None; move it"):
+        sweep.run(str(CONFIGS / "chain.yaml"), [*CHAIN, "em.held_out_episodes=5"], ["em", "single"], 2,
+                  tmp_path / "other", parallel=2, stream=io.StringIO(), records=kept)
+    assert not list((tmp_path / "other").glob("*/checkpoints"))
+    moved = sweep.run(str(CONFIGS / "chain.yaml"), [*CHAIN, "runtime.evaluators=2"], ["em", "single"], 2,
+                      tmp_path / "fresh", parallel=2, stream=io.StringIO(), records=kept)
+    assert pq.read_table(moved["curves"]).equals(table)
 
 
 @pytest.mark.slow

@@ -148,6 +148,24 @@ def test_a_step_budget_plays_each_tasks_episodes_one_after_another():
         assert b.mean_return == pytest.approx(s.mean_return, rel=1e-5)
 
 
+def test_a_step_budget_with_fewest_episodes_plays_on_until_it_has_them():
+    """em.held_out_episodes: a budget shorter than an episode would score a pair on one episode; the
+    request's min_episodes plays whole episodes on (the budget still counts, the first episodes are
+    the same ones)."""
+    from emcluster_dist.types import EvalRequest
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM_SMALL, "em.eval_steps=50", "runtime.envs_per_actor=8"])
+    ev = Evaluator(cfg)
+    state = make_algorithm(cfg.algorithm, ev.task_set, seed=3).get_state()
+    budget = ev.evaluate(0, 0, state, [0, 1], EvalRequest(3, 50))
+    fewest = ev.evaluate(0, 0, state, [0, 1], EvalRequest(3, 50, min_episodes=4))
+    longer = ev.evaluate(0, 0, state, [0, 1], EvalRequest(3, 200, min_episodes=2))
+    for b, f, l in zip(budget, fewest, longer, strict=True):
+        assert (b.episodes, b.steps) == (1, 60) and (f.episodes, f.steps) == (4, 240)   # 60-step episodes
+        assert (l.episodes, l.steps) == (4, 240)                 # the budget binds when it asks for more
+        assert f.episode_returns[:1] == b.episode_returns and f.episode_returns == l.episode_returns
+
+
 def test_same_config_same_scores_and_groups_do_not_depend_on_the_call():
     cfg = C.load(CONFIGS / "corner_grid.yaml", ["runtime.envs_per_actor=4"])
     whole = _scores(cfg, 0, list(range(12)), iteration=3)

@@ -205,3 +205,15 @@ def test_the_final_assignment_is_scored_held_out_on_start_states_of_its_own_shar
     held = {start_seed(0, 0, t, j, "held_out_start") for t in range(12) for j in range(3)}
     chosen = {start_seed(0, i, t, j) for i in range(4) for t in range(12) for j in range(3)}
     assert not held & chosen                                  # none of the states that chose the assignment
+
+
+def test_held_out_episodes_sets_the_held_out_scores_episodes_and_nothing_else():
+    from emcluster_dist.em.rules import full_request, held_out_request
+
+    em = C.load(CONFIGS / "corner_grid.yaml", ["em.held_out_episodes=10"]).em
+    assert held_out_request(em).episodes == 10 and full_request(em).episodes == em.eval_episodes == 3
+    steps = C.load(CONFIGS / "atari_smoke.yaml", ["em.held_out_episodes=10"]).em
+    assert (held_out_request(steps).steps, held_out_request(steps).min_episodes) == (steps.eval_steps, 10)
+    assert full_request(steps).min_episodes == 0
+    plain = C.load(CONFIGS / "atari_smoke.yaml").em
+    assert held_out_request(plain).min_episodes == 0 and held_out_request(plain).steps == plain.eval_steps

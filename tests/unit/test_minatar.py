@@ -115,3 +115,23 @@ def test_analyse_scores_gives_runs_of_other_games_a_table_each_and_counts_over_a
     assert lines[headers[0] + 1].endswith("1 of 1  config") and lines[headers[1] + 1].endswith("0 of 1  config")
     assert lines[-2] == "over the 2 task lists: 2 of 3 (run, task) pairs at >= 0.6"
     assert lines[-1].startswith("made: whole, run uninterrupted; ")
+
+
+def test_the_figure_6_configs_hold_as_many_trainable_parameters_as_em():
+    """Paper A.4 on MinAtar: minatar4 (EM, n = 2) sets the count; minatar4_ppt and minatar4_sp are
+    scaled by algorithm.width to the nearest whole channel count, and play the same budget of frames."""
+    from emcluster_dist.cli import agent_parameters, load_config, make_algorithm
+
+    totals, loaded = {}, {}
+    for name in ("minatar4", "minatar4_ppt", "minatar4_sp"):
+        cfg, ts = loaded[name] = load_config(name, [])
+        totals[cfg.em.strategy] = agent_parameters(cfg, ts, make_algorithm(cfg.algorithm, ts))
+    assert totals == {"em": (2, 401_438), "per_task": (4, 385_611), "single": (1, 400_927)}
+    for name, (cfg, ts) in loaded.items():
+        assert ts.names == loaded["minatar4"][1].names and cfg.em.held_out_episodes == 10
+        frames = cfg.em.iterations * cfg.em.steps_per_m_step * agent_parameters(cfg, ts, make_algorithm(cfg.algorithm, ts))[0]
+        assert frames == 1_000_000, name
+    # the nearest whole channel count: one more channel would put PPT further off than it is
+    wider, _ = load_config("minatar4_ppt", ["algorithm.width=0.657"])
+    over = agent_parameters(wider, ts, make_algorithm(wider.algorithm, ts))[1]
+    assert abs(over / 401_438 - 1) > abs(385_611 / 401_438 - 1)

@@ -24,6 +24,6 @@ def test_the_wheel_carries_every_shipped_config(tmp_path):
     shipped = config_mod.builtin_configs()
     assert len(shipped) == len(list((ROOT / "configs").glob("*.yaml"))) and {
         "chaos_soak", "corner_grid", "atari12", "atari12_ppt", "atari12_multihead", "atari_one", "minatar",
-        "minatar_smoke", "walker_stock"} <= set(shipped)
+        "minatar_smoke", "minatar4", "minatar4_ppt", "minatar4_sp", "walker_stock"} <= set(shipped)
     assert {f"emcluster_dist/configs/{n}.yaml" for n in shipped} <= names
     assert (ROOT / "configs").resolve() == config_mod.BUILTIN_CONFIGS     # the top-level folder is that one

@@ -112,3 +112,23 @@ def test_a_run_directory_that_cannot_be_made_is_refused_in_one_line_and_says_not
     assert line == (f"emcluster: error: --run-dir {blocker / 'run'}: cannot be made or written there "
                     f"(Not a directory: {blocker / 'run'})")
     assert blocker.read_text() == "kept"
+
+
+def test_a_resume_may_change_where_it_runs_and_the_held_out_score_but_not_what_an_iteration_computes(tmp_path):
+    from emcluster_dist.config import ConfigError
+    from emcluster_dist.observe.run_dir import FINISHED_CHANGES, RESUMABLE_CHANGES, check, first_difference
+
+    run = tmp_path / "run"
+    prepare(run, C.load(GRID), resume=False)
+    check(run, C.load(GRID, ["em.held_out_episodes=10", "runtime.evaluators=3", "em.iterations=300"]), resume=True)
+    try:
+        check(run, C.load(GRID, ["em.eval_episodes=5"]), resume=True)
+    except ConfigError as e:
+        assert str(e) == f"em.eval_episodes: is 5 but the run in {run} used 3; resume with the same config"
+    else:
+        raise AssertionError("a changed E-step budget resumed")
+    # a finished run stands for its config only: its held-out score and its iterations count there
+    assert first_difference(run, C.load(GRID, ["runtime.evaluators=3"]), FINISHED_CHANGES) is None
+    assert first_difference(run, C.load(GRID, ["em.held_out_episodes=10"]), FINISHED_CHANGES).startswith(
+        "em.held_out_episodes: is 10 but")
+    assert first_difference(run, C.load(GRID, ["em.held_out_episodes=10"]), RESUMABLE_CHANGES) is None
