@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-minatar results-walker results-atari lock clean
+.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-minatar results-minatar-matched results-walker results-atari lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -163,6 +163,22 @@ results-minatar: $(STAMP)
 		> $(R)/$(M)/same_frames_curves.txt
 	$(BIN)/emcluster plot $(R)/$(M)/ppt_by_game --out docs/figures/minatar_ppt --assignments none
 	$(BIN)/emcluster plot $(R)/$(M)/per_task $(R)/$(M)/em $(R)/$(M)/single --out docs/figures/minatar \
+		--assignments em-seed0,em-seed1
+
+# Figure 6 on MinAtar at equal trainable parameters (paper A.4; the runs of step 2 above compared
+# 797,071 for PPT, 401,438 for EM and 200,719 for SP): configs/minatar4*.yaml, the same four games
+# and 1M frames per strategy, held out over at least 10 episodes a game; 2 seeds each, EM and PPT a
+# run at a time, SP's two side by side, as above (about 4.5 hours of the 2 cores in all).
+MM := $(M)/matched
+results-minatar-matched: $(STAMP)
+	$(SWEEP) configs/minatar4.yaml --seeds 2 --strategies em --parallel 1 $(call OUT,$(MM)/em)
+	$(SWEEP) configs/minatar4_sp.yaml --seeds 2 --strategies single --parallel 2 $(call OUT,$(MM)/single)
+	$(SWEEP) configs/minatar4_ppt.yaml --seeds 2 --strategies per_task --parallel 1 $(call OUT,$(MM)/per_task)
+	$(BIN)/emcluster analyse scores $(R)/$(MM)/per_task/*-seed* $(R)/$(MM)/em/*-seed* $(R)/$(MM)/single/*-seed* \
+		> $(R)/$(MM)/scores.txt
+	$(BIN)/emcluster analyse curves $(R)/$(MM)/per_task/*-seed* $(R)/$(MM)/em/*-seed* $(R)/$(MM)/single/*-seed* \
+		> $(R)/$(MM)/curves.txt
+	$(BIN)/emcluster plot $(R)/$(MM)/per_task $(R)/$(MM)/em $(R)/$(MM)/single --out docs/figures/minatar_matched \
 		--assignments em-seed0,em-seed1
 
 # docs/results.md's walker comparison: this system's TD3 (learner and replay actors on Ray) against

@@ -16,8 +16,9 @@ from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
 # E-step plays. Not what an iteration computes.
 RESUMABLE_CHANGES = ("runtime.", "observe.", "faults.", "em.iterations", "em.held_out_episodes")
 # What may differ between a finished run and the config a sweep would run it with, for the sweep to
-# take it as that run (its summary, curves and held-out score): where it ran, what it wrote, what it survived.
-FINISHED_CHANGES = ("runtime.", "observe.", "faults.")
+# take it as that run (its summary, curves and held-out score): where it ran, what it wrote, what it
+# survived (whether its replay was written to disk: a run's summary says whether each resume was exact).
+FINISHED_CHANGES = ("runtime.", "observe.", "faults.", "replay.persist", "replay.segment_rows")
 
 
 def default_run_dir(cfg: Config, root: Path = Path("runs")) -> Path:
