@@ -219,10 +219,36 @@ def scores(args) -> int:
               + (f"  tasks >= {args.target:g}" if norm else "") + "  made")
         for name, cells, tail in table:
             print(f"{name:<{first}}" + "".join(f"{text:>{cell}}" for text in cells) + tail)
+        if norm:
+            aggregate_lines(tasks, rows, norm)
     if norm and len(groups) > 1:
         print(f"over the {len(groups)} task lists: {reached_all} of {known_all} (run, task) pairs at >= {args.target:g}")
     print(MADE_LEGEND)
     return 0
+
+
+def aggregate_lines(tasks, rows, norm) -> None:
+    """Per strategy of one task list's runs with at least 4 (run, task) held-out scores: the mean and
+    the IQM of the normalised scores with 95% stratified bootstrap intervals (observe/aggregate.py,
+    as rliable reports Atari aggregates)."""
+    from emcluster_dist.observe.aggregate import iqm, stratified_bootstrap_ci
+
+    by_strategy: dict[str, list] = {}
+    for name, s, _ in rows:
+        scores = [norm.score(t, held) for t, held in zip(tasks, s["held_out_returns"])]
+        if None not in scores:
+            by_strategy.setdefault(name.rsplit("-seed", 1)[0], []).append(scores)
+    shown = {k: np.array(v) for k, v in by_strategy.items() if np.array(v).size >= 4}
+    if not shown:
+        return
+    print(f"held out, {norm.words} over runs and tasks: mean and IQM (the mean of the middle half), 95% "
+          "stratified bootstrap intervals (2,000 resamples of the runs, task by task)")
+    width = max(len(k) for k in shown) + 2
+    for group, x in shown.items():
+        lo, hi = stratified_bootstrap_ci(x, np.mean)
+        qlo, qhi = stratified_bootstrap_ci(x, iqm)
+        print(f"  {group:<{width}} {x.shape[0]} run{'s' if x.shape[0] != 1 else ''} x {x.shape[1]} tasks   "
+              f"mean {x.mean():.3f} [{lo:.3f}, {hi:.3f}]   IQM {iqm(x):.3f} [{qlo:.3f}, {qhi:.3f}]")
 
 
 def curves(args) -> int:

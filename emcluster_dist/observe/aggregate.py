@@ -51,6 +51,31 @@ def mean_ci95(values) -> tuple[float, float]:
     return float(x.mean()), t_critical_95(len(x) - 1) * float(x.std(ddof=1)) / math.sqrt(len(x))
 
 
+def iqm(scores) -> float:
+    """The interquartile mean of `scores` (any shape, pooled): the mean of what is left after the lowest
+    and the highest quarter are cut (int(n / 4) values each end), as scipy's trim_mean(x, 0.25) and
+    rliable's IQM (Agarwal et al. 2021): robust to a single outlying run or task, unlike the mean,
+    and using half the values, unlike the median."""
+    x = np.sort(np.asarray(scores, dtype=np.float64).ravel())
+    cut = len(x) // 4
+    return float(x[cut:len(x) - cut].mean())
+
+
+def stratified_bootstrap_ci(scores, statistic, reps: int = 2000, seed: int = 0,
+                            level: float = 0.95) -> tuple[float, float]:
+    """The percentile interval of `statistic` over a (runs, tasks) matrix of scores under the stratified
+    bootstrap (rliable's): each resample draws, for every task independently, as many runs with
+    replacement from that task's column, so every resample keeps every task. Seeded: the same
+    scores give the same interval."""
+    x = np.asarray(scores, dtype=np.float64)
+    runs, tasks = x.shape
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, runs, size=(reps, runs, tasks))
+    values = np.array([statistic(np.take_along_axis(x, pick, axis=0)) for pick in picks])
+    lo, hi = np.quantile(values, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)
+
+
 def curves_table(strategy: str, seed: int, run: str, returns: dict, assigned: dict, variant: str = "") -> pa.Table:
     """A run's learning curve from its returns and assignments columns (as in metrics/*.parquet): at every
     E-step, each task's assigned policy and its return."""

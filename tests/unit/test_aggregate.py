@@ -32,6 +32,26 @@ def test_mean_and_ci95_on_hand_computed_data():
     assert all(math.isnan(v) for v in mean_ci95([]))
 
 
+def test_iqm_is_scipys_trimmed_mean_and_the_stratified_bootstrap_keeps_every_task():
+    from scipy.stats import trim_mean
+
+    from emcluster_dist.observe.aggregate import iqm, stratified_bootstrap_ci
+
+    rng = np.random.default_rng(3)
+    for n in (4, 5, 7, 8, 30):
+        x = rng.normal(size=n)
+        assert iqm(x) == pytest.approx(trim_mean(x, 0.25))
+    assert iqm([0, 1, 2, 100]) == 1.5                           # an outlier moves it no further than the middle
+    # one task always 0, the other always 1: every resample holds both, so the mean is 0.5 throughout
+    assert stratified_bootstrap_ci(np.array([[0.0, 1.0]] * 3), np.mean) == (0.5, 0.5)
+    x = rng.normal(size=(5, 4))
+    lo, hi = stratified_bootstrap_ci(x, iqm)
+    assert lo < iqm(x) < hi and (lo, hi) == stratified_bootstrap_ci(x, iqm)     # seeded
+    # a task's column is resampled within itself: the runs' per-task means bound every resample's mean
+    lo, hi = stratified_bootstrap_ci(x, np.mean)
+    assert x.min(axis=0).mean() <= lo < hi <= x.max(axis=0).mean()
+
+
 def test_runs_become_one_table_of_assigned_returns_and_curves_over_seeds(tmp_path):
     from emcluster_dist.runner import train
     from emcluster_dist.em import policies_of

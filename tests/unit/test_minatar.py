@@ -117,6 +117,37 @@ def test_analyse_scores_gives_runs_of_other_games_a_table_each_and_counts_over_a
     assert lines[-1].startswith("made: whole, run uninterrupted; ")
 
 
+def test_analyse_scores_gives_each_strategy_its_mean_and_iqm_with_stratified_bootstrap_intervals(tmp_path, capsys):
+    import json
+
+    import yaml
+
+    from emcluster_dist import cli as cli_mod
+    from emcluster_dist import config as C
+    from emcluster_dist.observe.aggregate import iqm
+    from emcluster_dist.tasks.minatar import REFERENCE_SCORES
+
+    games = ["asterix", "breakout"]
+    held = {"em": [[3.0, 4.0], [5.0, 6.0]], "single": [[1.0, 2.0], [2.0, 9.0]], "per_task": [[7.0, 1.0]]}
+    runs = []
+    for strategy, rows in held.items():
+        for seed, returns in enumerate(rows):
+            run = tmp_path / f"{strategy}-seed{seed}"
+            run.mkdir()
+            cfg = C.load("minatar", [f"tasks.games=[{','.join(games)}]", f"em.strategy={strategy}"])
+            (run / "config.yaml").write_text(yaml.safe_dump(C.to_dict(cfg)))
+            (run / "summary.json").write_text(json.dumps({"tasks": games, "returns": returns, "held_out_returns": returns}))
+            runs.append(str(run))
+    assert cli_mod.main(["analyse", "scores", *runs]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("held out, DQN-normalised score (MinAtar paper, 1M frames) over runs and tasks"))
+    shown = {line.split()[0]: line for line in lines[start + 1:start + 3]}
+    assert set(shown) == {"em", "single"}         # PPT's one run of two games is too few to aggregate
+    norm = lambda g, r: (r - REFERENCE_SCORES[g][0]) / (REFERENCE_SCORES[g][1] - REFERENCE_SCORES[g][0])  # noqa: E731
+    x = np.array([[norm(g, r) for g, r in zip(games, row)] for row in held["single"]])
+    assert f"2 runs x 2 tasks   mean {x.mean():.3f} [" in shown["single"] and f"IQM {iqm(x):.3f} [" in shown["single"]
+
+
 def test_the_figure_6_configs_hold_as_many_trainable_parameters_as_em():
     """Paper A.4 on MinAtar: minatar4 (EM, n = 2) sets the count; minatar4_ppt and minatar4_sp are
     scaled by algorithm.width to the nearest whole channel count, and play the same budget of frames."""
