@@ -90,6 +90,7 @@ class RunObserver:
         self.tb.image("plots/assignments", plots.as_rgb(plots.assignment_picture, curves, self.run_dir.name), step)
 
     def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None:
+        self.tables.add_m_step(iteration, loop.env_steps, results)
         if self.tb:
             self.tb.m_step(self._step, results, wall_s)
         for sink in self.sinks:

@@ -1,5 +1,5 @@
-"""Columnar metrics: metrics/returns.parquet, assignments.parquet, e_steps.parquet (and a table per E-step
-rule record, such as soft_weights.parquet).
+"""Columnar metrics: metrics/returns.parquet, assignments.parquet, e_steps.parquet, m_steps.parquet (and a
+table per E-step rule record, such as soft_weights.parquet).
 
 Rows are held in memory and each table is rewritten atomically after every
 E-step (a Parquet file has its metadata in a footer, so appending in place
@@ -26,6 +26,13 @@ ASSIGNMENTS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int6
 E_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("eval_steps", pa.int64()),
                             ("live_policies", pa.int32()), ("eval_steps_spent", pa.int64()),
                             ("eval_steps_full", pa.int64()), ("eval_saved_share", pa.float64())])
+
+# Per M-step and policy, what its learner reported: the training episodes' mean return (with exploration:
+# the protocol of Dopamine's and the MinAtar paper's published curves), their count, the env steps and
+# updates of that M-step; env_steps is the run's total after the M-step (the next E-step's x).
+M_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("policy", pa.int32()),
+                            ("steps", pa.int64()), ("episodes", pa.int64()), ("episode_return", pa.float64()),
+                            ("updates", pa.float64()), ("wall_s", pa.float64()), ("warmed_again", pa.int64())])
 
 # An E-step rule's records (em/rules.py) go to a table of their own, named after the key; these keep the
 # names they had before records were generic.
@@ -71,6 +78,8 @@ class MetricsTables:
         self.returns = Table(root / "returns.parquet", RETURNS_SCHEMA, resume_iteration)
         self.assignments = Table(root / "assignments.parquet", ASSIGNMENTS_SCHEMA, resume_iteration)
         self.e_steps = Table(root / "e_steps.parquet", E_STEPS_SCHEMA, resume_iteration)
+        # M-step i follows E-step i; a checkpoint at iteration k holds M-steps 0 .. k-1, as E-steps 0 .. k-1
+        self.m_steps = Table(root / "m_steps.parquet", M_STEPS_SCHEMA, resume_iteration)
         self.root, self.resume_iteration = root, resume_iteration
         self.records: dict[str, Table] = {}     # em/rules.py records, a table each (soft_weights.parquet, ...)
 
@@ -92,6 +101,16 @@ class MetricsTables:
                       task=[self.task_names[t] for t in tasks], policy=policies.tolist(),
                       **{column: value[policies, tasks].tolist()})
         table.flush()
+
+    def add_m_step(self, iteration: int, env_steps: int, results) -> None:
+        """One row per learner's report (types.TrainResult) of M-step `iteration`."""
+        n = len(results)
+        self.m_steps.add(iteration=[iteration] * n, env_steps=[env_steps] * n, policy=[r.policy for r in results],
+                         steps=[r.env_steps for r in results], episodes=[r.episodes for r in results],
+                         episode_return=[float(r.mean_episode_return) for r in results],
+                         updates=[r.metrics.get("updates") for r in results], wall_s=[float(r.wall_s) for r in results],
+                         warmed_again=[r.warmed_again for r in results])
+        self.m_steps.flush()
 
     def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray,
                    eval_steps: int = 0, cost: EvalCost | None = None) -> None:

@@ -149,6 +149,26 @@ def test_tables_rows_and_resume_truncation(tmp_path):
     assert again["iteration"] == [0] * 3 + [1] * 3 + [2] * 3 and again["policy"][-3:] == [0, 0, 0]
 
 
+def test_m_steps_table_holds_each_learners_report_and_resumes_with_the_m_steps_the_checkpoint_holds(tmp_path):
+    from emcluster_dist.types import TrainResult
+
+    def report(it, p):
+        return TrainResult(p, 50 + p, 3, -1.5 * it - p, 0.25, {"updates": 40.0}, warmed_again=7 * (it == 1))
+
+    t = MetricsTables(tmp_path, ("a",), resume_iteration=None)
+    for it in range(3):
+        t.add_m_step(it, 100 * (it + 1), [report(it, 0), report(it, 1)])
+    table = pq.read_table(tmp_path / "m_steps.parquet").to_pydict()
+    assert table["iteration"] == [0, 0, 1, 1, 2, 2] and table["policy"] == [0, 1] * 3
+    assert table["env_steps"] == [100, 100, 200, 200, 300, 300] and table["steps"][:2] == [50, 51]
+    assert table["episode_return"][2:4] == [-1.5, -2.5] and table["episodes"] == [3] * 6
+    assert table["updates"] == [40.0] * 6 and table["warmed_again"] == [0, 0, 7, 7, 0, 0]
+    # a checkpoint at iteration 2 holds M-steps 0 and 1: M-step 2 is trained again and written once
+    resumed = MetricsTables(tmp_path, ("a",), resume_iteration=2)
+    resumed.add_m_step(2, 300, [report(2, 0), report(2, 1)])
+    assert pq.read_table(tmp_path / "m_steps.parquet").to_pydict() == table
+
+
 def test_soft_weights_table_and_tensorboard_tags(tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
