@@ -60,6 +60,8 @@ class Workers(Protocol):
 
     def set_states(self, states: list[PolicyState]) -> None: ...
 
+    def copy_policy(self, src: int, dst: int) -> None: ...      # em.n_policies grow: a child from its parent
+
 
 class Observer(Protocol):
     """Where the loop reports; the observation layer writes it to disk and the console. An E-step
@@ -69,6 +71,8 @@ class Observer(Protocol):
                wall_s: float, cost: EvalCost) -> None: ...
 
     def record(self, iteration: int, loop: LoopState, key: str, value: np.ndarray | float) -> None: ...
+
+    def split(self, iteration: int, loop: LoopState, event) -> None: ...     # em.n_policies grow's tree (em/grow.py)
 
     def m_step(self, iteration: int, loop: LoopState, results: list[TrainResult], wall_s: float) -> None: ...
 
@@ -135,12 +139,26 @@ class Driver:
         """Assign by `scores`, report the E-step; returns the plan an M-step trains on."""
         assignment = self.strategy.assign(scores.candidates)
         self.strategy.observe(scores.returns, assignment)
+        # em.n_policies grow: a split's child starts as a copy of its parent, before the M-step trains them apart
+        events = self.strategy.take_events() if hasattr(self.strategy, "take_events") else []
+        for event in events:
+            if event.kind == "split":
+                self.workers.copy_policy(event.parent, event.first)
+                self.workers.copy_policy(event.parent, event.second)
         loop.eval_steps += scores.cost.spent
         loop.eval_steps_full += scores.cost.full
         loop.returns.append(scores.returns)
         loop.assignments.append(assignment)
         self.observer.e_step(iteration, loop, scores.returns, assignment, wall_s, scores.cost)
+        for event in events:
+            self.observer.split(iteration, loop, event)
         plan, records = self.rules.planning.plan(scores.returns, assignment)
+        trial = self.strategy.training_sets() if hasattr(self.strategy, "training_sets") else None
+        if trial is not None:                # em.n_policies grow: a split on trial trains its three apart
+            sets, shares = trial
+            t_m = self.cfg.em.steps_per_m_step
+            plan = Plan.with_sets(assignment, sets, self.n_policies,
+                                  {p: max(1, round(t_m * share)) for p, share in shares.items()})
         for key, value in records.items():
             self.observer.record(iteration, loop, key, value)
         return plan

@@ -114,13 +114,14 @@ class Learner:
         """Whole episodes on tasks drawn from this policy's share of `plan` (types.Plan) until T_M steps are reached
         (runtime.train_envs_per_actor environments at once; episodes start while fewer are played).
 
-        `budget` replaces T_M (em.steps_per_m_step) for this call (benchmarks).
+        `budget` replaces T_M (em.steps_per_m_step) for this call (benchmarks), as the plan's budget for
+        this policy does where it has one (em.n_policies grow).
         The stream is derived from (seed, policy, iteration), so an M-step redone
         after a restart or a resume takes the same episodes.
         """
         start = time.perf_counter()
         rng = seeding.rng(self.cfg.seed, "mstep", self.policy, iteration)
-        budget = self.cfg.em.steps_per_m_step if budget is None else budget
+        budget = Plan.of(plan).budget(self.policy, self.cfg.em.steps_per_m_step) if budget is None else budget
         warmed_again = self._warm_again_if_empty()
         result = (self._train_from_collectors(iteration, plan, budget, rng, start) if self.collectors
                   else self._train_playing(iteration, plan, budget, rng, start))

@@ -30,7 +30,7 @@ def load_config(path: str | None, overrides: list[str], address: str | None = No
     except IncompatibleTasks as e:
         raise ConfigError(f"algorithm.kind: {e} (tasks.kind is {cfg.tasks.kind})") from None
     n_tasks, n = len(task_set.names), cfg.em.n_policies
-    if cfg.em.strategy in ("em", "random_fixed") and n != "auto" and n > n_tasks:
+    if cfg.em.strategy in ("em", "random_fixed") and n not in ("auto", "grow") and n > n_tasks:
         # Policies past the task count can never all hold a task: each that wins none trains on all of
         # them, a copy of the single policy at the cost of a learner (and its replay) per copy. (Under
         # n_policies auto the loop retires such policies itself.)

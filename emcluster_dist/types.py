@@ -104,10 +104,30 @@ class EvalRequest:
 class Plan:
     """What the M-step trains on, from an E-step (em/rules.py): the hard `assignment` (a policy per
     task: each policy samples its tasks by em.task_sampling), or with soft assignments `probs`,
-    (n_policies, n_tasks) task probabilities per policy (em/soft.py), the assignment only reported."""
+    (n_policies, n_tasks) task probabilities per policy (em/soft.py), the assignment only reported;
+    `budgets`, a policy's env steps where they are not T_M (em.n_policies grow's trial children)."""
 
     assignment: np.ndarray
     probs: np.ndarray | None = None
+    budgets: dict[int, int] | None = None      # env steps of a policy's M-step where not em.steps_per_m_step
+
+    def budget(self, policy: int, default: int) -> int:
+        return default if self.budgets is None else self.budgets.get(policy, default)
+
+    @staticmethod
+    def with_sets(assignment: np.ndarray, sets: dict[int, np.ndarray], n_policies: int,
+                  budgets: dict[int, int] | None = None) -> "Plan":
+        """`assignment` reported, and each policy of `sets` sampling its own tasks uniformly (the other
+        policies their assigned tasks, or all tasks where they hold none, as the hard rule), for
+        `budgets` env steps where given."""
+        assignment = np.asarray(assignment)
+        n_tasks = assignment.size
+        probs = np.zeros((n_policies, n_tasks))
+        for p in range(n_policies):
+            tasks = np.asarray(sets[p]) if p in sets else np.flatnonzero(assignment == p)
+            tasks = tasks if tasks.size else np.arange(n_tasks)
+            probs[p, tasks] = 1.0 / tasks.size
+        return Plan(assignment, probs, budgets)
 
     @staticmethod
     def of(plan: "Plan | np.ndarray") -> "Plan":

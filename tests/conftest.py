@@ -50,6 +50,7 @@ class RecordingObserver:
         self.weights = []
         self.records = []
         self.costs = []
+        self.splits = []
 
     def e_step(self, iteration, loop, returns, assignment, wall_s, cost):
         self.e_steps.append((iteration, loop.env_steps, returns.copy(), assignment.copy()))
@@ -59,6 +60,9 @@ class RecordingObserver:
         self.records.append((iteration, key, np.array(value, copy=True)))
         if key == "em/weight":
             self.weights.append((iteration, np.array(value, copy=True)))
+
+    def split(self, iteration, loop, event):
+        self.splits.append(event)
 
     def m_step(self, iteration, loop, results, wall_s):
         self.m_steps.append((iteration, results))

@@ -18,18 +18,24 @@ class EMConfig:
 
     strategy: Strategy = "em"
     """em: reassign every E-step; single (SP): one policy, all tasks; per_task (PPT): one policy per task; random_fixed: one random partition drawn at start."""
-    n_policies: int | Literal["auto"] = bounded(4, ge=1, le=1024)
-    """Number of policies for em and random_fixed (single uses 1, per_task one per task); auto (em only, beyond the paper): start with max_policies and let the loop retire the ones it does not need (em/auto_n.py)."""
+    n_policies: int | Literal["auto", "grow"] = bounded(4, ge=1, le=1024)
+    """Number of policies for em and random_fixed (single uses 1, per_task one per task); auto (em only, beyond the paper): start with max_policies and let the loop retire the ones it does not need (em/auto_n.py); grow (em only, beyond the paper): start with one policy and split a cluster in two when its tasks' returns spread apart, up to max_policies (em/grow.py)."""
     max_policies: int = bounded(8, ge=1, le=1024)
-    """With n_policies auto: the policies the run starts with."""
+    """With n_policies auto: the policies the run starts with; with grow: the most it may grow to (it holds one learner more, for the parent of a split on trial beside its two children)."""
     auto_tolerance: float = bounded(0.05, ge=0.0)
-    """With n_policies auto: a task's candidates are the live policies within this fraction of |best return| of its best; it goes to the candidate the plain argmax gives the most tasks."""
+    """With n_policies auto or grow: a task's candidates are the live policies within this fraction of |best return| of its best; it goes to the candidate the plain argmax gives the most tasks."""
     retire_after: int | None = bounded(None, ge=1)
     """With n_policies auto: a live policy that holds no task at this many consecutive E-steps retires (no more M-steps or evaluation); unset: min(5, max(1, iterations // 20))."""
     retire_warmup: int | None = bounded(None, ge=0)
     """With n_policies auto: no policy retires and no merge trial starts during the first this many E-steps (untrained policies' scores are noise); unset: min(10, iterations // 10)."""
     merge_trial: int | None = bounded(None, ge=0)
     """With n_policies auto: E-steps a merge trial suspends the smallest cluster's policy for, to see whether the other policies can hold its tasks (em/auto_n.py); 0: no trials; unset: min(10, max(1, iterations // 20))."""
+    split_gain: float = bounded(0.25, gt=0.0)
+    """With n_policies grow: a split starts on a policy whose returns over its tasks spread by more than this fraction of the largest |return|, and is kept when its two children, trained apart beside it, beat it on its tasks by more than this fraction of its summed |returns| (the mean over the trial's E-steps): the price of one more policy (em/grow.py)."""
+    split_trial: int | None = bounded(None, ge=1)
+    """With n_policies grow: E-steps after a split starts at which it is judged (kept or undone); unset: min(5, max(1, iterations // 20))."""
+    grow_warmup: int | None = bounded(None, ge=0)
+    """With n_policies grow: E-steps at the start in which no split starts; unset: min(10, iterations // 10)."""
     steps_per_m_step: int = bounded(500, ge=1, le=10**9)
     """T_M: environment steps each policy trains per M-step (whole episodes; the last one is finished)."""
     eval_episodes: int = bounded(3, ge=1, le=100_000)
@@ -61,8 +67,17 @@ class EMConfig:
 
     def check(self) -> None:
         # the options beyond the paper act on assignments, which only strategy em makes
-        if self.n_policies == "auto" and self.strategy != "em":
-            raise ConfigError(f"em.n_policies: auto is for strategy em, not {self.strategy}")
+        if self.n_policies in ("auto", "grow") and self.strategy != "em":
+            raise ConfigError(f"em.n_policies: {self.n_policies} is for strategy em, not {self.strategy}")
+        if self.n_policies == "grow":
+            # a growing run decides splits from full E-steps' hard argmax, each M-step after its E-step
+            for key, value, want in (("e_step", self.e_step, "full"), ("assignment", self.assignment, "hard"),
+                                     ("schedule", self.schedule, "sync")):
+                if value != want:
+                    raise ConfigError(f"em.{key}: {value} does not compose with em.n_policies grow (its splits are "
+                                      f"judged on {want} E-steps); use em.{key}: {want} or another em.n_policies")
+            if self.max_policies < 2:
+                raise ConfigError("em.max_policies: a growing run needs room for 2 policies at least")
         if self.assignment == "soft" and self.strategy != "em":
             raise ConfigError(f"em.assignment: soft assignments are for strategy em, not {self.strategy}")
         if self.e_step == "racing" and self.strategy != "em":

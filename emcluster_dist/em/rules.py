@@ -18,10 +18,11 @@ import numpy as np
 
 from emcluster_dist import seeding
 from emcluster_dist.em.auto_n import schedule
+from emcluster_dist.em.grow import schedule as grow_schedule
 from emcluster_dist.em.e_step import live_policies
 from emcluster_dist.em.racing import Race, can_save, episodes_needed
 from emcluster_dist.em.soft import policy_task_probs, soft_weights
-from emcluster_dist.em.strategies import AutoEMStrategy, Strategy, make_strategy
+from emcluster_dist.em.strategies import AutoEMStrategy, GrowStrategy, Strategy, make_strategy
 from emcluster_dist.types import EvalCost, EvalRequest, EvalResult, Plan
 
 if TYPE_CHECKING:
@@ -138,11 +139,14 @@ PLANNING = {"hard": HardPlanning, "soft": SoftPlanning}
 
 def policies_of(em: "EMConfig", n_tasks: int) -> int:
     """The policies (learners) a run holds: one for single, one per task for per_task, max_policies with
-    n_policies auto, else n_policies (the strategy's own `n_policies`)."""
+    n_policies auto, max_policies + 1 with grow (a split on trial holds its parent beside its two
+    children), else n_policies (the strategy's own `n_policies`)."""
     if em.strategy == "single":
         return 1
     if em.strategy == "per_task":
         return n_tasks
+    if em.n_policies == "grow":
+        return em.max_policies + 1         # one slot more: a split on trial holds its parent and two children
     return em.max_policies if em.n_policies == "auto" else em.n_policies
 
 
@@ -155,6 +159,9 @@ def trainable_tasks(em: "EMConfig", n_tasks: int, policy: int) -> list[int]:
 def build_strategy(em: "EMConfig", n_tasks: int, seed: int) -> Strategy:
     if em.n_policies == "auto":
         return AutoEMStrategy(em.max_policies, n_tasks, em.auto_tolerance, *schedule(em))
+    if em.n_policies == "grow":
+        return GrowStrategy(em.max_policies + 1, n_tasks, *grow_schedule(em), em.split_gain, em.auto_tolerance,
+                            em.iterations)
     return make_strategy(em.strategy, em.n_policies, n_tasks, seeding.rng(seed, "strategy"))
 
 

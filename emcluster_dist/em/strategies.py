@@ -11,6 +11,7 @@ import numpy as np
 
 from emcluster_dist.em.auto_n import LivePolicies, assign_auto
 from emcluster_dist.em.e_step import assign
+from emcluster_dist.em.grow import Growth, Split
 
 
 class Strategy(Protocol):
@@ -106,6 +107,57 @@ class AutoEMStrategy:
         self.state = self._fresh()
         for assignment, scores in zip(assignments, returns):
             self.state.update(assignment, scores)
+
+
+class GrowStrategy:
+    """EM that grows its policies from one (em/grow.py): a policy whose tasks' returns spread apart
+    is tried as two children, copies of it trained apart beside it, and replaced by them when they
+    gain on its cluster, kept otherwise. Only live policies are scored and trained. Each E-step's
+    events (splits started and judged) wait in `events` for the driver, which copies the children's
+    states from their parent before the M-step and reports them; the state follows from the E-steps'
+    returns alone (`restore`)."""
+
+    name = "em"
+
+    def __init__(self, max_policies: int, n_tasks: int, warmup: int, trial: int, gain_needed: float,
+                 tolerance: float, iterations: int):
+        self.n_policies, self.n_tasks = max_policies, n_tasks
+        self.args = (warmup, trial, gain_needed, tolerance, iterations + 1)
+        self.state = self._fresh()
+        self.events: list[Split] = []
+
+    def _fresh(self) -> Growth:
+        warmup, trial, gain_needed, tolerance, last = self.args
+        return Growth(self.n_policies, warmup, trial, gain_needed, tolerance, last)
+
+    def live_policies(self) -> list[int]:
+        return [int(p) for p in np.flatnonzero(self.state.live)]
+
+    def pairs(self) -> list[tuple[int, int]]:
+        return [(p, t) for p in self.live_policies() for t in range(self.n_tasks)]
+
+    def assign(self, returns: np.ndarray) -> np.ndarray:
+        return self.state.assignment(returns)
+
+    def observe(self, returns: np.ndarray, assignment: np.ndarray) -> None:
+        self.events += self.state.update(returns, self.state.e_steps)
+
+    def take_events(self) -> list[Split]:
+        """The events since the last call (the driver's: a split's children are copied from their parent)."""
+        events, self.events = self.events, []
+        return events
+
+    def training_sets(self) -> dict[int, np.ndarray] | None:
+        """The tasks each policy of a split on trial trains on in the next M-step (None: the assignment's)."""
+        return self.state.training_sets()
+
+    def restore(self, assignments: list[np.ndarray], returns: list[np.ndarray]) -> None:
+        """The state after the E-steps whose assignments and returns these are (their events were
+        reported when they happened; the copies they made are in the checkpointed states)."""
+        self.state = self._fresh()
+        for scores in returns:
+            self.state.update(scores, self.state.e_steps)
+        self.events = []
 
 
 class SinglePolicy(_EveryPolicy):

@@ -79,6 +79,27 @@ class RunObserver:
         if self.tb:
             self.tb.record(key, value, loop.env_steps)
 
+    def split(self, iteration: int, loop: LoopState, event) -> None:
+        """An event of a growing run's tree (em/grow.py): to metrics/splits.parquet, TensorBoard
+        (em/policies, the live policies after it) and a console line."""
+        self.tables.add_split(iteration, loop.env_steps, event)
+        names = self.task_names
+
+        def tasks(ts) -> str:
+            return ", ".join(names[t] for t in ts) or "none"
+
+        if event.kind == "split":
+            line = (f"split at E-step {iteration}: policy {event.parent} on trial as two copies, policy {event.first} "
+                    f"on {tasks(event.first_tasks)} and policy {event.second} on {tasks(event.second_tasks)}")
+        else:
+            line = (f"split of policy {event.parent} {event.kind} at E-step {iteration} (gain {event.gain:+.1%}): "
+                    + (f"policies {event.first} ({tasks(event.first_tasks)}) and {event.second} "
+                       f"({tasks(event.second_tasks)}) go on, {event.parent} stops" if event.kind == "kept" else
+                       f"policy {event.parent} goes on, {event.first} and {event.second} stop"))
+        self.progress.note(line)
+        if self.tb:
+            self.tb.record(f"em/split_{event.kind}", 1.0, loop.env_steps)
+
     def _pictures(self, step: int) -> None:
         """`emcluster plot`'s two pictures of this run so far, as TensorBoard images."""
         from emcluster_dist.observe import plots

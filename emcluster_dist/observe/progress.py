@@ -58,6 +58,12 @@ class Progress:
             self.stream.flush()
             self.last_print = now
 
+    def note(self, line: str) -> None:
+        """A line of its own (an event of the run), always printed; on a terminal the progress line
+        is redrawn below it at the next update."""
+        self.stream.write(("\r\033[K" if self.tty else "") + line + "\n")
+        self.stream.flush()
+
     def left(self, iteration: int, now: float) -> str:
         """'ETA 1h 05m': the iterations left at this session's mean time per iteration so far (a resumed
         run counts from its resume); 'ETA -' before a whole iteration has been timed."""

@@ -34,6 +34,16 @@ M_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64())
                             ("steps", pa.int64()), ("episodes", pa.int64()), ("episode_return", pa.float64()),
                             ("updates", pa.float64()), ("wall_s", pa.float64()), ("warmed_again", pa.int64())])
 
+# em.n_policies grow's tree (em/grow.py): a row per event, a split started ("split") or judged ("kept",
+# "undone"): the parent and its two children, the cluster's tasks and each child's, each policy's
+# returns on the cluster at that E-step (`tasks` order) and the children's gain over the parent.
+_TASKS = pa.list_(pa.string())
+_RETURNS = pa.list_(pa.float64())
+SPLITS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("event", pa.string()),
+                           ("parent", pa.int32()), ("first", pa.int32()), ("second", pa.int32()), ("tasks", _TASKS),
+                           ("first_tasks", _TASKS), ("second_tasks", _TASKS), ("parent_returns", _RETURNS),
+                           ("first_returns", _RETURNS), ("second_returns", _RETURNS), ("gain", pa.float64())])
+
 # An E-step rule's records (em/rules.py) go to a table of their own, named after the key; these keep the
 # names they had before records were generic.
 RECORD_TABLES = {"em/weight": ("soft_weights", "weight")}
@@ -81,6 +91,7 @@ class MetricsTables:
         # M-step i follows E-step i; a checkpoint at iteration k holds M-steps 0 .. k-1, as E-steps 0 .. k-1
         self.m_steps = Table(root / "m_steps.parquet", M_STEPS_SCHEMA, resume_iteration)
         self.root, self.resume_iteration = root, resume_iteration
+        self.splits: Table | None = None        # made at the first event: only growing runs have the table
         self.records: dict[str, Table] = {}     # em/rules.py records, a table each (soft_weights.parquet, ...)
 
     def add_record(self, iteration: int, env_steps: int, key: str, value) -> None:
@@ -101,6 +112,21 @@ class MetricsTables:
                       task=[self.task_names[t] for t in tasks], policy=policies.tolist(),
                       **{column: value[policies, tasks].tolist()})
         table.flush()
+
+    def add_split(self, iteration: int, env_steps: int, event) -> None:
+        """One event of a growing run's tree (em/grow.py `Split`)."""
+        if self.splits is None:
+            self.splits = Table(self.root / "splits.parquet", SPLITS_SCHEMA, self.resume_iteration)
+
+        def named(tasks) -> list[list[str]]:
+            return [[self.task_names[t] for t in tasks]]
+
+        self.splits.add(iteration=[iteration], env_steps=[env_steps], event=[event.kind], parent=[event.parent],
+                        first=[event.first], second=[event.second], tasks=named(event.tasks),
+                        first_tasks=named(event.first_tasks), second_tasks=named(event.second_tasks),
+                        parent_returns=[list(event.parent_returns)], first_returns=[list(event.first_returns)],
+                        second_returns=[list(event.second_returns)], gain=[float(event.gain)])
+        self.splits.flush()
 
     def add_m_step(self, iteration: int, env_steps: int, results) -> None:
         """One row per learner's report (types.TrainResult) of M-step `iteration`."""

@@ -43,5 +43,9 @@ class InlineWorkers:
         for learner, state in zip(self.learners, states, strict=True):
             learner.set_state(state)
 
+    def copy_policy(self, src: int, dst: int) -> None:
+        """Policy `dst` becomes a copy of policy `src` (em.n_policies grow: a child from its parent)."""
+        self.learners[dst].set_state(self.learners[src].get_state())
+
     def close(self) -> None:
         pass

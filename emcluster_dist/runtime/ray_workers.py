@@ -481,6 +481,14 @@ class RayWorkers:
         self.states = states
         self._state_refs = None
 
+    def copy_policy(self, src: int, dst: int) -> None:
+        """Policy `dst`'s learner becomes a copy of policy `src`'s state after the last M-step (em.n_policies
+        grow: a child from its parent, for algorithms without a replay)."""
+        state = self.states[src]
+        self._answer(self.learners[dst].set_state.remote(state), "a learner's set_state")
+        self.states = [state if p == dst else s for p, s in enumerate(self.states)]
+        self._state_refs = None
+
     def close(self, wait: bool = True) -> None:
         """Kill every actor this object made (replacements and ones a caller took over included) and,
         with `wait`, wait until Ray has their resources back (what actors asked for next need; an

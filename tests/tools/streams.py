@@ -63,6 +63,9 @@ class Recorder:
     def record(self, iteration, loop, key, value):
         self.events.append(("r", iteration, key, np.array(value, copy=True)))
 
+    def split(self, iteration, loop, event):
+        self.events.append(("s", iteration, event))
+
     def m_step(self, iteration, loop, results, wall_s):
         self.events.append(("m", iteration, [(r.policy, r.env_steps, r.episodes, r.mean_episode_return,
                                               {k: v for k, v in r.metrics.items() if not k.endswith("_per_s")})

@@ -157,7 +157,7 @@ def test_yaml_aliases_and_duplicate_keys_are_refused_in_one_line_and_long_values
     assert one_error_line(cli(capfd, "train", "corner_grid", "--set", "em={a: 1, a: 2}")).endswith(
         "--set em: line 1: 'a' is given twice in one mapping (first on line 1)")
     long = one_error_line(cli(capfd, "train", "corner_grid", "--set", f"em.n_policies={list(range(10_000))}"))
-    assert long.endswith("em.n_policies: expected int or 'auto', got [0, 1, 2, 3, 4, 5, ...]")
+    assert long.endswith("em.n_policies: expected int or 'auto' | 'grow', got [0, 1, 2, 3, 4, 5, ...]")
     assert C.load(CONFIGS / "corner_grid.yaml").em.n_policies == 4          # the shipped configs use neither
 
 

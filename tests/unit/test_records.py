@@ -35,7 +35,7 @@ def test_records_keep_finished_runs_only_and_restore_what_analyse_and_a_sweep_re
     assert "2 finished runs under" in saved.stdout and "(2 new or changed)" in saved.stdout
     record = kept / "chain" / "em-seed0"
     assert sorted(_files(record)) == ["config.yaml", "metrics/assignments.parquet", "metrics/e_steps.parquet",
-                                      "metrics/returns.parquet", "summary.json"]
+                                      "metrics/m_steps.parquet", "metrics/returns.parquet", "summary.json"]
     assert not (kept / "chain" / "em-seed2").exists()
     for name, data in _files(record).items():                      # byte for byte the run's own files
         assert (runs / "chain" / "em-seed0" / name).read_bytes() == data
