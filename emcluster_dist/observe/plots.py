@@ -21,11 +21,13 @@ matplotlib with the Agg backend (no display needed).
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
 from emcluster_dist.observe.aggregate import (collect_curves, e_step_curves, mean_return_curves, normalised_curves,
                                               return_gaps, run_stats, summary_text)
@@ -188,6 +190,112 @@ def assignment_picture(curves: pa.Table, run: str, path, title: str | None = Non
     return _save(fig, path, tight_layout=False)
 
 
+def growth_tree(run_dir: Path) -> dict | None:
+    """A growing run's tree (em.n_policies grow) from its metrics: None without metrics/splits.parquet.
+    Nodes are the policies that carried a cluster: the first policy, and the two children of each kept
+    split, each with its slot, the E-step it was born at (its split's start), the E-step its split was
+    kept at (its line is dashed before), the E-step it ended at (its split kept into children, or the
+    last E-step that scored it: one that fell idle stopped there) and its children; `undone` lists
+    each undone trial (node, start, end); `leaves`, each childless node's final tasks (none for one
+    that stopped before the end)."""
+    t_path = Path(run_dir) / "metrics" / "splits.parquet"
+    if not t_path.exists():
+        return None
+    events = pq.read_table(t_path).to_pylist()
+    assigned = pq.read_table(Path(run_dir) / "metrics" / "assignments.parquet").to_pydict()
+    scored = pq.read_table(Path(run_dir) / "metrics" / "returns.parquet").to_pydict()
+    last = max(assigned["iteration"])
+    finals = {}
+    for it, task, policy in zip(assigned["iteration"], assigned["task"], assigned["policy"]):
+        if it == last:
+            finals.setdefault(policy, []).append(task)
+    seen = {}
+    for it, policy in zip(scored["iteration"], scored["policy"]):
+        seen.setdefault(policy, set()).add(it)
+    nodes = [{"slot": 0, "born": 0, "kept": 0, "end": None, "children": []}]
+    live = {0: 0}                   # slot -> node index while it carries a cluster
+    trials = {}                     # a split on trial: (parent slot) -> (start, first slot, second slot)
+    undone = []
+    def close(slot: int, before: int) -> None:
+        """The node on `slot` ended before E-step `before`: it stopped, idle (its slot is taken again)."""
+        i = live.pop(slot)
+        after = [it for it in seen.get(slot, ()) if nodes[i]["born"] <= it < before]
+        nodes[i]["end"] = max(after) if after else nodes[i]["kept"]
+
+    for e in events:
+        if e["event"] == "split":
+            trials[e["parent"]] = (e["iteration"], e["first"], e["second"])
+            for slot in (e["first"], e["second"]):
+                if slot in live:
+                    close(slot, e["iteration"])
+            continue
+        start, first, second = trials.pop(e["parent"])
+        parent = live[e["parent"]]
+        if e["event"] == "undone":
+            undone.append((parent, start, e["iteration"]))
+            continue
+        nodes[parent]["end"] = e["iteration"]
+        del live[e["parent"]]
+        for slot in (first, second):
+            nodes.append({"slot": slot, "born": start, "kept": e["iteration"], "end": None, "children": []})
+            nodes[parent]["children"].append(len(nodes) - 1)
+            live[slot] = len(nodes) - 1
+    for slot in list(live):
+        close(slot, last + 1)
+    leaves = {i: sorted(finals.get(n["slot"], []), key=_natural_key) if n["end"] == last else []
+              for i, n in enumerate(nodes) if not n["children"]}
+    return {"nodes": nodes, "undone": undone, "leaves": leaves, "last": last}
+
+
+def _natural_key(text: str) -> list:
+    return [int(p) if p.isdigit() else p for p in re.split(r"(\d+)", text)]
+
+
+def tree_picture(run_dir: Path, path, title: str | None = None):
+    """A growing run's tree: each policy that carried a cluster a line from the E-step its split began
+    (dashed while on trial) to where it ended, each kept split a fork, each undone trial a grey tick
+    on its parent's line, and each final policy labelled with its tasks (the leaves)."""
+    plt = _pyplot()
+    tree = growth_tree(run_dir)
+    nodes, y, leaf = tree["nodes"], {}, [0]
+
+    def place(i: int) -> float:
+        """Leaves one row apart in the order the tree forked; a node halfway between its children."""
+        kids = nodes[i]["children"]
+        if kids:
+            y[i] = float(np.mean([place(k) for k in kids]))
+        else:
+            y[i], leaf[0] = float(leaf[0]), leaf[0] + 1
+        return y[i]
+
+    place(0)
+    height = max(2.8, 0.45 * (len(y) + 2))
+    fig, ax = plt.subplots(figsize=(9, height), dpi=100)
+    for i, node in enumerate(nodes):
+        born, kept, end = node["born"], node["kept"], node["end"]
+        if kept > born:
+            ax.plot([born, kept], [y[i], y[i]], "--", color="tab:blue", lw=1.5)
+        ax.plot([kept, end], [y[i], y[i]], "-", color="tab:blue", lw=2)
+        for k in node["children"]:
+            ax.plot([nodes[k]["born"]] * 2, [y[i], y[k]], "-", color="tab:blue", lw=1)
+        if i in tree["leaves"]:
+            tasks = tree["leaves"][i]
+            text = (f"policy {node['slot']}: {', '.join(tasks)}" if tasks else
+                    f"policy {node['slot']}: stopped at E-step {end}" if end < tree["last"] else
+                    f"policy {node['slot']}: no task")
+            ax.annotate(text, (end, y[i]), xytext=(6, 0), textcoords="offset points", va="center", fontsize=8)
+    for parent, start, end in tree["undone"]:
+        ax.plot([start, end], [y[parent] + 0.18] * 2, "-", color="0.6", lw=1)
+        ax.plot([end], [y[parent] + 0.18], "x", color="0.5", ms=4)
+    ax.set_yticks([])
+    ax.set_xlim(-0.5, tree["last"] * 1.45 + 1)
+    ax.set_ylim(min(y.values()) - 0.7, max(y.values()) + 0.7)
+    ax.set_xlabel("E-step")
+    ax.set_title(f"{title or Path(run_dir).name}: the tree of clusters (dashed: a split on trial; grey: "
+                 "trials undone)", fontsize=10)
+    return _save(fig, path)
+
+
 def _saved(name: str, c: dict) -> str:
     """What a group's evaluation saved: racing's share of the live policies' full E-steps; with
     em.n_policies auto, against scoring all max_policies every E-step."""
@@ -303,6 +411,8 @@ def plot(paths, out: Path, assignments: list[str] | None = None, stream=None) ->
         if assignments is None or d.name in assignments:
             written.append(assignment_picture(curves, d.name, out / f"assignments_{d.name}.png",
                                               title=f"{where.split(', by ')[0]}, {d.name}"))
+            if (d / "metrics" / "splits.parquet").exists():          # em.n_policies grow
+                written.append(tree_picture(d, out / f"tree_{d.name}.png", title=f"{where.split(', by ')[0]}, {d.name}"))
     return written
 
 

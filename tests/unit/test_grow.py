@@ -155,3 +155,31 @@ def test_the_splits_table_holds_each_event_with_its_evidence(tmp_path):
     resumed.add_split(6, 300, Split("undone", 6, 0, 1, 2, (0, 1, 2), (0, 1, 2), (), (1.0,) * 3, (1.0,) * 3,
                                     (1.0,) * 3))
     assert pq.read_table(tmp_path / "splits.parquet").to_pydict()["event"] == ["split", "undone"]
+
+
+@pytest.mark.slow
+def test_a_growing_run_directory_holds_its_tree_and_plot_draws_it(tmp_path, capsys):
+    from emcluster_dist.cli import main
+    from emcluster_dist.em import policies_of
+    from emcluster_dist.observe.plots import growth_tree
+    from emcluster_dist.runner import train
+    from emcluster_dist.runtime.inline import InlineWorkers
+    from emcluster_dist.tasks import make_task_set
+
+    cfg = C.load(GRID, [*GROWN, "observe.tensorboard=false"])
+    ts = make_task_set(cfg.tasks)
+    run = tmp_path / "run"
+    summary = train(cfg, ts, run, resume=False, workers=InlineWorkers(cfg, policies_of(cfg.em, len(ts.names))))
+    said = capsys.readouterr().out
+    assert "split at E-step 6: policy 0 on trial as two copies, policy 1 on " in said
+    assert "split of policy 0 kept at E-step 9 (gain +" in said
+    table = pq.read_table(run / "metrics" / "splits.parquet").to_pydict()
+    assert table["event"][:2] == ["split", "kept"] and table["tasks"][0] == list(ts.names)
+    tree = growth_tree(run)
+    finals = sorted(tuple(tasks) for tasks in tree["leaves"].values() if tasks)
+    labels = np.array(ts.true_clusters())
+    corners = [tuple(sorted((ts.names[t] for t in np.flatnonzero(labels == c)), key=str)) for c in set(labels)]
+    assert sorted(tuple(sorted(f, key=str)) for f in finals) == sorted(corners)
+    assert tree["nodes"][0]["children"] and tree["last"] == summary["iterations"]
+    assert main(["plot", str(run), "--out", str(tmp_path / "plots")]) == 0
+    assert (tmp_path / "plots" / "tree_run.png").stat().st_size > 10_000
