@@ -588,6 +588,11 @@ def kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=Fa
     ra = pq.read_table(straight / "metrics" / "returns.parquet").to_pydict()
     rb = pq.read_table(run_dir / "metrics" / "returns.parquet").to_pydict()
     assert ra == rb
+    # a growing run's tree (em.n_policies grow): every split and judgement once, with the same evidence
+    assert (straight / "metrics" / "splits.parquet").exists() == (run_dir / "metrics" / "splits.parquet").exists()
+    if (straight / "metrics" / "splits.parquet").exists():
+        assert pq.read_table(straight / "metrics" / "splits.parquet").to_pydict() == \
+            pq.read_table(run_dir / "metrics" / "splits.parquet").to_pydict()
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (straight, run_dir))
     assert (sa["assignment"], sa["returns"], sa["env_steps"], sa["eval_steps"]) == \
            (sb["assignment"], sb["returns"], sb["env_steps"], sb["eval_steps"])

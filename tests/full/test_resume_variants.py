@@ -1,7 +1,7 @@
 """The kill -9 resume variants beyond the gate's (tests/system/test_resume_e2e.py): the shipped
 off-policy configs as they are (no replay or collector setting given: the replay on disk and collectors
-in fixed order by default) on TD3 and on IQN's Atari path with its collector, and tabular Q killed while
-an E-step and an M-step run at once."""
+in fixed order by default) on TD3 and on IQN's Atari path with its collector, tabular Q killed while
+an E-step and an M-step run at once, and a growing run (em.n_policies grow)."""
 
 import pytest
 
@@ -24,6 +24,10 @@ ATARI_DEFAULTS = [f"--set={kv}" for kv in ("em.n_policies=1", "em.steps_per_m_st
     (CONFIGS / "atari_smoke.yaml", ATARI_DEFAULTS, 2),    # IQN on Atari, a frame replay fed by a collector
     # killed while an E-step and an M-step run at once (every iteration after the first overlaps)
     (GRID, ["--set", "em.iterations=15", "--set", "runtime.num_cpus=2", "--set", "em.schedule=overlap"], 5),
-], ids=["td3-defaults", "iqn-atari-collector-defaults", "tabular-overlap"])
+    # a growing run (em.n_policies grow), killed with splits started, kept and undone before it: the
+    # children's copies are in the checkpoints, the state is rebuilt from the E-steps' returns
+    (GRID, ["--set", "em.iterations=15", "--set", "runtime.num_cpus=2", "--set", "em.n_policies=grow",
+            "--set", "em.max_policies=4"], 7),
+], ids=["td3-defaults", "iqn-atari-collector-defaults", "tabular-overlap", "tabular-grow"])
 def test_resume_after_kill_9_variants(tmp_path, config, args, kill_after):
     kill_9_and_resume(tmp_path, config, args, kill_after)

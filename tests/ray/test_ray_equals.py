@@ -56,3 +56,14 @@ def test_soft_assignments_on_ray_equal_the_in_process_run(grid_pool):
     assert_same_e_steps(inline, on_ray, assignments=False)
     for (_, a), (_, b) in zip(inline.weights, on_ray.weights, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_a_growing_run_on_ray_equals_the_in_process_run(grid_pool):
+    """em.n_policies grow on the pool's 4 learners (max_policies 3, one slot more for a trial): the
+    children's copies are made on the learner actors, and a trial's plan (task sets, shares of T_M)
+    travels to them, so the tree and every E-step are the in-process run's."""
+    over = ["em.iterations=24", "em.n_policies=grow", "em.max_policies=3"]
+    inline = inline_baseline(GRID, *over)
+    on_ray = on_pool(grid_pool, C.load(GRID, over), 3)
+    assert_same_e_steps(inline, on_ray)
+    assert on_ray.splits == inline.splits and {"split", "kept", "undone"} <= {e.kind for e in on_ray.splits}
