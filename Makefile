@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-minatar results-minatar-matched results-walker results-atari lock clean
+.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-grow results-minatar results-minatar-matched results-walker results-atari lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -136,6 +136,23 @@ results-beyond: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 --strategies em --set em.n_policies=auto $(call OUT,beyond/pendulum_auto)
 	$(BIN)/emcluster plot $(B)/grid_race20 --out docs/figures/beyond/grid_race20 --assignments none
 	$(BIN)/emcluster plot $(B)/grid_auto --out docs/figures/beyond/grid_auto --assignments none
+
+# docs/results.md's "A tree of clusters" (em.n_policies grow, beyond the paper): runs grown from one
+# policy against EM with the true n, 10 seeds each, on the corner grid (4 corners; grown up to 4 and
+# up to 8), the chain (2) and a 9x9 grid with 3 corner clusters; each seed's tree in a picture.
+GROW := --strategies em --set em.n_policies=grow
+results-grow: $(STAMP)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(GROW) --set em.max_policies=4 $(call OUT,beyond/grid_grow)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 --strategies em $(call OUT,beyond/grid_n4)
+	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(GROW) --set em.max_policies=8 $(call OUT,beyond/grid_grow8)
+	$(SWEEP) configs/chain.yaml --seeds 10 $(GROW) --set em.max_policies=2 $(call OUT,beyond/chain_grow)
+	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em $(call OUT,beyond/chain_n2)
+	$(SWEEP) configs/corner_grid9.yaml --seeds 10 $(GROW) --set em.max_policies=3 $(call OUT,beyond/grid9_grow)
+	$(SWEEP) configs/corner_grid9.yaml --seeds 10 --strategies em $(call OUT,beyond/grid9_n3)
+	for d in grid_grow grid_n4 grid_grow8 chain_grow chain_n2 grid9_grow grid9_n3; do \
+		$(BIN)/emcluster analyse seeds $(B)/$$d/*-seed* > $(B)/$$d.txt; done
+	$(BIN)/emcluster plot $(B)/grid_grow --out docs/figures/beyond/grid_grow --assignments em-seed0
+	$(BIN)/emcluster plot $(B)/grid9_grow --out docs/figures/beyond/grid9_grow --assignments em-seed0
 
 # docs/results.md's MinAtar runs, 4 games, in runs that each fit a session (records above):
 # 1. PPT at 1M frames per game: one run per game, two at a time (each PPT policy trains on its own game

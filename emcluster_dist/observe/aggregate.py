@@ -98,16 +98,18 @@ _NOT_VARIANT_SECTIONS = ("runtime.", "observe.")
 _NO_DEFAULT = object()
 # Keys that only act under another setting: in a run without it they make no variant (so runs
 # from before such a key existed, or whose default changed, group with the rest).
-_APPLIES_WITH = {"em.racing_": ("em.e_step", "racing"), "em.soft_temperature": ("em.assignment", "soft"),
-                 "em.max_policies": ("em.n_policies", "auto"), "em.auto_tolerance": ("em.n_policies", "auto"),
-                 "em.retire_": ("em.n_policies", "auto"), "em.merge_trial": ("em.n_policies", "auto")}
+_APPLIES_WITH = {"em.racing_": ("em.e_step", ("racing",)), "em.soft_temperature": ("em.assignment", ("soft",)),
+                 "em.max_policies": ("em.n_policies", ("auto", "grow")),
+                 "em.auto_tolerance": ("em.n_policies", ("auto", "grow")),
+                 "em.retire_": ("em.n_policies", ("auto",)), "em.merge_trial": ("em.n_policies", ("auto",)),
+                 "em.split_": ("em.n_policies", ("grow",)), "em.grow_warmup": ("em.n_policies", ("grow",))}
 
 
 def _acts(key: str, flat: dict) -> bool:
     """Whether `key` acts in the run whose flattened config (values as JSON) is `flat`."""
-    for prefix, (switch, value) in _APPLIES_WITH.items():
+    for prefix, (switch, values) in _APPLIES_WITH.items():
         if key.startswith(prefix):
-            return flat.get(switch) == json.dumps(value)
+            return flat.get(switch) in [json.dumps(v) for v in values]
     return True
 
 
@@ -203,7 +205,7 @@ def e_step_curves(run_dirs) -> dict[str, dict[str, np.ndarray]]:
         em = configs[d.name]["em"]
         # em.n_policies auto starts with max_policies and retires some: what it saves is against scoring
         # all of them every E-step (the full E-step of the live ones, scaled by all / live)
-        every = em.get("max_policies") if em.get("n_policies") == "auto" else None
+        every = em.get("max_policies") if em.get("n_policies") == "auto" else None   # grow: against its live ones
         runs[d.name] = {"strategy": em["strategy"], "variant": var[d.name], "seed": configs[d.name]["seed"],
                         "policies": every,
                         "rows": {it: (es, live, c[0], c[1], c[1] * (every or live) / live if live else math.nan)

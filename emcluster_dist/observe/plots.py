@@ -336,11 +336,11 @@ def e_step_costs(groups: dict[str, dict], path, title: str | None = None):
 
 
 def _beyond_the_paper(run_dir: Path) -> bool:
-    """Whether a run used em.n_policies auto or em.e_step racing (its config.yaml)."""
+    """Whether a run used em.n_policies auto or grow, or em.e_step racing (its config.yaml)."""
     import yaml
 
     em = (yaml.safe_load((run_dir / "config.yaml").read_text()) or {}).get("em", {})
-    return em.get("n_policies") == "auto" or em.get("e_step") == "racing"
+    return em.get("n_policies") in ("auto", "grow") or em.get("e_step") == "racing"
 
 
 def setting(run_dirs, curves: pa.Table) -> str:
