@@ -299,8 +299,8 @@ def tree_picture(run_dir: Path, path, title: str | None = None):
 def _saved(name: str, c: dict) -> str:
     """What a group's evaluation saved: racing's share of the live policies' full E-steps; with
     em.n_policies auto, against scoring all max_policies every E-step."""
-    if c["policies"] is None:
-        return f"{name}: racing saved {100 * c['saved']:.0f}%"
+    if c["policies"] is None:            # full E-steps of the live policies (em.n_policies grow): nothing saved
+        return f"{name}: racing saved {100 * c['saved']:.0f}%" if c["saved"] > 0.005 else name
     return (f"{name}: {100 * c['saved_against_all']:.0f}% saved against scoring all {c['policies']} policies"
             + (f" (racing {100 * c['saved']:.0f}%)" if c["saved"] > 0.005 else ""))
 
