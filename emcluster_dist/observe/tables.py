@@ -29,10 +29,12 @@ E_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64())
 
 # Per M-step and policy, what its learner reported: the training episodes' mean return (with exploration:
 # the protocol of Dopamine's and the MinAtar paper's published curves), their count, the env steps and
-# updates of that M-step; env_steps is the run's total after the M-step (the next E-step's x).
+# updates of that M-step; env_steps is the run's total after the M-step (the next E-step's x). No wall
+# time: a metrics table is a function of the config and seed (a chaos soak's tables equal an undisturbed
+# run's; the M-step's seconds are TensorBoard's perf/m_step_s).
 M_STEPS_SCHEMA = pa.schema([("iteration", pa.int32()), ("env_steps", pa.int64()), ("policy", pa.int32()),
                             ("steps", pa.int64()), ("episodes", pa.int64()), ("episode_return", pa.float64()),
-                            ("updates", pa.float64()), ("wall_s", pa.float64()), ("warmed_again", pa.int64())])
+                            ("updates", pa.float64()), ("warmed_again", pa.int64())])
 
 # em.n_policies grow's tree (em/grow.py): a row per event, a split started ("split") or judged ("kept",
 # "undone"): the parent and its two children, the cluster's tasks and each child's, each policy's
@@ -134,8 +136,7 @@ class MetricsTables:
         self.m_steps.add(iteration=[iteration] * n, env_steps=[env_steps] * n, policy=[r.policy for r in results],
                          steps=[r.env_steps for r in results], episodes=[r.episodes for r in results],
                          episode_return=[float(r.mean_episode_return) for r in results],
-                         updates=[r.metrics.get("updates") for r in results], wall_s=[float(r.wall_s) for r in results],
-                         warmed_again=[r.warmed_again for r in results])
+                         updates=[r.metrics.get("updates") for r in results], warmed_again=[r.warmed_again for r in results])
         self.m_steps.flush()
 
     def add_e_step(self, iteration: int, env_steps: int, returns: np.ndarray, assignment: np.ndarray,

@@ -163,6 +163,7 @@ def test_m_steps_table_holds_each_learners_report_and_resumes_with_the_m_steps_t
     assert table["env_steps"] == [100, 100, 200, 200, 300, 300] and table["steps"][:2] == [50, 51]
     assert table["episode_return"][2:4] == [-1.5, -2.5] and table["episodes"] == [3] * 6
     assert table["updates"] == [40.0] * 6 and table["warmed_again"] == [0, 0, 7, 7, 0, 0]
+    assert "wall_s" not in table                       # a function of config and seed: no seconds
     # a checkpoint at iteration 2 holds M-steps 0 and 1: M-step 2 is trained again and written once
     resumed = MetricsTables(tmp_path, ("a",), resume_iteration=2)
     resumed.add_m_step(2, 300, [report(2, 0), report(2, 1)])
