@@ -161,7 +161,7 @@ def _makespan(jobs: list[float], workers: int) -> float:
 
 
 def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
-    from emcluster_dist.evaluator import eval_batch_size, work_items
+    from emcluster_dist.evaluator import eval_batch_size, eval_envs, work_items
     from emcluster_dist.tasks import make_task_set
 
     tasks = len(make_task_set(cfg.tasks).names)
@@ -169,12 +169,13 @@ def predict(cfg: Config, rates: Rates, layout: Layout) -> Prediction:
     steps = pair_steps(cfg, layout.episode_steps)
     items = work_items([(p, t) for p in range(n) for t in range(tasks)], eval_batch_size(cfg, n_tasks=tasks),
                        layout.evaluators)
-    # an item plays its tasks in batches of eval_batch_size(cfg) rows (the last may be smaller)
-    per_batch = eval_batch_size(cfg, n_tasks=tasks)
+    # an item plays its tasks in batches of eval_batch_size(cfg) tasks (the last may be smaller), each
+    # on at most the evaluator's slots (eval_batch queue: a batch of more tasks than slots queues them)
+    per_batch, slots = eval_batch_size(cfg, n_tasks=tasks), eval_envs(cfg, tasks)
 
     def item_s(n_tasks: int) -> float:
         full, rest = divmod(n_tasks, per_batch)
-        return sum(k * steps / rates.eval_rate(k) for k in [per_batch] * full + ([rest] if rest else []))
+        return sum(k * steps / rates.eval_rate(min(k, slots)) for k in [per_batch] * full + ([rest] if rest else []))
 
     jobs = [item_s(len(item_tasks)) for _, item_tasks in items]
     by_evaluator = _makespan(jobs, layout.evaluators)

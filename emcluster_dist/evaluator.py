@@ -42,6 +42,10 @@ def eval_batch_size(cfg: Config, request: EvalRequest | None = None, n_tasks: in
     (`rollout.pairs_per_batch`)."""
     request = request or full_request(cfg.em)
     n_tasks = len(make_task_set(cfg.tasks).names) if n_tasks is None else n_tasks
+    if cfg.runtime.eval_batch == "queue" and request.steps is not None:
+        # every task of the policy in one batch: a slot whose task has played its budget takes the
+        # next task, so slots idle only at the end of a policy's E-step, not at each batch's end
+        return n_tasks
     return pairs_per_batch(eval_envs(cfg, n_tasks), None if request.steps is not None else request.episodes)
 
 
@@ -106,7 +110,8 @@ class Evaluator:
                                                                request.start_stream), rng,
                                     episodes=request.episodes, step_budget=request.budget(policy, group),
                                     min_episodes=request.min_episodes,
-                                    stop_on_nonfinite=self.stop_on_nonfinite)
+                                    stop_on_nonfinite=self.stop_on_nonfinite,
+                                    ahead=self.cfg.runtime.eval_batch == "queue")
             except NonFinite as e:
                 raise NonFinite(f"E-step of iteration {iteration}, policy {policy}, {e}") from None
             results += [EvalResult(policy, task, play.mean, play.episodes, play.steps, play.skipped,

@@ -249,7 +249,7 @@ def batch_groups(tasks: Sequence[int], per_batch: int) -> list[list[int]]:
 
 def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed: Callable[[int, int], int],
                 rng: np.random.Generator, *, episodes: int | None, step_budget: int | Sequence[int] | None = None,
-                min_episodes: int = 0, stop_on_nonfinite: bool = True) -> list[PairPlay]:
+                min_episodes: int = 0, stop_on_nonfinite: bool = True, ahead: bool = False) -> list[PairPlay]:
     """Greedy episodes of `algo` on each of `tasks`, all on `env`'s slots at once: `episodes` per task,
     or (with `step_budget`, one for all or one per task) whole episodes, one at a time per task, until
     that many steps and at least `min_episodes` episodes.
@@ -261,6 +261,16 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     (even and odd slots): one lane's environments step while the other lane's forward pass runs.
     A NaN or inf reward or observation raises NonFinite (naming task and step) or, without
     `stop_on_nonfinite`, cuts that episode: its bad step is counted, its return is not.
+
+    With a step budget and `ahead`, a slot that no pair needs yet plays the next episode of a pair
+    that will likely need it before one-at-a-time play would know: a pair whose started episodes,
+    the running ones taken at least as long as its done ones' mean (with none done, all pairs' done
+    ones; with none at all, nothing is played ahead: speculation costs the CPU it plays on), fall
+    short of its budget, the most short first; an episode found not needed
+    (those before it reached the budget and `min_episodes`) is dropped, running or done. A pair's score counts the same episodes as one-at-a-time play, the
+    shortest prefix that reaches the budget, while slots that would idle beside the slowest pairs
+    play on. Which slots play together changes the action draws, so scores differ from `ahead`
+    false; they stay a function of the arguments.
     """
     n = len(tasks)
     plays = [PairPlay([], 0, 0, 0) for _ in range(n)]
@@ -279,15 +289,54 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     threaded = hasattr(env, "send") and env.n > 1
     lanes = [np.arange(0, env.n, 2), np.arange(1, env.n, 2)] if threaded else [np.arange(env.n)]
 
+    ahead = ahead and step_budget is not None
+    lengths: list[list[int]] = [[] for _ in range(n)]     # ahead: steps of each started episode so far
+    total = np.zeros(n, np.int64)                            # ahead: their sum
+
+    def before(p: int, j: int) -> int:
+        """Steps of pair p's episodes 0..j-1 so far: a lower bound until they are done."""
+        return int(total[p]) if j == len(lengths[p]) else sum(lengths[p][:j])
+
+    def may_need(p: int, j: int) -> bool:
+        return j < min_episodes or total[p] < budgets[p] or before(p, j) < budgets[p]
+
     def needs(p: int) -> bool:
+        """Whether one-at-a-time play surely plays pair p's next episode now (ahead: all before it
+        are done; a dropped one is neither running nor done, and the pair is past its budget then)."""
         if step_budget is None:
             return started[p] < episodes
+        if ahead:
+            return started[p] < min_episodes or (running[p] == 0 and total[p] < budgets[p])
         return running[p] == 0 and (steps[p] < budgets[p] or started[p] < min_episodes)
+
+    done_steps = np.zeros(n, np.int64)                       # ahead: steps of the done episodes
+    done_count = np.zeros(n, np.int64)
+
+    def expected_short(p: int, prior: float | None) -> float:
+        """Budget pair p would have left after its started episodes, the running ones expected to
+        last as long as its done ones' mean (else `prior`); -inf with nothing to expect from."""
+        mean = done_steps[p] / done_count[p] if done_count[p] else prior
+        if mean is None or not may_need(p, started[p]):
+            return -math.inf
+        return float(budgets[p] - done_steps[p] - np.maximum(length[pair == p], mean).sum())
+
+    def pick() -> int | None:
+        p = next((p for p in range(n) if needs(p)), None)
+        if p is not None or not ahead:
+            return p
+        prior = done_steps.sum() / done_count.sum() if done_count.any() else None
+        left, p = max((expected_short(p, prior), -p) for p in range(n))
+        return -p if left > 0 else None
 
     def refill(lane: np.ndarray) -> None:
         nonlocal buf
+        if ahead:                          # drop the episodes found not needed
+            for slot in lane[pair[lane] >= 0]:
+                if not may_need(int(pair[slot]), int(episode[slot])):
+                    running[pair[slot]] -= 1
+                    pair[slot] = -1
         for slot in lane[pair[lane] < 0]:
-            p = next((p for p in range(n) if needs(p)), None)
+            p = pick()
             if p is None:
                 return
             first = env.reset(int(slot), tasks[p], start_seed(tasks[p], started[p]))
@@ -298,6 +347,8 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
             pair[slot], episode[slot], ret[slot], length[slot], slot_task[slot] = p, started[p], 0.0, 0, tasks[p]
             started[p] += 1
             running[p] += 1
+            if ahead:
+                lengths[p].append(0)
 
     def finish(live: np.ndarray, out) -> None:
         obs, reward, terminated, truncated = out
@@ -307,6 +358,10 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
         ret[live] += np.where(bad, 0.0, reward)
         length[live] += 1
         buf[live] = obs
+        if ahead:
+            for slot in live:
+                lengths[pair[slot]][episode[slot]] = int(length[slot])
+            total[:] += np.bincount(pair[live], minlength=n)
         for row in np.flatnonzero(np.asarray(terminated) | np.asarray(truncated) | bad):
             slot = live[row]
             p = int(pair[slot])
@@ -320,6 +375,9 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
                 done[p][int(episode[slot])] = float(ret[slot])
             pair[slot] = -1
             running[p] -= 1
+            if ahead:
+                done_steps[p] += length[slot]
+                done_count[p] += 1
 
     pending: list[tuple[np.ndarray, tuple | None] | None] = [None] * len(lanes)
     while True:
@@ -340,6 +398,11 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
         if all(p is None for p in pending):
             break
     for p, play in enumerate(plays):
+        if ahead:        # the shortest prefix of episodes one-at-a-time play would have played
+            count = next((j + 1 for j in range(len(lengths[p]))
+                          if j + 1 >= min_episodes and before(p, j + 1) >= budgets[p]), len(lengths[p]))
+            done[p] = {j: r for j, r in done[p].items() if j < count}
+            steps[p] = before(p, count)
         ordered = [done[p][j] for j in sorted(done[p])]
         play.returns = [r for r in ordered if r is not None]
         play.episodes, play.steps, play.skipped = len(ordered), int(steps[p]), ordered.count(None)

@@ -58,7 +58,8 @@ def _iqn_updates_per_s(a, task_set, ring, rng, device: str, timed: int = 5) -> f
 
 
 def atari(args) -> int:
-    """Evaluator frames/s: (a) a batched evaluator actor acting in bfloat16, (a32) the same in float32,
+    """Evaluator frames/s: (a) a batched evaluator actor acting in bfloat16 (a policy's E-step as a queue on its
+    slots, runtime.eval_batch queue), (af) the same in fixed batches, (a32) acting in float32,
     (b) the bfloat16 Evaluator in-process, (c) raw single-environment ALE with the same preprocessing and
     random actions; (d) a collector actor feeding a frame replay actor; bf16/float32 action agreement on
     the frames (c) played; IQN updates/s (CPU, GPU)."""
@@ -76,23 +77,30 @@ def atari(args) -> int:
     if args.repeats < 1 or args.steps < 1:
         raise UsageError("--repeats and --steps: must be >= 1")
     path = args.config or "atari12"
-    # each pair plays `steps` agent steps: one episode cut there, or more if the first ends sooner
-    over = [*args.set, f"em.eval_steps={args.steps}", f"tasks.max_episode_steps={args.steps}"]
+    # each pair plays whole episodes until `steps` agent steps, an episode cut at `steps`; one evaluator
+    # plays a policy's whole E-step (all the config's games) as a queue on its slots (runtime.eval_batch
+    # queue, unless --set says otherwise), and (af) again in fixed batches of envs_per_actor games
+    over = ["runtime.eval_batch=queue", *args.set, f"em.eval_steps={args.steps}", f"tasks.max_episode_steps={args.steps}"]
     cfg, task_set = load_config(path, [*over, "runtime.inference_dtype=bfloat16"])
     cfg32 = config_mod.load(path, [*over, "runtime.inference_dtype=float32"])
+    cfg_fixed = config_mod.load(path, [*over, "runtime.inference_dtype=bfloat16", "runtime.eval_batch=fixed"])
+    # the collector acts in the config's own precision, as a run's does (auto: float32 on a CPU that
+    # emulates bfloat16, where a bfloat16 collector played at a fifth of the speed: docs/scaling.md)
+    collecting = config_mod.load(path, over)
     if cfg.algorithm.kind != "iqn":
         raise UsageError(f"bench atari: needs algorithm.kind iqn, got {cfg.algorithm.kind}")
     skip, n_envs = cfg.tasks.frame_skip, envs_per_actor(cfg)
-    games = list(range(min(n_envs, len(task_set.names))))
+    games = list(range(len(task_set.names)))
     state = make_algorithm(cfg.algorithm, task_set, seed=0).get_state()
-    print(f"Atari benchmark: {len(games)} games ({', '.join(task_set.names[g] for g in games)}) played together, "
-          f"{n_envs} environments per evaluator, {args.steps:,} agent steps ({skip} frames each) per game, "
+    print(f"Atari benchmark: a policy's E-step of {len(games)} games ({', '.join(task_set.names[g] for g in games)}) "
+          f"on {n_envs} environments per evaluator (runtime.eval_batch {cfg.runtime.eval_batch}), whole episodes until "
+          f"{args.steps:,} agent steps ({skip} frames each) per game, "
           f"IQN K={cfg.algorithm.num_quantile_samples}, width {cfg.algorithm.width:g}, torch threads "
           f"{cfg.algorithm.torch_threads}, median of {args.repeats}")
     auto = precision.choose("auto", "cuda" if cfg.runtime.evaluator_gpus > 0 else "cpu")
     print(f"runtime.inference_dtype auto picks {auto.dtype} for these evaluators ({auto.why}); both are measured: "
           "(a) bfloat16, (a32) float32")
-    rates: dict[str, list[float]] = {k: [] for k in ("a", "a32", "b", "c", "d")}
+    rates: dict[str, list[float]] = {k: [] for k in ("a", "af", "a32", "b", "c", "d")}
     sample_s: list[float] = []
     frames: list[tuple[int, np.ndarray]] = []
     # the collector acts as at the end of the epsilon schedule (epsilon_end), on game 0 only
@@ -104,10 +112,25 @@ def atari(args) -> int:
     raw = make_batch_env(task_set, "eval", 1)
     rng = np.random.default_rng(0)
 
-    def timed_eval(evaluate) -> float:
+    played_b: list = []                  # (b)'s last results: each game's steps against the budget
+
+    def timed_eval(evaluate, keep: list | None = None) -> float:
         start = time.perf_counter()
         results = evaluate()
+        if keep is not None:
+            keep[:] = results
         return sum(r.steps for r in results) * skip / (time.perf_counter() - start)
+
+    # rows per forward pass of (b): each game plays whole episodes until --steps, one after another,
+    # so the slots of games that are done idle while the slowest game's last episode runs on
+    forward_rows: list[int] = []
+    act_batch = local.algo.act_batch
+
+    def counted(obs, tasks, explore, stream):
+        forward_rows.append(len(tasks))
+        return act_batch(obs, tasks, explore, stream)
+
+    local.algo.act_batch = counted
 
     rows = [k for k in (1, 2, 4, 8) if k <= len(task_set.names)]
     by_rows = {k: config_mod.load(path, [*over, f"runtime.envs_per_actor={k}"]) for k in rows}
@@ -120,14 +143,16 @@ def atari(args) -> int:
 
     cluster.connect(cfg.runtime)
     try:
-        probe = AtariProbe(cfg, cfg32, task_set, state, acting, by_rows)
+        probe = AtariProbe(cfg, cfg32, task_set, state, acting, by_rows, {"fixed": cfg_fixed}, collecting)
         for repeat in range(args.repeats + 1):            # the first round warms up (envs built, code paths hot)
             label = "warm-up" if repeat == 0 else f"repeat {repeat}"
             got = {}
             for key, what, run in (("a", "(a) evaluator actor, bfloat16", lambda: probe.evaluate("bfloat16", repeat, games)),
+                                   ("af", "(af) the same, eval_batch fixed", lambda: probe.evaluate("fixed", repeat, games)),
                                    ("a32", "(a32) evaluator actor, float32", lambda: probe.evaluate("float32", repeat, games)),
                                    ("b", "(b) bfloat16 Evaluator in-process", lambda: local.evaluate(repeat, 0, state, games))):
-                got[key] = timed_eval(run)
+                forward_rows.clear()
+                got[key] = timed_eval(run, played_b if key == "b" else None)
                 stage(label, f"{what}: {got[key]:.0f} frames/s")
             start, played = time.perf_counter(), 0
             for game in games:
@@ -179,11 +204,13 @@ def atari(args) -> int:
         cluster.shutdown()
     med = {k: statistics.median(v) for k, v in rates.items()}
     print(f"(a)   batched evaluator actor, IQN acting in bfloat16: {med['a']:8.0f} frames/s")
+    print(f"(af)  the same in fixed batches of {n_envs} games:        {med['af']:8.0f} frames/s  (runtime.eval_batch fixed)")
     print(f"(a32) batched evaluator actor, IQN acting in float32:  {med['a32']:8.0f} frames/s")
     print(f"(b)   the bfloat16 Evaluator in-process:               {med['b']:8.0f} frames/s")
     print(f"(c)   raw single-env ALE + preprocessing, random acts: {med['c']:8.0f} frames/s")
     print(f"(d)   collector actor -> frame replay actor:           {med['d']:8.0f} frames/s  (epsilon "
-          f"{cfg.algorithm.epsilon_end:g}; d/c = {med['d'] / med['c']:.2f})")
+          f"{cfg.algorithm.epsilon_end:g}, acting in {precision.choose(collecting.runtime.inference_dtype, 'cpu').dtype}"
+          f" as a run's collector does; d/c = {med['d'] / med['c']:.2f})")
     rows_med = {k: statistics.median(v) for k, v in rows_rate.items()}
     print(f"evaluator ({auto.dtype}, the auto choice) by rows played together: " + ", ".join(
         f"{k}: {v:.0f}" for k, v in rows_med.items()) + " frames/s ("
@@ -196,8 +223,15 @@ def atari(args) -> int:
     in_learner = statistics.median(local_s[1:])
     print(f"a batch drawn in the learner's own process (replay.actor false: no Ray copy, one per update, median of "
           f"{args.repeats} x 200): {in_learner * 1e3:.2f} ms, {1 / in_learner:.0f} batches/s")
-    print(f"a/c = {med['a'] / med['c']:.2f}   a32/c = {med['a32'] / med['c']:.2f}   a/a32 = {med['a'] / med['a32']:.2f}"
-          f"   a/b = {med['a'] / med['b']:.2f}   (target a/c >= 0.75)")
+    print(f"a/c = {med['a'] / med['c']:.2f}   af/c = {med['af'] / med['c']:.2f}   a32/c = {med['a32'] / med['c']:.2f}"
+          f"   a/a32 = {med['a'] / med['a32']:.2f}   a/b = {med['a'] / med['b']:.2f}   (target a/c >= 0.75)")
+    rows_b, per_game = np.array(forward_rows), [r.steps for r in played_b]
+    lane = math.ceil(local.n_envs / 2) if hasattr(local.env, "send") and local.n_envs > 1 else local.n_envs
+    print(f"(b)'s slots, last repeat: {rows_b.mean():.2f} rows a forward pass of at most {lane} (a lane), "
+          f"{np.mean(rows_b < lane):.0%} of the passes short, {sum(per_game) / max(1, rows_b.sum()):.1%} of the "
+          f"steps played counted (the rest: episodes played ahead and dropped); each game's whole episodes "
+          f"until {args.steps:,} steps took {min(per_game):,} to {max(per_game):,} (a game's last episode runs "
+          "on past the budget: fixed batches idle their other slots meanwhile)")
     share, n = _greedy_agreement(cfg, task_set, frames)
     print(f"bfloat16 and float32 choose the same greedy action on {share:.1%} of {n:,} frames of (c)'s play "
           f"(untrained weights, seed 0; target >= 99%)")

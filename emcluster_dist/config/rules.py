@@ -44,8 +44,9 @@ def check_across(cfg: Config) -> None:
         if r.inference_dtype not in ("auto", "float32"):
             raise ConfigError(f"runtime.inference_dtype: {a.kind} has no precision to choose; {r.inference_dtype} "
                               "is for torch algorithms")
-    if r.eval_batch == "pool" and cfg.em.eval_steps is None:
-        raise ConfigError("runtime.eval_batch: pool sizes step-budget E-steps; set em.eval_steps (or keep fixed)")
+    if r.eval_batch != "fixed" and cfg.em.eval_steps is None:
+        raise ConfigError(f"runtime.eval_batch: {r.eval_batch} sizes step-budget E-steps; set em.eval_steps "
+                          "(or keep fixed)")
     torso = getattr(a, "torso", None)
     if torso is not None and (torso == "minatar") != (cfg.tasks.kind == "minatar"):
         want = "minatar" if cfg.tasks.kind == "minatar" else "nature"

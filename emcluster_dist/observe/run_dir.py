@@ -61,9 +61,9 @@ def check(run_dir: Path, cfg: Config, resume: bool) -> None:
 
 def first_difference(run_dir: Path, cfg: Config, allowed: tuple[str, ...]) -> str | None:
     """The first field, outside the `allowed` prefixes, in which `cfg` differs from the config saved
-    in `run_dir`, said as "KEY: is NEW but the run in RUN_DIR used OLD"; None where they agree. Under
-    runtime.eval_batch pool the evaluator count sizes the E-step's batches, and so its scores: it
-    counts there even where runtime.* is allowed."""
+    in `run_dir`, said as "KEY: is NEW but the run in RUN_DIR used OLD"; None where they agree.
+    runtime.eval_batch sizes the E-step's batches, and so its scores, as does the evaluator count
+    under eval_batch pool: they count even where runtime.* is allowed."""
     saved = run_dir / "config.yaml"
     try:
         old = to_dict(from_dict(yaml.safe_load(saved.read_text())))
@@ -72,7 +72,7 @@ def first_difference(run_dir: Path, cfg: Config, allowed: tuple[str, ...]) -> st
     a, b = flatten(old), flatten(to_dict(cfg))
     pool = a.get("runtime.eval_batch") == "pool" or b.get("runtime.eval_batch") == "pool"
     for key in sorted(set(a) | set(b)):
-        if key.startswith(allowed) and not (pool and key in ("runtime.evaluators", "runtime.eval_batch")):
+        if key.startswith(allowed) and not (key == "runtime.eval_batch" or (pool and key == "runtime.evaluators")):
             continue
         if a.get(key) != b.get(key):
             return f"{key}: is {b.get(key)!r} but the run in {run_dir} used {a.get(key)!r}"

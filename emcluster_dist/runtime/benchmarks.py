@@ -18,29 +18,35 @@ from emcluster_dist.types import Collected, EvalResult, PolicyState
 
 class AtariProbe:
     """`bench atari`'s actors: a batched evaluator acting in bfloat16 (one CPU), the same in float32,
-    an evaluator per row count of `by_rows` (its config: runtime.envs_per_actor set, the precision
-    auto), and a collector feeding a frame replay actor (no CPUs asked: they run one at a time)."""
+    the bfloat16 one again under each config of `more` (by name), an evaluator per row count of
+    `by_rows` (its config: runtime.envs_per_actor set, the precision auto), and a collector feeding a
+    frame replay actor, under `collecting` (default `cfg`: a run's collector acts in the config's
+    precision, `auto` where it is left alone) (no CPUs asked: they run one at a time)."""
 
     def __init__(self, cfg: Config, cfg32: Config, task_set, state: PolicyState, acting: PolicyState,
-                 by_rows: dict[int, Config] | None = None):
+                 by_rows: dict[int, Config] | None = None, more: dict[str, Config] | None = None,
+                 collecting: Config | None = None):
         spec = replay_spec(cfg, task_set)
         self.cfg = cfg
         self.evaluators = {"bfloat16": EvaluatorActor.options(num_cpus=1).remote(cfg),
-                           "float32": EvaluatorActor.options(num_cpus=0).remote(cfg32)}
+                           "float32": EvaluatorActor.options(num_cpus=0).remote(cfg32),
+                           **{name: EvaluatorActor.options(num_cpus=0).remote(c) for name, c in (more or {}).items()}}
         self.by_rows = {k: EvaluatorActor.options(num_cpus=0).remote(c) for k, c in (by_rows or {}).items()}
         self.replay = replay_actor_class(spec.service).options(num_cpus=0).remote(*spec.args)
         self.collector = CollectorActor.options(num_cpus=0).remote(
-            cfg, 0, 0, RemoteReplay(self.replay, spec.service, cfg.replay.chunk, cfg.replay.prefetch, stream=0))
+            collecting or cfg, 0, 0, RemoteReplay(self.replay, spec.service, cfg.replay.chunk, cfg.replay.prefetch,
+                                                  stream=0))
         self.started = [(Ask("evaluator", "bfloat16", {"CPU": 1}), self.evaluators["bfloat16"]),
-                        (Ask("evaluator", "float32"), self.evaluators["float32"]),
+                        *((Ask("evaluator", name), e) for name, e in self.evaluators.items() if name != "bfloat16"),
                         (Ask("replay", "0"), self.replay), (Ask("collector", "0"), self.collector),
                         *((Ask("evaluator", f"{k} rows"), e) for k, e in self.by_rows.items())]
         wait_started(self.started, start_timeout_s(cfg.runtime.start_timeout_s, cfg.runtime.address is None))
         self.state_ref, self.acting_ref = ray.put(state), ray.put(acting)
 
-    def evaluate(self, dtype: str, iteration: int, games: list[int]) -> list[EvalResult]:
-        """Policy 0 (the state given) on `games`, by the evaluator acting in `dtype`."""
-        return ray.get(self.evaluators[dtype].evaluate.remote(iteration, 0, self.state_ref, games))
+    def evaluate(self, name: str, iteration: int, games: list[int]) -> list[EvalResult]:
+        """Policy 0 (the state given) on `games`, by the evaluator acting in `name` (a dtype) or made
+        from `more`'s config of that name."""
+        return ray.get(self.evaluators[name].evaluate.remote(iteration, 0, self.state_ref, games))
 
     def evaluate_rows(self, rows: int, iteration: int, games: list[int]) -> list[EvalResult]:
         """Policy 0 on `games` by the evaluator that plays `rows` of them together."""

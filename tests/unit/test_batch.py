@@ -177,6 +177,87 @@ def test_same_config_same_scores_and_groups_do_not_depend_on_the_call():
     assert pieces == whole
 
 
+class ScriptedLengths:
+    """A batch env whose episode from seed s on task t lasts 5 + (7 * s + 3 * t) % 40 steps, one point a
+    step; it counts every step played."""
+
+    def __init__(self, n: int):
+        self.n, self.played = n, 0
+        self.left = np.zeros(n, np.int64)
+
+    def reset(self, slot, task, seed):
+        self.left[slot] = 5 + (7 * seed + 3 * task) % 40
+        return np.zeros(1, np.float32)
+
+    def step(self, live, actions):
+        self.played += len(live)
+        self.left[live] -= 1
+        return np.zeros((len(live), 1), np.float32), np.ones(len(live)), self.left[live] == 0, np.zeros(len(live), bool)
+
+
+class Still:
+    """An algorithm that always plays action 0 and counts its forward passes."""
+
+    def __init__(self):
+        self.passes = 0
+
+    def act_batch(self, obs, tasks, explore, rng):
+        self.passes += 1
+        return np.zeros(len(tasks), np.int64)
+
+
+def _one_at_a_time(task, seed_of, budget, min_episodes=0):
+    """(episodes, steps) of whole episodes one after another until `budget` steps and `min_episodes`."""
+    steps = episodes = 0
+    while steps < budget or episodes < min_episodes:
+        steps += 5 + (7 * seed_of(task, episodes) + 3 * task) % 40
+        episodes += 1
+    return episodes, steps
+
+
+@pytest.mark.parametrize("budget,min_episodes", [(60, 0), (130, 0), (25, 3), ([40, 200, 90, 10, 300], 0)])
+def test_playing_ahead_counts_the_episodes_one_at_a_time_play_counts_and_keeps_slots_busy(budget, min_episodes):
+    """runtime.eval_batch queue: slots that would idle play likely next episodes ahead; a score
+    counts exactly the shortest prefix of episodes that reaches the budget (the others are dropped),
+    so the episodes, steps and returns are those of one environment playing them in turn."""
+    def seed_of(task, j):
+        return 11 * task + j
+
+    tasks = [0, 1, 2, 3, 4]
+    budgets = budget if isinstance(budget, list) else [budget] * len(tasks)
+    got = {}
+    for ahead in (False, True):
+        env, algo = ScriptedLengths(8), Still()
+        plays = play_greedy(algo, env, tasks, seed_of, np.random.default_rng(0), episodes=None,
+                            step_budget=budget, min_episodes=min_episodes, ahead=ahead)
+        for task, play, b in zip(tasks, plays, budgets, strict=True):
+            assert (play.episodes, play.steps) == _one_at_a_time(task, seed_of, b, min_episodes)
+            assert play.returns == [5 + (7 * seed_of(task, j) + 3 * task) % 40 for j in range(play.episodes)]
+        got[ahead] = (algo.passes, env.played, sum(p.steps for p in plays))
+    (passes, played, counted), (passes_ahead, played_ahead, counted_ahead) = got[False], got[True]
+    assert counted == counted_ahead == played               # one at a time plays only what counts
+    assert passes_ahead < passes                            # ahead: fewer passes, each fuller
+    assert played_ahead <= 1.25 * counted                   # little played ahead for nothing
+
+
+def test_a_queued_e_step_scores_what_fixed_batches_score_with_deterministic_actions():
+    """TD3 acts without draws: a policy's tasks queued on the slots and played ahead score exactly
+    what fixed batches score, in fewer forward passes."""
+    over = [*PENDULUM_SMALL, "em.eval_steps=130", "runtime.envs_per_actor=2", "tasks.lengths=[0.6,0.8,1.0,1.2,1.4]"]
+    passes, scores = {}, {}
+    for mode in ("fixed", "queue"):
+        ev = Evaluator(C.load(CONFIGS / "pendulum.yaml", [*over, f"runtime.eval_batch={mode}"]))
+        act, calls = ev.algo.act_batch, []
+        ev.algo.act_batch = lambda *a: (calls.append(1), act(*a))[1]
+        state = make_algorithm(ev.cfg.algorithm, ev.task_set, seed=3).get_state()
+        scores[mode], passes[mode] = ev.evaluate(0, 0, state, list(range(5))), len(calls)
+    assert eval_batch_size(C.load(CONFIGS / "pendulum.yaml", [*over, "runtime.eval_batch=queue"]), n_tasks=5) == 5
+    for f, q in zip(scores["fixed"], scores["queue"], strict=True):
+        assert (f.task, f.episodes, f.steps) == (q.task, q.episodes, q.steps) == (f.task, 3, 180)
+        assert f.mean_return == pytest.approx(q.mean_return, rel=1e-5)
+    assert passes["queue"] < passes["fixed"]
+
+
 def test_play_greedy_counts_episodes_and_steps_per_task():
     cfg = C.load(CONFIGS / "chain.yaml")
     task_set = make_task_set(cfg.tasks)
@@ -334,6 +415,11 @@ def test_atari_plays_in_two_lanes_deterministically_within_the_step_budget():
     assert first == again
     for r in first:      # 50-step episodes one after another until 60 steps: two of them
         assert (r.episodes, r.steps) == (2, 100)
+    # queued on the lanes and played ahead: as deterministic, the same episodes
+    queued = Evaluator(C.load(CONFIGS / "atari_smoke.yaml", ["em.eval_steps=60", "tasks.max_episode_steps=50",
+                                                              "runtime.envs_per_actor=4", "runtime.eval_batch=queue"]))
+    q_first, q_again = queued.evaluate(1, 0, state, [0, 1]), queued.evaluate(1, 0, state, [0, 1])
+    assert q_first == q_again and [(r.episodes, r.steps) for r in q_first] == [(2, 100), (2, 100)]
 
 
 @pytest.mark.gpu

@@ -126,3 +126,23 @@ def test_pool_sized_batches_keep_every_item_within_an_evaluators_mean_load(tmp_p
     with pytest.raises(C.ConfigError, match="runtime.evaluators: is 12"):
         prepare(tmp_path / "run", C.load(CONFIGS / "atari12.yaml", ["runtime.eval_batch=pool", "runtime.evaluators=12"]),
                 resume=True)
+
+
+def test_queue_batches_are_a_policys_tasks_one_item_each_on_the_evaluators_slots(tmp_path):
+    from emcluster_dist.evaluator import eval_batch_size, eval_envs, work_items
+    from emcluster_dist.observe.run_dir import prepare
+
+    queue = C.load(CONFIGS / "atari12.yaml", ["runtime.eval_batch=queue", "runtime.evaluators=2"])
+    assert eval_batch_size(queue) == 12 and eval_envs(queue, 12) == 8          # 12 games queued on 8 slots
+    items = work_items([(p, t) for p in range(4) for t in range(12)], 12, 2)
+    assert [(p, len(tasks)) for p, tasks in items] == [(p, 12) for p in range(4)]
+    rates = Rates("atari12", eval_steps_per_s=315.0, raw_steps_per_s=1000.0, collect_steps_per_s=50.0,
+                  updates_per_s=2.0, sample_s=0.001, rows_steps_per_s={"1": 158.0, "2": 194.0, "4": 250.0, "8": 315.0})
+    layout = Layout(cpus=8, evaluators=2, collectors_per_policy=1, learner_updates_per_s=248.0, episode_steps=1)
+    assert predict(queue, rates, layout).e_step_s == pytest.approx(2 * 12 * 27_000 / 315.0)  # two items each
+    with pytest.raises(C.ConfigError, match="runtime.eval_batch: queue sizes step-budget E-steps"):
+        C.load(CONFIGS / "corner_grid.yaml", ["runtime.eval_batch=queue"])
+    # the batches make the scores: a resume may not change eval_batch, though runtime.* may change
+    prepare(tmp_path / "run", queue, resume=False)
+    with pytest.raises(C.ConfigError, match="runtime.eval_batch: is 'fixed'"):
+        prepare(tmp_path / "run", C.load(CONFIGS / "atari12.yaml", ["runtime.evaluators=2"]), resume=True)
