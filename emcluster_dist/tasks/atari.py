@@ -13,6 +13,8 @@ keeps its minimal action set; `action_counts[task]` is its size.
 """
 from __future__ import annotations
 
+import functools
+
 import re
 from dataclasses import dataclass
 from typing import Literal
@@ -186,6 +188,17 @@ class AtariBatchEnv(SlotEnvs):
         return self.recv(slots)
 
 
+@functools.lru_cache(maxsize=None)
+def _action_count(game: str) -> int:
+    """The size of `game`'s minimal action set, from an emulator started once per process (loading a
+    ROM takes about 0.17 s; configs, plans and every actor of a process build task sets again)."""
+    env = gym.make(f"ALE/{game}-v5", full_action_space=False)
+    try:
+        return int(env.action_space.n)
+    finally:
+        env.close()
+
+
 class AtariTaskSet:
     """One task per game, in config order."""
 
@@ -199,11 +212,9 @@ class AtariTaskSet:
         counts = []
         for i, game in enumerate(cfg.games):
             try:
-                env = gym.make(f"ALE/{game}-v5", full_action_space=False)
+                counts.append(_action_count(game))
             except gym.error.Error as e:
                 raise ConfigError(f"tasks.games[{i}]: {str(e).splitlines()[0]}") from None
-            counts.append(int(env.action_space.n))
-            env.close()
         self.action_counts = tuple(counts)
         size = cfg.screen_size
         self.observation_space = spaces.Box(0, 255, (cfg.frame_stack, size, size), np.uint8)
