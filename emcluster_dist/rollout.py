@@ -266,11 +266,11 @@ def play_greedy(algo: Algorithm, env: BatchEnv, tasks: Sequence[int], start_seed
     that will likely need it before one-at-a-time play would know: a pair whose started episodes,
     the running ones taken at least as long as its done ones' mean (with none done, all pairs' done
     ones; with none at all, nothing is played ahead: speculation costs the CPU it plays on), fall
-    short of its budget, the most short first; an episode found not needed
-    (those before it reached the budget and `min_episodes`) is dropped, running or done. A pair's score counts the same episodes as one-at-a-time play, the
-    shortest prefix that reaches the budget, while slots that would idle beside the slowest pairs
-    play on. Which slots play together changes the action draws, so scores differ from `ahead`
-    false; they stay a function of the arguments.
+    short of its budget, the most short first. An episode found not needed (those before it
+    reached the budget and `min_episodes`) is dropped, running or done, so a pair's score counts
+    the same episodes as one-at-a-time play, the shortest prefix that reaches the budget, while
+    slots that would idle beside the slowest pairs play on. Which slots play together changes the
+    action draws, so scores differ from `ahead` false; they stay a function of the arguments.
     """
     n = len(tasks)
     plays = [PairPlay([], 0, 0, 0) for _ in range(n)]
