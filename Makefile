@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 LOCK := requirements/dev.lock
 
-.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-grow results-minatar results-minatar-matched results-walker results-atari lock clean
+.PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-grow results-em-multitask results-minatar results-minatar-matched results-walker results-atari lock clean
 
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
@@ -153,6 +153,14 @@ results-grow: $(STAMP)
 		$(BIN)/emcluster analyse seeds $(B)/$$d/*-seed* > $(B)/$$d.txt; done
 	$(BIN)/emcluster plot $(B)/grid_grow --out docs/figures/beyond/grid_grow --assignments em-seed0
 	$(BIN)/emcluster plot $(B)/grid9_grow --out docs/figures/beyond/grid9_grow --assignments em-seed0
+
+# docs/results.md's "EM with a multi-task learner inside each cluster": EM with n = 4 on the reduced
+# pendulum, each policy a multi-head TD3 of one plain policy's size, 3 seeds (against results-ablations'
+# plain EM n = 4 runs; about 40 minutes a seed on one core)
+results-em-multitask: $(STAMP)
+	$(SWEEP) configs/pendulum_reduced_em_multihead.yaml --seeds 3 --strategies em --parallel 1 \
+		$(call OUT,beyond/pendulum_em_multihead)
+	$(BIN)/emcluster analyse seeds $(B)/pendulum_em_multihead/*-seed* > $(B)/pendulum_em_multihead.txt
 
 # docs/results.md's MinAtar runs, 4 games, in runs that each fit a session (records above):
 # 1. PPT at 1M frames per game: one run per game, two at a time (each PPT policy trains on its own game
