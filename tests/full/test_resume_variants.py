@@ -30,4 +30,7 @@ ATARI_DEFAULTS = [f"--set={kv}" for kv in ("em.n_policies=1", "em.steps_per_m_st
             "--set", "em.max_policies=4"], 7),
 ], ids=["td3-defaults", "iqn-atari-collector-defaults", "tabular-overlap", "tabular-grow"])
 def test_resume_after_kill_9_variants(tmp_path, config, args, kill_after):
-    kill_9_and_resume(tmp_path, config, args, kill_after)
+    # the tabular runs' uninterrupted halves in this process (InlineWorkers play what the Ray actors
+    # play: tests/ray/test_ray.py), without a second local Ray beside the killed run's (54 s -> 38 s
+    # alone on one core); TD3 and IQN with replay actors (on Ray) give other digits than in-process
+    kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=config == GRID)
