@@ -127,13 +127,14 @@ def test_a_real_prometheus_tells_a_sweeps_two_runs_apart_and_fires_the_stall_and
             time.sleep(0.2)
         # a sweep of two seeds of one TD3 config at once (a learner and a replay actor per policy: every
         # panel has a series), a watch deadline long enough for the stall alert to fire before the run
-        # replaces the hung learner (the alert fires about 26 s after the hang: 20 s threshold, 5 s for:)
+        # replaces the hung learner (the alert fired 34.5 s after the hang with one core taken: a 20 s
+        # threshold crossed late by a report interval, then 5 s of for:)
         config, iterations = "prom_job", 400
         sweep = tmp_path / "sweep"
         driver = subprocess.Popen([sys.executable, "-m", "emcluster_dist", "sweep", "chaos_soak", "--seeds", "2",
                                    "--strategies", "em", "--parallel", "2", "--address", f"127.0.0.1:{gcs}",
                                    "--out", str(sweep), "--set", f"name={config}",
-                                   "--set", f"em.iterations={iterations}", "--set", "faults.m_step_stall_s=45",
+                                   "--set", f"em.iterations={iterations}", "--set", "faults.m_step_stall_s=60",
                                    "--set", "runtime.collectors=0", "--set", "runtime.collector_order=arrival"],
                                   env=env, cwd=ROOT, stdout=open(tmp_path / "driver.log", "w"),
                                   stderr=subprocess.STDOUT, start_new_session=True)
