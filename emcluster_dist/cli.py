@@ -420,6 +420,9 @@ def parser() -> argparse.ArgumentParser:
                    help="walker: which side to run now (default both, started together); the comparison is "
                         "printed once both are finished")
     b.add_argument("--records", help="walker: keep each finished side's record here, and restore from here first")
+    b.add_argument("--paired-starts", type=int, default=50,
+                   help="walker: fixed start states both sides are scored on at a third, two thirds and all of "
+                        "--steps (default 50)")
     b.add_argument("--rates", help="atari: write the measured rates (JSON) here; plan: read them")
     b.add_argument("--cpus", type=float, help="plan: the cluster's CPUs (default runtime.num_cpus)")
     b.add_argument("--episode-steps", type=int, help="plan: the episode length assumed (default: the task set's cap)")

@@ -31,7 +31,78 @@ def sb3_td3(a, env, seed: int):
                   policy_kwargs={"net_arch": list(a.hidden)}, seed=seed, device="cpu", verbose=0)
 
 
-def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int, stream) -> list[tuple[int, float]]:
+# Both sides are scored on the same fixed start states (--paired-starts, 50 by default) at a third, two
+# thirds and all of the budget (100k, 200k and 300k of 300k steps), greedy in float32, beside their
+# curves' few greedy episodes per evaluation: 50 episodes give each side's mean an interval the
+# 5-episode curve points cannot, and the same start states pair the two sides episode by episode.
+def paired_points(steps: int, every: int) -> list[int]:
+    """The env steps (multiples of the evaluation period `every`) at which both sides are scored."""
+    return sorted({max(every, round(steps * k / 3 / every) * every) for k in (1, 2, 3)})
+
+
+def paired_seeds(seed: int, n: int) -> list[int]:
+    """The reset seeds of the `n` start states both sides are scored on: drawn from the run's seed alone,
+    apart from every stream either side trains or evaluates with."""
+    return [int(s) for s in np.random.default_rng([seed, 0x9A1E]).integers(2**31, size=n)]
+
+
+def play_starts(act, env_id: str, seeds: list[int]) -> list[float]:
+    """The return of one episode of `act` (observation -> action, greedy) from each reset seed."""
+    import gymnasium as gym
+
+    env, returns = gym.make(env_id), []
+    try:
+        for s in seeds:
+            obs, _ = env.reset(seed=s)
+            total, done = 0.0, False
+            while not done:
+                obs, reward, term, trunc, _ = env.step(act(obs))
+                total, done = total + float(reward), term or trunc
+            returns.append(total)
+    finally:
+        env.close()
+    return returns
+
+
+def _paired_due(paired: dict, at_steps: int, steps: int, every: int) -> list[int]:
+    """The paired points of a run of `steps` reached by `at_steps` and not yet scored."""
+    return [p for p in paired_points(steps, every) if p <= at_steps and str(p) not in paired]
+
+
+def _paired_ours(run_dir: Path, cfg, task_set, steps: int, starts: int) -> dict[str, dict]:
+    """This system's side scored at each paired point: the policy of the first checkpoint at or past it
+    (an M-step ends with a whole episode, so a little past), greedy in float32 on paired_seeds; kept in
+    run_dir/paired.json (written once: the checkpoints do not change after the run has finished)."""
+    from emcluster_dist.algorithms import make_algorithm
+    from emcluster_dist.observe.checkpoints import CheckpointStore
+    from emcluster_dist.observe.files import write_json_atomic
+
+    path = run_dir / "paired.json"
+    paired = json.loads(path.read_text()) if path.is_file() else {}
+    due = _paired_due(paired, steps, steps, cfg.em.steps_per_m_step)
+    if not due:
+        return paired
+    store = CheckpointStore(run_dir / "checkpoints")
+    loops = [(p, store.load(p)) for p in store.list()]
+    seeds = paired_seeds(cfg.seed, starts)
+    rng = np.random.default_rng(0)                  # greedy acting draws nothing from it
+    for point in due:
+        found = next(((p, c) for p, c in loops if c.loop.env_steps >= point), None)
+        if found is None:
+            raise UsageError(f"bench walker: {run_dir / 'checkpoints'} has no checkpoint at or past {point:,} env "
+                             "steps to score (observe.keep_checkpoints must keep them all: 0)")
+        algo = make_algorithm(cfg.algorithm, task_set, seed=cfg.seed, inference_dtype="float32")
+        algo.set_state(found[1].states[0])
+        returns = play_starts(lambda obs: algo.act(obs, 0, False, rng), cfg.tasks.envs[0], seeds)
+        paired[str(point)] = {"env_steps": found[1].loop.env_steps, "returns": returns}
+        print(f"  emcluster: scored at {found[1].loop.env_steps:,} steps on {len(seeds)} fixed start states: "
+              f"mean {np.mean(returns):.2f}", flush=True)
+    write_json_atomic(path, paired)
+    return paired
+
+
+def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int, stream,
+                starts: int = 50) -> list[tuple[int, float]]:
     """Stable-Baselines3 TD3 with `cfg`'s settings (the RL Zoo's for BipedalWalker-v3) on the task's own
     environment, evaluated greedily on `episodes` episodes every `every` steps; checkpointed (model and
     replay buffer) at each evaluation into `out`, so a stopped run continues where it was. out/made.json
@@ -47,9 +118,10 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
     from emcluster_dist.observe.files import write_bytes_atomic, write_json_atomic
 
     a, env_id = cfg.algorithm, cfg.tasks.envs[0]
-    curve_path, model_path, buffer_path, made_path = (out / n for n in ("curve.json", "model.zip", "replay.pkl",
-                                                                        "made.json"))
+    curve_path, model_path, buffer_path, made_path, paired_path = (
+        out / n for n in ("curve.json", "model.zip", "replay.pkl", "made.json", "paired.json"))
     made = json.loads(made_path.read_text()) if made_path.exists() else {"seed": seed, "continued_at": []}
+    paired = json.loads(paired_path.read_text()) if paired_path.exists() else {}
     curve: list[tuple[int, float]] = []
     if curve_path.exists():
         curve = [tuple(p) for p in json.loads(curve_path.read_text())]
@@ -64,7 +136,7 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
         made["continued_at"].append(int(model.num_timesteps))
         print(f"  sb3: continuing from {model.num_timesteps:,} steps", file=stream, flush=True)
     else:
-        curve, made, model = [], {"seed": seed, "continued_at": []}, sb3_td3(a, env, seed)
+        curve, made, paired, model = [], {"seed": seed, "continued_at": []}, {}, sb3_td3(a, env, seed)
     # SB3 otherwise makes a new logger folder in the system's temp directory at every learn() call
     model.set_logger(configure_sb3_logger(str(out / "log"), []))
     while model.num_timesteps < steps:
@@ -82,11 +154,17 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
                 total, done = total + float(reward), term or trunc
             returns.append(total)
         curve.append((int(model.num_timesteps), float(np.mean(returns))))
+        for point in _paired_due(paired, model.num_timesteps, steps, every):     # float32: SB3's own precision
+            scored = play_starts(lambda o: model.predict(o, deterministic=True)[0], env_id, paired_seeds(seed, starts))
+            paired[str(point)] = {"env_steps": int(model.num_timesteps), "returns": scored}
+            print(f"  sb3: scored at {model.num_timesteps:,} steps on {len(scored)} fixed start states: mean "
+                  f"{np.mean(scored):.2f}", file=stream, flush=True)
         for path, save in ((model_path, model.save), (buffer_path, model.save_replay_buffer)):
             buf = io_.BytesIO()
             save(buf)
             write_bytes_atomic(path, buf.getvalue())
         write_json_atomic(made_path, made)
+        write_json_atomic(paired_path, paired)
         write_json_atomic(curve_path, curve)
         took = time.perf_counter() - start
         left = -(-(steps - model.num_timesteps) // every)             # evaluations still to come
@@ -109,14 +187,37 @@ def _restore_sides(records: Path, ours_dir: Path, sb3_dir: Path) -> list[str]:
 
     restored = []
     if (records / "emcluster" / "summary.json").is_file() and not (ours_dir / "summary.json").is_file():
+        if (records / "emcluster" / "paired.json").is_file():
+            write_bytes_atomic(ours_dir / "paired.json", (records / "emcluster" / "paired.json").read_bytes())
         records_mod.keep(records / "emcluster", ours_dir)
         restored.append("emcluster")
     kept = _finished(records / "sb3" / "curve.json")
     if kept and _finished(sb3_dir / "curve.json") < kept:
-        for name in ("made.json", "curve.json"):         # the curve last: it says how far the side is
-            write_bytes_atomic(sb3_dir / name, (records / "sb3" / name).read_bytes())
+        for name in SB3_RECORD:                          # the curve last: it says how far the side is
+            if (records / "sb3" / name).is_file():
+                write_bytes_atomic(sb3_dir / name, (records / "sb3" / name).read_bytes())
         restored.append("sb3")
     return restored
+
+
+SB3_RECORD = ("made.json", "paired.json", "curve.json")      # the curve last: it says how far the side is
+
+
+def _paired_table(ours: dict, sb3: dict) -> list[str]:
+    """Lines comparing the two sides at each paired point both have: each side's mean with its 95%
+    interval over the fixed start states, and the paired difference (this system minus SB3) with its."""
+    from emcluster_dist.observe.aggregate import mean_ci95
+
+    lines = [f"{'paired':>8} {'env steps':>9} {'emcluster_dist (95% CI)':>24} {'env steps':>9} "
+             f"{'stable-baselines3 (95% CI)':>27} {'difference (95% CI)':>22}"]
+    for point in sorted({int(p) for p in ours} & {int(p) for p in sb3}):
+        if len(ours[str(point)]["returns"]) != len(sb3[str(point)]["returns"]):
+            continue
+        a, b = (np.asarray(side[str(point)]["returns"], dtype=float) for side in (ours, sb3))
+        cells = ["{:8.2f} +- {:6.2f}".format(*mean_ci95(x)) for x in (a, b, a - b)]     # paired: the differences' t
+        lines.append(f"{point:>8,} {ours[str(point)]['env_steps']:>9,} {cells[0]:>24} "
+                     f"{sb3[str(point)]['env_steps']:>9,} {cells[1]:>27} {cells[2]:>22}")
+    return lines
 
 
 def walker(args) -> int:
@@ -136,6 +237,8 @@ def walker(args) -> int:
     cfg, task_set = load_config(args.config or "walker_stock", args.set)
     if cfg.tasks.kind != "gym" or cfg.algorithm.kind != "td3" or len(task_set.names) != 1:
         raise UsageError("bench walker: needs a single-task tasks.kind gym config with algorithm.kind td3")
+    if args.paired_starts < 2:
+        raise UsageError(f"--paired-starts: at least 2 (an interval needs two), got {args.paired_starts}")
     if args.steps < cfg.em.steps_per_m_step:
         raise UsageError(f"--steps: at least em.steps_per_m_step ({cfg.em.steps_per_m_step:,})")
     iterations = args.steps // cfg.em.steps_per_m_step
@@ -162,9 +265,10 @@ def walker(args) -> int:
     child = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT) if command else None
     try:
         if "sb3" in sides:
-            _sb3_walker(cfg, steps, cfg.em.steps_per_m_step, cfg.em.eval_episodes, sb3_dir, cfg.seed, sys.stdout)
+            _sb3_walker(cfg, steps, cfg.em.steps_per_m_step, cfg.em.eval_episodes, sb3_dir, cfg.seed, sys.stdout,
+                        args.paired_starts)
             if records is not None:
-                for name in ("made.json", "curve.json"):     # the curve last: it says the side is finished
+                for name in SB3_RECORD:                      # the curve last: it says the side is finished
                     write_bytes_atomic(records / "sb3" / name, (sb3_dir / name).read_bytes())
         if child is not None and child.wait() != 0:
             raise UsageError(f"bench walker: this system's run failed (exit {child.returncode}); see {out / 'emcluster.log'}")
@@ -173,8 +277,19 @@ def walker(args) -> int:
             child.terminate()
         if log is not None:
             log.close()
-    if records is not None and (ours_dir / "summary.json").is_file():
-        records_mod.keep(ours_dir, records / "emcluster")
+    ours_paired = {}
+    if (ours_dir / "summary.json").is_file():
+        if (ours_dir / "checkpoints").is_dir():
+            ours_paired = _paired_ours(ours_dir, cfg, task_set, steps, args.paired_starts)
+        elif (ours_dir / "paired.json").is_file():
+            ours_paired = json.loads((ours_dir / "paired.json").read_text())
+        else:
+            print("walker benchmark: this system's side has no checkpoints to score on the fixed start states "
+                  "(its record was kept before they were scored)", flush=True)
+        if records is not None:
+            if ours_paired:
+                write_bytes_atomic(records / "emcluster" / "paired.json", (ours_dir / "paired.json").read_bytes())
+            records_mod.keep(ours_dir, records / "emcluster")
     missing = [side for side, done in (("emcluster", (ours_dir / "summary.json").is_file()),
                                        ("sb3", _finished(sb3_dir / "curve.json") >= steps)) if not done]
     if missing:
@@ -207,6 +322,10 @@ def walker(args) -> int:
     sb3_made = ("uninterrupted" if not theirs else f"continued at {', '.join(f'{n:,}' for n in theirs)} steps "
                 "(model and whole buffer reloaded, random streams not)")
     print(f"how each was made: emcluster_dist {ours_made}; Stable-Baselines3 {sb3_made}")
+    sb3_paired = json.loads((sb3_dir / "paired.json").read_text()) if (sb3_dir / "paired.json").is_file() else {}
+    if ours_paired and sb3_paired:
+        print(f"both sides on the same {args.paired_starts} fixed start states, greedy, float32:")
+        print("\n".join(_paired_table(ours_paired, sb3_paired)))
     path = plots.compare_curves({"emcluster_dist TD3 (Ray actors)": ([s for s, _ in ours], [r for _, r in ours]),
                                  "Stable-Baselines3 TD3": ([s for s, _ in sb3], [r for _, r in sb3])},
                                 out / "walker.png", f"TD3 on {task_set.names[0]}, RL Zoo settings, seed {cfg.seed}")

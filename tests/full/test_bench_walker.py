@@ -35,7 +35,8 @@ def test_bench_walker_runs_each_side_apart_keeps_their_records_and_joins_them_on
 
     def bench(out, side, timeout=400):
         got = subprocess.run([sys.executable, "-m", "emcluster_dist", "bench", "walker", "walker_stock", "--steps",
-                              "1000", "--out", str(tmp_path / out), "--records", str(records), "--side", side, *sets],
+                              "1000", "--out", str(tmp_path / out), "--records", str(records), "--side", side,
+                              "--paired-starts", "2", *sets],
                              cwd=ROOT, env=env, capture_output=True, text=True, timeout=deadline_s(timeout))
         assert got.returncode == 0, got.stderr[-3000:]
         return got.stdout
@@ -52,9 +53,14 @@ def test_bench_walker_runs_each_side_apart_keeps_their_records_and_joins_them_on
     assert json.loads((records / "sb3" / "made.json").read_text())["continued_at"] == []
     assert "at the budget: emcluster_dist" in theirs and (tmp_path / "second" / "walker.png").stat().st_size > 10_000
     assert "how each was made: emcluster_dist uninterrupted; Stable-Baselines3 uninterrupted" in theirs
+    # both sides scored on the same 2 fixed start states at the budget (a third of 1,000 rounds to it)
+    assert "both sides on the same 2 fixed start states, greedy, float32:" in theirs
+    for side in ("emcluster", "sb3"):
+        paired = json.loads((records / side / "paired.json").read_text())
+        assert list(paired) == ["1000"] and len(paired["1000"]["returns"]) == 2
     assert not list(tmp.glob("SB3-*"))
     shutil.rmtree(tmp, ignore_errors=True)
 
     again = bench("second", "both", timeout=200)
     assert "sb3: finished at 1,000 steps" in again and "mean return" not in again
-    assert "at the budget: emcluster_dist" in again
+    assert "at the budget: emcluster_dist" in again and "both sides on the same 2 fixed start states" in again

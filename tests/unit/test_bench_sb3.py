@@ -38,3 +38,17 @@ def test_sb3s_noise_is_this_systems_on_a_minus_2_to_2_action_space():
         np.testing.assert_allclose(np.std(ours - ours_greedy), 0.2, rtol=0.08)
     else:
         raise AssertionError(f"untrained actions at a bound ({greedy[0, 0]}, {ours_greedy}): pick another observation")
+
+
+def test_both_walker_sides_are_scored_on_the_same_start_states_at_a_third_two_thirds_and_the_budget():
+    """The paired points are 100k, 200k and 300k of a 300k budget (multiples of the evaluation period);
+    the start states come from the seed alone, fewer of them are a prefix of more, and one policy
+    played from them twice scores the same (a reset seed fixes the walker's terrain and start)."""
+    from emcluster_dist.bench.walker import paired_points, paired_seeds, play_starts
+
+    assert paired_points(300_000, 10_000) == [100_000, 200_000, 300_000]
+    assert paired_points(1000, 1000) == [1000] and paired_points(3000, 1000) == [1000, 2000, 3000]
+    assert paired_seeds(0, 50)[:2] == paired_seeds(0, 2) and paired_seeds(0, 2) != paired_seeds(1, 2)
+    still = lambda obs: np.zeros(1, dtype=np.float32)          # noqa: E731
+    first = play_starts(still, "Pendulum-v1", paired_seeds(0, 3))
+    assert first == play_starts(still, "Pendulum-v1", paired_seeds(0, 3)) and len(set(first)) == 3
