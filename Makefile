@@ -212,9 +212,12 @@ results-minatar-matched: $(STAMP)
 # WALKER_SIDE=emcluster or sb3 runs one side only, so that each part fits what is left of a session.
 # Each side checkpoints at every evaluation and keeps its record in docs/records/walker/seed<S> as it
 # finishes (runs/ does not outlive a session): a side kept there is not run again, and a seed with both
-# sides kept prints its table and draws its picture (docs/figures/walker/seed<S>.png). Then the reduced
-# leg-set EM run (configs/bipedal_legs_reduced.yaml, sized for one session: 82 minutes on 2 cores,
-# measured 2026-12-24).
+# sides kept prints its table and draws its picture (docs/figures/walker/seed<S>.png); each side is also
+# scored on the same 50 fixed start states at 100k, 200k and 300k steps (paired, float32). Then the
+# reduced leg-set EM run (configs/bipedal_legs_reduced.yaml, sized for one session: 82 minutes on 2
+# cores, measured 2026-12-24), then the seeds joined (`emcluster analyse walker`: the paired scores over
+# seeds, both curves with 95% bands in docs/figures/walker/walker.png; it says which seed is not
+# finished yet, and make goes on).
 WALKER_FIGURES := docs/figures/walker
 WALKER_SIDE ?= both
 WALKER_SEEDS ?= 0 1 2
@@ -227,6 +230,8 @@ results-walker: $(STAMP)
 	$(BIN)/emcluster analyse seeds $(R)/legs/*-seed* > $(R)/legs_seeds.txt
 	$(BIN)/emcluster analyse curves $(R)/legs/*-seed* --by-task > $(R)/legs_tasks.txt
 	$(BIN)/emcluster plot $(R)/legs --out docs/figures/legs --assignments em-seed0
+	-$(BIN)/emcluster analyse walker $(foreach s,$(WALKER_SEEDS),$(KEPT)/walker/seed$(s)) --out $(WALKER_FIGURES) \
+		| tee $(R)/walker_seeds.txt
 
 # docs/results.md's Atari game: IQN on Road Runner through the whole Atari path, 600k frames, one
 # policy (configs/atari_one.yaml, sized for one session: about 2 hours on 2 cores), seeds one at a

@@ -11,13 +11,15 @@
     emcluster bench seeds [CONFIG] [--set K=V ...] [--seeds N] [--strategies em,single,...]
     emcluster bench learner [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench atari | envs | minatar [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
-    emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--side both|emcluster|sb3] [--records DIR] [--out DIR]
+    emcluster bench walker [CONFIG] [--set K=V ...] [--steps N] [--side both|emcluster|sb3] [--records DIR]
+                           [--paired-starts N] [--out DIR]
     emcluster bench persist [CONFIG] [--set K=V ...] [--steps N] [--repeats N]
     emcluster bench random [CONFIG] [--set K=V ...] [--repeats N]
     emcluster analyse racing RUN_DIR... [--episodes N] [--every K] [--last N]
     emcluster analyse grid-ties RUN_DIR... [--last N]
     emcluster analyse seeds RUN_DIR... [--last N]
     emcluster analyse curves RUN_DIR... [--every K] [--by-task]
+    emcluster analyse walker SEED_DIR... [--out DIR]
     emcluster records save RUNS_DIR RECORDS_DIR | restore RECORDS_DIR RUNS_DIR
 
 Usage and config errors print one line and exit with status 2.
@@ -291,9 +293,10 @@ def cmd_bench(args) -> int:
 
 def cmd_analyse(args) -> int:
     from emcluster_dist import analyse
+    from emcluster_dist.bench.walker import join as bench_walker_join
 
     return {"racing": analyse.racing, "grid-ties": analyse.grid_ties, "scores": analyse.scores,
-            "seeds": analyse.seeds, "curves": analyse.curves}[args.what](args)
+            "seeds": analyse.seeds, "curves": analyse.curves, "walker": bench_walker_join}[args.what](args)
 
 
 def cmd_records(args) -> int:
@@ -436,7 +439,7 @@ def parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     a = sub.add_parser("analyse", help="docs/results.md's figures from finished runs")
-    a.add_argument("what", choices=["racing", "grid-ties", "scores", "seeds", "curves"],
+    a.add_argument("what", choices=["racing", "grid-ties", "scores", "seeds", "curves", "walker"],
                    help="racing: every policy re-scored from the runs' checkpoints on the full E-step, and the "
                         "racing rules (with and without the Bonferroni split and the margin) raced on those "
                         "tables: races decided as the full E-step, episodes played; grid-ties (corner grid): "
@@ -444,7 +447,9 @@ def parser() -> argparse.ArgumentParser:
                         "greedy paths bump a wall and miss the goal; scores: per task, finished runs' held-out "
                         "and selection returns and their normalised scores (Atari, MinAtar); seeds: bench seeds' "
                         "table (clusters found, tasks at 95%% of optimal) from finished runs; curves: the mean return "
-                        "over seeds at each E-step, with its 95%% interval (learning_curves.png's numbers)")
+                        "over seeds at each E-step, with its 95%% interval (learning_curves.png's numbers); walker: "
+                        "`bench walker` seeds joined (each RUN_DIR a --records directory): the paired scores over "
+                        "seeds and both curves with 95%% bands (--out DIR/walker.png)")
     a.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories (racing, grid-ties: their checkpoints "
                                                              "are re-scored; scores, seeds: finished runs' summaries; "
                                                              "curves: runs' metrics)")
@@ -459,6 +464,7 @@ def parser() -> argparse.ArgumentParser:
                                                            "the mean over tasks")
     a.add_argument("--target", type=float, default=0.6, help="scores: count the tasks whose normalised "
                                                                 "score is at least this (default 0.6)")
+    a.add_argument("--out", help="walker: directory for the picture (default .)")
     a.set_defaults(func=cmd_analyse)
 
     r = sub.add_parser("records", help="keep finished runs' records (config, summary, metrics) in a directory of "

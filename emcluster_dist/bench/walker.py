@@ -331,3 +331,58 @@ def walker(args) -> int:
                                 out / "walker.png", f"TD3 on {task_set.names[0]}, RL Zoo settings, seed {cfg.seed}")
     print(f"picture: {path}")
     return 0
+
+
+def _side_curves(seed_dir: Path) -> tuple[list[tuple[int, float]], list[tuple[int, float]], dict, dict]:
+    """One seed's kept comparison (`bench walker --records seed_dir`): this system's E-step curve (after
+    each M-step), SB3's, and each side's paired scores ({} where not kept)."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(seed_dir / "emcluster" / "metrics" / "returns.parquet").to_pydict()
+    ours = [(int(s), float(r)) for s, r in zip(table["env_steps"], table["return"])][1:]
+    sb3 = [(int(s), float(r)) for s, r in json.loads((seed_dir / "sb3" / "curve.json").read_text())]
+    paired = [json.loads((seed_dir / side / "paired.json").read_text()) if (seed_dir / side / "paired.json").is_file()
+              else {} for side in ("emcluster", "sb3")]
+    return ours, sb3, paired[0], paired[1]
+
+
+def join(args) -> int:
+    """`emcluster analyse walker SEED_DIR...`: the seeds' comparisons joined (each SEED_DIR a `bench walker
+    --records` directory with both sides finished): at each paired point, each side's mean over the
+    seeds' fixed-start-state means with its 95% interval over seeds, and the paired difference's; both
+    mean curves with 95% bands over seeds on one picture (--out DIR/walker.png)."""
+    from emcluster_dist.observe import plots
+    from emcluster_dist.observe.aggregate import mean_ci95
+
+    dirs = [Path(p) for p in args.runs]
+    for d in dirs:
+        for need in ("emcluster/summary.json", "sb3/curve.json"):
+            if not (d / need).is_file():
+                raise UsageError(f"{d}: not a finished walker comparison (no {need}; `emcluster bench walker "
+                                 f"--records {d}` keeps both sides there)")
+    seeds = {d: _side_curves(d) for d in dirs}
+    print(f"walker comparison over {len(dirs)} seeds ({', '.join(d.name for d in dirs)}); each seed's side scored "
+          "on the same fixed start states, greedy, float32")
+    points = sorted(set.intersection(*[{int(p) for p in o} & {int(p) for p in t} for _, _, o, t in seeds.values()]))
+    print(f"{'env steps':>10} {'emcluster_dist (95% CI)':>24} {'stable-baselines3 (95% CI)':>27} "
+          f"{'difference (95% CI)':>22} {'episodes a side':>16}")
+    for point in points:
+        ours = [np.mean(o[str(point)]["returns"]) for _, _, o, _ in seeds.values()]
+        theirs = [np.mean(t[str(point)]["returns"]) for _, _, _, t in seeds.values()]
+        cells = ["{:8.2f} +- {:6.2f}".format(*mean_ci95(x)) for x in (ours, theirs, np.subtract(ours, theirs))]
+        episodes = sum(len(o[str(point)]["returns"]) for _, _, o, _ in seeds.values())
+        print(f"{point:>10,} {cells[0]:>24} {cells[1]:>27} {cells[2]:>22} {episodes:>16,}")
+    if not points:
+        print("(no paired point kept by every seed's two sides)")
+    rows = min(min(len(o), len(t)) for o, t, _, _ in seeds.values())
+    bands = {}
+    for name, k in (("emcluster_dist TD3 (Ray actors)", 0), ("Stable-Baselines3 TD3", 1)):
+        stats = [mean_ci95([seeds[d][k][i][1] for d in dirs]) for i in range(rows)]
+        steps = [seeds[dirs[0]][1][i][0] for i in range(rows)]         # SB3's round counts: evaluation i of each
+        bands[name] = (steps, [m for m, _ in stats], [h for _, h in stats])
+    out = Path(args.out or ".")
+    out.mkdir(parents=True, exist_ok=True)
+    path = plots.compare_bands(bands, out / "walker.png",
+                               f"TD3 on BipedalWalker-v3, RL Zoo settings, {len(dirs)} seeds (95% bands)")
+    print(f"picture: {path}")
+    return 0

@@ -442,3 +442,18 @@ def compare_curves(curves: dict[str, tuple[list[int], list[float]]], path, title
     ax.grid(alpha=0.3)
     ax.legend()
     return _save(fig, Path(path))
+
+
+def compare_bands(curves: dict[str, tuple[list[int], list[float], list[float]]], path, title: str) -> Path:
+    """One picture of several mean learning curves with their 95% bands (label -> env steps, mean,
+    half-width), e.g. this system against Stable-Baselines3 over seeds (`emcluster analyse walker`)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (name, (steps, mean, half)), colour in zip(curves.items(), colours(len(curves))):
+        _band(ax, np.asarray(steps), np.asarray(mean), np.asarray(half), name, colour)
+    ax.set_xlabel("training env steps")
+    ax.set_ylabel("mean greedy return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, Path(path))

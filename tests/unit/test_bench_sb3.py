@@ -52,3 +52,37 @@ def test_both_walker_sides_are_scored_on_the_same_start_states_at_a_third_two_th
     still = lambda obs: np.zeros(1, dtype=np.float32)          # noqa: E731
     first = play_starts(still, "Pendulum-v1", paired_seeds(0, 3))
     assert first == play_starts(still, "Pendulum-v1", paired_seeds(0, 3)) and len(set(first)) == 3
+
+
+def test_analyse_walker_joins_the_seeds_paired_scores_and_draws_both_curves_with_bands(tmp_path, capsys):
+    """Two seeds' kept comparisons: the paired row is the mean over seeds of each side's mean over its
+    start states, and the difference's mean; a seed without its SB3 side is refused in one line."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from emcluster_dist import cli
+
+    for seed, (ours, theirs) in enumerate([((10.0, 20.0), (0.0, 10.0)), ((30.0, 50.0), (20.0, 20.0))]):
+        d = tmp_path / f"seed{seed}"
+        (d / "emcluster" / "metrics").mkdir(parents=True)
+        (d / "sb3").mkdir()
+        (d / "emcluster" / "summary.json").write_text("{}")
+        pq.write_table(pa.table({"env_steps": [0, 1005, 2010], "return": [-100.0, 1.0 + seed, 2.0 + seed]}),
+                       d / "emcluster" / "metrics" / "returns.parquet")
+        (d / "sb3" / "curve.json").write_text(json.dumps([[1000, 0.5], [2000, 1.5 + seed]]))
+        for side, returns in (("emcluster", ours), ("sb3", theirs)):
+            (d / side / "paired.json").write_text(json.dumps({"2000": {"env_steps": 2000, "returns": list(returns)}}))
+    assert cli.main(["analyse", "walker", str(tmp_path / "seed0"), str(tmp_path / "seed1"), "--out",
+                     str(tmp_path / "fig")]) == 0
+    out = capsys.readouterr().out
+    (row,) = [line for line in out.splitlines() if line.lstrip().startswith("2,000")]
+    # seeds' means: this system 15 and 40 (27.5), SB3 5 and 20 (12.5), differences 10 and 20 (15)
+    assert row.split()[1] == "27.50" and row.split()[4] == "12.50" and row.split()[7] == "15.00"
+    assert row.split()[-1] == "4" and (tmp_path / "fig" / "walker.png").stat().st_size > 10_000
+    (tmp_path / "seed1" / "sb3" / "curve.json").unlink()
+    assert cli.main(["analyse", "walker", str(tmp_path / "seed0"), str(tmp_path / "seed1")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.endswith("no sb3/curve.json; `emcluster bench walker --records "
+                                            f"{tmp_path / 'seed1'}` keeps both sides there)")
