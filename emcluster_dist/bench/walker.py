@@ -381,7 +381,6 @@ def join(args) -> int:
         steps = [seeds[dirs[0]][1][i][0] for i in range(rows)]         # SB3's round counts: evaluation i of each
         bands[name] = (steps, [m for m, _ in stats], [h for _, h in stats])
     out = Path(args.out or ".")
-    out.mkdir(parents=True, exist_ok=True)
     path = plots.compare_bands(bands, out / "walker.png",
                                f"TD3 on BipedalWalker-v3, RL Zoo settings, {len(dirs)} seeds (95% bands)")
     print(f"picture: {path}")

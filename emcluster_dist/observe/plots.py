@@ -45,7 +45,8 @@ def _pyplot():
 
 
 def _save(fig, path, tight_layout: bool = True):
-    """Write `fig` to `path` and free it; returns `path`."""
+    """Write `fig` to `path` (its directory made if missing) and free it; returns `path`."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     if tight_layout:
         fig.tight_layout()
     fig.savefig(path, bbox_inches="tight")
