@@ -139,7 +139,9 @@ results-beyond: $(STAMP)
 
 # docs/results.md's "A tree of clusters" (em.n_policies grow, beyond the paper): runs grown from one
 # policy against EM with the true n, 10 seeds each, on the corner grid (4 corners; grown up to 4 and
-# up to 8), the chain (2) and a 9x9 grid with 3 corner clusters; each seed's tree in a picture.
+# up to 8), the chain (2) and a 9x9 grid with 3 corner clusters; each seed's tree in a picture; and the
+# reduced pendulum grown up to 4 (TD3: a child copies its parent's replay), 3 seeds, against
+# results-ablations' EM n = 4 and results-beyond's automatic n (about 15 minutes a seed on 2 cores).
 GROW := --strategies em --set em.n_policies=grow
 results-grow: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(GROW) --set em.max_policies=4 $(call OUT,beyond/grid_grow)
@@ -149,10 +151,12 @@ results-grow: $(STAMP)
 	$(SWEEP) configs/chain.yaml --seeds 10 --strategies em $(call OUT,beyond/chain_n2)
 	$(SWEEP) configs/corner_grid9.yaml --seeds 10 $(GROW) --set em.max_policies=3 $(call OUT,beyond/grid9_grow)
 	$(SWEEP) configs/corner_grid9.yaml --seeds 10 --strategies em $(call OUT,beyond/grid9_n3)
-	for d in grid_grow grid_n4 grid_grow8 chain_grow chain_n2 grid9_grow grid9_n3; do \
+	$(SWEEP) configs/pendulum_reduced.yaml --seeds 3 $(GROW) --set em.max_policies=4 $(call OUT,beyond/pendulum_grow)
+	for d in grid_grow grid_n4 grid_grow8 chain_grow chain_n2 grid9_grow grid9_n3 pendulum_grow; do \
 		$(BIN)/emcluster analyse seeds $(B)/$$d/*-seed* > $(B)/$$d.txt; done
 	$(BIN)/emcluster plot $(B)/grid_grow --out docs/figures/beyond/grid_grow --assignments em-seed0
 	$(BIN)/emcluster plot $(B)/grid9_grow --out docs/figures/beyond/grid9_grow --assignments em-seed0
+	$(BIN)/emcluster plot $(B)/pendulum_grow --out docs/figures/beyond/pendulum_grow --assignments em-seed0
 
 # docs/results.md's "EM with a multi-task learner inside each cluster": EM with n = 4 on the reduced
 # pendulum, each policy a multi-head TD3 of one plain policy's size, 3 seeds (against results-ablations'

@@ -26,7 +26,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from emcluster_dist.replay import PendingSegments
+from emcluster_dist.replay import CopyableService, PendingSegments
 
 
 @dataclass
@@ -332,7 +332,7 @@ class FrameLog:
             yield int(self.op[lo]), _stream_key(*self.stream[lo].tolist()), slice(lo, hi)
 
 
-class FrameReplayServer:
+class FrameReplayServer(CopyableService):
     """A policy's FrameReplay as a replay service (replay.ReplayService): what its replay actor runs,
     or its learner's LocalReplay calls in-process.
 
@@ -358,6 +358,7 @@ class FrameReplayServer:
 
     keyed_by_task = True           # a batch is for one game's head
     episodic = True                # stored episodes are whole: a cut one is reported (abandon)
+    _buffer = "replay"
 
     def __init__(self, capacity: int, frame_shape: tuple[int, int], stack: int, n_tasks: int, n_step: int,
                  gamma: float, reward_clip: float | None, segments=None, segment_rows: int = 50_000):

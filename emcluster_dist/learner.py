@@ -210,3 +210,12 @@ class Learner:
 
     def set_state(self, state: PolicyState) -> None:
         self.algo.set_state(state)
+
+    def dump_replay(self):
+        """The buffer of the replay in this process (replay.actor false), for a child's copy (em.n_policies
+        grow; replay.CopyableService)."""
+        return self.replay.service.dump()
+
+    def load_replay(self, buffer) -> int:
+        """The replay in this process becomes `buffer` (a parent's, copied); returns its rows."""
+        return self.replay.service.load(buffer)

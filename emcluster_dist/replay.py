@@ -297,7 +297,41 @@ class PendingSegments:
         self._unwritten, self._unwritten_rows, self.rows = [], 0, rows
 
 
-class ReplayServer:
+class CopyableService:
+    """A replay service made a copy of another policy's (em.n_policies grow: a child's replay from its
+    parent's, so that the child keeps what the parent has seen; a copy, not a shared buffer, since the
+    children are trained apart to judge the split). `dump` and `load` hand the buffer over as it is
+    (in the learner's process, or a replay actor's with replay.persist off); `adopt` copies the
+    parent's rows on disk into the child's own segment directory and rebuilds the buffer from there
+    (replay.persist: the child's replay is on disk like any other, and a resume restores it). A
+    class names the attribute that holds its buffer (`_buffer`)."""
+
+    _buffer: str
+    pending: PendingSegments
+    segments: Any
+
+    def dump(self):
+        return getattr(self, self._buffer)
+
+    def load(self, buffer) -> int:
+        setattr(self, self._buffer, buffer)
+        self.pending.restart(0)
+        return self.size()
+
+    def use_segments(self, segments) -> None:
+        """Write to and restore from `segments` from now on (a slot's replay in another life)."""
+        self.segments = segments
+        self.pending = PendingSegments(segments, self.pending.segment_rows, self.pending.concat)
+
+    def adopt(self, source, rows: int, segments) -> int:
+        """Become `source`'s rows [0, rows) (segment files of another replay, all on disk), kept in
+        `segments` from now on."""
+        segments.copy_from(source, rows)
+        self.use_segments(segments)
+        return self.restore(rows)        # the class's own
+
+
+class ReplayServer(CopyableService):
     """One policy's replay, served to its learner: chunked adds, several batches per sample call.
 
     The runtime runs it as a Ray actor, whose calls execute one at a time in
@@ -312,6 +346,7 @@ class ReplayServer:
 
     keyed_by_task = False          # a batch mixes the policy's tasks (or holds every task's rows)
     episodic = False               # a transition stands alone: a cut episode needs nothing
+    _buffer = "store"
 
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
                  n_tasks: int | None = None, segments=None, segment_rows: int = 50_000):

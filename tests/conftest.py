@@ -538,7 +538,8 @@ def kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=Fa
     resumed, ends with the uninterrupted run's assignments, returns, summary and TensorBoard steps.
     The uninterrupted run is a second `emcluster train`, or with `straight_in_process` the same run
     in this process (runner.train on InlineWorkers, which play what the Ray actors play: tests/ray/
-    test_ray.py), writing the same run directory without a second local Ray."""
+    test_ray.py), writing the same run directory without a second local Ray. Returns the resumed
+    run's summary."""
     import json
     import signal
     import time
@@ -608,6 +609,7 @@ def kill_9_and_resume(tmp_path, config, args, kill_after, straight_in_process=Fa
     steps_a, steps_b = scalar_steps(straight, "eval/mean_return"), scalar_steps(run_dir, "eval/mean_return")
     assert [s for s, _ in steps_b] == [s for s, _ in steps_a]      # no duplicate, none missing
     np.testing.assert_allclose([v for _, v in steps_b], [v for _, v in steps_a])
+    return sb
 
 
 def stop_a_sweep(tmp_path, sig, code: int) -> None:

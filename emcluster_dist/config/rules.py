@@ -28,11 +28,6 @@ def check_across(cfg: Config) -> None:
         # the default, resolved once here so that config.yaml says it: the replay on disk wherever there
         # is a replay actor to write it, and so a resume that is exact (docs/fault-tolerance.md)
         cfg.replay.persist = bool(cfg.replay.actor and a.kind not in ONLINE)
-    if cfg.em.n_policies == "grow" and a.kind not in ONLINE:
-        # a child starts as its parent's copy; with a replay it would also need its parent's rows (or a new
-        # warm-up on an empty one), which the workers do not yet copy
-        raise ConfigError(f"em.n_policies: grow is for algorithms without a replay so far ({', '.join(ONLINE)}); "
-                          f"{a.kind}'s children would start on an empty replay")
     if r.learner_gpus > 0 and a.kind in ONLINE:
         raise ConfigError(f"runtime.learner_gpus: {a.kind} runs on the CPU; set it to 0")
     if r.collectors and not (cfg.replay.actor and a.kind not in ONLINE):

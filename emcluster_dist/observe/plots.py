@@ -45,8 +45,9 @@ def _pyplot():
 
 
 def _save(fig, path, tight_layout: bool = True):
-    """Write `fig` to `path` (its directory made if missing) and free it; returns `path`."""
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    """Write `fig` to `path` (a file, its directory made if missing, or a buffer) and free it; returns `path`."""
+    if isinstance(path, (str, Path)):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
     if tight_layout:
         fig.tight_layout()
     fig.savefig(path, bbox_inches="tight")

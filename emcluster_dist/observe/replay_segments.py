@@ -3,6 +3,8 @@
 Layout of `replay/policy_000/`:
     seg_000000000000_000000050000.arrow   rows [0, 50000) of everything the buffer was given
     seg_000000050000_000000053120.arrow   ...
+    life_000001/seg_...                   the slot's replay since a split made it a copy of another's
+                                          (em.n_policies grow: copy_from), numbered per run
 
 A segment is one Arrow IPC file of one record batch, written under a
 temporary name, fsynced and renamed, on a background thread so that the
@@ -189,6 +191,26 @@ class SegmentFiles:
         if self.root.is_dir():
             fsync_dir(self.root)
 
+    def copy_from(self, source: "SegmentFiles", rows: int) -> None:
+        """Become a copy of `source`'s rows [0, rows) (em.n_policies grow: a child's replay from its
+        parent's, which has them all on disk): whatever this directory held goes first, a segment
+        straddling `rows` is cut, each file written as `write` does (temporary name, fsync, rename)."""
+        self.flush()
+        for _, _, path in self.segments():
+            path.unlink()
+        self.root.mkdir(parents=True, exist_ok=True)
+        expected = 0
+        for start, end, path in source.segments():
+            if start >= rows:
+                break
+            with pa.memory_map(str(path)) as src:
+                rb = ipc.open_file(src).get_batch(0)
+            self._write_segment(start, min(end, rows), rb.slice(0, min(end, rows) - start))
+            expected = min(end, rows)
+        fsync_dir(self.root)
+        if expected < rows:
+            raise OSError(f"{source.root}: replay holds {expected} rows on disk, {rows} were to be copied")
+
     def drop_before(self, rows: int) -> None:
         """Delete segments that end at or before row `rows` (overwritten in every buffer that may be restored)."""
         for _, end, path in self.segments():
@@ -197,5 +219,10 @@ class SegmentFiles:
 
 
 def segment_files_in(run_dir: Path):
-    """policy -> the SegmentFiles of its replay under `run_dir`/replay/policy_NNN (for RayWorkers)."""
-    return lambda policy: SegmentFiles(Path(run_dir) / "replay" / f"policy_{policy:03d}")
+    """(policy, life) -> the SegmentFiles of its replay under `run_dir`/replay/policy_NNN (for RayWorkers):
+    life 0 the slot's own from the start, a later life the copy a split made (life_NNNNNN inside it)."""
+    def files(policy: int, life: int = 0) -> SegmentFiles:
+        root = Path(run_dir) / "replay" / f"policy_{policy:03d}"
+        return SegmentFiles(root / f"life_{life:06d}" if life else root)
+
+    return files

@@ -1,5 +1,6 @@
 """How many actor failures a run survives, and the one line it stops with after that; how a failure is
-named, the errors that stop a run, the M-step's stall watch and how long a replay's restore is waited for."""
+named, the errors that stop a run, the M-step's stall watch, how long a replay's restore is waited for
+and the replays' sizes asked after an M-step."""
 from __future__ import annotations
 
 import re
@@ -163,3 +164,25 @@ def run_error_inside(e: RayError) -> RunError | None:
     if isinstance(e, RayTaskError) and isinstance(cause, RunError):
         return type(cause)(str(cause))
     return None
+
+
+def replay_sizes(replays: list, iteration: int, policies: list[int],
+                 stall: float | None) -> tuple[dict[int, int], dict[int, str]]:
+    """The replay sizes of `policies` after their M-steps, all waited for within faults.m_step_stall_s
+    (null: no limit); and what happened to each replay that did not answer in time (hung: the M-step's
+    watch ends with the learner's last batch, so a replay that hangs then is seen only here) or died."""
+    refs = {policy: replays[policy].size.remote() for policy in policies}
+    ready, _ = ray.wait(list(refs.values()), num_returns=len(refs), timeout=stall)
+    sizes, failed = {}, {}
+    for policy, ref in refs.items():
+        which = f"the replay actor of policy {policy}"
+        after = f"after the M-step of iteration {iteration}"
+        if ref not in ready:
+            failed[policy] = f"{which} did not answer its size in {stall:g} s {after} (faults.m_step_stall_s): hung"
+            continue
+        try:
+            sizes[policy] = int(ray.get(ref))
+        except RayError as e:
+            verb, cause = failure_of(e)
+            failed[policy] = f"{which} {verb} {after} ({cause})"
+    return sizes, failed

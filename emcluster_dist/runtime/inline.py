@@ -2,6 +2,7 @@
 classes the Ray actors wrap. For tests, `emcluster eval` and debugging; runs use Ray."""
 from __future__ import annotations
 
+import copy
 from itertools import groupby
 
 import numpy as np
@@ -44,8 +45,11 @@ class InlineWorkers:
             learner.set_state(state)
 
     def copy_policy(self, src: int, dst: int) -> None:
-        """Policy `dst` becomes a copy of policy `src` (em.n_policies grow: a child from its parent)."""
+        """Policy `dst` becomes a copy of policy `src` (em.n_policies grow: a child from its parent): its
+        state and, where it has one, its replay (a deep copy: the two then fill theirs apart)."""
         self.learners[dst].set_state(self.learners[src].get_state())
+        if self.learners[src].replay is not None:
+            self.learners[dst].load_replay(copy.deepcopy(self.learners[src].dump_replay()))
 
     def close(self) -> None:
         pass

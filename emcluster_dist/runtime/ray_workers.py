@@ -18,9 +18,9 @@ from emcluster_dist.runtime import actors as actor_life
 from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
 from emcluster_dist.runtime.faults import (AFTER_LOSS, ActorHung, FailureBudget, ReplayLost, RunDirectoryNotShared,
-                                          StallWatch, WorkerStartFailed, failure_of, replays_see, restore_floor_s,
-                                          run_error_inside)
-from emcluster_dist.runtime import placement
+                                          StallWatch, WorkerStartFailed, failure_of, replay_sizes, replays_see,
+                                          restore_floor_s, run_error_inside)
+from emcluster_dist.runtime import placement, replay_copy
 from emcluster_dist.runtime.placement import Placement
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteReplay, Tape
@@ -93,14 +93,18 @@ class RayWorkers:
         self._closing = False
         # (policy, seconds its running M-step has gone without progress): runtime.metrics.RayMetrics.stalled
         self.stall_listener: Callable[[int, float], None] | None = None
-        # policy -> its replay's segment files (observe.replay_segments.segment_files_in), for replay.persist
+        # (policy, life) -> its replay's segment files (observe.replay_segments.segment_files_in), for
+        # replay.persist; a slot's life is 0 until a split makes its replay a copy of another's (copy_policy)
         self.replay_segments = replay_segments
+        self.replay_life = [0] * n_policies
         if cfg.replay.persist and replay_segments is None:
             raise ValueError("replay.persist needs replay_segments (where the segments go)")
         self.uses_replay_actors = placement.replays
         task_set = make_task_set(cfg.tasks)
         self.n_tasks = len(task_set.names)
-        self.replay_spec = replay_spec(cfg, task_set) if self.uses_replay_actors else None
+        spec = replay_spec(cfg, task_set)
+        self.has_replay = spec is not None          # in replay actors, or in the learners' processes
+        self.replay_spec = spec if self.uses_replay_actors else None
         # per policy, the placement group its learner and replay actor share (runtime.placement)
         self.groups = [self._make_group(p) for p in range(n_policies)] if placement.grouped else []
         self.replays = [self._make_replay(p) for p in range(n_policies)] if self.uses_replay_actors else []
@@ -199,7 +203,7 @@ class RayWorkers:
 
     def _make_replay(self, policy: int):
         spec = self.replay_spec
-        segments = self.replay_segments(policy) if self.cfg.replay.persist else None
+        segments = self.replay_segments(policy, self.replay_life[policy]) if self.cfg.replay.persist else None
         return self._spawn(replay_actor_class(spec.service), "replay", policy, *spec.args,
                            init={"segments": segments, "segment_rows": self.cfg.replay.segment_rows},
                            group=self._group_of(policy))
@@ -368,7 +372,8 @@ class RayWorkers:
         while running:
             self._run_m_steps(iteration, running, watch, results, states, redo)
             if self.replays:
-                got, failed = self._replay_sizes(iteration, [p for p in chosen if p not in sizes])
+                got, failed = replay_sizes(self.replays, iteration, [p for p in chosen if p not in sizes],
+                                            self.cfg.faults.m_step_stall_s)
                 sizes.update(got)
                 for policy, what in failed.items():
                     redo(policy, what, replay_lost=True)
@@ -406,27 +411,6 @@ class RayWorkers:
                 redo(policy, f"the learner of policy {policy} {verb} during the M-step of iteration {iteration} "
                              f"({cause})")
 
-    def _replay_sizes(self, iteration: int, policies: list[int]) -> tuple[dict[int, int], dict[int, str]]:
-        """The replay sizes of `policies` after their M-steps, all waited for within faults.m_step_stall_s
-        (null: no limit); and what happened to each replay that did not answer in time (hung: the M-step's
-        watch ends with the learner's last batch, so a replay that hangs then is seen only here) or died."""
-        refs = {policy: self.replays[policy].size.remote() for policy in policies}
-        stall = self.cfg.faults.m_step_stall_s
-        ready, _ = ray.wait(list(refs.values()), num_returns=len(refs), timeout=stall)
-        sizes, failed = {}, {}
-        for policy, ref in refs.items():
-            which = f"the replay actor of policy {policy}"
-            after = f"after the M-step of iteration {iteration}"
-            if ref not in ready:
-                failed[policy] = f"{which} did not answer its size in {stall:g} s {after} (faults.m_step_stall_s): hung"
-                continue
-            try:
-                sizes[policy] = int(ray.get(ref))
-            except RayError as e:
-                verb, cause = failure_of(e)
-                failed[policy] = f"{which} {verb} {after} ({cause})"
-        return sizes, failed
-
     def train_one(self, policy: int, iteration: int, plan: Plan | np.ndarray, budget: int) -> TrainResult:
         """One policy's M-step of `budget` env steps, without the failure handling of `train` (benchmarks)."""
         return ray.get(self.learners[policy].train.remote(iteration, Plan.of(plan), budget))
@@ -439,7 +423,10 @@ class RayWorkers:
         if not self.cfg.replay.persist:
             return list(self.states)
         rows = self._persist()
-        return [PolicyState(s.arrays, {**s.counters, "replay_rows": int(n)}) for s, n in zip(self.states, rows)]
+        # a slot whose replay a split copied (copy_policy) names its life: where its segments are
+        return [PolicyState(s.arrays, {**s.counters, "replay_rows": int(n),
+                                       **({"replay_life": life} if life else {})})
+                for s, n, life in zip(self.states, rows, self.replay_life)]
 
     def _persist(self) -> list[int]:
         """Every replay's rows on disk; their counts. A replay actor that died between M-steps has lost
@@ -465,6 +452,11 @@ class RayWorkers:
         self._persisting = None
         if self.cfg.replay.persist:
             wanted = [int(s.counters.get("replay_rows", 0)) for s in states]
+            for policy, s in enumerate(states):
+                life = int(s.counters.get("replay_life", 0))
+                if life != self.replay_life[policy]:
+                    self.replay_life[policy] = life
+                    self.replays[policy].use_segments.remote(self.replay_segments(policy, life))
             refs = [r.restore.remote(rows) for r, rows in zip(self.replays, wanted)]
             for policy, (ref, rows) in enumerate(zip(refs, wanted)):
                 try:
@@ -475,19 +467,24 @@ class RayWorkers:
                                      f"{rows} rows its checkpoint names ({failure_of(e)[1]}): its segments under "
                                      "the run directory's replay/ are missing or damaged; put them back, or start "
                                      "the run again in a new directory") from None
-        states = [PolicyState(s.arrays, {k: v for k, v in s.counters.items() if k != "replay_rows"}) for s in states]
+        states = [PolicyState(s.arrays, {k: v for k, v in s.counters.items() if k not in ("replay_rows", "replay_life")})
+                  for s in states]
         self._answer([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)],
                      "a learner's set_state")
         self.states = states
         self._state_refs = None
 
     def copy_policy(self, src: int, dst: int) -> None:
-        """Policy `dst`'s learner becomes a copy of policy `src`'s state after the last M-step (em.n_policies
-        grow: a child from its parent, for algorithms without a replay)."""
+        """Policy `dst` becomes a copy of policy `src` after the last M-step (em.n_policies grow: a child
+        from its parent): the learner's state (weights, optimiser state, counters) and, where the policy
+        has one, its replay (runtime.replay_copy)."""
         state = self.states[src]
         self._answer(self.learners[dst].set_state.remote(state), "a learner's set_state")
+        if self.has_replay:
+            replay_copy.copy_replay(self, src, dst)
         self.states = [state if p == dst else s for p, s in enumerate(self.states)]
         self._state_refs = None
+        self._persisting = None           # the next M-step or checkpoint asks every replay afresh
 
     def close(self, wait: bool = True) -> None:
         """Kill every actor this object made (replacements and ones a caller took over included) and,

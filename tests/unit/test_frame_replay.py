@@ -305,3 +305,25 @@ def test_a_persisted_frame_replay_is_restored_exactly_held_episodes_and_later_ca
     with pytest.raises(ValueError, match="stream must be None, an index >= 0"):   # -1 would read back as None
         whole.add(steps_of([1], end_at=[0]), stream=-1)
     assert whole.size() == size and whole.persist() == restored.rows             # refused before any change
+
+
+def test_a_childs_frame_replay_copied_from_its_parents_segments_is_the_parents_replay(tmp_path):
+    """em.n_policies grow with a frame replay (IQN): the child's replay rebuilt from a copy of its
+    parent's log on disk has the parent's rings, cursors and held steps; then the two go apart."""
+    from emcluster_dist.frame_replay import FrameReplayServer
+    from emcluster_dist.observe.replay_segments import SegmentFiles
+
+    def server(root):
+        return FrameReplayServer(40, (1, 1), 2, 2, 2, 0.9, None, segments=SegmentFiles(root), segment_rows=7)
+
+    parent = server(tmp_path / "p")
+    for i in range(6):
+        parent.add(steps_of([i, i + 1, i + 2, i + 3, i + 4], task=i % 2, end_at=[4]), stream=i % 2)
+    parent.add(steps_of([9, 9], task=1), stream=1)         # an episode in progress, held back
+    rows = parent.persist()
+    child = server(tmp_path / "c")
+    assert child.adopt(SegmentFiles(tmp_path / "p"), rows, SegmentFiles(tmp_path / "c" / "life_000001")) == parent.size()
+    _assert_same(child, parent)
+    assert child.held_steps() == parent.held_steps() == 2
+    child.add(steps_of([0] * 3, end_at=[2]), stream=0)
+    assert child.size() == parent.size() + 4 and child.persist() == rows + 3     # 3 steps and the last frame

@@ -9,7 +9,7 @@ from emcluster_dist import config as C
 from emcluster_dist.em.clusters import is_exact
 from emcluster_dist.em.grow import Growth, cut_at_largest_gap, gain, spread
 
-from conftest import CONFIGS, assert_same_e_steps, cli, one_error_line, resume_inline, run_inline
+from conftest import CONFIGS, PENDULUM, assert_same_e_steps, cli, one_error_line, resume_inline, run_inline
 
 GRID = CONFIGS / "corner_grid.yaml"
 CHAIN = CONFIGS / "chain.yaml"
@@ -90,14 +90,35 @@ def test_grow_refuses_what_it_does_not_compose_with_in_one_line(tmp_path, capfd,
     assert f"{key}: {value} does not compose with em.n_policies grow" in line and not (tmp_path / "r").exists()
 
 
-def test_grow_refuses_other_strategies_and_replay_algorithms_in_one_line(tmp_path, capfd):
+def test_grow_refuses_other_strategies_and_too_few_policies_and_takes_replay_algorithms():
     with pytest.raises(C.ConfigError, match="em.n_policies: grow is for strategy em, not single"):
         C.load(GRID, ["em.n_policies=grow", "em.strategy=single"])
     with pytest.raises(C.ConfigError, match="em.max_policies: a growing run needs room for 2 policies"):
         C.load(GRID, ["em.n_policies=grow", "em.max_policies=1"])
-    line = one_error_line(cli(capfd, "train", CONFIGS / "pendulum.yaml", "--set", "em.n_policies=grow",
-                              "--run-dir", tmp_path / "r"))
-    assert "em.n_policies: grow is for algorithms without a replay so far (tabular_q)" in line
+    assert C.load(CONFIGS / "pendulum.yaml", ["em.n_policies=grow"]).replay.persist     # a replay: copied
+
+
+def test_a_child_of_a_replay_algorithm_starts_as_its_parents_weights_and_replay_and_then_goes_apart():
+    """In-process (InlineWorkers), TD3: a split's child gets its parent's state and a deep copy of its
+    replay; the child's M-step then adds to its own replay only. (On Ray, with the replay on disk:
+    tests/ray/test_grow_ray.py.)"""
+    from emcluster_dist.runtime.inline import InlineWorkers
+
+    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.n_policies=grow", "em.max_policies=2"])
+    workers = InlineWorkers(cfg, 3)
+    both = np.zeros(2, np.int64)
+    workers.train(0, both, [0])
+    workers.copy_policy(0, 2)
+    parent, child = workers.learners[0], workers.learners[2]
+    for k, v in parent.get_state().arrays.items():
+        np.testing.assert_array_equal(v, child.get_state().arrays[k], err_msg=k)
+    assert child.get_state().counters == parent.get_state().counters
+    held = len(parent.replay)
+    assert held == len(child.replay) == 300
+    a, b = (r.sample(8, np.random.default_rng(1)) for r in (parent.replay, child.replay))
+    np.testing.assert_array_equal(a.obs, b.obs)
+    workers.train(1, np.full(2, 2), [2])
+    assert len(parent.replay) == held and len(child.replay) == held + 300
 
 
 GROWN = ["em.n_policies=grow", "em.max_policies=4", "em.iterations=60", "observe.progress_interval_s=1000"]

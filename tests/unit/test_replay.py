@@ -94,3 +94,45 @@ def test_missing_segments_are_an_error_not_a_silent_gap(tmp_path):
         full.add(batch(0, 12))
         full.persist()
         ReplayServer(100, (2,), (1,), segments=SegmentFiles(tmp_path / "b")).restore(20)
+
+
+def test_a_childs_replay_is_a_copy_of_its_parents_on_disk_or_in_memory_and_fills_apart(tmp_path):
+    """em.n_policies grow: a child's replay becomes its parent's rows, by copying the parent's segments
+    into the child's own directory (replay.persist; a straddling segment cut, what the directory held
+    before gone) or by handing the buffer over; either way it then fills apart from the parent's, and
+    the child's own directory restores it."""
+    import copy
+
+    from emcluster_dist.observe.replay_segments import SegmentFiles
+    from emcluster_dist.replay import ReplayServer
+
+    parent = ReplayServer(6, (2,), (1,), segments=SegmentFiles(tmp_path / "p"), segment_rows=4)
+    for start in range(0, 10, 2):
+        parent.add(batch(start, 2))
+    rows = parent.persist()
+    parent.add(batch(50, 3))                           # rows after the copy's count are not copied
+    parent.persist()
+    child = ReplayServer(6, (2,), (1,), segments=SegmentFiles(tmp_path / "c0"), segment_rows=4)
+    child.add(batch(90, 5))                            # the slot's earlier life
+    child.persist()
+    stale = SegmentFiles(tmp_path / "c1")
+    stale.write(0, batch(70, 3))                       # a copy made before a resume redid it
+    stale.flush()
+    assert child.adopt(SegmentFiles(tmp_path / "p"), rows, SegmentFiles(tmp_path / "c1")) == 6
+    assert sorted(child.store.rings[0].reward.tolist()) == [4.0, 5.0, 6.0, 7.0, 8.0, 9.0]
+    assert [(s, e) for s, e, _ in SegmentFiles(tmp_path / "c1").segments()] == [(0, 4), (4, 8), (8, 10)]
+    assert [(s, e) for s, e, _ in SegmentFiles(tmp_path / "c0").segments()] == [(0, 5)]   # the earlier life's stay
+    child.add(batch(20, 1))
+    assert child.persist() == rows + 1 and parent.size() == 6
+    assert 20.0 not in parent.store.rings[0].reward and 52.0 not in child.store.rings[0].reward
+    again = ReplayServer(6, (2,), (1,), segments=SegmentFiles(tmp_path / "c1"))
+    again.restore(rows + 1)
+    np.testing.assert_array_equal(again.store.rings[0].reward, child.store.rings[0].reward)
+    assert again.store.rings[0].cursor == child.store.rings[0].cursor
+    with pytest.raises(OSError, match="11 rows on disk, 20 were to be copied"):
+        ReplayServer(6, (2,), (1,)).adopt(SegmentFiles(tmp_path / "c1"), 20, SegmentFiles(tmp_path / "c2"))
+    # without segments: the buffer itself, copied (a deep copy in-process; Ray's object store between actors)
+    plain = ReplayServer(6, (2,), (1,))
+    assert plain.load(copy.deepcopy(parent.dump())) == 6
+    plain.add(batch(30, 1))
+    assert 30.0 in plain.store.rings[0].reward and 30.0 not in parent.store.rings[0].reward
