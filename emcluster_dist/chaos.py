@@ -234,8 +234,8 @@ class Soak:
     def _hurt(self, driver: Driver, fault: Fault) -> None:
         rng = np.random.default_rng([self.seed, fault.at])
         # the kinds that work only during an M-step are hit while a learner is busy, so that a replay
-        # actor dies inside the M-step (between M-steps its rows not yet on disk would be lost: the run
-        # stops by design, docs/fault-tolerance.md)
+        # actor dies inside the M-step (one that dies as it ends, before its rows are on disk, has that
+        # M-step redone: docs/fault-tolerance.md)
         needs_m_step = fault.kind in ("replay", "collector")
         give_up = time.monotonic() + 60
         while True:

@@ -54,6 +54,12 @@ TWO_M_STEPS = [*PENDULUM, "em.n_policies=1", "replay.persist=true", "replay.segm
                "em.steps_per_m_step=600", "faults.m_step_stall_s=4"]
 
 
+def the_first_m_steps_write():
+    """The write to disk of what the first M-step added, asked as it ends (the first persist call is the
+    one before it, of the empty replay)."""
+    return lambda self, calls, args: calls == 2
+
+
 def the_second_size():
     """The driver's size call after the second M-step (it asks one after each)."""
     return lambda self, calls, args: calls == 2
@@ -71,6 +77,11 @@ FAILING_REPLAY = {
                      r"iteration 1 \(faults.m_step_stall_s\): hung"),
     "dead in size": ("size", the_second_size, "dies",
                      r"the replay actor of policy \d died after the M-step of iteration 1 \("),
+    # dead in the write to disk of what the first M-step added (asked as it ends): the rows are lost, so
+    # that M-step is redone on new actors before the second one starts
+    "dead in persist": ("persist", the_first_m_steps_write, "dies",
+                        r"the replay actor of policy \d died between M-steps \(.*\), the last M-step's rows not "
+                        r"yet on disk: that M-step redone"),
 }
 
 
@@ -97,8 +108,9 @@ def check_failing_replay(undisturbed, tmp_path, monkeypatch, case: str) -> None:
                         lambda self, *args: restarts.append(args[3:]) or restart(self, *args))
     start = time.time()
     got, states, sizes, events = train_pendulum(cfg, tmp_path / "b")
-    # a replay that failed its size is handed over as lost (not asked again); one hung in sample is not known
-    assert restarts == [(method == "size",)]
+    # a replay that failed its size or its write is handed over as lost (not asked again); one hung in
+    # sample is not known
+    assert restarts == [(method in ("size", "persist"),)]
     # well short of the hour a hung call sleeps (the two M-steps and a redo take 30 to 60 s on 2 cores)
     assert (tmp_path / "failed").exists() and time.time() - start < deadline_s(200)
     assert len(events) == 1, events

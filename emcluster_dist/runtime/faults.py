@@ -7,6 +7,7 @@ import re
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import ray
@@ -186,3 +187,15 @@ def replay_sizes(replays: list, iteration: int, policies: list[int],
             verb, cause = failure_of(e)
             failed[policy] = f"{which} {verb} {after} ({cause})"
     return sizes, failed
+
+
+@dataclass(frozen=True)
+class LastMStep:
+    """An M-step as it started: what a policy's redo needs (its iteration and plan, the policies it
+    trained, their states and replay rows at its start; the rows are on disk)."""
+
+    iteration: int
+    plan_ref: Any
+    chosen: list[int]
+    start_states: list
+    replay_rows: list[int | None]

@@ -6,7 +6,7 @@ from typing import Any, Callable
 
 import numpy as np
 import ray
-from ray.exceptions import RayError, RayTaskError
+from ray.exceptions import RayError
 
 from emcluster_dist.collector import Collector
 from emcluster_dist.config import Config
@@ -17,10 +17,10 @@ from emcluster_dist.replay import ReplayServer
 from emcluster_dist.runtime import actors as actor_life
 from emcluster_dist.runtime.actors import Ask
 from emcluster_dist.runtime.collector_rounds import CollectorRounds
-from emcluster_dist.runtime.faults import (AFTER_LOSS, ActorHung, FailureBudget, ReplayLost, RunDirectoryNotShared,
-                                          StallWatch, WorkerStartFailed, failure_of, replay_sizes, replays_see,
-                                          restore_floor_s, run_error_inside)
-from emcluster_dist.runtime import placement, replay_copy
+from emcluster_dist.runtime.faults import (AFTER_LOSS, ActorHung, FailureBudget, LastMStep, ReplayLost, StallWatch,
+                                          WorkerStartFailed, failure_of, replay_sizes, restore_floor_s,
+                                          run_error_inside)
+from emcluster_dist.runtime import placement, replay_states
 from emcluster_dist.runtime.placement import Placement
 from emcluster_dist.runtime.pool import ActorPool
 from emcluster_dist.runtime.replay_client import RemoteReplay, Tape
@@ -120,7 +120,7 @@ class RayWorkers:
             self.close()
             raise
         if cfg.replay.persist and self.replays:
-            self._check_run_directory_shared()
+            replay_states.check_run_directory_shared(self)
         self.pool = ActorPool(self.evaluators, make_actor=self._make_evaluator, budget=self.budget,
                               timeout_s=cfg.faults.eval_timeout_s, name="evaluator",
                               start=lambda actor: self._wait_started([self._ask_of(actor)]),
@@ -132,18 +132,7 @@ class RayWorkers:
         # ends and waited for when needed (the next M-step, a checkpoint), so that it overlaps the E-step and
         # a replay lost between M-steps whose write had finished is replaced from disk, not the run stopped
         self._persisting: list[ray.ObjectRef] | None = None
-
-    def _check_run_directory_shared(self) -> None:
-        run_dir = self.replay_segments(0).root.parent.parent      # RUN_DIR/replay/policy_000
-        blind = replays_see(self.replays, run_dir,
-                            lambda refs: self._answer(refs, "a replay actor's look at the run directory"))
-        if blind:
-            self.close()
-            raise RunDirectoryNotShared(
-                f"replay.persist: the replay actor of policy {blind[0]} runs on a node that does not see the run "
-                f"directory {run_dir} (that node has its own disk there, where a resume elsewhere would not find the "
-                "replay): put the run directory on storage every node mounts at the same path (docs/deploying.md), "
-                "or set replay.persist=false")
+        self._last_m_step: LastMStep | None = None          # what _persist redoes for a replay lost before its write
 
     @classmethod
     def start(cls, cfg: Config, n_policies: int, replay_segments: Callable[[int], Any] | None = None,
@@ -345,14 +334,30 @@ class RayWorkers:
         Policies left out (retired, em.n_policies auto) keep their state."""
         plan_ref = ray.put(Plan.of(plan))
         replay_rows = self._persist() if self.cfg.replay.persist else [None] * self.n_policies
-        start_states = self.states
         chosen = list(range(self.n_policies)) if policies is None else list(policies)
+        last = LastMStep(iteration, plan_ref, chosen, self.states, replay_rows)
+        results, states, sizes = self._m_steps(last, chosen)
+        for policy, size in sizes.items():
+            results[policy].metrics["replay_size"] = float(size)
+        self.states = states
+        self._state_refs = None
+        if self.cfg.replay.persist:
+            # asked now, waited for at the next M-step or checkpoint; a replay lost before its write is done
+            # gets this M-step redone (_persist)
+            self._persisting = [r.persist.remote() for r in self.replays]
+            self._last_m_step = last
+        return [results[policy] for policy in chosen]
+
+    def _m_steps(self, last: LastMStep, chosen: list[int]) -> tuple[list, list, dict[int, int]]:
+        """Run M-step `last` of the `chosen` policies to the end, each failure redone: (results, states,
+        replay sizes)."""
+        iteration, start_states, replay_rows = last.iteration, last.start_states, last.replay_rows
         watch = StallWatch(self.cfg.faults.m_step_stall_s, self.stall_listener)
         running: dict[int, tuple[ray.ObjectRef, ray.ObjectRef]] = {}
 
         def submit(policy: int) -> None:
             learner = self.learners[policy]
-            running[policy] = learner.train.remote(iteration, plan_ref), learner.get_state.remote()
+            running[policy] = learner.train.remote(iteration, last.plan_ref), learner.get_state.remote()
             watch.started(policy)
 
         def redo(policy: int, what: str, replay_lost: bool = False) -> None:
@@ -377,13 +382,7 @@ class RayWorkers:
                 sizes.update(got)
                 for policy, what in failed.items():
                     redo(policy, what, replay_lost=True)
-        for policy, size in sizes.items():
-            results[policy].metrics["replay_size"] = float(size)
-        self.states = states
-        self._state_refs = None
-        if self.cfg.replay.persist:
-            self._persisting = [r.persist.remote() for r in self.replays]
-        return [results[policy] for policy in chosen]
+        return results, states, sizes
 
     def _run_m_steps(self, iteration: int, running: dict, watch: StallWatch, results: list, states: list,
                      redo: Callable[[int, str], None]) -> None:
@@ -422,17 +421,14 @@ class RayWorkers:
         row count (counter `replay_rows`), everything up to which is on disk."""
         if not self.cfg.replay.persist:
             return list(self.states)
-        rows = self._persist()
-        # a slot whose replay a split copied (copy_policy) names its life: where its segments are
-        return [PolicyState(s.arrays, {**s.counters, "replay_rows": int(n),
-                                       **({"replay_life": life} if life else {})})
-                for s, n, life in zip(self.states, rows, self.replay_life)]
+        return replay_states.with_replay_rows(self.states, self._persist(), self.replay_life)
 
     def _persist(self) -> list[int]:
-        """Every replay's rows on disk; their counts. A replay actor that died between M-steps has lost
-        rows not yet on disk: the run stops, and a resume restores from the last checkpoint; one whose
-        write asked for at the end of the last M-step had finished has them all on disk, and is replaced
-        from there when the next M-step finds it dead."""
+        """Every replay's rows on disk; their counts. A replay actor that died between M-steps before the
+        last M-step's rows were on disk has lost them: that policy's M-step is redone on new actors
+        from the state and rows it started with (one failure; the redone M-step is the same), and its
+        rows written again. One whose write had finished has them all, and is replaced from there when
+        the next M-step finds it dead."""
         refs, self._persisting = self._persisting or [r.persist.remote() for r in self.replays], None
         deadline = self.cfg.faults.m_step_stall_s
         rows = []
@@ -443,32 +439,25 @@ class RayWorkers:
                 raise ReplayLost(f"the replay actor of policy {policy} did not finish writing its rows to disk in "
                                  f"{deadline:g} s (faults.m_step_stall_s; a stalled disk?); {AFTER_LOSS}") from None
             except RayError as e:
-                raise ReplayLost(f"the replay actor of policy {policy} {failure_of(e)[0]} between M-steps "
-                                 f"({failure_of(e)[1]}); {AFTER_LOSS}") from None
+                verb, cause = failure_of(e)
+                what = f"the replay actor of policy {policy} {verb} between M-steps ({cause})"
+                last = self._last_m_step
+                if last is None or policy not in last.chosen or self._closing:
+                    raise ReplayLost(f"{what}; {AFTER_LOSS}") from None
+                self.budget.spend(f"{what}, the last M-step's rows not yet on disk: that M-step redone", "replay")
+                self._restart_policy(policy, last.start_states[policy], last.replay_rows[policy], True)   # lost
+                self._m_steps(last, [policy])
+                rows.append(int(self._answer(self.replays[policy].persist.remote(),
+                                             f"the new replay actor of policy {policy}'s write to disk")))
+        self._last_m_step = None
         return rows
 
     def set_states(self, states: list[PolicyState]) -> None:
         """Load checkpointed states into the learners (and replays, with `replay.persist`)."""
-        self._persisting = None
+        self._persisting, self._last_m_step = None, None
         if self.cfg.replay.persist:
-            wanted = [int(s.counters.get("replay_rows", 0)) for s in states]
-            for policy, s in enumerate(states):
-                life = int(s.counters.get("replay_life", 0))
-                if life != self.replay_life[policy]:
-                    self.replay_life[policy] = life
-                    self.replays[policy].use_segments.remote(self.replay_segments(policy, life))
-            refs = [r.restore.remote(rows) for r, rows in zip(self.replays, wanted)]
-            for policy, (ref, rows) in enumerate(zip(refs, wanted)):
-                try:
-                    self._answer(ref, f"the replay actor of policy {policy}, restoring its rows from disk,",
-                                 restore_floor_s(rows))
-                except RayTaskError as e:
-                    raise ReplayLost(f"replay.persist: the replay of policy {policy} cannot be restored to the "
-                                     f"{rows} rows its checkpoint names ({failure_of(e)[1]}): its segments under "
-                                     "the run directory's replay/ are missing or damaged; put them back, or start "
-                                     "the run again in a new directory") from None
-        states = [PolicyState(s.arrays, {k: v for k, v in s.counters.items() if k not in ("replay_rows", "replay_life")})
-                  for s in states]
+            replay_states.restore_replays(self, states)
+        states = replay_states.without_replay_rows(states)
         self._answer([learner.set_state.remote(s) for learner, s in zip(self.learners, states, strict=True)],
                      "a learner's set_state")
         self.states = states
@@ -477,11 +466,13 @@ class RayWorkers:
     def copy_policy(self, src: int, dst: int) -> None:
         """Policy `dst` becomes a copy of policy `src` after the last M-step (em.n_policies grow: a child
         from its parent): the learner's state (weights, optimiser state, counters) and, where the policy
-        has one, its replay (runtime.replay_copy)."""
+        has one, its replay (runtime.replay_states)."""
+        if self.cfg.replay.persist:
+            self._persist()               # every replay's rows on disk first (a lost one's M-step redone)
         state = self.states[src]
         self._answer(self.learners[dst].set_state.remote(state), "a learner's set_state")
         if self.has_replay:
-            replay_copy.copy_replay(self, src, dst)
+            replay_states.copy_replay(self, src, dst)
         self.states = [state if p == dst else s for p, s in enumerate(self.states)]
         self._state_refs = None
         self._persisting = None           # the next M-step or checkpoint asks every replay afresh

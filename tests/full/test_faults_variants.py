@@ -1,5 +1,6 @@
 """Failures on real Ray beyond the gate's cases (tests/ray/test_faults_ray.py): a replay actor
-that fails its size call, one known lost, one lost without persistence or between M-steps, a learner
+that fails its size call or dies writing an M-step's rows to disk (the M-step redone), one known
+lost, one lost without persistence, a learner
 that died between M-steps or hangs outside the M-step's watch, an evaluator dying in a racing round,
 an item's timeout counted from its start, skipped non-finite losses, a resume whose replay segments
 are gone, and a resume with a persisted frame replay fed by a collector (IQN on MinAtar) equal to the
@@ -100,26 +101,6 @@ def test_a_replay_actor_lost_mid_m_step_without_persist_is_replaced_empty_with_a
     assert lines[0].startswith(f"warning: the learner of policy {lost} failed during the M-step of iteration 1")
     assert lines[1] == (f"warning: the replay of policy {lost} was lost and starts empty (replay.persist keeps it "
                         "on disk)")
-
-
-@pytest.mark.slow
-def test_a_persisted_replay_actor_that_dies_between_m_steps_stops_the_run_with_replay_lost(ray_local, tmp_path):
-    import ray
-
-    from emcluster_dist.runtime.ray_workers import ReplayLost
-
-    cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "replay.persist=true", "replay.segment_rows=64"])
-    workers = ray_workers(cfg, 2, run_dir=tmp_path)
-    try:
-        workers.train(0, np.array([0, 1]))
-        ray.kill(workers.replays[1], no_restart=True)       # between M-steps: its rows not yet on disk are gone
-        with pytest.raises(ReplayLost, match=r"the replay actor of policy 1 died between M-steps .*; continue with "
-                                             r"--resume, from the last checkpoint \(intact; a run stopped before its "
-                                             r"first checkpoint starts over\)") as e:
-            workers.train(1, np.array([0, 1]))
-        assert "\n" not in str(e.value)
-    finally:
-        workers.close()
 
 
 @pytest.mark.slow

@@ -122,7 +122,7 @@ def test_with_the_replay_on_disk_every_replay_actor_must_see_the_run_directory(r
     the run directory. On one machine all see it (and the file is gone after); where one does not (a
     node with its own disk at that path, where a resume elsewhere would not find its segments) the
     start stops with one line, its actors closed."""
-    from emcluster_dist.runtime import ray_workers as rw
+    from emcluster_dist.runtime import replay_states as rw
     from emcluster_dist.runtime.faults import RunDirectoryNotShared
 
     from conftest import PENDULUM, ray_workers

@@ -101,7 +101,7 @@ def test_grow_refuses_other_strategies_and_too_few_policies_and_takes_replay_alg
 def test_a_child_of_a_replay_algorithm_starts_as_its_parents_weights_and_replay_and_then_goes_apart():
     """In-process (InlineWorkers), TD3: a split's child gets its parent's state and a deep copy of its
     replay; the child's M-step then adds to its own replay only. (On Ray, with the replay on disk:
-    tests/ray/test_grow_ray.py.)"""
+    tests/full/test_grow_replay.py.)"""
     from emcluster_dist.runtime.inline import InlineWorkers
 
     cfg = C.load(CONFIGS / "pendulum.yaml", [*PENDULUM, "em.n_policies=grow", "em.max_policies=2"])
