@@ -141,7 +141,7 @@ results-beyond: $(STAMP)
 # policy against EM with the true n, 10 seeds each, on the corner grid (4 corners; grown up to 4 and
 # up to 8), the chain (2) and a 9x9 grid with 3 corner clusters; each seed's tree in a picture; and the
 # reduced pendulum grown up to 4 (TD3: a child copies its parent's replay), 3 seeds, against
-# results-ablations' EM n = 4 and results-beyond's automatic n (about 15 minutes a seed on 2 cores).
+# results-ablations' EM n = 4 and results-beyond's automatic n (3 to 6 minutes a seed on 2 cores).
 GROW := --strategies em --set em.n_policies=grow
 results-grow: $(STAMP)
 	$(SWEEP) configs/corner_grid.yaml --seeds 10 $(GROW) --set em.max_policies=4 $(call OUT,beyond/grid_grow)
