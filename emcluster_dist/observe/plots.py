@@ -431,6 +431,16 @@ def as_rgb(draw, *args) -> np.ndarray:
         return np.asarray(img.convert("RGB"))
 
 
+def _comparison(fig, ax, title: str, path) -> Path:
+    """A comparison picture's axes, title, grid and legend; written to `path`."""
+    ax.set_xlabel("training env steps")
+    ax.set_ylabel("mean greedy return")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, Path(path))
+
+
 def compare_curves(curves: dict[str, tuple[list[int], list[float]]], path, title: str) -> Path:
     """One picture of several learning curves (label -> env steps, mean return), e.g. this system against
     Stable-Baselines3 on one environment (`emcluster bench walker`)."""
@@ -438,12 +448,7 @@ def compare_curves(curves: dict[str, tuple[list[int], list[float]]], path, title
     fig, ax = plt.subplots(figsize=(7, 4))
     for name, (steps, returns) in curves.items():
         ax.plot(steps, returns, marker=".", label=name)
-    ax.set_xlabel("training env steps")
-    ax.set_ylabel("mean greedy return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, Path(path))
+    return _comparison(fig, ax, title, path)
 
 
 def compare_bands(curves: dict[str, tuple[list[int], list[float], list[float]]], path, title: str) -> Path:
@@ -453,9 +458,4 @@ def compare_bands(curves: dict[str, tuple[list[int], list[float], list[float]]],
     fig, ax = plt.subplots(figsize=(7, 4))
     for (name, (steps, mean, half)), colour in zip(curves.items(), colours(len(curves))):
         _band(ax, np.asarray(steps), np.asarray(mean), np.asarray(half), name, colour)
-    ax.set_xlabel("training env steps")
-    ax.set_ylabel("mean greedy return")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    return _save(fig, Path(path))
+    return _comparison(fig, ax, title, path)
