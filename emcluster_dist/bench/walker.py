@@ -64,6 +64,11 @@ def play_starts(act, env_id: str, seeds: list[int]) -> list[float]:
     return returns
 
 
+def _paired_of(path: Path) -> dict:
+    """A side's paired scores kept in `path` (paired.json), or {} where none are kept yet."""
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
 def _paired_due(paired: dict, at_steps: int, steps: int, every: int) -> list[int]:
     """The paired points of a run of `steps` reached by `at_steps` and not yet scored."""
     return [p for p in paired_points(steps, every) if p <= at_steps and str(p) not in paired]
@@ -78,7 +83,7 @@ def _paired_ours(run_dir: Path, cfg, task_set, steps: int, starts: int) -> dict[
     from emcluster_dist.observe.files import write_json_atomic
 
     path = run_dir / "paired.json"
-    paired = json.loads(path.read_text()) if path.is_file() else {}
+    paired = _paired_of(path)
     due = _paired_due(paired, steps, steps, cfg.em.steps_per_m_step)
     if not due:
         return paired
@@ -121,7 +126,7 @@ def _sb3_walker(cfg, steps: int, every: int, episodes: int, out: Path, seed: int
     curve_path, model_path, buffer_path, made_path, paired_path = (
         out / n for n in ("curve.json", "model.zip", "replay.pkl", "made.json", "paired.json"))
     made = json.loads(made_path.read_text()) if made_path.exists() else {"seed": seed, "continued_at": []}
-    paired = json.loads(paired_path.read_text()) if paired_path.exists() else {}
+    paired = _paired_of(paired_path)
     curve: list[tuple[int, float]] = []
     if curve_path.exists():
         curve = [tuple(p) for p in json.loads(curve_path.read_text())]
@@ -179,6 +184,9 @@ def _finished(curve_path: Path) -> int:
     return int(curve[-1][0]) if curve else 0
 
 
+SB3_RECORD = ("made.json", "paired.json", "curve.json")      # the curve last: it says how far the side is
+
+
 def _restore_sides(records: Path, ours_dir: Path, sb3_dir: Path) -> list[str]:
     """The sides kept finished in `records` (emcluster/: the run's record; sb3/: its curve and how it was
     made) copied where the comparison reads them, unless that side is there as far; the sides restored."""
@@ -198,9 +206,6 @@ def _restore_sides(records: Path, ours_dir: Path, sb3_dir: Path) -> list[str]:
                 write_bytes_atomic(sb3_dir / name, (records / "sb3" / name).read_bytes())
         restored.append("sb3")
     return restored
-
-
-SB3_RECORD = ("made.json", "paired.json", "curve.json")      # the curve last: it says how far the side is
 
 
 def _paired_table(ours: dict, sb3: dict) -> list[str]:
@@ -282,7 +287,7 @@ def walker(args) -> int:
         if (ours_dir / "checkpoints").is_dir():
             ours_paired = _paired_ours(ours_dir, cfg, task_set, steps, args.paired_starts)
         elif (ours_dir / "paired.json").is_file():
-            ours_paired = json.loads((ours_dir / "paired.json").read_text())
+            ours_paired = _paired_of(ours_dir / "paired.json")
         else:
             print("walker benchmark: this system's side has no checkpoints to score on the fixed start states "
                   "(its record was kept before they were scored)", flush=True)
@@ -322,7 +327,7 @@ def walker(args) -> int:
     sb3_made = ("uninterrupted" if not theirs else f"continued at {', '.join(f'{n:,}' for n in theirs)} steps "
                 "(model and whole buffer reloaded, random streams not)")
     print(f"how each was made: emcluster_dist {ours_made}; Stable-Baselines3 {sb3_made}")
-    sb3_paired = json.loads((sb3_dir / "paired.json").read_text()) if (sb3_dir / "paired.json").is_file() else {}
+    sb3_paired = _paired_of(sb3_dir / "paired.json")
     if ours_paired and sb3_paired:
         print(f"both sides on the same {args.paired_starts} fixed start states, greedy, float32:")
         print("\n".join(_paired_table(ours_paired, sb3_paired)))
@@ -341,8 +346,7 @@ def _side_curves(seed_dir: Path) -> tuple[list[tuple[int, float]], list[tuple[in
     table = pq.read_table(seed_dir / "emcluster" / "metrics" / "returns.parquet").to_pydict()
     ours = [(int(s), float(r)) for s, r in zip(table["env_steps"], table["return"])][1:]
     sb3 = [(int(s), float(r)) for s, r in json.loads((seed_dir / "sb3" / "curve.json").read_text())]
-    paired = [json.loads((seed_dir / side / "paired.json").read_text()) if (seed_dir / side / "paired.json").is_file()
-              else {} for side in ("emcluster", "sb3")]
+    paired = [_paired_of(seed_dir / side / "paired.json") for side in ("emcluster", "sb3")]
     return ours, sb3, paired[0], paired[1]
 
 

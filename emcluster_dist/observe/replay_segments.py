@@ -149,8 +149,9 @@ class SegmentFiles:
                 found.append((int(m.group(1)), int(m.group(2)), p))
         return sorted(found)
 
-    def _record_batches(self, rows: int) -> Iterator[pa.RecordBatch]:
-        """Rows [0, rows) in order, from the segments that hold them (a gap is an error)."""
+    def _slices(self, rows: int, wanted: str = "were expected") -> Iterator[tuple[int, pa.RecordBatch]]:
+        """(first row, its record batch) for rows [0, rows) in order, from the segments that hold them (a
+        gap is an error; so is a shortfall: "... holds N rows on disk, `rows` `wanted`")."""
         expected = 0
         for start, end, path in self.segments():
             if start >= rows:
@@ -162,10 +163,14 @@ class SegmentFiles:
                 for i in range(reader.num_record_batches):
                     lo, hi = max(expected - start, 0), min(end, rows) - start
                     if hi > lo:
-                        yield reader.get_batch(i).slice(lo, hi - lo)
+                        yield start + lo, reader.get_batch(i).slice(lo, hi - lo)
             expected = max(expected, min(end, rows))
         if expected < rows:
-            raise OSError(f"{self.root}: replay holds {expected} rows on disk, {rows} were expected")
+            raise OSError(f"{self.root}: replay holds {expected} rows on disk, {rows} {wanted}")
+
+    def _record_batches(self, rows: int) -> Iterator[pa.RecordBatch]:
+        """Rows [0, rows) in order, from the segments that hold them (a gap is an error)."""
+        return (rb for _, rb in self._slices(rows))
 
     def read(self, rows: int, obs_shape: tuple, act_shape: tuple) -> Iterator[TransitionBatch]:
         """A ring replay's transitions [0, rows) in order."""
@@ -199,17 +204,9 @@ class SegmentFiles:
         for _, _, path in self.segments():
             path.unlink()
         self.root.mkdir(parents=True, exist_ok=True)
-        expected = 0
-        for start, end, path in source.segments():
-            if start >= rows:
-                break
-            with pa.memory_map(str(path)) as src:
-                rb = ipc.open_file(src).get_batch(0)
-            self._write_segment(start, min(end, rows), rb.slice(0, min(end, rows) - start))
-            expected = min(end, rows)
+        for start, rb in source._slices(rows, "were to be copied"):
+            self._write_segment(start, start + rb.num_rows, rb)
         fsync_dir(self.root)
-        if expected < rows:
-            raise OSError(f"{source.root}: replay holds {expected} rows on disk, {rows} were to be copied")
 
     def drop_before(self, rows: int) -> None:
         """Delete segments that end at or before row `rows` (overwritten in every buffer that may be restored)."""

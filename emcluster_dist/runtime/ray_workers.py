@@ -467,12 +467,12 @@ class RayWorkers:
         """Policy `dst` becomes a copy of policy `src` after the last M-step (em.n_policies grow: a child
         from its parent): the learner's state (weights, optimiser state, counters) and, where the policy
         has one, its replay (runtime.replay_states)."""
-        if self.cfg.replay.persist:
-            self._persist()               # every replay's rows on disk first (a lost one's M-step redone)
+        # with replay.persist, every replay's rows on disk first (a lost one's M-step redone)
+        rows = self._persist() if self.cfg.replay.persist else None
         state = self.states[src]
         self._answer(self.learners[dst].set_state.remote(state), "a learner's set_state")
         if self.has_replay:
-            replay_states.copy_replay(self, src, dst)
+            replay_states.copy_replay(self, src, dst, None if rows is None else rows[src])
         self.states = [state if p == dst else s for p, s in enumerate(self.states)]
         self._state_refs = None
         self._persisting = None           # the next M-step or checkpoint asks every replay afresh

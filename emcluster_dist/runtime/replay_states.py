@@ -70,11 +70,11 @@ def check_run_directory_shared(workers) -> None:
             "or set replay.persist=false")
 
 
-def copy_replay(workers, src: int, dst: int) -> None:
-    """Policy `dst`'s replay becomes a copy of policy `src`'s (`workers`: RayWorkers)."""
+def copy_replay(workers, src: int, dst: int, rows: int | None) -> None:
+    """Policy `dst`'s replay becomes a copy of policy `src`'s (`workers`: RayWorkers); with replay.persist
+    `rows` is the parent's row count, all of them on disk (RayWorkers._persist)."""
     answer = workers._answer
     if workers.uses_replay_actors and workers.cfg.replay.persist:
-        rows = answer(workers.replays[src].persist.remote(), f"the replay actor of policy {src}'s persist")
         lives = workers.replay_life
         lives[dst] = max(lives) + 1
         answer(workers.replays[dst].adopt.remote(workers.replay_segments(src, lives[src]), rows,
