@@ -9,12 +9,18 @@ LOCK := requirements/dev.lock
 
 .PHONY: run test test-rest test-full test-durations lint install bench results results-ablations results-beyond results-grow results-em-multitask results-minatar results-minatar-matched results-walker results-atari lock clean
 
+# pip installs without compiling bytecode, then compileall writes the same .pyc files on every core
+# (pip compiles one file at a time: about half of the install). Its exit status is not the install's:
+# a few files of the packages are not Python 3.11 (torch's py312 test helpers) and stay uncompiled,
+# as pip leaves them. The .pyc files matter: where PYTHONDONTWRITEBYTECODE is set, every process
+# (each Ray worker too) would otherwise compile torch's imports again.
 $(STAMP): pyproject.toml $(LOCK)
 	@$(PY) -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' || \
 		{ echo "make: requirements/*.lock are for Python 3.11; $(PY) is $$($(PY) -V 2>&1) (make PY=python3.11 ...)"; exit 2; }
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -r $(LOCK)
-	$(BIN)/python -m pip install -q --no-deps -e .
+	$(BIN)/python -m pip install -q --no-compile -r $(LOCK)
+	$(BIN)/python -m pip install -q --no-compile --no-deps -e .
+	$(BIN)/python -m compileall -q -q -j 0 $$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])') >/dev/null || true
 	@$(BIN)/python requirements/verify.py $(LOCK) --exact || \
 		{ echo "make: $(VENV) is not the lock (above); make clean install rebuilds it"; exit 1; }
 	touch $(STAMP)

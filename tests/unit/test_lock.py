@@ -76,8 +76,11 @@ def test_the_opentelemetry_sdk_and_its_prometheus_exporter_are_one_release():
 
 def test_make_installs_from_the_lock_and_make_lock_regenerates_it():
     make = (ROOT / "Makefile").read_text()
-    assert "pip install -q -r $(LOCK)" in make and "LOCK := requirements/dev.lock" in make
-    assert "pip install -q --no-deps -e ." in make and "verify.py $(LOCK) --exact" in make
+    assert "pip install -q --no-compile -r $(LOCK)" in make and "LOCK := requirements/dev.lock" in make
+    assert "pip install -q --no-compile --no-deps -e ." in make and "verify.py $(LOCK) --exact" in make
+    # the bytecode pip would have written one file at a time, on every core, before the venv is checked
+    install = make[make.index("$(STAMP): pyproject.toml"):make.index("\ninstall: $(STAMP)")]
+    assert install.index("-m compileall -q -q -j 0") < install.index("verify.py $(LOCK) --exact")
     lock_rule = make[make.index("\nlock:"):]
     assert "pip-tools==" in make and "-o requirements/dev.lock" in lock_rule and "-o requirements/base.lock" in lock_rule
     assert "constraints" not in (ROOT / ".ci" / "run").read_text()
