@@ -165,12 +165,17 @@ results-grow: $(STAMP)
 	$(BIN)/emcluster plot $(B)/pendulum_grow --out docs/figures/beyond/pendulum_grow --assignments em-seed0
 
 # docs/results.md's "EM with a multi-task learner inside each cluster": EM with n = 4 on the reduced
-# pendulum, each policy a multi-head TD3 of one plain policy's size, 3 seeds (against results-ablations'
-# plain EM n = 4 runs; about 40 minutes a seed on one core)
+# pendulum, each policy a multi-head TD3, then a PCGrad TD3, of one plain policy's size, 3 seeds each
+# (against results-ablations' plain EM n = 4 runs; about 40 minutes a seed on one core; the PCGrad
+# seeds two at a time)
 results-em-multitask: $(STAMP)
 	$(SWEEP) configs/pendulum_reduced_em_multihead.yaml --seeds 3 --strategies em --parallel 1 \
 		$(call OUT,beyond/pendulum_em_multihead)
 	$(BIN)/emcluster analyse seeds $(B)/pendulum_em_multihead/*-seed* > $(B)/pendulum_em_multihead.txt
+	$(SWEEP) configs/pendulum_reduced_em_pcgrad.yaml --seeds 3 --strategies em --parallel 2 \
+		$(call OUT,beyond/pendulum_em_pcgrad)
+	$(BIN)/emcluster analyse seeds $(B)/pendulum_em_pcgrad/*-seed* $(B)/pendulum_em_multihead/*-seed* \
+		$(KEPT)/pendulum_n/em-n_policies4-seed* > $(B)/pendulum_em_pcgrad.txt
 
 # docs/results.md's MinAtar runs, 4 games, in runs that each fit a session (records above):
 # 1. PPT at 1M frames per game: one run per game, two at a time (each PPT policy trains on its own game
