@@ -32,21 +32,23 @@ def test_every_shipped_config_loads_and_the_pendulum_baselines_share_table_1():
             assert getattr(cfg.algorithm, key) == getattr(em, key), key
 
 
-def test_em_with_multi_head_policies_is_the_reduced_pendulum_run_with_policies_of_matched_size():
+@pytest.mark.parametrize("config, size", [("pendulum_reduced_em_multihead.yaml", 13_737),
+                                          ("pendulum_reduced_em_pcgrad.yaml", 13_711)])
+def test_em_with_multi_task_policies_is_the_reduced_pendulum_run_with_policies_of_matched_size(config, size):
     from emcluster_dist.algorithms import make_algorithm
     from emcluster_dist.algorithms.td3 import parameter_count
     from emcluster_dist.observe.run_dir import flatten
     from emcluster_dist.tasks import make_task_set
 
-    plain, multi = C.load(CONFIGS / "pendulum_reduced.yaml"), C.load(CONFIGS / "pendulum_reduced_em_multihead.yaml")
+    plain, multi = C.load(CONFIGS / "pendulum_reduced.yaml"), C.load(CONFIGS / config)
     a, b = flatten(C.to_dict(plain)), flatten(C.to_dict(multi))
-    # the same run but for the algorithm: its kind and the multi-head settings (keys TD3 lacks)
+    # the same run but for the algorithm: its kind and the multi-task settings (keys TD3 lacks)
     assert {k for k in set(a) | set(b) if a.get(k) != b.get(k)} - set(b).difference(a) == \
         {"name", "algorithm.kind", "algorithm.hidden"}
     task_set = make_task_set(plain.tasks)
     sizes = [parameter_count(algo.actor, algo.critic1, algo.critic2)
              for algo in (make_algorithm(cfg.algorithm, task_set) for cfg in (plain, multi))]
-    assert sizes[0] == 13_571 and 0 <= sizes[1] / sizes[0] - 1 < 0.02, sizes
+    assert sizes == [13_571, size] and 0 <= size / sizes[0] - 1 < 0.02, sizes
 
 
 def test_set_overrides_parse_yaml_values():
