@@ -174,8 +174,8 @@ results-em-multitask: $(STAMP)
 	$(BIN)/emcluster analyse seeds $(B)/pendulum_em_multihead/*-seed* > $(B)/pendulum_em_multihead.txt
 	$(SWEEP) configs/pendulum_reduced_em_pcgrad.yaml --seeds 3 --strategies em --parallel 2 \
 		$(call OUT,beyond/pendulum_em_pcgrad)
-	$(BIN)/emcluster analyse seeds $(B)/pendulum_em_pcgrad/*-seed* $(B)/pendulum_em_multihead/*-seed* \
-		$(KEPT)/pendulum_n/em-n_policies4-seed* > $(B)/pendulum_em_pcgrad.txt
+	$(BIN)/emcluster analyse seeds $(B)/pendulum_em_pcgrad/*-seed* $(KEPT)/pendulum_n/em-n_policies4-seed* \
+		> $(B)/pendulum_em_pcgrad.txt
 
 # docs/results.md's MinAtar runs, 4 games, in runs that each fit a session (records above):
 # 1. PPT at 1M frames per game: one run per game, two at a time (each PPT policy trains on its own game
